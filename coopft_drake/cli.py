@@ -1,0 +1,99 @@
+"""The ``coopft`` command line (SPEC §4).
+
+Exit codes: 0 a run that completed (whatever faults it had, diverged included), 1 an internal failure
+(reported on stderr, outputs still written), 2 bad input (one line on stderr naming the field).
+"""
+
+import argparse
+import json
+import logging
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from coopft_drake.plant.models import ModelFileError
+from coopft_drake.scenario import ScenarioError, load_scenario
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="coopft", description="Fault tolerance for cooperative robot arms (Drake).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    sim = sub.add_parser("simulate", help="run one scenario; writes summary.json, log.npz, figures/")
+    sim.add_argument("--scenario", metavar="FILE", help="scenario YAML (default: the embedded default scenario)")
+    sim.add_argument("--out", metavar="DIR", default="out/simulate", help="output directory (default: out/simulate)")
+    sim.add_argument(
+        "--set",
+        metavar="YAML",
+        action="append",
+        default=[],
+        help="override YAML applied after the file, e.g. --set 'plant: {arms: 3}' (repeatable)",
+    )
+    sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    dg = sub.add_parser("diagram", help="write the default scenario's diagram as graphviz .dot and .svg")
+    dg.add_argument("--out", metavar="DIR", default="out/diagram", help="output directory (default: out/diagram)")
+    dg.add_argument("--scenario", metavar="FILE", help="scenario YAML (default: the embedded default scenario)")
+    return p
+
+
+def _bad_input(msg: str) -> int:
+    print(f"coopft: error: {msg}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def cmd_simulate(args) -> int:
+    from coopft_drake.simulation.run import simulate
+
+    scenario = load_scenario(args.scenario, args.set)
+    try:
+        result = simulate(scenario, out_dir=args.out, progress=not args.no_progress)
+    except (ScenarioError, ModelFileError):
+        raise
+    except Exception as e:
+        print(f"coopft: simulation failed: {type(e).__name__}: {e} (partial outputs in {args.out})", file=sys.stderr)
+        return EXIT_FAILURE
+    s = result.summary
+    print(
+        json.dumps(
+            {k: s[k] for k in ("completed", "diverged", "sim_time", "wall_time", "final_load_error", "max_loop_closure_error")}
+        )
+    )
+    return EXIT_OK
+
+
+def cmd_diagram(args) -> int:
+    from coopft_drake.simulation.diagram import build_diagram
+
+    scenario = load_scenario(args.scenario)
+    built = build_diagram(scenario)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dot_path = out / "coopft_diagram.dot"
+    dot_path.write_text(built.diagram.GetGraphvizString(max_depth=2))
+    dot = shutil.which("dot")
+    if dot is None:
+        print(f"coopft: wrote {dot_path}; no 'dot' binary for the SVG (install graphviz)", file=sys.stderr)
+        return EXIT_FAILURE
+    subprocess.run([dot, "-Tsvg", str(dot_path), "-o", str(out / "coopft_diagram.svg")], check=True)
+    print(f"wrote {dot_path} and {out / 'coopft_diagram.svg'}")
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="coopft: %(levelname)s: %(message)s")
+    args = _parser().parse_args(argv)
+    try:
+        return {"simulate": cmd_simulate, "diagram": cmd_diagram}[args.command](args)
+    except ScenarioError as e:
+        return _bad_input(str(e))
+    except ModelFileError as e:
+        print(f"coopft: model error: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,276 @@
+"""Closed-form kinematics of m planar 3R arms rigidly holding one load (paper §2, eq 3–5).
+
+Pure numpy, no Drake: every function here is cheap enough to call at each control tick and is tested
+against Drake's own kinematics (tests/test_kinematics.py).
+
+Conventions (used everywhere in the package):
+
+- A planar pose is ``[x, y, theta]`` in the world (table) frame; a planar twist is ``[vx, vy, omega]``
+  of a stated point; a planar wrench is ``[fx, fy, mz]`` about a stated point.
+- Arm ``i`` has its base at ``bases[i] = [x, y, yaw]`` and joint angles ``q_i`` (3,). Its end-effector
+  frame E_i is the wrist force/torque sensor frame at the tip of link 3.
+- Grasp ``i`` is ``grasps[i] = [rx, ry, beta]``: E_i sits at point ``r_i = (rx, ry)`` of the load
+  frame with orientation ``theta_o + beta``. The load frame sits at the load's centre of mass.
+- Stacked vectors follow arm order: ``q = [q_1; ...; q_m]`` (3m), ``h = [h_1; ...; h_m]`` (3m).
+- ``h_i`` is the wrench arm ``i`` applies to the load at its grasp point, in world axes. With that sign
+  the load obeys eq 3 (``M_o dv_o + b_o = J_o^T h``) and a static arm obeys ``tau_i = J_i^T h_i``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+UARM2_LINK_LENGTHS = (0.203, 0.203, 0.203)
+"""Link lengths of the UARM II [m] (paper §6)."""
+
+
+class UnreachablePoseError(ValueError):
+    """A requested end-effector or load pose is outside an arm's workspace."""
+
+
+@dataclass(frozen=True)
+class CooperativeGeometry:
+    """The fixed geometry of the cooperative system.
+
+    Attributes:
+        bases: (m, 3) base poses ``[x, y, yaw]`` in the world frame.
+        grasps: (m, 3) grasp transforms ``[rx, ry, beta]`` (see module docstring).
+        link_lengths: (3,) link lengths, the same for every arm.
+    """
+
+    bases: np.ndarray
+    grasps: np.ndarray
+    link_lengths: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "bases", np.asarray(self.bases, dtype=float).reshape(-1, 3))
+        object.__setattr__(self, "grasps", np.asarray(self.grasps, dtype=float).reshape(-1, 3))
+        object.__setattr__(self, "link_lengths", np.asarray(self.link_lengths, dtype=float).reshape(3))
+        if self.bases.shape != self.grasps.shape:
+            raise ValueError(f"bases {self.bases.shape} and grasps {self.grasps.shape} disagree")
+
+    @property
+    def num_arms(self) -> int:
+        return self.bases.shape[0]
+
+
+def rot2(theta: float) -> np.ndarray:
+    """2x2 rotation matrix."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def wrap_angle(a):
+    """Wraps angles to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a), 2.0 * np.pi)
+
+
+def pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a - b`` for planar poses, the angle wrapped to (-pi, pi]."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d[..., 2] = wrap_angle(d[..., 2])
+    return d
+
+
+def arm_forward_kinematics(q_i: np.ndarray, base: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
+    """End-effector pose ``[x, y, theta]`` of one planar 3R arm (direct kinematics used in eq 4)."""
+    L1, L2, L3 = link_lengths
+    a1 = base[2] + q_i[0]
+    a2 = a1 + q_i[1]
+    a3 = a2 + q_i[2]
+    x = base[0] + L1 * np.cos(a1) + L2 * np.cos(a2) + L3 * np.cos(a3)
+    y = base[1] + L1 * np.sin(a1) + L2 * np.sin(a2) + L3 * np.sin(a3)
+    return np.array([x, y, a3])
+
+
+def arm_jacobian(q_i: np.ndarray, base: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
+    """Geometric Jacobian J_i (eq 1): ``[vx, vy, omega]`` of the end-effector point = J_i q̇_i."""
+    L1, L2, L3 = link_lengths
+    a1 = base[2] + q_i[0]
+    a2 = a1 + q_i[1]
+    a3 = a2 + q_i[2]
+    s1, s2, s3 = L1 * np.sin(a1), L2 * np.sin(a2), L3 * np.sin(a3)
+    c1, c2, c3 = L1 * np.cos(a1), L2 * np.cos(a2), L3 * np.cos(a3)
+    return np.array(
+        [
+            [-(s1 + s2 + s3), -(s2 + s3), -s3],
+            [c1 + c2 + c3, c2 + c3, c3],
+            [1.0, 1.0, 1.0],
+        ]
+    )
+
+
+def load_pose_from_end_effector(ee_pose: np.ndarray, grasp: np.ndarray) -> np.ndarray:
+    """Load pose implied by one end-effector pose and its grasp."""
+    theta_o = ee_pose[2] - grasp[2]
+    p_o = ee_pose[:2] - rot2(theta_o) @ grasp[:2]
+    return np.array([p_o[0], p_o[1], theta_o])
+
+
+def end_effector_pose_from_load(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
+    """End-effector pose of the arm holding grasp ``grasp`` of a load at pose ``x_o``."""
+    p = x_o[:2] + rot2(x_o[2]) @ grasp[:2]
+    return np.array([p[0], p[1], x_o[2] + grasp[2]])
+
+
+def load_pose_from_arm(q_i: np.ndarray, base: np.ndarray, grasp: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
+    """phi_i(q_i), eq 4: the load pose computed from the joint positions of arm i alone."""
+    return load_pose_from_end_effector(arm_forward_kinematics(q_i, base, link_lengths), grasp)
+
+
+def grasp_jacobian(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
+    """J_oi(x_o), eq 3: end-effector twist of grasp i = J_oi v_o (rigid-body shift of the load twist)."""
+    r = rot2(x_o[2]) @ grasp[:2]
+    return np.array([[1.0, 0.0, -r[1]], [0.0, 1.0, r[0]], [0.0, 0.0, 1.0]])
+
+
+def grasp_jacobian_inverse(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
+    """J_oi^{-1}(x_o): the shift back from grasp point to load frame origin."""
+    r = rot2(x_o[2]) @ grasp[:2]
+    return np.array([[1.0, 0.0, r[1]], [0.0, 1.0, -r[0]], [0.0, 0.0, 1.0]])
+
+
+def load_jacobian(q_i: np.ndarray, base: np.ndarray, grasp: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
+    """D_i(q_i) = J_oi^{-1}(x_o) J_i(q_i), eq 5: load twist v_o = D_i q̇_i, with x_o = phi_i(q_i)."""
+    x_o = load_pose_from_arm(q_i, base, grasp, link_lengths)
+    return grasp_jacobian_inverse(x_o, grasp) @ arm_jacobian(q_i, base, link_lengths)
+
+
+def split_arms(v: np.ndarray, num_arms: int) -> np.ndarray:
+    """Reshapes a stacked 3m vector into (m, 3)."""
+    return np.asarray(v, dtype=float).reshape(num_arms, 3)
+
+
+def load_poses_from_arms(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """(m, 3): phi_i(q_i) for every arm (eq 4). In a closed chain all rows agree."""
+    qs = split_arms(q, geometry.num_arms)
+    return np.array(
+        [
+            load_pose_from_arm(qs[i], geometry.bases[i], geometry.grasps[i], geometry.link_lengths)
+            for i in range(geometry.num_arms)
+        ]
+    )
+
+
+def stacked_load_jacobian(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """D(q) = [D_1(q_1) ... D_m(q_m)] (3 x 3m), §2: joint torques D^T h_osc with h_osc squeeze do not move the load."""
+    qs = split_arms(q, geometry.num_arms)
+    return np.hstack(
+        [load_jacobian(qs[i], geometry.bases[i], geometry.grasps[i], geometry.link_lengths) for i in range(geometry.num_arms)]
+    )
+
+
+def stacked_grasp_jacobian(x_o: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """J_o(x_o) = [J_o1; ...; J_om] (3m x 3), eq 3. Its transpose is the grasp matrix."""
+    return np.vstack([grasp_jacobian(x_o, g) for g in geometry.grasps])
+
+
+def grasp_matrix(x_o: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """G = J_o^T (3 x 3m), eq 3: the net wrench on the load at its frame origin is G h."""
+    return stacked_grasp_jacobian(x_o, geometry).T
+
+
+def squeeze_projector(x_o: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """P_s(x_o) (3m x 3m), Fig 1 / Wen & Kreutz-Delgado 1992: the squeeze part of end-effector wrenches.
+
+    The squeeze subspace is the null space of the grasp matrix G = J_o^T (wrenches that add to zero on the
+    load); the motion subspace is its orthogonal complement, the range of J_o. P_s = I - J_o J_o^+ is the
+    orthogonal projector onto the squeeze subspace, and I - P_s the one onto the motion subspace.
+    """
+    Jo = stacked_grasp_jacobian(x_o, geometry)
+    return np.eye(Jo.shape[0]) - Jo @ np.linalg.solve(Jo.T @ Jo, Jo.T)
+
+
+def load_mass_matrix(x_o: np.ndarray, mass: float, inertia_zz: float, com=(0.0, 0.0)) -> np.ndarray:
+    """M_o(x_o), eq 3: planar inertia of the load about its frame origin, in world axes.
+
+    Args:
+        inertia_zz: rotational inertia about the centre of mass.
+        com: centre of mass in the load frame (zero for the shipped load, whose frame is at its COM).
+    """
+    c = rot2(x_o[2]) @ np.asarray(com, dtype=float)
+    return np.array(
+        [
+            [mass, 0.0, -mass * c[1]],
+            [0.0, mass, mass * c[0]],
+            [-mass * c[1], mass * c[0], inertia_zz + mass * float(c @ c)],
+        ]
+    )
+
+
+def load_bias(x_o: np.ndarray, v_o: np.ndarray, mass: float, com=(0.0, 0.0)) -> np.ndarray:
+    """b_o(x_o, v_o), eq 3: centrifugal terms of the planar load (gravity is normal to the table).
+
+    With the centre of mass at c (world axes) from the frame origin, the COM acceleration carries
+    -omega^2 c, so b_o = [-m omega^2 c_x, -m omega^2 c_y, 0]; it vanishes for a frame at the COM.
+    """
+    c = rot2(x_o[2]) @ np.asarray(com, dtype=float)
+    w2 = float(v_o[2]) ** 2
+    return np.array([-mass * w2 * c[0], -mass * w2 * c[1], 0.0])
+
+
+def wrench_sensor_to_world(h_sensor: np.ndarray, theta_sensor: float) -> np.ndarray:
+    """Rotates a planar wrench ``[fx, fy, mz]`` from sensor axes to world axes (same point)."""
+    f = rot2(theta_sensor) @ h_sensor[:2]
+    return np.array([f[0], f[1], h_sensor[2]])
+
+
+def arm_inverse_kinematics(
+    ee_pose: np.ndarray, base: np.ndarray, elbow: float = 1.0, link_lengths=UARM2_LINK_LENGTHS
+) -> np.ndarray:
+    """Joint angles of a planar 3R arm that put its end-effector at ``ee_pose``.
+
+    Args:
+        elbow: +1 or -1, the sign of q_2 (the two solutions of the 2R sub-problem).
+
+    Raises:
+        UnreachablePoseError: the wrist point is out of the 2R annulus.
+    """
+    L1, L2, L3 = link_lengths
+    phi = ee_pose[2] - base[2]
+    d_world = ee_pose[:2] - L3 * np.array([np.cos(ee_pose[2]), np.sin(ee_pose[2])]) - base[:2]
+    w = rot2(-base[2]) @ d_world
+    r2 = float(w @ w)
+    c2 = (r2 - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)
+    if not -1.0 <= c2 <= 1.0:
+        raise UnreachablePoseError(
+            f"wrist point at distance {np.sqrt(r2):.4f} m from the base is outside the reachable annulus "
+            f"[{abs(L1 - L2):.4f}, {L1 + L2:.4f}] m"
+        )
+    q2 = float(np.sign(elbow) or 1.0) * np.arccos(c2)
+    q1 = np.arctan2(w[1], w[0]) - np.arctan2(L2 * np.sin(q2), L1 + L2 * np.cos(q2))
+    q3 = phi - q1 - q2
+    return wrap_angle(np.array([q1, q2, q3]))
+
+
+def cooperative_inverse_kinematics(x_o: np.ndarray, geometry: CooperativeGeometry, elbows=None) -> np.ndarray:
+    """Stacked joint angles q (3m) that close the chain with the load at pose ``x_o``.
+
+    Raises:
+        UnreachablePoseError: naming the arm that cannot reach its grasp.
+    """
+    m = geometry.num_arms
+    elbows = np.ones(m) if elbows is None else np.asarray(elbows, dtype=float)
+    q = []
+    for i in range(m):
+        ee = end_effector_pose_from_load(np.asarray(x_o, dtype=float), geometry.grasps[i])
+        try:
+            q.append(arm_inverse_kinematics(ee, geometry.bases[i], elbows[i], geometry.link_lengths))
+        except UnreachablePoseError as e:
+            raise UnreachablePoseError(f"arm {i + 1} cannot reach load pose {list(np.round(x_o, 4))}: {e}") from None
+    return np.concatenate(q)
+
+
+def loop_closure_errors(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """(m-1,) distance [m] between each arm i >= 2's end-effector and its grasp point on the load as
+    placed by arm 1 (arm 1 carries the load in the kinematic tree, the others close the loop)."""
+    qs = split_arms(q, geometry.num_arms)
+    x_o = load_pose_from_arm(qs[0], geometry.bases[0], geometry.grasps[0], geometry.link_lengths)
+    errs = []
+    for i in range(1, geometry.num_arms):
+        ee = arm_forward_kinematics(qs[i], geometry.bases[i], geometry.link_lengths)
+        want = end_effector_pose_from_load(x_o, geometry.grasps[i])
+        errs.append(np.linalg.norm(ee[:2] - want[:2]))
+    return np.array(errs)

@@ -1,0 +1,67 @@
+"""Where the SDF models live and how Drake finds them.
+
+The files sit in the repository's ``models/`` directory, which the wheel installs as the data package
+``coopft_drake.models`` (see ``pyproject.toml``). Drake resolves ``package://coopft_drake/sdf/<file>``
+through :func:`add_package_paths`, so the URIs work from any working directory, from a source checkout
+and from an installed wheel.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from pydrake.multibody.parsing import PackageMap
+
+PACKAGE_NAME = "coopft_drake"
+ARM_URL = "package://coopft_drake/sdf/uarm2.sdf"
+WRIST_SENSOR_URL = "package://coopft_drake/sdf/wrist_ft_sensor.sdf"
+LOAD_URL = "package://coopft_drake/sdf/load.sdf"
+
+
+class ModelFileError(FileNotFoundError):
+    """A model file the builder needs is missing or unreadable."""
+
+
+def models_root() -> Path:
+    """The directory holding ``package.xml`` and ``sdf/``."""
+    root = Path(str(importlib.resources.files("coopft_drake.models")))
+    if not (root / "package.xml").is_file():
+        raise ModelFileError(f"coopft_drake model package not found: {root / 'package.xml'} is missing")
+    return root
+
+
+def add_package_paths(package_map: PackageMap) -> None:
+    """Registers the ``coopft_drake`` package with a Drake ``PackageMap`` (idempotent)."""
+    if not package_map.Contains(PACKAGE_NAME):
+        package_map.AddPackageXml(str(models_root() / "package.xml"))
+
+
+def resolve_model_url(package_map: PackageMap, url: str) -> Path:
+    """The file behind a ``package://`` URL, with a clear error if it does not exist."""
+    add_package_paths(package_map)
+    try:
+        path = Path(package_map.ResolveUrl(url))
+    except RuntimeError as e:
+        raise ModelFileError(f"cannot resolve model {url}: {e}") from None
+    if not path.is_file():
+        raise ModelFileError(f"model file for {url} not found at {path}")
+    return path
+
+
+def load_sdf_with_mass(path: Path, mass: float) -> str:
+    """The load SDF text with its mass set to ``mass`` and its inertia rescaled (uniform density)."""
+    try:
+        tree = ET.parse(path)
+    except (OSError, ET.ParseError) as e:
+        raise ModelFileError(f"cannot read load model {path}: {e}") from None
+    inertial = tree.getroot().find("./model/link/inertial")
+    if inertial is None or inertial.find("mass") is None:
+        raise ModelFileError(f"load model {path} has no <inertial><mass>")
+    mass_el = inertial.find("mass")
+    scale = mass / float(mass_el.text)
+    mass_el.text = repr(float(mass))
+    for el in inertial.find("inertia"):
+        el.text = repr(float(el.text) * scale)
+    return ET.tostring(tree.getroot(), encoding="unicode")

@@ -1,0 +1,348 @@
+"""The scenario: one dataclass tree describing a whole run, loaded with ``yaml_load_typed``.
+
+Every key is optional; the defaults below are the project's documented choices (SPEC §2 leaves them to
+us). Load a file, then apply override text on top (as drake's ``hardware_sim`` does)::
+
+    scenario = load_scenario(filename="my.yaml", overrides=["plant: {arms: 3}"])
+
+Bad input raises :class:`ScenarioError`, which names the offending field and the allowed values; the
+CLI turns it into exit code 2 and one line on stderr.
+"""
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+FAULT_KINDS = ("FSJF", "LJF", "JPF", "JVF")
+SENSOR_FAULT_MODES = ("bias", "frozen", "drift", "noise")
+RECONFIGURATION_STRATEGIES = ("auto", "brake", "current_velocity", "none")
+JOINTS_PER_ARM = 3
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario input. ``field`` is the dotted key path, ``allowed`` what would be accepted."""
+
+    def __init__(self, field_name: str, problem: str, allowed: typing.Optional[str] = None):
+        self.field = field_name
+        self.problem = problem
+        self.allowed = allowed
+        msg = f"scenario field '{field_name}': {problem}"
+        if allowed:
+            msg += f" (allowed: {allowed})"
+        super().__init__(msg)
+
+
+@dataclass
+class PlantConfig:
+    """The physical system (paper §2, §6)."""
+
+    arms: int = 2
+    """Number of arms m >= 2 holding the load (the paper's system has 2)."""
+
+    load_mass: float = 0.45
+    """Load mass [kg]: 0.45 in the paper's sets 1 and 3, 0.025 in set 2."""
+
+    time_step: float = 0.005
+    """Discrete plant step [s]. 5 ms: ~64x realtime for the bare chain (1 ms: ~13x), loop closure ~2e-5 m, and
+    load trajectories within 0.5 mm / 2.1 mrad of a 1 ms step (tests/test_plant.py checks 1 mm / 5 mrad);
+    1 ms is the accurate choice."""
+
+    load_initial_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Initial load pose [x, y, theta] in the table frame [m, m, rad]."""
+
+    grasp_radius: float = 0.1
+    """Distance [m] from the load's centre to each grasp point (half of the 0.2 m bar)."""
+
+    base_radius: float = 0.55
+    """Distance [m] from the initial load centre to each arm base in the default layout: arm i's base
+    lies on the ray through its grasp point, 0.247 m from its wrist, elbows near 104 deg (well
+    conditioned, far from joint limits)."""
+
+    base_poses: list[list[float]] = field(default_factory=list)
+    """Explicit base poses [[x, y, yaw], ...], one per arm; empty = default layout (bases on a circle
+    around the load, arm 1 on the -x side, the others every 360/m deg counter-clockwise)."""
+
+    elbows: list[float] = field(default_factory=list)
+    """Inverse-kinematics branch per arm (+1 or -1, the sign of q_2); empty = +1 for all."""
+
+
+@dataclass
+class SensorConfig:
+    """The servo board's sensors, sampled at ``control.period`` (paper §6)."""
+
+    encoder_counts_per_rev: int = 65536
+    """Encoder resolution [counts/rev]: 2^16, 9.6e-5 rad per count."""
+
+    position_noise_std: float = 1.0e-4
+    """Additive Gaussian noise on each joint angle before quantization [rad] (about one count)."""
+
+    velocity_filter_window: int = 8
+    """Longest window [samples] of the adaptive-windowing velocity filter."""
+
+    wrench_noise_std: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.005])
+    """Additive Gaussian noise on the wrist wrench [fx N, fy N, mz N m] (a small 6-axis F/T sensor)."""
+
+
+@dataclass
+class ControlConfig:
+    """Controller settings."""
+
+    period: float = 0.05
+    """Control and sampling period [s] (paper §6: 0.05 s)."""
+
+    hold_kp: list[float] = field(default_factory=lambda: [2.0, 2.0, 1.0])
+    """Joint-space hold: proportional gains per joint of each arm [N m/rad] (about 10 rad/s on the
+    ~0.01-0.02 kg m^2 joint inertias of the closed chain)."""
+
+    hold_kd: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.05])
+    """Joint-space hold: derivative gains per joint of each arm [N m s/rad]. Kd T / I must stay well
+    below 2 for the 20 Hz sampled derivative to be stable (10x these values diverge)."""
+
+    hold_bias_torque: list[float] = field(default_factory=list)
+    """Joint-space hold: constant extra torque on every joint (3m values) [N m]; empty = none."""
+
+
+@dataclass
+class TrajectoryConfig:
+    """Desired load motion."""
+
+    goal: list[float] = field(default_factory=lambda: [0.03, 0.02, 0.1])
+    """Load displacement from its initial pose [dx m, dy m, dtheta rad]."""
+
+    duration: float = 3.0
+    """Time to reach the goal [s]."""
+
+
+@dataclass
+class FaultConfig:
+    """One injected fault (paper §3). Arms and joints are 1-based."""
+
+    kind: str = "FSJF"
+    """FSJF (free-swinging), LJF (locked), JPF (position reading), JVF (velocity reading)."""
+
+    arm: int = 1
+    joint: int = 1
+    onset: float = 1.0
+    """Onset time [s]."""
+
+    clear: typing.Optional[float] = None
+    """Time [s] the fault disappears (intermittent faults); null = permanent."""
+
+    mode: str = "bias"
+    """JPF/JVF only: bias, frozen, drift, noise."""
+
+    magnitude: float = 0.2
+    """JPF/JVF only: bias [rad or rad/s], drift rate [per s], or noise std."""
+
+
+@dataclass
+class Scenario:
+    """A whole run."""
+
+    duration: float = 5.0
+    """Simulated time [s]."""
+
+    seed: int = 0
+    """Seed of every random source in the run (sensor noise)."""
+
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    faults: list[FaultConfig] = field(default_factory=list)
+    """Injected faults; empty = fault-free."""
+
+    reconfiguration: str = "auto"
+    """auto, brake, current_velocity, none."""
+
+
+def _schema_keys(schema) -> str:
+    return ", ".join(f.name for f in dataclasses.fields(schema))
+
+
+def load_scenario(filename: typing.Union[str, Path, None] = None, overrides: typing.Sequence[str] = ()) -> Scenario:
+    """Loads the default scenario, then ``filename``, then each override YAML text, and validates.
+
+    Raises:
+        ScenarioError: unreadable file, unknown key, wrong type, or a value out of range.
+    """
+    scenario = Scenario()
+    if filename is not None:
+        path = Path(filename)
+        if not path.is_file():
+            raise ScenarioError("--scenario", f"cannot read file {str(path)!r}", "a readable YAML file")
+        scenario = _load_checked(scenario, filename=str(path), source=str(path))
+    for text in overrides:
+        scenario = _load_checked(scenario, data=text, source="override")
+    validate(scenario)
+    return scenario
+
+
+def _load_checked(defaults: Scenario, *, source: str, filename=None, data=None) -> Scenario:
+    import yaml as pyyaml
+
+    try:
+        raw = pyyaml.safe_load(open(filename).read() if filename else data)
+    except pyyaml.YAMLError as e:
+        raise ScenarioError(source, f"not valid YAML: {str(e).splitlines()[0]}") from None
+    if raw is None:
+        return defaults
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, "the document must be a mapping of scenario keys", _schema_keys(Scenario))
+    _check_keys(raw, Scenario, "")
+    try:
+        if filename:
+            return yaml_load_typed(filename=filename, defaults=defaults)
+        return yaml_load_typed(data=data, defaults=defaults)
+    except Exception as e:  # yaml_load_typed raises RuntimeError/TypeError/ValueError with C++-style text
+        raise ScenarioError(source, str(e).splitlines()[0]) from None
+
+
+def _check_keys(raw, schema, prefix: str) -> None:
+    """Rejects unknown keys with the dotted path and the allowed names (before yaml_load_typed)."""
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    for key, value in raw.items():
+        path = f"{prefix}{key}"
+        if key not in fields:
+            raise ScenarioError(path, "unknown key", _schema_keys(schema))
+        sub = _dataclass_of(fields[key].type)
+        if sub is None:
+            _check_type(path, value, fields[key].type)
+            continue
+        if typing.get_origin(fields[key].type) is list and isinstance(value, list):
+            for i, item in enumerate(value):
+                if not isinstance(item, dict):
+                    raise ScenarioError(f"{path}[{i}]", "must be a mapping", _schema_keys(sub))
+                _check_keys(item, sub, f"{path}[{i}].")
+        elif isinstance(value, dict):
+            _check_keys(value, sub, f"{path}.")
+        elif value is not None:
+            raise ScenarioError(path, f"must be a mapping, got {value!r}", _schema_keys(sub))
+
+
+def _type_name(tp) -> str:
+    return {float: "a number", int: "an integer", str: "a string"}.get(tp, str(tp))
+
+
+def _check_type(path: str, value, tp) -> None:
+    """Scalar and list-of-scalar type check with the field's path in the message."""
+    if typing.get_origin(tp) is typing.Union:  # Optional[X]
+        if value is None:
+            return
+        tp = [a for a in typing.get_args(tp) if a is not type(None)][0]
+    if typing.get_origin(tp) is list:
+        if not isinstance(value, list):
+            raise ScenarioError(path, f"must be a list, got {value!r}")
+        for i, item in enumerate(value):
+            _check_type(f"{path}[{i}]", item, typing.get_args(tp)[0])
+        return
+    ok = {
+        float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+        str: lambda v: isinstance(v, str),
+    }.get(tp)
+    if ok is not None and not ok(value):
+        raise ScenarioError(path, f"must be {_type_name(tp)}, got {value!r}")
+
+
+def _dataclass_of(tp) -> typing.Optional[type]:
+    """The dataclass a field holds (directly or as list items), else None."""
+    if typing.get_origin(tp) is list:
+        tp = typing.get_args(tp)[0]
+    return tp if dataclasses.is_dataclass(tp) else None
+
+
+def _finite(path: str, value, *, positive=False, nonnegative=False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ScenarioError(path, f"must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise ScenarioError(path, f"must be > 0, got {value!r}", "> 0")
+    if nonnegative and value < 0:
+        raise ScenarioError(path, f"must be >= 0, got {value!r}", ">= 0")
+
+
+def _vector(path: str, values, length: typing.Optional[int]) -> None:
+    if length is not None and len(values) != length:
+        raise ScenarioError(path, f"needs {length} values, got {len(values)}")
+    for i, v in enumerate(values):
+        _finite(f"{path}[{i}]", v)
+
+
+def validate(s: Scenario) -> None:
+    """Checks ranges and consistency; raises ScenarioError naming the first bad field."""
+    _finite("duration", s.duration, positive=True)
+    if isinstance(s.seed, bool) or not isinstance(s.seed, int) or s.seed < 0:
+        raise ScenarioError("seed", f"must be a non-negative integer, got {s.seed!r}")
+    p = s.plant
+    if not isinstance(p.arms, int) or p.arms < 2:
+        raise ScenarioError("plant.arms", f"must be an integer >= 2, got {p.arms!r}", "2, 3, 4, ...")
+    _finite("plant.load_mass", p.load_mass, positive=True)
+    _finite("plant.time_step", p.time_step, positive=True)
+    _vector("plant.load_initial_pose", p.load_initial_pose, 3)
+    _finite("plant.grasp_radius", p.grasp_radius, positive=True)
+    _finite("plant.base_radius", p.base_radius, positive=True)
+    if p.base_poses:
+        if len(p.base_poses) != p.arms:
+            raise ScenarioError("plant.base_poses", f"needs one [x, y, yaw] per arm ({p.arms}), got {len(p.base_poses)}")
+        for i, b in enumerate(p.base_poses):
+            _vector(f"plant.base_poses[{i}]", b, 3)
+    if p.elbows:
+        if len(p.elbows) != p.arms:
+            raise ScenarioError("plant.elbows", f"needs one value per arm ({p.arms}), got {len(p.elbows)}", "+1 or -1 each")
+        for i, e in enumerate(p.elbows):
+            if e not in (1, -1):
+                raise ScenarioError(f"plant.elbows[{i}]", f"got {e!r}", "1 or -1")
+    c = s.control
+    _finite("control.period", c.period, positive=True)
+    if c.period + 1e-12 < p.time_step:
+        raise ScenarioError(
+            "control.period", f"{c.period} is shorter than plant.time_step {p.time_step}", ">= plant.time_step"
+        )
+    _vector("control.hold_kp", c.hold_kp, 3)
+    _vector("control.hold_kd", c.hold_kd, 3)
+    if c.hold_bias_torque:
+        _vector("control.hold_bias_torque", c.hold_bias_torque, JOINTS_PER_ARM * p.arms)
+    se = s.sensors
+    if not isinstance(se.encoder_counts_per_rev, int) or se.encoder_counts_per_rev < 4:
+        raise ScenarioError("sensors.encoder_counts_per_rev", f"got {se.encoder_counts_per_rev!r}", "an integer >= 4")
+    _finite("sensors.position_noise_std", se.position_noise_std, nonnegative=True)
+    if not isinstance(se.velocity_filter_window, int) or se.velocity_filter_window < 1:
+        raise ScenarioError("sensors.velocity_filter_window", f"got {se.velocity_filter_window!r}", "an integer >= 1")
+    _vector("sensors.wrench_noise_std", se.wrench_noise_std, 3)
+    if min(se.wrench_noise_std) < 0:
+        raise ScenarioError("sensors.wrench_noise_std", "values must be >= 0")
+    _vector("trajectory.goal", s.trajectory.goal, 3)
+    _finite("trajectory.duration", s.trajectory.duration, positive=True)
+    if s.reconfiguration not in RECONFIGURATION_STRATEGIES:
+        raise ScenarioError(
+            "reconfiguration", f"unknown strategy {s.reconfiguration!r}", ", ".join(RECONFIGURATION_STRATEGIES)
+        )
+    for i, f in enumerate(s.faults):
+        path = f"faults[{i}]"
+        if f.kind not in FAULT_KINDS:
+            raise ScenarioError(f"{path}.kind", f"unknown fault kind {f.kind!r}", ", ".join(FAULT_KINDS))
+        if isinstance(f.arm, bool) or not isinstance(f.arm, int) or not 1 <= f.arm <= p.arms:
+            raise ScenarioError(f"{path}.arm", f"arm {f.arm!r} out of range", f"1..{p.arms}")
+        if isinstance(f.joint, bool) or not isinstance(f.joint, int) or not 1 <= f.joint <= JOINTS_PER_ARM:
+            raise ScenarioError(f"{path}.joint", f"joint {f.joint!r} out of range", f"1..{JOINTS_PER_ARM}")
+        _finite(f"{path}.onset", f.onset, nonnegative=True)
+        if f.onset >= s.duration:
+            raise ScenarioError(
+                f"{path}.onset", f"onset {f.onset} is not before the end of the run", f"0 <= onset < duration ({s.duration})"
+            )
+        if f.clear is not None:
+            _finite(f"{path}.clear", f.clear)
+            if f.clear <= f.onset:
+                raise ScenarioError(f"{path}.clear", f"clear {f.clear} is not after onset {f.onset}", "> onset, or null")
+        if f.mode not in SENSOR_FAULT_MODES:
+            raise ScenarioError(f"{path}.mode", f"unknown mode {f.mode!r}", ", ".join(SENSOR_FAULT_MODES))
+        _finite(f"{path}.magnitude", f.magnitude)
+
+
+def dump_scenario(s: Scenario) -> str:
+    """The scenario as YAML (every field, defaults included), e.g. to record next to a run's outputs."""
+    return yaml_dump_typed(s)

@@ -1,0 +1,174 @@
+"""Running a scenario: simulate, detect divergence, write summary.json, log.npz and figures."""
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common import RandomGenerator
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from coopft_drake.kinematics.planar import loop_closure_errors
+from coopft_drake.scenario import Scenario, ScenarioError, dump_scenario
+from coopft_drake.simulation import metrics
+from coopft_drake.simulation.diagram import CoopftDiagram, build_diagram
+
+log = logging.getLogger("coopft_drake")
+
+DIVERGENCE_LOOP_ERROR = 5e-3
+"""A loop-closure error above this [m] means the chain is tearing apart: the run is stopped as diverged."""
+DIVERGENCE_JOINT_SPEED = 30.0
+"""A true joint speed above this [rad/s] (5x the SDF velocity limit) means divergence."""
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    log: dict = field(default_factory=dict)
+
+
+def _divergence_monitor(built: CoopftDiagram, reason: list):
+    cp = built.cooperative
+    plant = cp.plant
+    nq = plant.num_positions()
+
+    def monitor(root_context):
+        x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(root_context))
+        if not np.all(np.isfinite(x)):
+            reason.append("non-finite plant state")
+        elif np.abs(x[nq:]).max() > DIVERGENCE_JOINT_SPEED:
+            reason.append(f"joint speed above {DIVERGENCE_JOINT_SPEED} rad/s")
+        elif loop_closure_errors(cp.stacked_positions(x[:nq]), cp.geometry).max() > DIVERGENCE_LOOP_ERROR:
+            reason.append(f"loop-closure error above {DIVERGENCE_LOOP_ERROR} m")
+        else:
+            return EventStatus.Succeeded()
+        return EventStatus.ReachedTermination(None, reason[-1])
+
+    return monitor
+
+
+def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResult:
+    """Runs ``scenario``; writes ``summary.json``, ``log.npz`` and ``figures/`` into ``out_dir`` if given.
+
+    Divergence stops the run early (``diverged: true``); an exception inside the simulation is logged,
+    recorded in the summary (``error``) and re-raised after the outputs are written.
+    """
+    if scenario.faults:
+        raise ScenarioError("faults", "fault injection is not available in this version yet", "[] (fault-free)")
+    wall0 = time.perf_counter()
+    built = build_diagram(scenario)
+    diagram = built.diagram
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.SetRandomContext(context, RandomGenerator(scenario.seed))
+    reason: list = []
+    simulator.set_monitor(_divergence_monitor(built, reason))
+    error = None
+    try:
+        simulator.Initialize()
+        _advance_with_progress(simulator, scenario.duration, progress)
+    except Exception as e:  # recorded, then re-raised once the outputs exist
+        error = e
+        log.error("simulation failed at t = %.4f s: %s", context.get_time(), e)
+    wall = time.perf_counter() - wall0
+    data = collect_log(built, context)
+    summary = make_summary(built, data, context.get_time(), wall, reason, error)
+    if out_dir is not None:
+        write_outputs(Path(out_dir), built, summary, data)
+    if error is not None:
+        raise error
+    return RunResult(summary=summary, log=data)
+
+
+def _advance_with_progress(simulator: Simulator, duration: float, progress: bool) -> None:
+    from tqdm import tqdm
+
+    context = simulator.get_context()
+    chunks = max(1, min(100, int(duration / 0.05)))
+    with tqdm(total=duration, unit="s", desc="simulating", delay=3.0, disable=not progress, leave=False) as bar:
+        for k in range(1, chunks + 1):
+            status = simulator.AdvanceTo(duration if k == chunks else duration * k / chunks)
+            bar.update(context.get_time() - bar.n)
+            if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+                break
+
+
+def collect_log(built: CoopftDiagram, context) -> dict:
+    """Logged signals as numpy arrays, time along axis 0 (arrays of shape (N, dim))."""
+    cp = built.cooperative
+    nq = cp.plant.num_positions()
+    out = {}
+    for name, sink in built.loggers.items():
+        lg = sink.FindLog(context)
+        out[f"{name}_time"] = lg.sample_times().copy()
+        out[name] = lg.data().T.copy()
+    x = out.pop("plant_state")
+    out["true_time"] = out.pop("plant_state_time")
+    out["q_true"] = x[:, cp.position_indices] if len(x) else np.zeros((0, 3 * cp.num_arms))
+    out["v_true"] = x[:, nq + cp.position_indices] if len(x) else np.zeros((0, 3 * cp.num_arms))
+    out["load_pose_true"] = metrics.load_pose_series(out["q_true"], cp.geometry)
+    out["load_pose_desired"] = np.tile(np.asarray(built.scenario.plant.load_initial_pose, dtype=float), (len(x), 1))
+    out["loop_closure_error"] = metrics.loop_closure_series(out["q_true"], cp.geometry)
+    # Control-rate truth for the wrench rotation: the plant sample nearest each control tick.
+    t_ctrl = out["wrist_wrench_measured_time"]
+    k = np.clip(np.searchsorted(out["true_time"], t_ctrl - 1e-9), 0, max(len(x) - 1, 0))
+    q_at = out["q_true"][k] if len(x) else np.zeros((len(t_ctrl), 3 * cp.num_arms))
+    h_world = metrics.world_wrenches(q_at, out["wrist_wrench_measured"], cp.geometry)
+    out["wrist_wrench_world"] = h_world
+    out["squeeze_wrench"] = metrics.squeeze_series(q_at, h_world, cp.geometry)
+    out["squeeze_force"] = metrics.squeeze_force_magnitude(out["squeeze_wrench"], cp.num_arms)
+    out["time"] = t_ctrl
+    return out
+
+
+def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float, reason: list, error) -> dict:
+    """The SPEC §4 summary of a run."""
+    s = built.scenario
+    diverged = bool(reason)
+    if len(data["load_pose_true"]):
+        final_err = metrics.final_pose_error(data["load_pose_true"][-1], data["load_pose_desired"][-1])
+    else:
+        final_err = {"position": float("nan"), "orientation": float("nan")}
+    summary = {
+        "completed": error is None and not diverged and sim_time >= s.duration - 1e-9,
+        "diverged": diverged,
+        "divergence_reason": reason[-1] if reason else None,
+        "sim_time": float(sim_time),
+        "wall_time": float(wall),
+        "realtime_rate": float(sim_time / wall) if wall > 0 else None,
+        "faults_injected": [],
+        "detections": [],
+        "first_detection_delay": None,
+        "isolated_correctly": None,
+        "false_alarm": False,
+        "reconfigurations": [],
+        "final_load_error": final_err,
+        "max_squeeze_force": float(np.max(data["squeeze_force"])) if len(data["squeeze_force"]) else 0.0,
+        "max_loop_closure_error": float(np.max(data["loop_closure_error"])) if len(data["loop_closure_error"]) else 0.0,
+        "max_stray": None,
+        "controller": "joint_hold",
+        "arms": s.plant.arms,
+        "load_mass": s.plant.load_mass,
+        "seed": s.seed,
+    }
+    if error is not None:
+        summary["error"] = f"{type(error).__name__}: {error}"
+    return summary
+
+
+def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict) -> None:
+    """summary.json, log.npz, scenario.yaml and figures/ in ``out_dir``."""
+    from coopft_drake.simulation.figures import write_figures
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "scenario.yaml").write_text(dump_scenario(built.scenario))
+    np.savez_compressed(out_dir / "log.npz", **data)
+    try:
+        write_figures(out_dir / "figures", data, built.scenario)
+    except Exception as e:  # a plotting problem must not lose the summary
+        log.error("figures failed: %s", e)
+        summary["figures_error"] = str(e)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")

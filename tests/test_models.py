@@ -1,0 +1,78 @@
+"""SDF models resolve through package://coopft_drake/... from any directory and from a wheel."""
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+
+from coopft_drake.plant import models
+
+ROOT = Path(__file__).resolve().parents[1]
+
+PARSE_ALL = """
+import sys
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+import coopft_drake
+from coopft_drake.plant import models
+plant = MultibodyPlant(0.001)
+parser = Parser(plant)
+models.add_package_paths(parser.package_map())
+parser.AddModels(url=models.ARM_URL)
+parser.AddModels(url=models.WRIST_SENSOR_URL)
+parser.AddModels(url=models.LOAD_URL)
+plant.Finalize()
+print(coopft_drake.__file__)
+print(plant.num_positions(), plant.num_actuators(), plant.GetBodyByName("link3").default_mass())
+"""
+
+
+def test_models_parse_with_package_urls():
+    plant = MultibodyPlant(0.001)
+    parser = Parser(plant)
+    models.add_package_paths(parser.package_map())
+    (arm,) = parser.AddModels(url=models.ARM_URL)
+    plant.Finalize()
+    masses = [plant.GetBodyByName(f"link{k}", arm).default_mass() for k in (1, 2, 3)]
+    assert masses == [0.85, 0.85, 0.625]
+    j = plant.GetJointByName("joint2", arm)
+    assert j.default_damping() == 0.02 and j.position_upper_limit() == 2.6
+    assert [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()] == [5.0, 5.0, 2.5]
+
+
+def test_load_mass_rescales_inertia():
+    text = models.load_sdf_with_mass(models.models_root() / "sdf" / "load.sdf", 0.025)
+    plant = MultibodyPlant(0.001)
+    (inst,) = Parser(plant).AddModelsFromString(text, "sdf")
+    plant.Finalize()
+    body = plant.GetBodyByName("load", inst)
+    assert body.default_mass() == 0.025
+    assert abs(body.default_rotational_inertia().get_moments()[2] - 0.00156 * 0.025 / 0.45) < 1e-12
+
+
+def test_package_urls_work_from_another_directory(tmp_path):
+    r = subprocess.run([sys.executable, "-c", PARSE_ALL], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert r.stdout.split()[1:4] == ["24", "3", "0.625"]  # 3 joints + free base, sensor, load (7 each)
+
+
+def test_package_urls_work_from_an_installed_wheel(tmp_path):
+    wheel_dir, site = tmp_path / "wheel", tmp_path / "site"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", str(ROOT), "-w", str(wheel_dir)],
+        check=True,
+        capture_output=True,
+    )
+    (wheel,) = wheel_dir.glob("coopft_drake-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    for f in ("coopft_drake/models/package.xml", "coopft_drake/models/sdf/uarm2.sdf", "coopft_drake/models/sdf/load.sdf"):
+        assert f in names
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(wheel)], check=True)
+    env = dict(os.environ, PYTHONPATH=str(site))
+    r = subprocess.run([sys.executable, "-c", PARSE_ALL], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    lines = r.stdout.split("\n")
+    assert lines[0].startswith(str(site))  # the wheel's copy, not the source tree
+    assert lines[1].split() == ["24", "3", "0.625"]
