@@ -23,6 +23,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_plant.py
+	$(BIN)/python benchmarks/bench_control.py
+
+# The committed rendering of the default scenario's diagram (tests/test_cli.py checks it is current).
+diagrams: $(STAMP)
+	$(BIN)/coopft diagram --out diagrams
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

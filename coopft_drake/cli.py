@@ -73,7 +73,7 @@ def cmd_diagram(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     dot_path = out / "coopft_diagram.dot"
-    dot_path.write_text(built.diagram.GetGraphvizString(max_depth=2))
+    dot_path.write_text(built.diagram.GetGraphvizString(max_depth=2, options={"plant/split": "I/O"}))
     dot = shutil.which("dot")
     if dot is None:
         print(f"coopft: wrote {dot_path}; no 'dot' binary for the SVG (install graphviz)", file=sys.stderr)

@@ -20,6 +20,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 FAULT_KINDS = ("FSJF", "LJF", "JPF", "JVF")
 SENSOR_FAULT_MODES = ("bias", "frozen", "drift", "noise")
 RECONFIGURATION_STRATEGIES = ("auto", "brake", "current_velocity", "none")
+CONTROLLERS = ("hybrid", "joint_hold")
 JOINTS_PER_ARM = 3
 
 
@@ -94,6 +95,25 @@ class ControlConfig:
     period: float = 0.05
     """Control and sampling period [s] (paper §6: 0.05 s)."""
 
+    controller: str = "hybrid"
+    """hybrid (the paper's fault-free hybrid motion/squeeze control) or joint_hold (PD on joints, bring-up)."""
+
+    motion_omega: float = 10.0
+    """Natural frequency [rad/s] the load-space motion gains are designed for (on the model's load-space
+    inertia). About 10 rad/s is stable at 20 Hz with backward-difference velocities; above ~15 it is not."""
+
+    motion_zeta: float = 0.7
+    """Damping ratio of the load-space motion loop."""
+
+    squeeze_force: float = 5.0
+    """Desired compression [N] each arm applies toward the load centre."""
+
+    squeeze_kf: float = 10.0
+    """Squeeze integral gain [1/s]. The force loop is a one-tick delay: stable for kf * period < 2."""
+
+    model_error: float = 0.0
+    """Relative error of every inertia the controller assumes (links and load): model = true * (1 + e)."""
+
     hold_kp: list[float] = field(default_factory=lambda: [2.0, 2.0, 1.0])
     """Joint-space hold: proportional gains per joint of each arm [N m/rad] (about 10 rad/s on the
     ~0.01-0.02 kg m^2 joint inertias of the closed chain)."""
@@ -125,7 +145,11 @@ class FaultConfig:
     """FSJF (free-swinging), LJF (locked), JPF (position reading), JVF (velocity reading)."""
 
     arm: int = 1
+    """Faulty arm, 1..plant.arms."""
+
     joint: int = 1
+    """Faulty joint of that arm, 1..3 (1 at the base)."""
+
     onset: float = 1.0
     """Onset time [s]."""
 
@@ -150,9 +174,17 @@ class Scenario:
     """Seed of every random source in the run (sensor noise)."""
 
     plant: PlantConfig = field(default_factory=PlantConfig)
+    """The physical system."""
+
     sensors: SensorConfig = field(default_factory=SensorConfig)
+    """The servo board's sensors."""
+
     control: ControlConfig = field(default_factory=ControlConfig)
+    """The controller."""
+
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    """The desired load motion."""
+
     faults: list[FaultConfig] = field(default_factory=list)
     """Injected faults; empty = fault-free."""
 
@@ -298,6 +330,19 @@ def validate(s: Scenario) -> None:
                 raise ScenarioError(f"plant.elbows[{i}]", f"got {e!r}", "1 or -1")
     c = s.control
     _finite("control.period", c.period, positive=True)
+    if c.controller not in CONTROLLERS:
+        raise ScenarioError("control.controller", f"unknown controller {c.controller!r}", ", ".join(CONTROLLERS))
+    _finite("control.motion_omega", c.motion_omega, positive=True)
+    _finite("control.motion_zeta", c.motion_zeta, positive=True)
+    _finite("control.squeeze_force", c.squeeze_force, nonnegative=True)
+    _finite("control.squeeze_kf", c.squeeze_kf, nonnegative=True)
+    if c.squeeze_kf * c.period >= 2.0:
+        raise ScenarioError(
+            "control.squeeze_kf", f"kf * period = {c.squeeze_kf * c.period:.3g} is unstable", f"< {2.0 / c.period:.4g}"
+        )
+    _finite("control.model_error", c.model_error)
+    if not -0.9 < c.model_error < 10.0:
+        raise ScenarioError("control.model_error", f"got {c.model_error}", "-0.9 < model_error < 10")
     if c.period + 1e-12 < p.time_step:
         raise ScenarioError(
             "control.period", f"{c.period} is shorter than plant.time_step {p.time_step}", ">= plant.time_step"

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import Simulator
 
 from coopft_drake.scenario import Scenario
@@ -10,12 +9,21 @@ from coopft_drake.simulation.diagram import build_diagram
 from coopft_drake.simulation.run import collect_log
 
 
+def run_scenario(scenario: Scenario):
+    """Runs ``scenario`` as built (no outputs written); returns (built, log)."""
+    built = build_diagram(scenario)
+    sim = Simulator(built.diagram)
+    sim.Initialize()
+    sim.AdvanceTo(scenario.duration)
+    return built, collect_log(built, sim.get_context())
+
+
 def run_hold(scenario: Scenario, q_ref=None, duration=None):
-    """Runs the joint-hold diagram of ``scenario`` (optionally to another closed-chain reference)."""
+    """Runs ``scenario`` under the joint-space hold (optionally to another closed-chain reference)."""
+    scenario.control.controller = "joint_hold"
     built = build_diagram(scenario)
     sim = Simulator(built.diagram)
     ctx = sim.get_mutable_context()
-    built.diagram.SetRandomContext(ctx, RandomGenerator(scenario.seed))
     if q_ref is not None:
         ctrl = built.diagram.GetSubsystemByName("controller")
         cctx = ctrl.GetMyMutableContextFromRoot(ctx)

@@ -34,7 +34,7 @@ def test_simulate_writes_summary_log_and_figures(tmp_path, capsys):
     assert 0 < s["max_loop_closure_error"] < 5e-5
     assert s["first_detection_delay"] is None and s["isolated_correctly"] is None and s["false_alarm"] is False
     log = np.load(tmp_path / "o" / "log.npz")
-    assert log["q_true"].shape[1] == 6 and len(log["time"]) == 41
+    assert log["q_true"].shape[1] == 6 and len(log["time"]) == 40  # ticks 0, 0.05, ..., 1.95
     assert sorted(p.name for p in (tmp_path / "o" / "figures").glob("*.png")) == ["load_pose.png", "squeeze.png"]
 
 
@@ -86,3 +86,13 @@ def test_diagram_writes_dot_and_svg(tmp_path):
     for name in ("station", "controller", "plant", "encoders", "velocity_filter", "wrist_ft_sensors"):
         assert name in dot
     assert Path(tmp_path / "coopft_diagram.svg").read_text().lstrip().startswith("<?xml")
+
+
+def test_committed_diagram_is_up_to_date(tmp_path):
+    """diagrams/coopft_diagram.dot must match what `coopft diagram` writes now (run `make diagrams`)."""
+    r = subprocess.run([*COOPFT, "diagram", "--out", str(tmp_path)], capture_output=True, text=True)
+    committed = Path(__file__).resolve().parents[1] / "diagrams" / "coopft_diagram.dot"
+    # Drake writes the edges in an order that varies between runs: compare the sorted lines.
+    now = sorted((tmp_path / "coopft_diagram.dot").read_text().splitlines())
+    assert now == sorted(committed.read_text().splitlines()), "the diagram changed: run `make diagrams`"
+    assert r.returncode in (0, 1)  # 1 only when graphviz is missing (no SVG)

@@ -171,3 +171,32 @@ def test_wrench_rotation_and_statics_identity():
         hw = K.wrench_sensor_to_world(h, th)
         np.testing.assert_allclose(np.linalg.norm(hw[:2]), np.linalg.norm(h[:2]))
         np.testing.assert_allclose(K.wrench_sensor_to_world(hw, -th), h, atol=1e-12)
+
+
+def test_vectorized_chain_kinematics_and_squeeze_projection_match_the_per_arm_functions(coop):
+    cp, _ = coop
+    g = cp.geometry
+    rng = np.random.default_rng(8)
+    for _ in range(N_CONFIGS):
+        q = rng.uniform(-np.pi, np.pi, size=3 * cp.num_arms)
+        ck = K.chain_kinematics(q, g)
+        for i in range(cp.num_arms):
+            qi = q[3 * i : 3 * i + 3]
+            np.testing.assert_allclose(ck.ee[i], K.arm_forward_kinematics(qi, g.bases[i]), atol=1e-12)
+            np.testing.assert_allclose(ck.phi[i], K.load_pose_from_arm(qi, g.bases[i], g.grasps[i]), atol=1e-12)
+            np.testing.assert_allclose(ck.J[i], K.arm_jacobian(qi, g.bases[i]), atol=1e-12)
+            np.testing.assert_allclose(ck.D[i], K.load_jacobian(qi, g.bases[i], g.grasps[i]), atol=1e-12)
+        x_o = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(-np.pi, np.pi)])
+        h = rng.normal(size=3 * cp.num_arms)
+        want = K.squeeze_projector(x_o, g) @ h
+        np.testing.assert_allclose(K.project_squeeze(h, x_o, g), want, atol=1e-12)
+        np.testing.assert_allclose(K.project_squeeze_fixed(h, x_o[2], K.squeeze_projector(np.zeros(3), g)), want, atol=1e-12)
+        # On a closed chain the mean load pose and twist equal the common value.
+        qc = K.cooperative_inverse_kinematics(x_o * [1, 1, 0.1], g)
+        np.testing.assert_allclose(K.chain_kinematics(qc, g).load_pose(), x_o * [1, 1, 0.1], atol=1e-12)
+
+
+def test_vectorized_arm_jacobians(coop):
+    cp, _ = coop
+    q = np.random.default_rng(9).uniform(-np.pi, np.pi, size=3 * cp.num_arms)
+    np.testing.assert_allclose(K.arm_jacobians(q, cp.geometry), K.chain_kinematics(q, cp.geometry).J, atol=1e-14)

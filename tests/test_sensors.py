@@ -5,10 +5,11 @@ import pytest
 from pydrake.multibody.math import SpatialForce
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource, VectorLogSink
+from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
 from coopft_drake.sensors.encoders import JointEncoders, quantize
+from coopft_drake.sensors.noise import STREAM_ENCODERS, STREAM_WRENCH, gaussian
 from coopft_drake.sensors.velocity_filter import AdaptiveVelocityFilter, adaptive_window_velocity, default_band
 from coopft_drake.sensors.wrist_ft import WristForceTorqueSensors
 
@@ -23,39 +24,62 @@ def test_quantize_error_is_within_half_a_count():
     np.testing.assert_allclose(np.round(quantize(q, RES) / RES), quantize(q, RES) / RES, atol=1e-9)
 
 
-def _tick(system, ctx, until=0.0):
-    """Runs the system's own events (initialization, then periodic ones) up to ``until``."""
-    sim = Simulator(system, ctx)
-    sim.Initialize()
-    sim.AdvanceTo(until)
-    return ctx
-
-
-def test_encoder_system_samples_and_holds():
+def test_encoder_reading_is_the_quantized_angle_with_per_tick_noise():
     enc = JointEncoders([0, 1], num_plant_states=4, resolution=RES, noise_std=0.0, period=T)
     ctx = enc.CreateDefaultContext()
-    state = enc.GetInputPort("plant_state").FixValue(ctx, [0.123456, -1.0, 5.0, 6.0])
-    enc.GetInputPort("noise").FixValue(ctx, [0.0, 0.0])
-    assert np.all(enc.GetOutputPort("position_measured").Eval(ctx) == 0.0)  # nothing sampled yet
-    sim = Simulator(enc, ctx)
-    sim.Initialize()
+    enc.GetInputPort("plant_state").FixValue(ctx, [0.123456, -1.0, 5.0, 6.0])
     np.testing.assert_allclose(enc.GetOutputPort("position_measured").Eval(ctx), quantize(np.array([0.123456, -1.0]), RES))
-    # Between ticks the reading is held even if the joint moves; the next tick samples the new angle.
-    sim.AdvanceTo(0.1 * T)
-    state.GetMutableData().set_value(np.array([0.2, -1.1, 0.0, 0.0]))
-    sim.AdvanceTo(0.5 * T)
-    np.testing.assert_allclose(enc.GetOutputPort("position_measured").Eval(ctx), quantize(np.array([0.123456, -1.0]), RES))
-    sim.AdvanceTo(1.01 * T)
-    np.testing.assert_allclose(enc.GetOutputPort("position_measured").Eval(ctx), quantize(np.array([0.2, -1.1]), RES))
+
+    noisy = JointEncoders([0], num_plant_states=2, resolution=RES, noise_std=1e-3, period=T, seed=4)
+    ctx = noisy.CreateDefaultContext()
+    noisy.GetInputPort("plant_state").FixValue(ctx, [0.5, 0.0])
+    port = noisy.GetOutputPort("position_measured")
+
+    def read(t):
+        ctx.SetTime(t)
+        return port.Eval(ctx)[0]
+
+    want = quantize(0.5 + 1e-3 * gaussian(4, STREAM_ENCODERS, 3, 1)[0], RES)
+    assert read(3 * T) == want and read(3.5 * T) == want  # one noise sample per tick
+    assert read(4 * T) != want
+    # The seed is a context parameter: changing it changes the noise, the same seed repeats it.
+    ctx.get_mutable_numeric_parameter(noisy.seed_parameter_index()).SetFromVector([5.0])
+    assert read(3 * T) != want
+    ctx.get_mutable_numeric_parameter(noisy.seed_parameter_index()).SetFromVector([4.0])
+    assert read(3 * T) == want
 
 
-def test_encoder_noise_is_scaled_before_quantization():
-    enc = JointEncoders([0], num_plant_states=2, resolution=RES, noise_std=1e-3, period=T)
-    ctx = enc.CreateDefaultContext()
-    enc.GetInputPort("plant_state").FixValue(ctx, [0.5, 0.0])
-    enc.GetInputPort("noise").FixValue(ctx, [2.0])
-    _tick(enc, ctx)
-    assert enc.GetOutputPort("position_measured").Eval(ctx)[0] == pytest.approx(quantize(0.502, RES))
+def test_counter_based_noise_statistics():
+    x = np.concatenate([gaussian(0, STREAM_ENCODERS, k, 6) for k in range(5000)])
+    assert abs(x.mean()) < 0.03 and abs(x.std() - 1.0) < 0.03
+    assert abs(np.corrcoef(x[:-1], x[1:])[0, 1]) < 0.03
+    y = np.concatenate([gaussian(0, STREAM_WRENCH, k, 6) for k in range(5000)])
+    assert abs(np.corrcoef(x, y)[0, 1]) < 0.03  # streams are independent
+
+
+def _reference_velocity(samples, period, band):
+    """The end-fit rule written as plainly as possible (windows grow from 1, stop at the first bad one)."""
+    y = np.asarray(samples, dtype=float)
+    out = []
+    for c in range(y.shape[1]):
+        col, best = y[:, c], 1
+        for n in range(2, len(col)):
+            slope = (col[-1] - col[-1 - n]) / n
+            if all(abs(col[-1 - j] - (col[-1] - j * slope)) <= band for j in range(1, n)):
+                best = n
+            else:
+                break
+        out.append((col[-1] - col[-1 - best]) / (best * period))
+    return np.array(out)
+
+
+def test_vectorized_filter_equals_the_plain_rule():
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        depth = int(rng.integers(1, 10))
+        y = np.cumsum(rng.normal(scale=rng.choice([1e-5, 1e-4, 1e-3]), size=(depth + 1, 4)), axis=0)
+        band = float(rng.choice([5e-5, 2e-4, 1e-3]))
+        np.testing.assert_allclose(adaptive_window_velocity(y, T, band), _reference_velocity(y, T, band), rtol=0, atol=1e-12)
 
 
 def _encoded(signal, t, sigma=0.0, seed=0):
@@ -113,18 +137,16 @@ def test_filter_system_in_a_diagram_matches_the_function():
     traj = PiecewisePolynomial.FirstOrderHold(tt, np.array([[0.0, ramp_rate * 10.0]]))
     source = b.AddSystem(TrajectorySource(traj))
     enc = b.AddSystem(JointEncoders([0], 1, RES, 0.0, T))
-    noise = b.AddSystem(ConstantVectorSource([0.0]))
     filt = b.AddSystem(AdaptiveVelocityFilter(1, T, default_band(RES, 0.0), 8))
     sink = b.AddSystem(VectorLogSink(1, T))
     b.Connect(source.get_output_port(), enc.GetInputPort("plant_state"))
-    b.Connect(noise.get_output_port(), enc.GetInputPort("noise"))
     b.Connect(enc.GetOutputPort("position_measured"), filt.GetInputPort("position_measured"))
     b.Connect(filt.GetOutputPort("velocity_estimated"), sink.get_input_port())
     d = b.Build()
     sim = Simulator(d)
     sim.AdvanceTo(2.0)
     v = sink.FindLog(sim.get_context()).data()[0]
-    assert v[0] == 0.0  # zero until the history is primed
+    assert v[0] == 0.0  # the history starts filled with the first reading
     # Default band (half a count): the estimate stays within one count per period of the true rate.
     np.testing.assert_allclose(v[12:], ramp_rate, atol=RES / T)
 
@@ -134,6 +156,4 @@ def test_wrist_sensor_reads_the_ft_joints_in_plane_components():
     ctx = sensors.CreateDefaultContext()
     forces = [SpatialForce([1, 2, 3], [4, 5, 6]), SpatialForce(), SpatialForce([0.1, 0.2, 0.3], [7, 8, 9])]
     sensors.GetInputPort("reaction_forces").FixValue(ctx, forces)
-    sensors.GetInputPort("noise").FixValue(ctx, np.ones(6))
-    _tick(sensors, ctx)
     np.testing.assert_allclose(sensors.GetOutputPort("wrench_measured").Eval(ctx), [7, 8, 0.3, 4, 5, 3])

@@ -29,7 +29,8 @@ def test_controller_side_reads_only_measured_signals():
         if src == "station" and src_port in TRUTH_PORTS:
             assert dst.startswith("log_"), f"{dst}.{dst_port} reads true plant signal {src_port}"
         if dst == "controller":
-            assert src == "station" and src_port in STATION_OUTPUTS, f"controller.{dst_port} <- {src}.{src_port}"
+            ok = (src == "station" and src_port in STATION_OUTPUTS) or (src, src_port) == ("trajectory", "load_desired")
+            assert ok, f"controller.{dst_port} <- {src}.{src_port}"
     assert ("controller", "joint_torque_commanded", "station", "joint_torque_commanded") in conns
 
 

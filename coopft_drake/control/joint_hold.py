@@ -28,12 +28,13 @@ class JointHoldController(LeafSystem):
         - joint_torque_commanded
 
     The reference q_ref and the bias torque are numeric parameters of the context (defaults from the
-    constructor), so a test or a run can change them without rebuilding. The output is a direct function
-    of the held sensor samples, so it changes only at sensor ticks. On a closed chain the reference must
-    itself close the loop (e.g. from cooperative_inverse_kinematics), or the PD terms fight each other.
+    constructor), so a test or a run can change them without rebuilding. Every ``period`` the law reads
+    the current inputs and the torque output holds the result (zero before the first tick). On a closed
+    chain the reference must itself close the loop (e.g. from cooperative_inverse_kinematics), or the PD
+    terms fight each other.
     """
 
-    def __init__(self, q_ref, kp, kd, bias=None):
+    def __init__(self, q_ref, kp, kd, period: float, bias=None):
         super().__init__()
         q_ref = np.asarray(q_ref, dtype=float)
         n = q_ref.size
@@ -43,15 +44,12 @@ class JointHoldController(LeafSystem):
         self._v_in = self.DeclareVectorInputPort("joint_velocity_estimated", n)
         self._ref = self.DeclareNumericParameter(BasicVector(q_ref))
         self._bias = self.DeclareNumericParameter(BasicVector(np.zeros(n) if bias is None else np.asarray(bias, dtype=float)))
-        self.DeclareVectorOutputPort(
-            "joint_torque_commanded",
-            n,
-            self._calc,
-            prerequisites_of_calc={self.all_input_ports_ticket(), self.all_parameters_ticket()},
-        )
+        self._tau = self.DeclareDiscreteState(n)
+        self.DeclareStateOutputPort("joint_torque_commanded", self._tau)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
-    def _calc(self, context, output):
-        output.SetFromVector(
+    def _tick(self, context, discrete_state):
+        discrete_state.get_mutable_vector().SetFromVector(
             joint_pd_torque(
                 context.get_numeric_parameter(self._ref).value(),
                 self._q_in.Eval(context),

@@ -18,6 +18,7 @@ Conventions (used everywhere in the package):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -190,12 +191,12 @@ def load_mass_matrix(x_o: np.ndarray, mass: float, inertia_zz: float, com=(0.0, 
         inertia_zz: rotational inertia about the centre of mass.
         com: centre of mass in the load frame (zero for the shipped load, whose frame is at its COM).
     """
-    c = rot2(x_o[2]) @ np.asarray(com, dtype=float)
+    cx, cy = _rotate_point(x_o[2], com)
     return np.array(
         [
-            [mass, 0.0, -mass * c[1]],
-            [0.0, mass, mass * c[0]],
-            [-mass * c[1], mass * c[0], inertia_zz + mass * float(c @ c)],
+            [mass, 0.0, -mass * cy],
+            [0.0, mass, mass * cx],
+            [-mass * cy, mass * cx, inertia_zz + mass * (cx * cx + cy * cy)],
         ]
     )
 
@@ -206,9 +207,14 @@ def load_bias(x_o: np.ndarray, v_o: np.ndarray, mass: float, com=(0.0, 0.0)) -> 
     With the centre of mass at c (world axes) from the frame origin, the COM acceleration carries
     -omega^2 c, so b_o = [-m omega^2 c_x, -m omega^2 c_y, 0]; it vanishes for a frame at the COM.
     """
-    c = rot2(x_o[2]) @ np.asarray(com, dtype=float)
+    cx, cy = _rotate_point(x_o[2], com)
     w2 = float(v_o[2]) ** 2
-    return np.array([-mass * w2 * c[0], -mass * w2 * c[1], 0.0])
+    return np.array([-mass * w2 * cx, -mass * w2 * cy, 0.0])
+
+
+def _rotate_point(theta: float, p) -> tuple:
+    c, s = math.cos(theta), math.sin(theta)
+    return c * p[0] - s * p[1], s * p[0] + c * p[1]
 
 
 def wrench_sensor_to_world(h_sensor: np.ndarray, theta_sensor: float) -> np.ndarray:
@@ -274,3 +280,106 @@ def loop_closure_errors(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndar
         want = end_effector_pose_from_load(x_o, geometry.grasps[i])
         errs.append(np.linalg.norm(ee[:2] - want[:2]))
     return np.array(errs)
+
+
+@dataclass(slots=True)
+class ChainKinematics:
+    """Every arm's kinematic quantities at one set of joint angles, computed in one vectorized pass.
+
+    Attributes:
+        ee: (m, 3) end-effector poses.
+        phi: (m, 3) phi_i(q_i), eq 4.
+        J: (m, 3, 3) arm Jacobians J_i.
+        D: (m, 3, 3) load Jacobians D_i, eq 5.
+        r: (m, 2) grasp points relative to the load origin, world axes (R(theta_o) r_i, per arm's phi_i).
+    """
+
+    ee: np.ndarray
+    phi: np.ndarray
+    J: np.ndarray
+    D: np.ndarray
+    r: np.ndarray
+
+    def load_pose(self) -> np.ndarray:
+        """Mean of the arms' load-pose estimates (angles averaged about arm 1's, no wrap-around jump)."""
+        x = self.phi.mean(axis=0)
+        x[2] = self.phi[0, 2] + np.mean(wrap_angle(self.phi[:, 2] - self.phi[0, 2]))
+        return x
+
+    def load_twist(self, qdot: np.ndarray) -> np.ndarray:
+        """Mean over arms of D_i q̇_i (eq 5)."""
+        return np.einsum("mij,mj->i", self.D, np.asarray(qdot).reshape(-1, 3)) / self.D.shape[0]
+
+
+def arm_jacobians(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """(m, 3, 3) every arm's J_i at once (the vectorized arm_jacobian)."""
+    g = geometry
+    a = np.cumsum(np.asarray(q, dtype=float).reshape(g.num_arms, 3), axis=1)
+    a += g.bases[:, 2:3]
+    J = np.empty((g.num_arms, 3, 3))
+    J[:, 0, ::-1] = -np.cumsum((np.sin(a) * g.link_lengths)[:, ::-1], axis=1)
+    J[:, 1, ::-1] = np.cumsum((np.cos(a) * g.link_lengths)[:, ::-1], axis=1)
+    J[:, 2, :] = 1.0
+    return J
+
+
+def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinematics:
+    """The same quantities as arm_forward_kinematics, load_pose_from_arm, arm_jacobian and
+    load_jacobian for every arm, without per-arm Python loops (the per-tick path of the controllers)."""
+    g = geometry
+    m = g.num_arms
+    a = np.cumsum(np.asarray(q, dtype=float).reshape(m, 3), axis=1)
+    a += g.bases[:, 2:3]
+    Lc = np.cos(a) * g.link_lengths
+    Ls = np.sin(a) * g.link_lengths
+    J = np.empty((m, 3, 3))
+    J[:, 0, ::-1] = -np.cumsum(Ls[:, ::-1], axis=1)
+    J[:, 1, ::-1] = np.cumsum(Lc[:, ::-1], axis=1)
+    J[:, 2, :] = 1.0
+    ee = np.empty((m, 3))
+    ee[:, 0] = g.bases[:, 0] + J[:, 1, 0]  # J[:, 1, 0] = sum of L_k cos(a_k)
+    ee[:, 1] = g.bases[:, 1] - J[:, 0, 0]  # J[:, 0, 0] = -sum of L_k sin(a_k)
+    ee[:, 2] = a[:, 2]
+    tho = a[:, 2] - g.grasps[:, 2]
+    c, s = np.cos(tho), np.sin(tho)
+    r = np.empty((m, 2))
+    r[:, 0] = c * g.grasps[:, 0] - s * g.grasps[:, 1]
+    r[:, 1] = s * g.grasps[:, 0] + c * g.grasps[:, 1]
+    phi = ee.copy()
+    phi[:, :2] -= r
+    phi[:, 2] = tho
+    D = J.copy()
+    D[:, 0, :] += r[:, 1:2]
+    D[:, 1, :] -= r[:, 0:1]
+    return ChainKinematics(ee=ee, phi=phi, J=J, D=D, r=r)
+
+
+def project_squeeze(h: np.ndarray, x_o: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """P_s(x_o) h without forming the 3m x 3m projector (same result as ``squeeze_projector(x_o) @ h``)."""
+    g = geometry
+    c, s = np.cos(x_o[2]), np.sin(x_o[2])
+    rx = c * g.grasps[:, 0] - s * g.grasps[:, 1]
+    ry = s * g.grasps[:, 0] + c * g.grasps[:, 1]
+    H = np.asarray(h, dtype=float).reshape(g.num_arms, 3)
+    b = np.array([H[:, 0].sum(), H[:, 1].sum(), np.sum(-ry * H[:, 0] + rx * H[:, 1] + H[:, 2])])  # J_o^T h
+    m = float(g.num_arms)
+    G = np.array([[m, 0.0, -ry.sum()], [0.0, m, rx.sum()], [-ry.sum(), rx.sum(), np.sum(rx * rx + ry * ry) + m]])
+    y = np.linalg.solve(G, b)
+    back = np.column_stack([y[0] - ry * y[2], y[1] + rx * y[2], np.full(g.num_arms, y[2])])  # J_o y
+    return (H - back).ravel()
+
+
+def rotate_wrenches(h: np.ndarray, angles) -> np.ndarray:
+    """Stacked planar wrenches rotated by per-arm angles (or one angle for all), e.g. sensor -> world axes."""
+    H = np.asarray(h, dtype=float).reshape(-1, 3)
+    c, s = np.cos(angles), np.sin(angles)
+    out = H.copy()
+    out[:, 0] = c * H[:, 0] - s * H[:, 1]
+    out[:, 1] = s * H[:, 0] + c * H[:, 1]
+    return out.ravel()
+
+
+def project_squeeze_fixed(h: np.ndarray, theta_o: float, projector_at_zero: np.ndarray) -> np.ndarray:
+    """P_s(x_o) h from P_s at zero load orientation: P_s depends on the load pose only through its
+    rotation, and P_s(theta) = R P_s(0) R^T with R = blockdiag(rot(theta), 1) per arm."""
+    return rotate_wrenches(projector_at_zero @ rotate_wrenches(h, -theta_o), theta_o)

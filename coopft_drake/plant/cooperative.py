@@ -198,3 +198,33 @@ def actuation_order(cp: CooperativePlant) -> np.ndarray:
         for j in arm_joints:
             order.append(next(a.input_start() for a in actuators if a.joint().index() == j.index()))
     return np.array(order)
+
+
+def arm_inertias(cp: CooperativePlant) -> list:
+    """The nominal inertial parameters of each arm, read from the plant's SDF-defined bodies.
+
+    The wrist sensor body (welded at the tip of link 3) is lumped into link 3.
+    """
+    from coopft_drake.kinematics.arm_dynamics import ArmInertia
+
+    plant = cp.plant
+    out = []
+    for i, arm in enumerate(cp.arm_instances):
+        masses, coms, izz = [], [], []
+        for k in (1, 2, 3):
+            body = plant.GetBodyByName(f"link{k}", arm)
+            m, c = body.default_mass(), np.asarray(body.default_com())
+            masses.append(m)
+            coms.append(c[0])
+            izz.append(body.default_rotational_inertia().get_moments()[2] - m * (c[0] ** 2 + c[1] ** 2))
+        s = cp.sensor_bodies[i]
+        ms = s.default_mass()
+        L3 = cp.geometry.link_lengths[2]
+        c3 = (masses[2] * coms[2] + ms * L3) / (masses[2] + ms)
+        izz[2] = (
+            izz[2] + masses[2] * (coms[2] - c3) ** 2 + s.default_rotational_inertia().get_moments()[2] + ms * (L3 - c3) ** 2
+        )
+        masses[2] += ms
+        coms[2] = c3
+        out.append(ArmInertia(np.array(masses), np.array(coms), np.array(izz), cp.geometry.link_lengths.copy()))
+    return out

@@ -15,6 +15,13 @@ LCM hardware interface exposing the same names can replace it:
     - plant_state
     - query_object
 
+The measured outputs are what the servo board reads when it samples: direct functions of the plant's
+current state with a noise sample drawn every control period (seeded by ``scenario.seed``). The
+controller side reads them in its periodic updates (every ``control.period``), as the board does. At a
+tick t_k the plant's own step is applied first, so the sample is the state at t_k + h (h =
+``plant.time_step``) and the torque computed from it acts from t_k + h for one period
+(tests/test_timing.py pins this down).
+
 All vectors are stacked arm-major (arm 1 joints 1-3, arm 2 joints 1-3, ...). ``joint_torque_commanded``
 is clamped to the SDF effort limits (``torque_limits``) before it reaches the plant.
 ``plant_state`` (true [q; v]) and ``query_object`` exist for logging and visualization only: nothing on
@@ -24,9 +31,8 @@ the controller side may read them (tests/test_wiring.py checks it).
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.common import RandomDistribution
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import MatrixGain, RandomSource, Saturation
+from pydrake.systems.primitives import MatrixGain, Saturation
 
 from coopft_drake.plant.cooperative import CooperativePlant, actuation_order, add_cooperative_plant
 from coopft_drake.scenario import Scenario
@@ -75,13 +81,11 @@ def make_station(scenario: Scenario) -> Station:
     builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port())
     builder.ExportInput(limits.get_input_port(), "joint_torque_commanded")
 
-    encoder_noise = builder.AddNamedSystem("encoder_noise", RandomSource(RandomDistribution.kGaussian, n, period))
     encoders = builder.AddNamedSystem(
         "encoders",
-        JointEncoders(cp.position_indices, plant.num_multibody_states(), res, se.position_noise_std, period),
+        JointEncoders(cp.position_indices, plant.num_multibody_states(), res, se.position_noise_std, period, scenario.seed),
     )
     builder.Connect(plant.get_state_output_port(), encoders.GetInputPort("plant_state"))
-    builder.Connect(encoder_noise.get_output_port(), encoders.GetInputPort("noise"))
 
     velocity = builder.AddNamedSystem(
         "velocity_filter",
@@ -89,12 +93,11 @@ def make_station(scenario: Scenario) -> Station:
     )
     builder.Connect(encoders.GetOutputPort("position_measured"), velocity.GetInputPort("position_measured"))
 
-    wrench_noise = builder.AddNamedSystem("wrench_noise", RandomSource(RandomDistribution.kGaussian, n, period))
     ft = builder.AddNamedSystem(
-        "wrist_ft_sensors", WristForceTorqueSensors([j.index() for j in cp.ft_joints], se.wrench_noise_std, period)
+        "wrist_ft_sensors",
+        WristForceTorqueSensors([j.index() for j in cp.ft_joints], se.wrench_noise_std, period, scenario.seed),
     )
     builder.Connect(plant.get_reaction_forces_output_port(), ft.GetInputPort("reaction_forces"))
-    builder.Connect(wrench_noise.get_output_port(), ft.GetInputPort("noise"))
 
     builder.ExportOutput(encoders.GetOutputPort("position_measured"), "joint_position_measured")
     builder.ExportOutput(velocity.GetOutputPort("velocity_estimated"), "joint_velocity_estimated")

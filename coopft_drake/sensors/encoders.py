@@ -1,7 +1,9 @@
-"""Joint encoders sampled by the servo board (paper §6)."""
+"""Joint encoders read by the servo board (paper §6)."""
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from coopft_drake.sensors.noise import STREAM_ENCODERS, gaussian, tick_index
 
 
 def quantize(q: np.ndarray, resolution: float) -> np.ndarray:
@@ -10,41 +12,47 @@ def quantize(q: np.ndarray, resolution: float) -> np.ndarray:
 
 
 class JointEncoders(LeafSystem):
-    """Samples the joint angles every ``period``: q_meas = quantize(q + sigma * noise).
+    """Encoder readings q_meas = quantize(q + sigma * noise) of the joints at ``position_indices``.
 
     .. pydrake_system::
 
         name: JointEncoders
         input_ports:
         - plant_state
-        - noise
         output_ports:
         - position_measured
 
-    ``plant_state`` is the plant's [q; v]; only the joint angles at ``position_indices`` are read.
-    ``noise`` is a standard normal vector (a RandomSource seeded from the scenario). The output is the
-    sample held since the last tick (zero-order hold), as the servo board delivers it. The first sample
-    is taken at initialization, so the reading is valid from t = 0.
+    ``plant_state`` is the plant's [q; v]. The noise is a new standard normal sample every ``period``
+    (counter-based, see :mod:`coopft_drake.sensors.noise`), seeded by the numeric parameter ``seed`` of
+    the context (default from the constructor). The reading is a direct function of the current plant
+    state: the periodic systems downstream (velocity filter, FDI, controller) read it at their ticks,
+    which is when the servo board samples.
     """
 
-    def __init__(self, position_indices, num_plant_states: int, resolution: float, noise_std: float, period: float):
+    def __init__(
+        self, position_indices, num_plant_states: int, resolution: float, noise_std: float, period: float, seed: int = 0
+    ):
         super().__init__()
         self._idx = np.asarray(position_indices, dtype=int)
         self._res = float(resolution)
         self._std = float(noise_std)
+        self._T = float(period)
         n = len(self._idx)
         self._state_in = self.DeclareVectorInputPort("plant_state", num_plant_states)
-        self._noise_in = self.DeclareVectorInputPort("noise", n)
-        xd = self.DeclareDiscreteState(n)
-        self.DeclareStateOutputPort("position_measured", xd)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
-        self.DeclareInitializationDiscreteUpdateEvent(self._sample)
+        self._seed = self.DeclareNumericParameter(BasicVector([float(seed)]))
+        self.DeclareVectorOutputPort(
+            "position_measured",
+            n,
+            self._read,
+            prerequisites_of_calc={self.all_input_ports_ticket(), self.all_parameters_ticket(), self.time_ticket()},
+        )
 
-    def _sample(self, context, discrete_state):
+    def seed_parameter_index(self) -> int:
+        return int(self._seed)
+
+    def _read(self, context, output):
         q = self._state_in.Eval(context)[self._idx]
         if self._std > 0.0:
-            q = q + self._std * self._noise_in.Eval(context)
-        discrete_state.get_mutable_vector().SetFromVector(quantize(q, self._res))
-
-
-__all__ = ["JointEncoders", "quantize"]
+            seed = int(context.get_numeric_parameter(self._seed).value()[0])
+            q = q + self._std * gaussian(seed, STREAM_ENCODERS, tick_index(context.get_time(), self._T), q.size)
+        output.SetFromVector(quantize(q, self._res))

@@ -38,20 +38,25 @@ def adaptive_window_velocity(samples: np.ndarray, period: float, band: float) ->
         the first inadmissible one (see the module docstring for the error bound).
     """
     y = np.asarray(samples, dtype=float)
-    newest = y[-1]
     depth = y.shape[0] - 1
-    best = (newest - y[-2]) / period if depth >= 1 else np.zeros_like(newest)
-    alive = np.ones(newest.shape, dtype=bool)
-    for n in range(2, depth + 1):
-        slope = (newest - y[-1 - n]) / n  # per sample
-        j = np.arange(1, n)[:, None]
-        line = newest[None, :] - j * slope[None, :]
-        ok = np.all(np.abs(y[-1 - j[:, 0]] - line) <= band, axis=0)
-        alive &= ok
-        if not alive.any():
-            break
-        best = np.where(alive, slope / period, best)
-    return best
+    if depth < 1:
+        return np.zeros(y.shape[1:])
+    newest = y[-1]
+    back = newest[None, :] - y[-2::-1]  # (depth, n): y_k - y_{k-j}, j = 1..depth
+    if depth >= 2:
+        # Window w (2..depth) is admissible when every intermediate j < w lies within the band of the end-fit
+        # line: |(y_k - y_{k-j}) - j (y_k - y_{k-w}) / w| <= band. ok[w-2] is (n,) for window w.
+        w = np.arange(2, depth + 1)[:, None, None]  # (W, 1, 1)
+        j = np.arange(1, depth)[None, :, None]  # (1, J, 1)
+        dev = np.abs(back[None, : depth - 1, :] - j * back[w[:, 0, 0] - 1][:, None, :] / w)
+        ok = np.all((dev <= band) | (j >= w), axis=1)  # (W, n)
+        # Windows grow from 1 and stop at the first inadmissible one.
+        alive = np.cumprod(ok, axis=0).astype(bool)
+        n_best = 1 + alive.sum(axis=0)
+    else:
+        n_best = np.ones(y.shape[1], dtype=int)
+    cols = np.arange(y.shape[1])
+    return back[n_best - 1, cols] / (n_best * period)
 
 
 class AdaptiveVelocityFilter(LeafSystem):
@@ -65,11 +70,10 @@ class AdaptiveVelocityFilter(LeafSystem):
         output_ports:
         - velocity_estimated
 
-    The discrete state holds the previous N samples (oldest first) and a "primed" flag; each tick pushes
-    in the held input. The output combines that history with the current (held) input, so at tick k it
-    already includes sample k and stays constant until the next tick. Until the first tick has filled
-    the history with the first sample, the output is zero (at initialization the encoders' first sample
-    is not yet visible to this system: initialization updates are simultaneous).
+    The discrete state holds the previous N samples (oldest first); each tick pushes in the current
+    input. The output combines that history with the current input, so at tick k it already includes
+    sample k (read it at the ticks, as the periodic systems downstream do). At initialization the history
+    is filled with the first reading (zero velocity at t = 0).
     """
 
     def __init__(self, num_joints: int, period: float, band: float, max_window: int):
@@ -79,7 +83,7 @@ class AdaptiveVelocityFilter(LeafSystem):
         self._T = float(period)
         self._band = float(band)
         self._q_in = self.DeclareVectorInputPort("position_measured", self._n)
-        self._hist = self.DeclareDiscreteState(self._n * self._N + 1)
+        self._hist = self.DeclareDiscreteState(self._n * self._N)
         self.DeclareVectorOutputPort(
             "velocity_estimated",
             self._n,
@@ -89,23 +93,16 @@ class AdaptiveVelocityFilter(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._push)
         self.DeclareInitializationDiscreteUpdateEvent(self._fill)
 
-    def _history(self, context):
-        x = context.get_discrete_state(self._hist).value()
-        return x[:-1].reshape(self._N, self._n), bool(x[-1])
+    def _history(self, context) -> np.ndarray:
+        return context.get_discrete_state(self._hist).value().reshape(self._N, self._n)
 
     def _calc_velocity(self, context, output):
-        history, primed = self._history(context)
-        if not primed:
-            output.SetFromVector(np.zeros(self._n))
-            return
-        samples = np.vstack([history, self._q_in.Eval(context)[None, :]])
+        samples = np.vstack([self._history(context), self._q_in.Eval(context)[None, :]])
         output.SetFromVector(adaptive_window_velocity(samples, self._T, self._band))
 
     def _push(self, context, discrete_state):
-        history, primed = self._history(context)
-        q = self._q_in.Eval(context)
-        new = np.vstack([history[1:], q[None, :]]) if primed else np.tile(q, (self._N, 1))
-        discrete_state.get_mutable_vector().SetFromVector(np.append(new.ravel(), 1.0))
+        flat = context.get_discrete_state(self._hist).value()
+        discrete_state.get_mutable_vector().SetFromVector(np.concatenate([flat[self._n :], self._q_in.Eval(context)]))
 
     def _fill(self, context, discrete_state):
-        discrete_state.get_mutable_vector().SetFromVector(np.zeros(self._n * self._N + 1))
+        discrete_state.get_mutable_vector().SetFromVector(np.tile(self._q_in.Eval(context), self._N))

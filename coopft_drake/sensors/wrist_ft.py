@@ -1,26 +1,27 @@
 """Wrist force/torque sensors from the plant's weld-joint reaction forces."""
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from coopft_drake.sensors.noise import STREAM_WRENCH, gaussian, tick_index
+
+_PLANAR = np.array([3, 4, 2])  # fx, fy, mz in a SpatialForce's [torque; force] coefficients
 
 
 def planar_wrench_from_reaction(F_spatial) -> np.ndarray:
     """In-plane components [fx, fy, mz] of a Drake SpatialForce (the out-of-plane ones carry the
     indeterminate split of the load's weight between the arms and are not meaningful)."""
-    f = F_spatial.translational()
-    tau = F_spatial.rotational()
-    return np.array([f[0], f[1], tau[2]])
+    return F_spatial.get_coeffs()[_PLANAR]
 
 
 class WristForceTorqueSensors(LeafSystem):
-    """Samples each arm's wrist wrench every ``period``.
+    """Each arm's wrist wrench.
 
     .. pydrake_system::
 
         name: WristForceTorqueSensors
         input_ports:
         - reaction_forces
-        - noise
         output_ports:
         - wrench_measured
 
@@ -28,28 +29,37 @@ class WristForceTorqueSensors(LeafSystem):
     the sensor reads the ``ft_weld`` joint between link 3 and the sensor body: the spatial force the arm
     exerts on the sensor body at the sensor frame, in sensor axes. That is the wrench the arm applies to
     the load at the grasp point (the sensor's own 0.05 kg is on the load side). Output: (3m,) stacked
-    [fx, fy, mz] per arm in each sensor's frame, plus ``noise`` (standard normal) scaled per component,
-    held between ticks. The plant's sampled reaction forces are zero before its first step, so the first
-    sample (t = 0) reads zero.
+    [fx, fy, mz] per arm in each sensor's frame, plus Gaussian noise scaled per component (a new sample
+    every ``period``, counter-based, seeded by the context's numeric parameter ``seed``). The plant's
+    reaction forces are those of its last step (its output ports are sampled), so they read zero before
+    the first step.
     """
 
-    def __init__(self, ft_joint_indices, noise_std, period: float):
+    def __init__(self, ft_joint_indices, noise_std, period: float, seed: int = 0):
         super().__init__()
         self._joints = [int(i) for i in ft_joint_indices]
         m = len(self._joints)
         self._std = np.tile(np.asarray(noise_std, dtype=float), m)
+        self._T = float(period)
         self._rf_in = self.DeclareAbstractInputPort("reaction_forces", _reaction_forces_model())
-        self._noise_in = self.DeclareVectorInputPort("noise", 3 * m)
-        xd = self.DeclareDiscreteState(3 * m)
-        self.DeclareStateOutputPort("wrench_measured", xd)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
+        self._seed = self.DeclareNumericParameter(BasicVector([float(seed)]))
+        self.DeclareVectorOutputPort(
+            "wrench_measured",
+            3 * m,
+            self._read,
+            prerequisites_of_calc={self.all_input_ports_ticket(), self.all_parameters_ticket(), self.time_ticket()},
+        )
 
-    def _sample(self, context, discrete_state):
+    def seed_parameter_index(self) -> int:
+        return int(self._seed)
+
+    def _read(self, context, output):
         forces = self._rf_in.Eval(context)
-        h = np.concatenate([planar_wrench_from_reaction(forces[j]) for j in self._joints])
+        h = np.concatenate([forces[j].get_coeffs()[_PLANAR] for j in self._joints])
         if np.any(self._std > 0):
-            h = h + self._std * self._noise_in.Eval(context)
-        discrete_state.get_mutable_vector().SetFromVector(h)
+            seed = int(context.get_numeric_parameter(self._seed).value()[0])
+            h = h + self._std * gaussian(seed, STREAM_WRENCH, tick_index(context.get_time(), self._T), h.size)
+        output.SetFromVector(h)
 
 
 def _reaction_forces_model():

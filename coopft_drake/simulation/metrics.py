@@ -58,3 +58,24 @@ def final_pose_error(actual: np.ndarray, desired: np.ndarray) -> dict:
     """{"position": m, "orientation": rad} of actual vs desired planar pose."""
     d = pose_difference(actual, desired)
     return {"position": float(np.linalg.norm(d[:2])), "orientation": float(abs(d[2]))}
+
+
+def tracking_rms(actual: np.ndarray, desired: np.ndarray) -> dict:
+    """{"position": m, "orientation": rad} RMS tracking error over a run."""
+    if len(actual) == 0:
+        return {"position": None, "orientation": None}
+    d = pose_difference(actual, desired)
+    return {
+        "position": float(np.sqrt(np.mean(np.sum(d[:, :2] ** 2, axis=1)))),
+        "orientation": float(np.sqrt(np.mean(d[:, 2] ** 2))),
+    }
+
+
+def squeeze_relative_error(t: np.ndarray, squeeze: np.ndarray, num_arms: int, desired: float, after: float):
+    """Largest |squeeze force - desired| / desired over the arms and the samples with t >= after (None if
+    there are none or the desired force is zero)."""
+    sel = np.asarray(t) >= after
+    if desired <= 0 or not np.any(sel):
+        return None
+    s = np.asarray(squeeze)[sel].reshape(int(sel.sum()), num_arms, 3)
+    return float(np.abs(np.linalg.norm(s[:, :, :2], axis=2) - desired).max() / desired)

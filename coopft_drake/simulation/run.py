@@ -7,19 +7,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import EventStatus
 
+from coopft_drake.control.trajectory import evaluate_plan
 from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.scenario import Scenario, ScenarioError, dump_scenario
 from coopft_drake.simulation import metrics
-from coopft_drake.simulation.diagram import CoopftDiagram, build_diagram
+from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, build_diagram, nominal_plan
 
 log = logging.getLogger("coopft_drake")
 
 DIVERGENCE_LOOP_ERROR = 5e-3
 """A loop-closure error above this [m] means the chain is tearing apart: the run is stopped as diverged."""
+SQUEEZE_TRANSIENT = 0.5
+"""[s] after the start: the squeeze loop builds up from zero within this time (summary field
+``squeeze_error_after_transient`` covers the rest of the run)."""
 DIVERGENCE_JOINT_SPEED = 30.0
 """A true joint speed above this [rad/s] (5x the SDF velocity limit) means divergence."""
 
@@ -30,24 +32,19 @@ class RunResult:
     log: dict = field(default_factory=dict)
 
 
-def _divergence_monitor(built: CoopftDiagram, reason: list):
+def _divergence(built: CoopftDiagram, root_context) -> str | None:
+    """Why the true plant state counts as diverged, or None."""
     cp = built.cooperative
     plant = cp.plant
     nq = plant.num_positions()
-
-    def monitor(root_context):
-        x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(root_context))
-        if not np.all(np.isfinite(x)):
-            reason.append("non-finite plant state")
-        elif np.abs(x[nq:]).max() > DIVERGENCE_JOINT_SPEED:
-            reason.append(f"joint speed above {DIVERGENCE_JOINT_SPEED} rad/s")
-        elif loop_closure_errors(cp.stacked_positions(x[:nq]), cp.geometry).max() > DIVERGENCE_LOOP_ERROR:
-            reason.append(f"loop-closure error above {DIVERGENCE_LOOP_ERROR} m")
-        else:
-            return EventStatus.Succeeded()
-        return EventStatus.ReachedTermination(None, reason[-1])
-
-    return monitor
+    x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(root_context))
+    if not np.all(np.isfinite(x)):
+        return "non-finite plant state"
+    if np.abs(x[nq:]).max() > DIVERGENCE_JOINT_SPEED:
+        return f"joint speed above {DIVERGENCE_JOINT_SPEED} rad/s"
+    if loop_closure_errors(cp.stacked_positions(x[:nq]), cp.geometry).max() > DIVERGENCE_LOOP_ERROR:
+        return f"loop-closure error above {DIVERGENCE_LOOP_ERROR} m"
+    return None
 
 
 def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResult:
@@ -63,13 +60,11 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     diagram = built.diagram
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    diagram.SetRandomContext(context, RandomGenerator(scenario.seed))
     reason: list = []
-    simulator.set_monitor(_divergence_monitor(built, reason))
     error = None
     try:
         simulator.Initialize()
-        _advance_with_progress(simulator, scenario.duration, progress)
+        _advance_with_progress(simulator, built, scenario.duration, progress, reason)
     except Exception as e:  # recorded, then re-raised once the outputs exist
         error = e
         log.error("simulation failed at t = %.4f s: %s", context.get_time(), e)
@@ -83,16 +78,23 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     return RunResult(summary=summary, log=data)
 
 
-def _advance_with_progress(simulator: Simulator, duration: float, progress: bool) -> None:
+def _advance_with_progress(simulator: Simulator, built: CoopftDiagram, duration: float, progress: bool, reason: list) -> None:
+    """Advances in control-period chunks, checking for divergence after each (a per-step monitor would
+    cost a Python call every plant step)."""
     from tqdm import tqdm
 
     context = simulator.get_context()
-    chunks = max(1, min(100, int(duration / 0.05)))
+    period = built.scenario.control.period
+    chunks = max(1, int(np.ceil(duration / period - 1e-9)))
     with tqdm(total=duration, unit="s", desc="simulating", delay=3.0, disable=not progress, leave=False) as bar:
         for k in range(1, chunks + 1):
-            status = simulator.AdvanceTo(duration if k == chunks else duration * k / chunks)
-            bar.update(context.get_time() - bar.n)
-            if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+            simulator.AdvanceTo(duration if k == chunks else k * period)
+            if k % 10 == 0 or k == chunks:
+                bar.update(context.get_time() - bar.n)
+            why = _divergence(built, context)
+            if why is not None:
+                reason.append(why)
+                log.warning("run diverged at t = %.3f s: %s", context.get_time(), why)
                 break
 
 
@@ -101,21 +103,30 @@ def collect_log(built: CoopftDiagram, context) -> dict:
     cp = built.cooperative
     nq = cp.plant.num_positions()
     out = {}
+    period = built.scenario.control.period
     for name, sink in built.loggers.items():
         lg = sink.FindLog(context)
-        out[f"{name}_time"] = lg.sample_times().copy()
-        out[name] = lg.data().T.copy()
+        t, data = lg.sample_times().copy(), lg.data().T.copy()
+        if name != "plant_state":  # control-rate logs: the value of tick k is published at tick k + 1
+            t = t - CONTROL_LOG_DELAY * period
+            keep = t > -1e-9
+            t, data = np.maximum(t[keep], 0.0), data[keep]
+        out[f"{name}_time"] = t
+        out[name] = data
     x = out.pop("plant_state")
     out["true_time"] = out.pop("plant_state_time")
     out["q_true"] = x[:, cp.position_indices] if len(x) else np.zeros((0, 3 * cp.num_arms))
     out["v_true"] = x[:, nq + cp.position_indices] if len(x) else np.zeros((0, 3 * cp.num_arms))
     out["load_pose_true"] = metrics.load_pose_series(out["q_true"], cp.geometry)
-    out["load_pose_desired"] = np.tile(np.asarray(built.scenario.plant.load_initial_pose, dtype=float), (len(x), 1))
+    if built.scenario.control.controller == "hybrid":
+        plan = nominal_plan(built.scenario)
+        out["load_pose_desired"] = np.array([evaluate_plan(plan, t)[0] for t in out["true_time"]]).reshape(-1, 3)
+    else:
+        out["load_pose_desired"] = np.tile(np.asarray(built.scenario.plant.load_initial_pose, dtype=float), (len(x), 1))
     out["loop_closure_error"] = metrics.loop_closure_series(out["q_true"], cp.geometry)
-    # Control-rate truth for the wrench rotation: the plant sample nearest each control tick.
+    # The wrenches in world axes and their squeeze part, rotated with the joint angles read at the same tick.
     t_ctrl = out["wrist_wrench_measured_time"]
-    k = np.clip(np.searchsorted(out["true_time"], t_ctrl - 1e-9), 0, max(len(x) - 1, 0))
-    q_at = out["q_true"][k] if len(x) else np.zeros((len(t_ctrl), 3 * cp.num_arms))
+    q_at = out["joint_position_measured"]
     h_world = metrics.world_wrenches(q_at, out["wrist_wrench_measured"], cp.geometry)
     out["wrist_wrench_world"] = h_world
     out["squeeze_wrench"] = metrics.squeeze_series(q_at, h_world, cp.geometry)
@@ -149,7 +160,15 @@ def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float,
         "max_squeeze_force": float(np.max(data["squeeze_force"])) if len(data["squeeze_force"]) else 0.0,
         "max_loop_closure_error": float(np.max(data["loop_closure_error"])) if len(data["loop_closure_error"]) else 0.0,
         "max_stray": None,
-        "controller": "joint_hold",
+        "controller": s.control.controller,
+        "tracking_rms": metrics.tracking_rms(data["load_pose_true"], data["load_pose_desired"]),
+        "squeeze_force_desired": s.control.squeeze_force if s.control.controller == "hybrid" else None,
+        "squeeze_force_final": float(np.mean(data["squeeze_force"][-10:])) if len(data["squeeze_force"]) else None,
+        "squeeze_error_after_transient": metrics.squeeze_relative_error(
+            data["time"], data["squeeze_wrench"], s.plant.arms, s.control.squeeze_force, SQUEEZE_TRANSIENT
+        )
+        if s.control.controller == "hybrid"
+        else None,
         "arms": s.plant.arms,
         "load_mass": s.plant.load_mass,
         "seed": s.seed,

@@ -1,0 +1,80 @@
+"""Issue 3 benchmarks: the full fault-free diagram vs the bare plant, and the controller's cost per tick.
+
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_control.py [--repeats 5]``. Every number of
+one comparison comes from the same process, interleaved (bare, full, bare, full, ...), 10 s simulated.
+"""
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_plant import bare_plant_rate  # noqa: E402
+
+from coopft_drake.control import hybrid  # noqa: E402
+from coopft_drake.scenario import Scenario  # noqa: E402
+from coopft_drake.simulation.diagram import build_diagram  # noqa: E402
+
+
+def full_diagram_rate(time_step: float, seconds: float) -> float:
+    s = Scenario(duration=seconds)
+    s.plant.time_step = time_step
+    built = build_diagram(s)
+    sim = Simulator(built.diagram)
+    sim.Initialize()
+    t0 = time.perf_counter()
+    sim.AdvanceTo(seconds)
+    return seconds / (time.perf_counter() - t0)
+
+
+def law_cost(n: int = 2000) -> list:
+    """Seconds per call of hybrid_control, inside a real run (inputs as the controller sees them)."""
+    costs = []
+    orig = hybrid.hybrid_control
+
+    def timed(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = orig(*args, **kwargs)
+        costs.append(time.perf_counter() - t0)
+        return out
+
+    hybrid.hybrid_control = timed
+    try:
+        full_diagram_rate(0.005, n * 0.05)
+    finally:
+        hybrid.hybrid_control = orig
+    return costs
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    args = ap.parse_args()
+    print(f"machine: {platform.node()} {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}")
+    for dt in (0.005, 0.001):
+        bare, full = [], []
+        for _ in range(args.repeats):
+            bare.append(bare_plant_rate(dt, args.seconds))
+            full.append(full_diagram_rate(dt, args.seconds))
+        b, f = statistics.median(bare), statistics.median(full)
+        print(
+            f"time_step {dt * 1e3:.0f} ms, {args.seconds:.0f} s simulated, median of {args.repeats}: bare plant {b:.1f}x "
+            f"realtime, full fault-free diagram {f:.1f}x realtime, wall-time ratio full/bare {b / f:.2f}"
+        )
+    costs = np.array(law_cost()) * 1e6
+    print(
+        f"controller law (hybrid_control) per tick over {len(costs)} ticks of a real run: median {np.median(costs):.0f} us, "
+        f"p99 {np.percentile(costs, 99):.0f} us"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,233 @@
+"""Fault-free hybrid motion/squeeze control (paper §2, after Wen & Kreutz-Delgado 1992).
+
+tau = tau_m + tau_s, computed from measured signals only:
+
+- motion (§2; the fault-free form of eq 23-24 with Q = D/m): the load pose and twist are estimated from
+  every arm's encoders and velocity estimates (eq 4-5, averaged over the arms); the desired load wrench
+  F = M_o a_d + b_o + K_p dx + K_v dv is shared equally by the arms, tau_m = D^T F / m, so the arms
+  together apply F to the load (the load-dynamics compensation is the M_o a_d + b_o part);
+- squeeze (§2, eq 27; the fault-free form of eq 28): the measured wrist wrenches, rotated to world axes
+  with the measured joint angles, are projected on the squeeze subspace (P_s). The commanded squeeze
+  wrench is the desired one plus K_f times the integral of the squeeze error (the integrator Wen &
+  Kreutz-Delgado prescribe), projected back on the squeeze subspace, and applied as tau_s = J^T h_c, with
+  J evaluated half a tick ahead (q + q̇ T/2): over a held tick that keeps the squeeze torques from leaking
+  into the motion (SPEC §3b).
+
+Gains are designed on the controller's model: K_p = w^2 diag(M_eff), K_v = 2 zeta w diag(M_eff), with
+M_eff the load-space inertia of the whole chain at the start configuration.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from coopft_drake.kinematics.planar import (
+    CooperativeGeometry,
+    arm_jacobians,
+    chain_kinematics,
+    load_bias,
+    load_mass_matrix,
+    project_squeeze,
+    project_squeeze_fixed,
+    rot2,
+    rotate_wrenches,
+    squeeze_projector,
+)
+
+
+@dataclass(frozen=True)
+class LoadModel:
+    """What the controller assumes about the load (possibly wrong: model error)."""
+
+    mass: float
+    inertia_zz: float
+
+
+@dataclass(frozen=True)
+class HybridGains:
+    """Gains of the hybrid controller.
+
+    Attributes:
+        kp: (3,) load-space stiffness [N/m, N/m, N m/rad].
+        kv: (3,) load-space damping [N s/m, N s/m, N m s/rad].
+        kf: squeeze integral gain [1/s]; the loop is a one-tick delay, stable for kf T < 2.
+        squeeze_force: desired compression at each grasp [N].
+        integral_limit: anti-windup bound on each component of the squeeze integral [N or N m].
+    """
+
+    kp: np.ndarray
+    kv: np.ndarray
+    kf: float
+    squeeze_force: float
+    integral_limit: float
+
+
+def design_gains(m_eff: np.ndarray, omega: float, zeta: float, kf: float, squeeze_force: float) -> HybridGains:
+    """Load-space PD gains that place the (model) closed loop at natural frequency omega, damping zeta."""
+    d = np.diag(np.asarray(m_eff, dtype=float))
+    return HybridGains(
+        kp=omega**2 * d,
+        kv=2.0 * zeta * omega * d,
+        kf=float(kf),
+        squeeze_force=float(squeeze_force),
+        integral_limit=2.0 * float(squeeze_force) + 5.0,
+    )
+
+
+def estimate_load_state(theta: np.ndarray, theta_dot: np.ndarray, geometry: CooperativeGeometry):
+    """Load pose and twist from measured joints: the mean over arms of phi_i(theta_i) (eq 4) and of
+    D_i(theta_i) theta_dot_i (eq 5)."""
+    ck = chain_kinematics(theta, geometry)
+    return ck.load_pose(), ck.load_twist(theta_dot)
+
+
+def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel) -> np.ndarray:
+    """Desired load wrench F = M_o a_d + b_o + K_p (x_d - x_o) + K_v (v_d - v_o) (§2; T = I in the plane)."""
+    Mo = load_mass_matrix(x_o, load.mass, load.inertia_zz)
+    dx = x_d - x_o
+    dx[2] = math.remainder(dx[2], 2.0 * math.pi)  # the orientation error wrapped to [-pi, pi]
+    return Mo @ a_d + load_bias(x_o, v_o, load.mass) + gains.kp * dx + gains.kv * (v_d - v_o)
+
+
+def motion_torques(D: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """tau_m = D^T F / m (eq 24 with Q = D/m, the fault-free case): each arm applies F/m at the load.
+
+    Args:
+        D: (m, 3, 3) the arms' load Jacobians D_i.
+    """
+    return np.einsum("mji,j->mi", D, F).ravel() / D.shape[0]
+
+
+def desired_squeeze_wrench(x_o: np.ndarray, geometry: CooperativeGeometry, force: float) -> np.ndarray:
+    """h_sd: every arm pushes ``force`` [N] toward the load centre, projected on the squeeze subspace
+    (for symmetric grasps the projection changes nothing)."""
+    r = np.asarray([rot2(x_o[2]) @ gr[:2] for gr in geometry.grasps])
+    u = -r / np.linalg.norm(r, axis=1, keepdims=True)
+    h = np.column_stack([force * u, np.zeros(geometry.num_arms)]).ravel()
+    return project_squeeze(h, x_o, geometry)
+
+
+def squeeze_error(x_o: np.ndarray, h_world: np.ndarray, h_sd: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
+    """h_sd - P_s h: the squeeze-force error (eq 27 treats the motion-induced part h_osm as a disturbance)."""
+    return h_sd - project_squeeze(h_world, x_o, geometry)
+
+
+def squeeze_torques(J: np.ndarray, h_c: np.ndarray) -> np.ndarray:
+    """tau_s = J^T h_c, h_c already on the squeeze subspace (fault-free form of eq 28).
+
+    Args:
+        J: (m, 3, 3) arm Jacobians at the configuration the torques are meant for.
+    """
+    return np.einsum("mji,mj->mi", J, np.asarray(h_c).reshape(-1, 3)).ravel()
+
+
+@dataclass(frozen=True)
+class SqueezeReference:
+    """Per-geometry constants of the squeeze loop, computed once: P_s and h_sd at zero load orientation
+    (both rotate with the load, see :func:`project_squeeze_fixed`)."""
+
+    projector: np.ndarray
+    desired_load_frame: np.ndarray
+
+    @staticmethod
+    def make(geometry: CooperativeGeometry, force: float) -> "SqueezeReference":
+        return SqueezeReference(squeeze_projector(np.zeros(3), geometry), desired_squeeze_wrench(np.zeros(3), geometry, force))
+
+
+def hybrid_control(
+    theta,
+    theta_dot,
+    h_sensor,
+    desired,
+    z,
+    gains: HybridGains,
+    load: LoadModel,
+    geometry: CooperativeGeometry,
+    period: float,
+    squeeze: SqueezeReference,
+):
+    """One tick of the fault-free hybrid law.
+
+    Args:
+        desired: [x_d, v_d, a_d] (9,).
+        z: (3m,) squeeze integral up to the previous sample.
+        squeeze: SqueezeReference.make(geometry, gains.squeeze_force).
+
+    Returns:
+        (tau (3m,), squeeze error e (3m,), load pose estimate (3,)). The integral used in tau includes the
+        current error: h_c = P_s (h_sd + z + K_f T e), and the caller stores z + K_f T e for the next tick.
+    """
+    g = geometry
+    x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
+    ck = chain_kinematics(theta, g)
+    x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
+    tau_m = motion_torques(ck.D, motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load))
+    # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
+    h_load = rotate_wrenches(h_sensor, ck.ee[:, 2] - x_o[2])
+    e = rotate_wrenches(squeeze.desired_load_frame - squeeze.projector @ h_load, x_o[2])
+    integral = np.clip(z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)
+    J_pred = arm_jacobians(theta + 0.5 * period * theta_dot, g)
+    theta_pred = x_o[2] + 0.5 * period * v_o[2]
+    h_c = project_squeeze_fixed(rotate_wrenches(squeeze.desired_load_frame, x_o[2]) + integral, theta_pred, squeeze.projector)
+    tau_s = squeeze_torques(J_pred, h_c)
+    return tau_m + tau_s, e, x_o
+
+
+class HybridController(LeafSystem):
+    """The fault-free hybrid motion/squeeze controller (paper §2).
+
+    .. pydrake_system::
+
+        name: HybridController
+        input_ports:
+        - joint_position_measured
+        - joint_velocity_estimated
+        - wrist_wrench_measured
+        - load_desired
+        output_ports:
+        - joint_torque_commanded
+        - squeeze_error
+
+    Every ``period`` the law reads the current inputs (the servo board's sample) and stores the torque it
+    commands, the squeeze integral z (3m) and the squeeze error in discrete state; the torque output holds
+    that value for the period (zero before the first tick).
+    """
+
+    def __init__(self, geometry: CooperativeGeometry, gains: HybridGains, load: LoadModel, period: float):
+        super().__init__()
+        self._g, self._gains, self._load, self._T = geometry, gains, load, float(period)
+        self._squeeze = SqueezeReference.make(geometry, gains.squeeze_force)
+        n = 3 * geometry.num_arms
+        self._q = self.DeclareVectorInputPort("joint_position_measured", n)
+        self._v = self.DeclareVectorInputPort("joint_velocity_estimated", n)
+        self._h = self.DeclareVectorInputPort("wrist_wrench_measured", n)
+        self._d = self.DeclareVectorInputPort("load_desired", 9)
+        self._tau = self.DeclareDiscreteState(n)
+        self._z = self.DeclareDiscreteState(n)
+        self._e = self.DeclareDiscreteState(n)
+        self.DeclareStateOutputPort("joint_torque_commanded", self._tau)
+        self.DeclareStateOutputPort("squeeze_error", self._e)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
+
+    def _tick(self, context, discrete_state):
+        z = context.get_discrete_state(self._z).value()
+        tau, e, _ = hybrid_control(
+            self._q.Eval(context),
+            self._v.Eval(context),
+            self._h.Eval(context),
+            self._d.Eval(context),
+            z,
+            self._gains,
+            self._load,
+            self._g,
+            self._T,
+            self._squeeze,
+        )
+        g = self._gains
+        discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
+        discrete_state.get_mutable_vector(self._z).SetFromVector(
+            np.clip(z + g.kf * self._T * e, -g.integral_limit, g.integral_limit)
+        )
+        discrete_state.get_mutable_vector(self._e).SetFromVector(e)

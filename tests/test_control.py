@@ -1,0 +1,127 @@
+"""Fault-free hybrid motion/squeeze control: the pure law, the LeafSystem, and closed-loop quality."""
+
+import numpy as np
+import pytest
+from pydrake.systems.framework import DiagramBuilder
+
+from coopft_drake.control import hybrid as H
+from coopft_drake.kinematics import planar as K
+from coopft_drake.plant.cooperative import add_cooperative_plant, default_geometry
+from coopft_drake.scenario import PlantConfig, Scenario
+from coopft_drake.simulation.diagram import make_hybrid_controller
+from coopft_drake.simulation.run import simulate
+
+
+@pytest.fixture(scope="module", params=[2, 3])
+def geometry(request):
+    return default_geometry(PlantConfig(arms=request.param))
+
+
+def _static_wrenches(q, tau, g):
+    """End-effector wrenches that balance joint torques: h_i = J_i^-T tau_i (world axes)."""
+    ck = K.chain_kinematics(q, g)
+    return np.concatenate([np.linalg.solve(ck.J[i].T, tau[3 * i : 3 * i + 3]) for i in range(g.num_arms)])
+
+
+def test_motion_torques_apply_the_desired_wrench_to_the_load(geometry):
+    g = geometry
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x_o = np.array([rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), rng.uniform(-0.2, 0.2)])
+        q = K.cooperative_inverse_kinematics(x_o, g)
+        F = rng.normal(size=3)
+        h = _static_wrenches(q, H.motion_torques(K.chain_kinematics(q, g).D, F), g)
+        np.testing.assert_allclose(K.grasp_matrix(x_o, g) @ h, F, atol=1e-10)  # eq 3: the net load wrench is F
+
+
+def test_squeeze_terms_live_in_the_squeeze_subspace(geometry):
+    g = geometry
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        x_o = np.array([rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), rng.uniform(-0.2, 0.2)])
+        q = K.cooperative_inverse_kinematics(x_o, g)
+        h_sd = H.desired_squeeze_wrench(x_o, g, 5.0)
+        np.testing.assert_allclose(K.grasp_matrix(x_o, g) @ h_sd, 0, atol=1e-12)
+        # every arm pushes 5 N toward the load centre (symmetric grasps: the projection keeps it)
+        np.testing.assert_allclose(np.linalg.norm(h_sd.reshape(-1, 3)[:, :2], axis=1), 5.0, atol=1e-9)
+        tau_s = H.squeeze_torques(K.chain_kinematics(q, g).J, h_sd)
+        np.testing.assert_allclose(K.grasp_matrix(x_o, g) @ _static_wrenches(q, tau_s, g), 0, atol=1e-10)
+
+
+def test_law_at_rest_on_target_with_the_desired_squeeze_is_pure_squeeze(geometry):
+    """Zero motion error, the measured squeeze equal to the desired one: the law commands exactly
+    tau = J^T h_sd (no motion wrench, zero squeeze error)."""
+    g = geometry
+    x0 = np.zeros(3)
+    q = K.cooperative_inverse_kinematics(x0, g)
+    gains = H.design_gains(np.diag([1.0, 1.0, 0.01]), 10.0, 0.7, 10.0, 5.0)
+    h_sd = H.desired_squeeze_wrench(x0, g, 5.0)
+    ck = K.chain_kinematics(q, g)
+    h_sensor = K.rotate_wrenches(h_sd, -ck.ee[:, 2])  # what the wrist sensors read in their own axes
+    tau, e, x_est = H.hybrid_control(
+        q,
+        np.zeros_like(q),
+        h_sensor,
+        np.zeros(9),
+        np.zeros_like(q),
+        gains,
+        H.LoadModel(0.45, 0.00156),
+        g,
+        0.05,
+        H.SqueezeReference.make(g, 5.0),
+    )
+    np.testing.assert_allclose(e, 0, atol=1e-12)
+    np.testing.assert_allclose(x_est, x0, atol=1e-12)
+    np.testing.assert_allclose(tau, H.squeeze_torques(ck.J, h_sd), atol=1e-12)
+
+
+def test_controller_system_ticks_and_holds_its_torque():
+    s = Scenario()
+    cp = add_cooperative_plant(DiagramBuilder(), s.plant)
+    ctrl = make_hybrid_controller(s, cp)
+    ctx = ctrl.CreateDefaultContext()
+    ctrl.GetInputPort("joint_position_measured").FixValue(ctx, cp.q0)
+    ctrl.GetInputPort("joint_velocity_estimated").FixValue(ctx, np.zeros(6))
+    ctrl.GetInputPort("wrist_wrench_measured").FixValue(ctx, np.zeros(6))
+    ctrl.GetInputPort("load_desired").FixValue(ctx, np.r_[0.01, 0.0, 0.0, np.zeros(6)])
+    np.testing.assert_array_equal(ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx), 0.0)  # before the first tick
+    from pydrake.systems.analysis import Simulator
+
+    sim = Simulator(ctrl, ctx)
+    sim.AdvanceTo(0.01)  # the tick at t = 0
+    tau = ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx).copy()
+    assert np.abs(tau).max() > 0
+    e = ctrl.GetOutputPort("squeeze_error").Eval(ctx)
+    np.testing.assert_allclose(np.linalg.norm(e.reshape(2, 3)[:, :2], axis=1), 5.0, atol=1e-9)  # none measured yet
+    sim.AdvanceTo(0.04)
+    np.testing.assert_array_equal(ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx), tau)  # held until t = 0.05
+    sim.AdvanceTo(0.06)
+    assert not np.array_equal(ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx), tau)  # the integral moved it
+
+
+def _quality(overrides):
+    s = Scenario()
+    for key, value in overrides.items():
+        section, name = key.split(".")
+        setattr(getattr(s, section), name, value)
+    return simulate(s, progress=False).summary
+
+
+@pytest.mark.parametrize(
+    "overrides, pos_bound, rot_bound",
+    [
+        ({}, 2e-3, 0.01),
+        ({"plant.load_mass": 0.025}, 2e-3, 0.01),
+        ({"plant.arms": 3}, 2e-3, 0.01),
+        ({"control.model_error": 0.1}, 5e-3, 0.02),
+        ({"control.model_error": -0.1}, 5e-3, 0.02),
+    ],
+)
+def test_fault_free_quality(overrides, pos_bound, rot_bound):
+    """Issue 3 quality: final load error, squeeze within 10 % after transients, bounded tracking."""
+    s = _quality(overrides)
+    assert s["completed"] and not s["diverged"]
+    assert s["final_load_error"]["position"] < pos_bound
+    assert s["final_load_error"]["orientation"] < rot_bound
+    assert s["squeeze_error_after_transient"] < 0.10
+    assert s["tracking_rms"]["position"] < 1e-3 and s["tracking_rms"]["orientation"] < 5e-3
