@@ -10,7 +10,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from coopft_drake.control.trajectory import evaluate_plan
-from coopft_drake.kinematics.planar import loop_closure_errors
+from coopft_drake.kinematics.planar import chain_kinematics, loop_closure_errors
 from coopft_drake.scenario import Scenario, ScenarioError, dump_scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, build_diagram, nominal_plan
@@ -132,6 +132,8 @@ def collect_log(built: CoopftDiagram, context) -> dict:
     out["squeeze_wrench"] = metrics.squeeze_series(q_at, h_world, cp.geometry)
     out["squeeze_force"] = metrics.squeeze_force_magnitude(out["squeeze_wrench"], cp.num_arms)
     out["time"] = t_ctrl
+    # What the controller estimated: the load pose from the measured joints (mean over the arms, eq 4).
+    out["load_pose_measured"] = np.array([chain_kinematics(q, cp.geometry).load_pose() for q in q_at]).reshape(-1, 3)
     return out
 
 
