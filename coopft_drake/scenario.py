@@ -18,7 +18,7 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 FAULT_KINDS = ("FSJF", "LJF", "JPF", "JVF")
-SENSOR_FAULT_MODES = ("bias", "frozen", "drift", "noise")
+SENSOR_FAULT_MODES = ("bias", "frozen", "drift", "noise", "nonfinite")
 RECONFIGURATION_STRATEGIES = ("auto", "brake", "current_velocity", "none")
 CONTROLLERS = ("hybrid", "joint_hold")
 JOINTS_PER_ARM = 3
@@ -127,6 +127,32 @@ class ControlConfig:
 
 
 @dataclass
+class FdiConfig:
+    """Fault detection and isolation (paper §4). See coopft_drake/fdi/kinematic.py for the tests."""
+
+    k_detect: float = 6.0
+    """Kinematic FDI detection threshold: Mahalanobis distance of the arms' disagreement under the
+    reading noise (6: below 1e-7 false alarms per test for Gaussian noise)."""
+
+    k_isolate: float = 3.0
+    """Kinematic FDI isolation threshold: Mahalanobis distance of the residual's position part after the
+    re-estimate (eq 8, 9). A fault is isolated when exactly one joint passes; 3 keeps the right joint
+    (1 % chance per sample to wait one more) while telling apart joints whose effects differ by little."""
+
+    gamma_p1: typing.Optional[float] = None
+    """The paper's Euclidean JPF detection threshold (eq 6); null = the noise-based test (k_detect)."""
+
+    gamma_p2: typing.Optional[float] = None
+    """The paper's JPF isolation threshold (eq 8); null = noise-based (k_isolate)."""
+
+    gamma_v1: typing.Optional[float] = None
+    """The paper's JVF detection threshold (eq 9); null = noise-based (k_detect)."""
+
+    gamma_v2: typing.Optional[float] = None
+    """The paper's JVF isolation threshold (eq 9); null = noise-based (k_isolate)."""
+
+
+@dataclass
 class TrajectoryConfig:
     """Desired load motion."""
 
@@ -157,10 +183,12 @@ class FaultConfig:
     """Time [s] the fault disappears (intermittent faults); null = permanent."""
 
     mode: str = "bias"
-    """JPF/JVF only: bias, frozen, drift, noise."""
+    """JPF/JVF only: bias (adds magnitude), frozen (holds the onset reading), drift (adds magnitude per
+    second since the onset), noise (adds magnitude times a standard normal sample per tick), nonfinite
+    (reads NaN)."""
 
     magnitude: float = 0.2
-    """JPF/JVF only: bias [rad or rad/s], drift rate [per s], or noise std."""
+    """JPF/JVF only: bias [rad or rad/s], drift rate [rad/s or rad/s^2], or noise std."""
 
 
 @dataclass
@@ -184,6 +212,9 @@ class Scenario:
 
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     """The desired load motion."""
+
+    fdi: FdiConfig = field(default_factory=FdiConfig)
+    """Fault detection and isolation."""
 
     faults: list[FaultConfig] = field(default_factory=list)
     """Injected faults; empty = fault-free."""
@@ -360,6 +391,12 @@ def validate(s: Scenario) -> None:
     _vector("sensors.wrench_noise_std", se.wrench_noise_std, 3)
     if min(se.wrench_noise_std) < 0:
         raise ScenarioError("sensors.wrench_noise_std", "values must be >= 0")
+    _finite("fdi.k_detect", s.fdi.k_detect, positive=True)
+    _finite("fdi.k_isolate", s.fdi.k_isolate, positive=True)
+    for name in ("gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
+        value = getattr(s.fdi, name)
+        if value is not None:
+            _finite(f"fdi.{name}", value, positive=True)
     _vector("trajectory.goal", s.trajectory.goal, 3)
     _finite("trajectory.duration", s.trajectory.duration, positive=True)
     if s.reconfiguration not in RECONFIGURATION_STRATEGIES:

@@ -80,9 +80,9 @@ def test_controller_system_ticks_and_holds_its_torque():
     cp = add_cooperative_plant(DiagramBuilder(), s.plant)
     ctrl = make_hybrid_controller(s, cp)
     ctx = ctrl.CreateDefaultContext()
-    ctrl.GetInputPort("joint_position_measured").FixValue(ctx, cp.q0)
-    ctrl.GetInputPort("joint_velocity_estimated").FixValue(ctx, np.zeros(6))
-    ctrl.GetInputPort("wrist_wrench_measured").FixValue(ctx, np.zeros(6))
+    ctrl.GetInputPort("joint_position").FixValue(ctx, cp.q0)
+    ctrl.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
+    ctrl.GetInputPort("wrist_wrench").FixValue(ctx, np.zeros(6))
     ctrl.GetInputPort("load_desired").FixValue(ctx, np.r_[0.01, 0.0, 0.0, np.zeros(6)])
     np.testing.assert_array_equal(ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx), 0.0)  # before the first tick
     from pydrake.systems.analysis import Simulator

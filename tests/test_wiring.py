@@ -5,6 +5,7 @@ from coopft_drake.scenario import Scenario
 from coopft_drake.simulation.diagram import build_diagram
 
 TRUTH_PORTS = ("plant_state", "query_object")
+CONTROLLER_SIDE = ("kinematic_fdi", "controller")
 
 
 def _connections(diagram):
@@ -28,10 +29,15 @@ def test_controller_side_reads_only_measured_signals():
     for src, src_port, dst, dst_port in conns:
         if src == "station" and src_port in TRUTH_PORTS:
             assert dst.startswith("log_"), f"{dst}.{dst_port} reads true plant signal {src_port}"
-        if dst == "controller":
-            ok = (src == "station" and src_port in STATION_OUTPUTS) or (src, src_port) == ("trajectory", "load_desired")
-            assert ok, f"controller.{dst_port} <- {src}.{src_port}"
+        if dst in CONTROLLER_SIDE:
+            ok = (src == "station" and src_port in STATION_OUTPUTS) or src in CONTROLLER_SIDE or src == "trajectory"
+            assert ok, f"{dst}.{dst_port} <- {src}.{src_port}"
+        if src == "station":
+            assert src_port in STATION_OUTPUTS or dst.startswith("log_") or dst.startswith("sample_"), (src_port, dst)
     assert ("controller", "joint_torque_commanded", "station", "joint_torque_commanded") in conns
+    # the controller reads the FDI's corrected joints, never the raw station readings
+    assert ("kinematic_fdi", "joint_position_corrected", "controller", "joint_position") in conns
+    assert ("kinematic_fdi", "joint_velocity_corrected", "controller", "joint_velocity") in conns
 
 
 def test_every_system_and_port_is_named():

@@ -182,14 +182,16 @@ class HybridController(LeafSystem):
 
         name: HybridController
         input_ports:
-        - joint_position_measured
-        - joint_velocity_estimated
-        - wrist_wrench_measured
+        - joint_position
+        - joint_velocity
+        - wrist_wrench
         - load_desired
         output_ports:
         - joint_torque_commanded
         - squeeze_error
 
+    The joint inputs are the readings after the kinematic FDI's §5.1 substitution (measured values, or
+    estimates for joints declared faulty); the wrench input is the wrist sensors' reading.
     Every ``period`` the law reads the current inputs (the servo board's sample) and stores the torque it
     commands, the squeeze integral z (3m) and the squeeze error in discrete state; the torque output holds
     that value for the period (zero before the first tick).
@@ -200,9 +202,9 @@ class HybridController(LeafSystem):
         self._g, self._gains, self._load, self._T = geometry, gains, load, float(period)
         self._squeeze = SqueezeReference.make(geometry, gains.squeeze_force)
         n = 3 * geometry.num_arms
-        self._q = self.DeclareVectorInputPort("joint_position_measured", n)
-        self._v = self.DeclareVectorInputPort("joint_velocity_estimated", n)
-        self._h = self.DeclareVectorInputPort("wrist_wrench_measured", n)
+        self._q = self.DeclareVectorInputPort("joint_position", n)
+        self._v = self.DeclareVectorInputPort("joint_velocity", n)
+        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._d = self.DeclareVectorInputPort("load_desired", 9)
         self._tau = self.DeclareDiscreteState(n)
         self._z = self.DeclareDiscreteState(n)

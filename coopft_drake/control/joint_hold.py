@@ -22,8 +22,8 @@ class JointHoldController(LeafSystem):
 
         name: JointHoldController
         input_ports:
-        - joint_position_measured
-        - joint_velocity_estimated
+        - joint_position
+        - joint_velocity
         output_ports:
         - joint_torque_commanded
 
@@ -40,8 +40,8 @@ class JointHoldController(LeafSystem):
         n = q_ref.size
         self._kp = _per_joint(kp, n)
         self._kd = _per_joint(kd, n)
-        self._q_in = self.DeclareVectorInputPort("joint_position_measured", n)
-        self._v_in = self.DeclareVectorInputPort("joint_velocity_estimated", n)
+        self._q_in = self.DeclareVectorInputPort("joint_position", n)
+        self._v_in = self.DeclareVectorInputPort("joint_velocity", n)
         self._ref = self.DeclareNumericParameter(BasicVector(q_ref))
         self._bias = self.DeclareNumericParameter(BasicVector(np.zeros(n) if bias is None else np.asarray(bias, dtype=float)))
         self._tau = self.DeclareDiscreteState(n)

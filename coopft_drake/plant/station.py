@@ -23,7 +23,11 @@ tick t_k the plant's own step is applied first, so the sample is the state at t_
 (tests/test_timing.py pins this down).
 
 All vectors are stacked arm-major (arm 1 joints 1-3, arm 2 joints 1-3, ...). ``joint_torque_commanded``
-is clamped to the SDF effort limits (``torque_limits``) before it reaches the plant.
+passes the actuator fault injector (FSJF; LJF locks are applied by the run loop from its
+``joint_locked`` output) and is clamped to the SDF effort limits (``torque_limits``) before it reaches
+the plant. The sensor fault channels sit after the encoders (JPF, so a position fault also corrupts the
+derived velocity, as on the real board) and after the velocity filter (JVF). The fault schedule comes
+from the scenario and is known only to this side.
 ``plant_state`` (true [q; v]) and ``query_object`` exist for logging and visualization only: nothing on
 the controller side may read them (tests/test_wiring.py checks it).
 """
@@ -34,6 +38,9 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import MatrixGain, Saturation
 
+from coopft_drake.faults.channels import SensorFaultChannel
+from coopft_drake.faults.injector import FaultInjector
+from coopft_drake.faults.schedule import schedule_from_scenario
 from coopft_drake.plant.cooperative import CooperativePlant, actuation_order, add_cooperative_plant
 from coopft_drake.scenario import Scenario
 from coopft_drake.sensors.encoders import JointEncoders
@@ -72,26 +79,38 @@ def make_station(scenario: Scenario) -> Station:
     se = scenario.sensors
     res = encoder_resolution(se.encoder_counts_per_rev)
 
+    schedule = schedule_from_scenario(scenario.faults)
+    injector = builder.AddNamedSystem("fault_injector", FaultInjector(schedule, n))
     limits = builder.AddNamedSystem("torque_limits", Saturation(-cp.effort_limit, cp.effort_limit))
+    builder.Connect(injector.GetOutputPort("joint_torque_applied"), limits.get_input_port())
     order = actuation_order(cp)
     permutation = np.zeros((plant.num_actuated_dofs(), n))
     permutation[order, np.arange(n)] = 1.0
     to_actuation = builder.AddNamedSystem("actuation_order", MatrixGain(permutation))
     builder.Connect(limits.get_output_port(), to_actuation.get_input_port())
     builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port())
-    builder.ExportInput(limits.get_input_port(), "joint_torque_commanded")
+    builder.ExportInput(injector.GetInputPort("joint_torque_commanded"), "joint_torque_commanded")
 
     encoders = builder.AddNamedSystem(
         "encoders",
         JointEncoders(cp.position_indices, plant.num_multibody_states(), res, se.position_noise_std, period, scenario.seed),
     )
     builder.Connect(plant.get_state_output_port(), encoders.GetInputPort("plant_state"))
+    # JPF channel before the velocity filter: the board derives velocities from the (faulty) positions.
+    position_faults = builder.AddNamedSystem(
+        "position_fault_channel", SensorFaultChannel(schedule, "JPF", n, period, scenario.seed)
+    )
+    builder.Connect(encoders.GetOutputPort("position_measured"), position_faults.GetInputPort("reading"))
 
     velocity = builder.AddNamedSystem(
         "velocity_filter",
         AdaptiveVelocityFilter(n, period, default_band(res, se.position_noise_std), se.velocity_filter_window),
     )
-    builder.Connect(encoders.GetOutputPort("position_measured"), velocity.GetInputPort("position_measured"))
+    builder.Connect(position_faults.GetOutputPort("reading_out"), velocity.GetInputPort("position_measured"))
+    velocity_faults = builder.AddNamedSystem(
+        "velocity_fault_channel", SensorFaultChannel(schedule, "JVF", n, period, scenario.seed)
+    )
+    builder.Connect(velocity.GetOutputPort("velocity_estimated"), velocity_faults.GetInputPort("reading"))
 
     ft = builder.AddNamedSystem(
         "wrist_ft_sensors",
@@ -99,8 +118,8 @@ def make_station(scenario: Scenario) -> Station:
     )
     builder.Connect(plant.get_reaction_forces_output_port(), ft.GetInputPort("reaction_forces"))
 
-    builder.ExportOutput(encoders.GetOutputPort("position_measured"), "joint_position_measured")
-    builder.ExportOutput(velocity.GetOutputPort("velocity_estimated"), "joint_velocity_estimated")
+    builder.ExportOutput(position_faults.GetOutputPort("reading_out"), "joint_position_measured")
+    builder.ExportOutput(velocity_faults.GetOutputPort("reading_out"), "joint_velocity_estimated")
     builder.ExportOutput(ft.GetOutputPort("wrench_measured"), "wrist_wrench_measured")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(cp.scene_graph.get_query_output_port(), "query_object")

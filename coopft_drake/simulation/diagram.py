@@ -9,17 +9,27 @@ from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrder
 from coopft_drake.control.hybrid import HybridController, LoadModel, design_gains
 from coopft_drake.control.joint_hold import JointHoldController
 from coopft_drake.control.trajectory import LoadPlan, LoadTrajectorySource, quintic_plan
+from coopft_drake.fdi.kinematic import KinematicFDI, KinematicFdiConfig, reading_noise
 from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import arm_inertias
-from coopft_drake.plant.station import STATION_OUTPUTS, Station, make_station
+from coopft_drake.plant.station import STATION_OUTPUTS, Station, encoder_resolution, make_station
 from coopft_drake.scenario import Scenario
 
 CONTROL_LOG_DELAY = 1
 """Control-rate logs publish at tick k + 1 what the tick-k updates stored (held samples, controller and
 trajectory state); :func:`coopft_drake.simulation.run.collect_log` shifts their times back by one period."""
 
-CONTROLLER_INPUTS = ("joint_position_measured", "joint_velocity_estimated", "wrist_wrench_measured")
+
+def make_kinematic_fdi(scenario: Scenario, cp) -> KinematicFDI:
+    """The kinematic FDI with its noise model from the scenario's sensor settings."""
+    se = scenario.sensors
+    sigma_q, sigma_v = reading_noise(
+        encoder_resolution(se.encoder_counts_per_rev), se.position_noise_std, scenario.control.period
+    )
+    f = scenario.fdi
+    cfg = KinematicFdiConfig(sigma_q, sigma_v, f.k_detect, f.k_isolate, f.gamma_p1, f.gamma_p2, f.gamma_v1, f.gamma_v2)
+    return KinematicFDI(cp.geometry, cfg, scenario.control.period)
 
 
 def nominal_plan(scenario: Scenario) -> LoadPlan:
@@ -62,8 +72,9 @@ class CoopftDiagram:
 def build_diagram(scenario: Scenario) -> CoopftDiagram:
     """Builds station + controller + loggers for ``scenario``.
 
-    The controller side is connected to the station only through the station's measured outputs
-    (``STATION_OUTPUTS``) and its ``joint_torque_commanded`` input.
+    Signal path: station (plant, sensors, plant-side faults) -> kinematic FDI (JPF/JVF, §5.1 substitution)
+    -> controller -> station. The controller side is connected to the station only through the
+    station's measured outputs (``STATION_OUTPUTS``) and its ``joint_torque_commanded`` input.
     """
     builder = DiagramBuilder()
     st = make_station(scenario)
@@ -72,16 +83,18 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
     c = scenario.control
     plan = nominal_plan(scenario)
     trajectory = builder.AddNamedSystem("trajectory", LoadTrajectorySource(plan))
+    fdi = builder.AddNamedSystem("kinematic_fdi", make_kinematic_fdi(scenario, cp))
+    builder.Connect(station.GetOutputPort("joint_position_measured"), fdi.GetInputPort("joint_position_measured"))
+    builder.Connect(station.GetOutputPort("joint_velocity_estimated"), fdi.GetInputPort("joint_velocity_estimated"))
     if c.controller == "hybrid":
         controller = builder.AddNamedSystem("controller", make_hybrid_controller(scenario, cp))
         builder.Connect(trajectory.GetOutputPort("load_desired"), controller.GetInputPort("load_desired"))
-        inputs = CONTROLLER_INPUTS
+        builder.Connect(station.GetOutputPort("wrist_wrench_measured"), controller.GetInputPort("wrist_wrench"))
     else:
         bias = c.hold_bias_torque or None
         controller = builder.AddNamedSystem("controller", JointHoldController(cp.q0, c.hold_kp, c.hold_kd, c.period, bias))
-        inputs = CONTROLLER_INPUTS[:2]
-    for name in inputs:
-        builder.Connect(station.GetOutputPort(name), controller.GetInputPort(name))
+    builder.Connect(fdi.GetOutputPort("joint_position_corrected"), controller.GetInputPort("joint_position"))
+    builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), controller.GetInputPort("joint_velocity"))
     builder.Connect(controller.GetOutputPort("joint_torque_commanded"), station.GetInputPort("joint_torque_commanded"))
 
     loggers = {}
@@ -97,11 +110,13 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
     # tick; the controller's own state outputs are logged directly (see CONTROL_LOG_DELAY).
     sampled = [(name, station.GetOutputPort(name)) for name in STATION_OUTPUTS]
     sampled.append(("load_desired", trajectory.GetOutputPort("load_desired")))
+    sampled += [(name, fdi.GetOutputPort(name)) for name in ("joint_position_corrected", "joint_velocity_corrected")]
     for name, port in sampled:
         hold = builder.AddNamedSystem(f"sample_{name}", ZeroOrderHold(c.period, port.size()))
         builder.Connect(port, hold.get_input_port())
         log(name, hold.get_output_port(), c.period)
     log("joint_torque_commanded", controller.GetOutputPort("joint_torque_commanded"), c.period)
+    log("sensor_faults", fdi.GetOutputPort("sensor_faults"), c.period)
     diagram = builder.Build()
     diagram.set_name("coopft")
     return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers)

@@ -10,8 +10,9 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from coopft_drake.control.trajectory import evaluate_plan
+from coopft_drake.faults.schedule import event_times, schedule_from_scenario
 from coopft_drake.kinematics.planar import chain_kinematics, loop_closure_errors
-from coopft_drake.scenario import Scenario, ScenarioError, dump_scenario
+from coopft_drake.scenario import Scenario, dump_scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, build_diagram, nominal_plan
 
@@ -53,8 +54,6 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     Divergence stops the run early (``diverged: true``); an exception inside the simulation is logged,
     recorded in the summary (``error``) and re-raised after the outputs are written.
     """
-    if scenario.faults:
-        raise ScenarioError("faults", "fault injection is not available in this version yet", "[] (fault-free)")
     wall0 = time.perf_counter()
     built = build_diagram(scenario)
     diagram = built.diagram
@@ -70,6 +69,12 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
         log.error("simulation failed at t = %.4f s: %s", context.get_time(), e)
     wall = time.perf_counter() - wall0
     data = collect_log(built, context)
+    data["sensor_fault_times"] = (
+        built.diagram.GetSubsystemByName("kinematic_fdi")
+        .GetOutputPort("sensor_faults")
+        .Eval(built.diagram.GetSubsystemByName("kinematic_fdi").GetMyContextFromRoot(context))
+        .copy()
+    )
     summary = make_summary(built, data, context.get_time(), wall, reason, error)
     if out_dir is not None:
         write_outputs(Path(out_dir), built, summary, data)
@@ -78,18 +83,43 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     return RunResult(summary=summary, log=data)
 
 
+def _step_boundaries(scenario: Scenario) -> list:
+    """Where the run loop stops: every control tick, and every fault onset/clear (locks apply exactly)."""
+    period, duration = scenario.control.period, scenario.duration
+    ticks = {round(k * period, 12) for k in range(1, int(np.floor(duration / period + 1e-9)) + 1)}
+    events = {t for t in event_times(schedule_from_scenario(scenario.faults)) if 0.0 < t < duration}
+    return sorted(ticks | events | {duration})
+
+
+def apply_joint_locks(built: CoopftDiagram, root_context) -> None:
+    """Locks (Joint.Lock) the joints the fault injector flags and unlocks the others (plant side only)."""
+    station = built.station.diagram
+    injector = station.GetSubsystemByName("fault_injector")
+    station_ctx = station.GetMyContextFromRoot(root_context)
+    flags = injector.GetOutputPort("joint_locked").Eval(injector.GetMyContextFromRoot(root_context))
+    plant = built.cooperative.plant
+    plant_ctx = plant.GetMyMutableContextFromRoot(root_context)
+    del station_ctx
+    for joint, flag in zip((j for arm in built.cooperative.joints for j in arm), flags, strict=True):
+        if flag > 0.5 and not joint.is_locked(plant_ctx):
+            joint.Lock(plant_ctx)
+        elif flag <= 0.5 and joint.is_locked(plant_ctx):
+            joint.Unlock(plant_ctx)
+
+
 def _advance_with_progress(simulator: Simulator, built: CoopftDiagram, duration: float, progress: bool, reason: list) -> None:
-    """Advances in control-period chunks, checking for divergence after each (a per-step monitor would
-    cost a Python call every plant step)."""
+    """Advances from boundary to boundary (control ticks and fault events), applying joint locks and
+    checking for divergence at each (a per-step monitor would cost a Python call every plant step)."""
     from tqdm import tqdm
 
-    context = simulator.get_context()
-    period = built.scenario.control.period
-    chunks = max(1, int(np.ceil(duration / period - 1e-9)))
+    context = simulator.get_mutable_context()
+    boundaries = _step_boundaries(built.scenario)
     with tqdm(total=duration, unit="s", desc="simulating", delay=3.0, disable=not progress, leave=False) as bar:
-        for k in range(1, chunks + 1):
-            simulator.AdvanceTo(duration if k == chunks else k * period)
-            if k % 10 == 0 or k == chunks:
+        apply_joint_locks(built, context)
+        for k, t in enumerate(boundaries):
+            simulator.AdvanceTo(t)
+            apply_joint_locks(built, context)
+            if k % 10 == 0 or t >= duration:
                 bar.update(context.get_time() - bar.n)
             why = _divergence(built, context)
             if why is not None:
@@ -152,16 +182,10 @@ def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float,
         "sim_time": float(sim_time),
         "wall_time": float(wall),
         "realtime_rate": float(sim_time / wall) if wall > 0 else None,
-        "faults_injected": [],
-        "detections": [],
-        "first_detection_delay": None,
-        "isolated_correctly": None,
-        "false_alarm": False,
-        "reconfigurations": [],
+        **fault_fields(s, data),
         "final_load_error": final_err,
         "max_squeeze_force": float(np.max(data["squeeze_force"])) if len(data["squeeze_force"]) else 0.0,
         "max_loop_closure_error": float(np.max(data["loop_closure_error"])) if len(data["loop_closure_error"]) else 0.0,
-        "max_stray": None,
         "controller": s.control.controller,
         "tracking_rms": metrics.tracking_rms(data["load_pose_true"], data["load_pose_desired"]),
         "squeeze_force_desired": s.control.squeeze_force if s.control.controller == "hybrid" else None,
@@ -180,6 +204,68 @@ def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float,
     return summary
 
 
+def detections_from_fdi(sensor_fault_times: np.ndarray) -> list:
+    """[{"time", "kind", "arm", "joint"}] from the kinematic FDI's latched declaration times."""
+    n = len(sensor_fault_times) // 2
+    out = []
+    for k, t in enumerate(sensor_fault_times):
+        if np.isfinite(t):
+            idx = k % n
+            out.append({"time": float(t), "kind": "JPF" if k < n else "JVF", "arm": idx // 3 + 1, "joint": idx % 3 + 1})
+    return sorted(out, key=lambda d: (d["time"], d["kind"], d["arm"], d["joint"]))
+
+
+def fault_fields(s: Scenario, data: dict) -> dict:
+    """The fault part of the summary (SPEC §4, counting rules of SPEC §5)."""
+    injected = [
+        {"kind": f.kind, "arm": f.arm, "joint": f.joint, "onset": f.onset, "clear": f.clear}
+        | ({"mode": f.mode, "magnitude": f.magnitude} if f.kind in ("JPF", "JVF") else {})
+        for f in s.faults
+    ]
+    detections = detections_from_fdi(data.get("sensor_fault_times", np.zeros(0)))
+    reconfigurations = [
+        {
+            "time": d["time"],
+            "controller": "fault_free",
+            "strategy": "estimated_reading",
+            "fault": f"{d['kind']} arm {d['arm']} joint {d['joint']}",
+        }
+        for d in detections
+    ]
+    out = {
+        "faults_injected": injected,
+        "detections": detections,
+        "first_detection_delay": None,
+        "isolated_correctly": None,
+        "false_alarm": False,
+        "reconfigurations": reconfigurations,
+        "max_stray": None,
+    }
+    if not injected:
+        out["false_alarm"] = bool(detections)
+        return out
+    first = min(s.faults, key=lambda f: f.onset)
+    before = [d for d in detections if d["time"] < first.onset - 1e-9]
+    after = [d for d in detections if d["time"] >= first.onset - 1e-9]
+    out["false_alarm"] = bool(before)
+    if after:
+        d = after[0]
+        out["first_detection_delay"] = d["time"] - first.onset
+        out["isolated_correctly"] = (d["kind"], d["arm"], d["joint"]) == (first.kind, first.arm, first.joint)
+    else:
+        out["isolated_correctly"] = False
+    t_end = after[0]["time"] if after else float("inf")
+    t = data["true_time"]
+    sel = (t >= first.onset - 1e-9) & (t <= t_end + 1e-9)
+    if np.any(sel):
+        dev = metrics.pose_difference(data["load_pose_true"][sel], data["load_pose_desired"][sel])
+        out["max_stray"] = {
+            "position": float(np.linalg.norm(dev[:, :2], axis=1).max()),
+            "orientation": float(np.abs(dev[:, 2]).max()),
+        }
+    return out
+
+
 def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict) -> None:
     """summary.json, log.npz, scenario.yaml and figures/ in ``out_dir``."""
     from coopft_drake.simulation.figures import write_figures
@@ -188,7 +274,7 @@ def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict
     (out_dir / "scenario.yaml").write_text(dump_scenario(built.scenario))
     np.savez_compressed(out_dir / "log.npz", **data)
     try:
-        write_figures(out_dir / "figures", data, built.scenario)
+        write_figures(out_dir / "figures", data, built.scenario, summary)
     except Exception as e:  # a plotting problem must not lose the summary
         log.error("figures failed: %s", e)
         summary["figures_error"] = str(e)

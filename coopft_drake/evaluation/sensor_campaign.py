@@ -1,0 +1,134 @@
+"""Seeded campaign of JPF/JVF runs and fault-free runs for the kinematic FDI (issue 4 quality table).
+
+    python -m coopft_drake.evaluation.sensor_campaign --faulty 240 --fault-free 200 --workers 2 --out out/sensor
+
+Each run: a random feasible load plan (control.trajectory.random_plan) from the run's seed, a 3.5 s
+simulation; faulty runs cycle through JPF/JVF x 6 joints x 4 modes, with magnitudes log-uniform in
+[0.05, 0.5] (rad, rad/s, or per second for drift) and a random sign, and the onset uniform inside the
+motion (30-60 % of the plan's duration: a frozen reading of a joint at rest is no fault at all).
+"""
+
+import argparse
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+MODES = ("bias", "frozen", "drift", "noise")
+
+
+def run_spec(i: int, faulty: bool, base_seed: int) -> dict:
+    """The scenario overrides of run i (pure function of i and the seed)."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from coopft_drake.control.trajectory import random_plan
+    from coopft_drake.plant.cooperative import add_cooperative_plant
+    from coopft_drake.scenario import PlantConfig
+
+    seed = base_seed + (0 if faulty else 100000) + i
+    rng = np.random.default_rng([seed, 4])
+    cp = add_cooperative_plant(DiagramBuilder(), PlantConfig())
+    plan = random_plan(rng, np.zeros(3), cp.geometry, cp.joint_lower, cp.joint_upper, duration_range=(2.0, 3.0))
+    spec = {
+        "seed": seed,
+        "duration": 3.5,
+        "trajectory": {"goal": [float(x) for x in plan.goal], "duration": float(plan.duration)},
+        "faults": [],
+    }
+    if faulty:
+        kind = ("JPF", "JVF")[i % 2]
+        joint_index = (i // 2) % 6
+        mode = MODES[(i // 12) % 4]
+        magnitude = float(np.exp(rng.uniform(np.log(0.05), np.log(0.5))) * rng.choice([-1.0, 1.0]))
+        onset = float(plan.duration * rng.uniform(0.3, 0.6))
+        spec["faults"] = [
+            {
+                "kind": kind,
+                "arm": joint_index // 3 + 1,
+                "joint": joint_index % 3 + 1,
+                "onset": round(onset, 4),
+                "mode": mode,
+                "magnitude": magnitude,
+            }
+        ]
+    return spec
+
+
+def run_one(args) -> dict:
+    i, faulty, base_seed = args
+    from coopft_drake.scenario import load_scenario
+    from coopft_drake.simulation.run import simulate
+
+    spec = run_spec(i, faulty, base_seed)
+    s = load_scenario(overrides=[json.dumps(spec)])
+    summary = simulate(s, progress=False).summary
+    return {"index": i, "faulty": faulty, "spec": spec, **{k: summary[k] for k in _KEEP}}
+
+
+_KEEP = (
+    "completed",
+    "diverged",
+    "detections",
+    "first_detection_delay",
+    "isolated_correctly",
+    "false_alarm",
+    "final_load_error",
+    "wall_time",
+)
+
+
+def table(records: list) -> dict:
+    faulty = [r for r in records if r["faulty"]]
+    free = [r for r in records if not r["faulty"]]
+    detected = [r for r in faulty if r["first_detection_delay"] is not None]
+    out = {
+        "faulty_runs": len(faulty),
+        "fault_free_runs": len(free),
+        "detection_rate": len(detected) / max(len(faulty), 1),
+        "isolation_rate": sum(bool(r["isolated_correctly"]) for r in faulty) / max(len(faulty), 1),
+        "false_alarm_rate": sum(r["false_alarm"] for r in free) / max(len(free), 1),
+        "false_alarms_before_onset": sum(r["false_alarm"] for r in faulty),
+        "mtd": float(np.mean([r["first_detection_delay"] for r in detected])) if detected else None,
+        "diverged": sum(r["diverged"] for r in records),
+        "by_kind_mode": {},
+    }
+    for kind in ("JPF", "JVF"):
+        for mode in MODES:
+            rs = [r for r in faulty if r["spec"]["faults"][0]["kind"] == kind and r["spec"]["faults"][0]["mode"] == mode]
+            if rs:
+                det = [r for r in rs if r["first_detection_delay"] is not None]
+                out["by_kind_mode"][f"{kind}/{mode}"] = {
+                    "runs": len(rs),
+                    "detected": len(det),
+                    "isolated": sum(bool(r["isolated_correctly"]) for r in rs),
+                    "mtd": float(np.mean([r["first_detection_delay"] for r in det])) if det else None,
+                }
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faulty", type=int, default=240)
+    ap.add_argument("--fault-free", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", default="out/sensor_campaign")
+    args = ap.parse_args(argv)
+    jobs = [(i, True, args.seed) for i in range(args.faulty)] + [(i, False, args.seed) for i in range(args.fault_free)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        records = list(pool.map(run_one, jobs, chunksize=4))
+    result = {"command": " ".join(["python -m coopft_drake.evaluation.sensor_campaign", *(argv or [])]), **table(records)}
+    result["wall_time"] = time.perf_counter() - t0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "records.json").write_text(json.dumps(records, indent=1))
+    (out / "table.json").write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

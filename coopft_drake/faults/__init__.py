@@ -1,0 +1,1 @@
+"""Fault injection (plant side): actuator faults (FSJF, LJF) and sensor fault channels (JPF, JVF)."""

@@ -1,0 +1,473 @@
+"""Kinematic FDI of joint position (JPF) and velocity (JVF) sensor faults (paper §4.1, eq 6–9, §5.1).
+
+Every arm of the closed chain gives its own estimate of the load pose (eq 4) and twist (eq 5); a wrong
+reading makes its arm disagree with the others. Per tick, in the paper's order:
+
+1. non-finite readings are faults of their channel by inspection;
+2. JPF: detect a pose disagreement (eq 6), re-estimate each joint of the suspect arm from the others'
+   load pose (eq 7: psi_j = load orientation + grasp angle - base yaw - sum of the arm's other joints),
+   and isolate the joint whose re-estimate makes the arm agree again (eq 8);
+3. JVF: the same with twists (eq 9), on velocities already corrected for any JPF (a JPF corrupts the
+   derived velocity of its joint too).
+
+m > 2: the suspect arm is the one that disagrees with every other arm (eq 6). m = 2: both arms are
+suspects and each is tested against the other arm's estimate (the paper's m = 2 variant); the joint with
+the smallest residual wins.
+
+Thresholds. The paper's tests are Euclidean norms against constants (gamma_p1 = gamma_p2 = 0.05, gamma_v1
+= gamma_v2 = 1.5 on its hardware). Here, by default, each test uses the noise statistics of the readings:
+with sigma_q^2 = sigma_n^2 + res^2 / 12 the variance of an angle reading (additive noise plus uniform
+quantization) and sigma_v^2 = 2 sigma_q^2 / T^2 that of a one-sample difference (the adaptive filter's
+worst case), a pose disagreement between arms i and j has covariance C = sigma^2 (D_i D_i^T + D_j D_j^T)
+(D_i = d phi_i / d q_i, eq 5). Detection (eq 6, 9) fires when the Mahalanobis distance
+sqrt(dx^T C^-1 dx) exceeds ``k_detect`` (default 6: a false alarm per test below 1e-7 for Gaussian noise);
+isolation (eq 8, 9) accepts the best joint when the position part of its residual is below ``k_isolate``
+times the standard deviation sqrt(trace of the position block of C). Setting the paper's gammas in the
+scenario (``fdi.gamma_p1`` ...) switches a test to the paper's Euclidean form.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, wrap_angle
+
+ISOLATION_MARGIN = 4.0
+"""During the first samples of an alarm the runner-up's mean squared residual must exceed this many
+k_isolate^2 (twice the isolation distance) for the best joint to be declared."""
+ISOLATION_SETTLED = 3
+"""From this many samples of an alarm on, a single joint passing the isolation test is declared."""
+
+
+@dataclass(frozen=True)
+class KinematicFdiConfig:
+    """Noise model and thresholds of the kinematic FDI.
+
+    Attributes:
+        sigma_q: std of one joint angle reading [rad].
+        sigma_v: std of one joint velocity reading [rad/s].
+        k_detect: Mahalanobis detection threshold (default tests).
+        k_isolate: isolation threshold in standard deviations of the residual's position part.
+        gamma_p1, gamma_p2, gamma_v1, gamma_v2: the paper's Euclidean thresholds; None = noise-based test.
+    """
+
+    sigma_q: float
+    sigma_v: float
+    k_detect: float = 6.0
+    k_isolate: float = 3.0
+    gamma_p1: float | None = None
+    gamma_p2: float | None = None
+    gamma_v1: float | None = None
+    gamma_v2: float | None = None
+
+
+def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
+    """(sigma_q, sigma_v) of the readings: additive noise plus uniform quantization, and a one-sample
+    difference of two such angles over ``period``."""
+    sq = float(np.sqrt(noise_std**2 + resolution**2 / 12.0))
+    return sq, float(np.sqrt(2.0) * sq / period)
+
+
+def pose_difference_wrapped(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d[..., 2] = wrap_angle(d[..., 2])
+    return d
+
+
+def disagreement(d: np.ndarray, J_d: np.ndarray, sigma: float, gamma: float | None) -> float:
+    """Eq 6 (poses) / eq 9 (twists): how far two arms' estimates disagree.
+
+    Args:
+        d: the difference of the two estimates.
+        J_d: (3, 3m) its sensitivity to every reading (see :func:`estimate_jacobians`).
+        sigma: std of one reading.
+        gamma: the paper's Euclidean threshold; None = the noise-based statistic.
+
+    Returns:
+        The Mahalanobis distance sqrt(d^T C^+ d) with C = sigma^2 J_d J_d^T (directions the substitutions
+        pin exactly, such as the orientation after a JPF is replaced, drop out of C^+); with ``gamma`` the
+        paper's ||d|| / gamma.
+    """
+    if gamma is not None:
+        return float(np.linalg.norm(d) / gamma)
+    C = sigma**2 * (J_d @ J_d.T)
+    return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
+
+
+def estimate_jacobians(D: np.ndarray, substituted: dict, refs: list) -> np.ndarray:
+    """(m, 3, 3m): sensitivity of each arm's load estimate (pose by eq 4 or twist by eq 5) to every reading.
+
+    An arm's own estimate moves with its readings through D_a (eq 5). A joint j replaced by its eq 7
+    estimate (psi_j = reference orientation - the arm's other joints + constants) moves with the arm's
+    other joints k as D_a[:, k] - D_a[:, j] and with each joint of the reference arms ``refs`` as
+    D_a[:, j] / len(refs) (the reference orientation is their mean; the angle row of D is [1 1 1]).
+
+    Args:
+        substituted: arm -> the joint (0..2) replaced in that arm.
+    """
+    m = D.shape[0]
+    E = np.zeros((m, 3, 3 * m))
+    for a in range(m):
+        if a not in substituted:
+            E[a][:, 3 * a : 3 * a + 3] = D[a]
+            continue
+        j = substituted[a]
+        for k in range(3):
+            if k != j:
+                E[a][:, 3 * a + k] = D[a][:, k] - D[a][:, j]
+        for r in refs:
+            E[a][:, 3 * r : 3 * r + 3] += np.outer(D[a][:, j], np.ones(3)) / len(refs)
+    return E
+
+
+def joint_position_estimate(theta_f: np.ndarray, j: int, x_o_hat: np.ndarray, base: np.ndarray, grasp: np.ndarray) -> float:
+    """psi_j, eq 7 (planar revolute arm): the angle of joint j that gives arm f the load orientation of
+    ``x_o_hat``, from the arm's other measured joints."""
+    others = float(np.sum(theta_f) - theta_f[j])
+    return float(wrap_angle(x_o_hat[2] + grasp[2] - base[2] - others))
+
+
+def joint_velocity_estimate(thetadot_f: np.ndarray, j: int, v_o_hat: np.ndarray) -> float:
+    """The velocity analogue of eq 7 used by eq 9: the angular row of D_f is [1 1 1], so
+    qdot_j = omega_o - sum of the arm's other joint velocities."""
+    return float(v_o_hat[2] - (np.sum(thetadot_f) - thetadot_f[j]))
+
+
+def _arm_pose(theta_f, geometry, f):
+    from coopft_drake.kinematics.planar import load_pose_from_arm
+
+    return load_pose_from_arm(theta_f, geometry.bases[f], geometry.grasps[f], geometry.link_lengths)
+
+
+def _mean_pose(poses: np.ndarray) -> np.ndarray:
+    x = poses.mean(axis=0)
+    x[2] = poses[0, 2] + np.mean(wrap_angle(poses[:, 2] - poses[0, 2]))
+    return x
+
+
+@dataclass
+class FdiStep:
+    """Result of one tick: corrected readings and the joints newly declared faulty (stacked indices)."""
+
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    new_jpf: list
+    new_jvf: list
+    jpf_statistic: float
+    jvf_statistic: float
+    evidence: np.ndarray
+    counts: np.ndarray
+
+
+def _substitutions(declared: np.ndarray, m: int):
+    """arm -> replaced joint for arms with one declared joint; arms with more are unusable; the rest are
+    the healthy references."""
+    subs, unusable = {}, set()
+    for a in range(m):
+        js = np.flatnonzero(declared[3 * a : 3 * a + 3])
+        if len(js) == 1:
+            subs[a] = int(js[0])
+        elif len(js) > 1:
+            unusable.add(a)
+    healthy = [a for a in range(m) if a not in subs and a not in unusable]
+    return subs, unusable, healthy
+
+
+def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estimate_joint, arm_estimate, evidence, count):
+    """Detection (eq 6 / 9) then isolation (eq 8 / 9) on one kind of reading.
+
+    Isolation is sequential: from the first sample of an alarm, each joint's squared residual (after
+    its eq 7 re-estimate) is summed in ``evidence``; a fault is declared when exactly one joint's mean
+    squared residual is below ``k_isolate^2`` (and, in the first ISOLATION_SETTLED samples, the
+    runner-up's is above ISOLATION_MARGIN times that). While a fault is small several joints may each explain
+    one sample within the noise; their means separate as samples accumulate (the paper's (8) accepts
+    the first joint that passes, on one sample). The alarm (and the evidence) ends when detection stops
+    firing.
+
+    Returns (statistic, (index, replacement) or None, new evidence (n,), new count).
+    ``estimate_joint(f, j, reference)`` gives eq 7's replacement for joint j of arm f;
+    ``arm_estimate(f, j, value)`` arm f's load estimate with joint j replaced by value.
+    """
+    m = est.shape[0]
+    subs, unusable, healthy = _substitutions(declared, m)
+    usable = [a for a in range(m) if a not in unusable]
+    _test_and_isolate.last_candidates = []
+    n = 3 * m
+    if len(usable) < 2:
+        return 0.0, None, np.zeros(n), 0
+    E = estimate_jacobians(D, subs, healthy)
+    limit = cfg.k_detect if gamma1 is None else 1.0
+    S = np.zeros((m, m))
+    for ia, a in enumerate(usable):
+        for b in usable[ia + 1 :]:
+            S[a, b] = S[b, a] = disagreement(diff(est[a], est[b]), E[a] - E[b], sigma, gamma1)
+    stat = float(S.max() / limit)
+    fires = S > limit
+    if len(usable) == 2:
+        suspects = list(usable) if fires[usable[0], usable[1]] else []
+    else:
+        suspects = []
+        for f in usable:
+            others = [i for i in usable if i != f]
+            if all(fires[f, i] for i in others) and not any(fires[a, b] for a in others for b in others if a < b):
+                suspects.append(f)
+    candidates = []
+    for f in suspects:
+        if f in subs:
+            continue  # an arm already carrying a replaced joint: one fault per arm
+        refs = [i for i in usable if i != f and i not in subs] or [i for i in usable if i != f]
+        reference = _mean_pose(est[refs]) if diff is pose_difference_wrapped else est[refs].mean(axis=0)
+        for jj in range(3):
+            idx = 3 * f + jj
+            if declared[idx]:
+                continue
+            value = estimate_joint(f, jj, reference)
+            r = diff(reference, arm_estimate(f, jj, value))
+            if gamma2 is None:
+                E_ref = estimate_jacobians(D, {**subs, f: jj}, refs)
+                J_r = np.mean([E_ref[i] for i in refs], axis=0) - E_ref[f]
+                Cp = sigma**2 * (J_r @ J_r.T)[:2, :2]
+                score2 = float(max(r[:2] @ np.linalg.pinv(Cp, rcond=1e-9, hermitian=True) @ r[:2], 0.0)) / cfg.k_isolate**2
+            else:
+                score2 = float(r @ r) / gamma2**2
+            candidates.append((score2, idx, value))
+    if not suspects:
+        return stat, None, np.zeros(n), 0
+    if gamma2 is not None:  # the paper's (8)/(9) on one sample: the best joint that passes
+        passing = [c for c in candidates if c[0] < 1.0]
+        if passing:
+            best = min(passing, key=lambda c: c[0])
+            return stat, (best[1], best[2]), np.zeros(n), 0
+        return stat, None, np.zeros(n), 0
+    new_evidence = np.array(evidence, dtype=float)
+    new_count = int(count) + 1
+    for score2, idx, _ in candidates:
+        new_evidence[idx] += score2
+    mean = {idx: new_evidence[idx] / new_count for _, idx, _ in candidates}
+    _test_and_isolate.last_candidates = [(round(mean[c[1]], 3), c[1]) for c in candidates]  # diagnostics only
+    accepted = [c for c in candidates if mean[c[1]] < 1.0]
+    if len(accepted) == 1:
+        # Early in an alarm, also ask the runner-up to be clearly out (ISOLATION_MARGIN) before deciding.
+        rivals = [mean[c[1]] for c in candidates if c is not accepted[0]]
+        if new_count >= ISOLATION_SETTLED or not rivals or min(rivals) >= ISOLATION_MARGIN:
+            return stat, (accepted[0][1], accepted[0][2]), np.zeros(n), 0
+    return stat, None, new_evidence, new_count
+
+
+def kinematic_fdi_step(
+    theta,
+    theta_dot,
+    jpf_declared,
+    jvf_declared,
+    geometry: CooperativeGeometry,
+    cfg: KinematicFdiConfig,
+    evidence=None,
+    counts=(0, 0),
+) -> FdiStep:
+    """One tick of the kinematic FDI (eq 6–9) and of the §5.1 reading substitution.
+
+    Args:
+        theta, theta_dot: (3m,) readings.
+        jpf_declared, jvf_declared: (3m,) bool, joints already declared faulty (their readings are
+            replaced by estimates and the tests account for it).
+        evidence: (6m,) isolation evidence of the current JPF and JVF alarms (zeros = none).
+        counts: samples in the current JPF and JVF alarms.
+    """
+    g = geometry
+    m = g.num_arms
+    n = 3 * m
+    evidence = np.zeros(2 * n) if evidence is None else np.asarray(evidence, dtype=float)
+    th = np.array(theta, dtype=float)
+    thd = np.array(theta_dot, dtype=float)
+    jpf = np.asarray(jpf_declared, dtype=bool).copy()
+    jvf = np.asarray(jvf_declared, dtype=bool).copy()
+    new_jpf = [int(i) for i in np.flatnonzero(~np.isfinite(th) & ~jpf)]
+    jpf[new_jpf] = True
+    new_jvf = [int(i) for i in np.flatnonzero(~np.isfinite(thd) & ~jvf & ~jpf)]
+    jvf[new_jvf] = True
+
+    # --- positions: substitute declared joints (eq 7), then test (eq 6, 8) ---
+    th = _substitute_positions(th, jpf, g)
+    ck = chain_kinematics(th, g)
+
+    def pos_estimate(f, j, reference):
+        return joint_position_estimate(th[3 * f : 3 * f + 3], j, reference, g.bases[f], g.grasps[f])
+
+    def pos_arm(f, j, value):
+        t = th[3 * f : 3 * f + 3].copy()
+        t[j] = value
+        return _arm_pose(t, g, f)
+
+    stat_p, found, ev_p, count_p = _test_and_isolate(
+        ck.phi,
+        ck.D,
+        jpf,
+        cfg.sigma_q,
+        cfg.gamma_p1,
+        cfg.gamma_p2,
+        cfg,
+        pose_difference_wrapped,
+        pos_estimate,
+        pos_arm,
+        evidence[:n],
+        counts[0],
+    )
+    if found is not None:
+        new_jpf.append(found[0])
+        jpf[found[0]] = True
+        th[found[0]] = found[1]
+        ck = chain_kinematics(th, g)
+
+    # --- velocities: substitute JPF- and JVF-declared joints, then test (eq 9) ---
+    declared_v = jpf | jvf
+    thd = _substitute_velocities(thd, declared_v, ck, g)
+    v_arms = np.einsum("mij,mj->mi", ck.D, thd.reshape(m, 3))
+
+    def vel_estimate(f, j, reference):
+        return joint_velocity_estimate(thd[3 * f : 3 * f + 3], j, reference)
+
+    def vel_arm(f, j, value):
+        t = thd[3 * f : 3 * f + 3].copy()
+        t[j] = value
+        return ck.D[f] @ t
+
+    position_alarm_open = stat_p > 1.0 and found is None
+    stat_v, found, ev_v, count_v = _test_and_isolate(
+        v_arms,
+        ck.D,
+        declared_v,
+        cfg.sigma_v,
+        cfg.gamma_v1,
+        cfg.gamma_v2,
+        cfg,
+        lambda a, b: a - b,
+        vel_estimate,
+        vel_arm,
+        evidence[n:],
+        counts[1],
+    )
+    if position_alarm_open:
+        # §4 order: an unisolated JPF corrupts the derived velocities, so no JVF is declared meanwhile.
+        found, ev_v, count_v = None, np.zeros(n), 0
+    if found is not None:
+        new_jvf.append(found[0])
+        thd[found[0]] = found[1]
+    return FdiStep(
+        theta=th,
+        theta_dot=thd,
+        new_jpf=new_jpf,
+        new_jvf=new_jvf,
+        jpf_statistic=stat_p,
+        jvf_statistic=stat_v,
+        evidence=np.concatenate([ev_p, ev_v]),
+        counts=np.array([count_p, count_v], dtype=float),
+    )
+
+
+def _substitute_positions(th: np.ndarray, declared: np.ndarray, g: CooperativeGeometry) -> np.ndarray:
+    """§5.1: replace the declared joints' angles by their eq 7 estimates from the healthy arms."""
+    if not declared.any():
+        return th
+    subs, _, healthy = _substitutions(declared, g.num_arms)
+    out = np.where(np.isfinite(th), th, 0.0)
+    if not healthy:
+        return out
+    ck = chain_kinematics(out, g)
+    x_hat = _mean_pose(ck.phi[healthy])
+    for f, j in subs.items():
+        out[3 * f + j] = joint_position_estimate(out[3 * f : 3 * f + 3], j, x_hat, g.bases[f], g.grasps[f])
+    return out
+
+
+def _substitute_velocities(thd: np.ndarray, declared: np.ndarray, ck, g: CooperativeGeometry) -> np.ndarray:
+    """§5.1: replace the declared joints' velocities by their estimates from the healthy arms."""
+    out = np.where(np.isfinite(thd), thd, 0.0)
+    if not declared.any():
+        return out
+    subs, _, healthy = _substitutions(declared, g.num_arms)
+    if not healthy:
+        return out
+    v_hat = np.mean([ck.D[i] @ out[3 * i : 3 * i + 3] for i in healthy], axis=0)
+    for f, j in subs.items():
+        out[3 * f + j] = joint_velocity_estimate(out[3 * f : 3 * f + 3], j, v_hat)
+    return out
+
+
+class KinematicFDI(LeafSystem):
+    """Kinematic FDI of JPF and JVF (paper §4.1) with §5.1 reading substitution.
+
+    .. pydrake_system::
+
+        name: KinematicFDI
+        input_ports:
+        - joint_position_measured
+        - joint_velocity_estimated
+        output_ports:
+        - joint_position_corrected
+        - joint_velocity_corrected
+        - sensor_faults
+
+    Each tick (``period``) the tests run on the current readings; the corrected outputs already replace
+    the joints declared in that very tick, so the controller reading them in the same tick uses the
+    estimates at once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last
+    n) was declared, NaN while none. The declarations are latched in discrete state.
+    """
+
+    def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float):
+        super().__init__()
+        self._g, self._cfg = geometry, cfg
+        n = 3 * geometry.num_arms
+        self._n = n
+        self._q = self.DeclareVectorInputPort("joint_position_measured", n)
+        self._v = self.DeclareVectorInputPort("joint_velocity_estimated", n)
+        self._decl = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
+        self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
+        self._step = self.DeclareCacheEntry(
+            "kinematic FDI step",
+            ValueProducer(allocate=AbstractValue.Make(_empty_step(n)).Clone, calc=self._calc_step),
+            prerequisites_of_calc={self.all_input_ports_ticket(), self.xd_ticket()},
+        )
+        deps = {self._step.ticket()}
+        self.DeclareVectorOutputPort("joint_position_corrected", n, self._out_q, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("joint_velocity_corrected", n, self._out_v, prerequisites_of_calc=deps)
+        self.DeclareStateOutputPort("sensor_faults", self._decl)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._latch)
+
+    def _calc_step(self, context, value):
+        decl = context.get_discrete_state(self._decl).value()
+        ev = context.get_discrete_state(self._evidence).value()
+        value.set_value(
+            kinematic_fdi_step(
+                self._q.Eval(context),
+                self._v.Eval(context),
+                np.isfinite(decl[: self._n]),
+                np.isfinite(decl[self._n :]),
+                self._g,
+                self._cfg,
+                ev[: 2 * self._n],
+                (int(ev[-2]), int(ev[-1])),
+            )
+        )
+
+    def _out_q(self, context, output):
+        output.SetFromVector(self._step.Eval(context).theta)
+
+    def _out_v(self, context, output):
+        output.SetFromVector(self._step.Eval(context).theta_dot)
+
+    def _latch(self, context, discrete_state):
+        step = self._step.Eval(context)
+        discrete_state.get_mutable_vector(self._evidence).SetFromVector(np.concatenate([step.evidence, step.counts]))
+        if not step.new_jpf and not step.new_jvf:
+            return
+        decl = context.get_discrete_state(self._decl).value().copy()
+        t = context.get_time()
+        decl[step.new_jpf] = t
+        decl[self._n + np.asarray(step.new_jvf, dtype=int)] = t
+        discrete_state.get_mutable_vector(self._decl).SetFromVector(decl)
+
+
+def _empty_step(n: int) -> FdiStep:
+    return FdiStep(np.zeros(n), np.zeros(n), [], [], 0.0, 0.0, np.zeros(2 * n), np.zeros(2))

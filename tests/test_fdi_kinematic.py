@@ -1,0 +1,147 @@
+"""Kinematic FDI (eq 6-9): false alarms, isolation of every joint, m = 3 vote, the paper's gammas."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from coopft_drake.fdi import kinematic as KF
+from coopft_drake.kinematics import planar as K
+from coopft_drake.plant.cooperative import default_geometry
+from coopft_drake.scenario import FaultConfig, PlantConfig, Scenario
+from coopft_drake.simulation.run import simulate
+
+SIGMA_Q, T = 1.1e-4, 0.05
+CFG = KF.KinematicFdiConfig(sigma_q=SIGMA_Q, sigma_v=np.sqrt(2) * SIGMA_Q / T)
+
+
+def _readings(geometry, rng, x_o, v_o):
+    """Consistent closed-chain joint angles/velocities plus reading noise."""
+    q = K.cooperative_inverse_kinematics(x_o, geometry)
+    ck = K.chain_kinematics(q, geometry)
+    qd = np.concatenate([np.linalg.solve(ck.D[i], v_o) for i in range(geometry.num_arms)])
+    return q + rng.normal(scale=SIGMA_Q, size=q.size), qd + rng.normal(scale=CFG.sigma_v, size=q.size)
+
+
+def _run(geometry, rng, samples, fault=None):
+    """Feeds samples to kinematic_fdi_step with state carried over; returns (tick, step) of declarations."""
+    n = 3 * geometry.num_arms
+    jpf, jvf = np.zeros(n, bool), np.zeros(n, bool)
+    ev, counts = np.zeros(2 * n), (0, 0)
+    out = []
+    for k in range(samples):
+        x_o = np.array([0.01 * np.sin(0.3 * k), 0.01 * np.cos(0.2 * k), 0.05 * np.sin(0.1 * k)])
+        v_o = np.array([0.003 * np.cos(0.3 * k), -0.002 * np.sin(0.2 * k), 0.005 * np.cos(0.1 * k)])
+        q, qd = _readings(geometry, rng, x_o, v_o)
+        if fault is not None:
+            kind, idx, mag = fault
+            (q if kind == "JPF" else qd)[idx] += mag
+        st = KF.kinematic_fdi_step(q, qd, jpf, jvf, geometry, CFG, ev, counts)
+        ev, counts = st.evidence, tuple(int(c) for c in st.counts)
+        jpf[st.new_jpf] = True
+        jvf[st.new_jvf] = True
+        out += [(k, "JPF", i) for i in st.new_jpf] + [(k, "JVF", i) for i in st.new_jvf]
+    return out
+
+
+@pytest.mark.parametrize("arms", [2, 3])
+def test_no_false_alarm_on_noisy_fault_free_readings(arms):
+    g = default_geometry(PlantConfig(arms=arms))
+    assert _run(g, np.random.default_rng(arms), 1500) == []
+
+
+@pytest.mark.parametrize("arms", [2, 3])
+@pytest.mark.parametrize("kind, mag, samples", [("JPF", 0.05, 3), ("JPF", -0.3, 1), ("JVF", 0.1, 6), ("JVF", -0.5, 3)])
+def test_every_joint_is_isolated(arms, kind, mag, samples):
+    """Worst-case velocity noise on every sample (one-sample differences): a JPF from 0.05 rad within
+    3 samples, a JVF of 0.1 rad/s within 6 (the campaign in docs/results.md measures real runs)."""
+    g = default_geometry(PlantConfig(arms=arms))
+    for idx in range(3 * arms):
+        declared = _run(g, np.random.default_rng(100 + idx), samples, fault=(kind, idx, mag))
+        assert declared and declared[0][1:] == (kind, idx), (kind, idx, declared)
+
+
+def test_three_arms_vote_finds_the_arm():
+    """eq 6 with m = 3: only the faulty arm disagrees with both others."""
+    g = default_geometry(PlantConfig(arms=3))
+    q = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    q[4] += 0.1  # arm 2, joint 2
+    ck = K.chain_kinematics(q, g)
+    E = KF.estimate_jacobians(ck.D, {}, [0, 1, 2])
+    S = [
+        [KF.disagreement(KF.pose_difference_wrapped(ck.phi[a], ck.phi[b]), E[a] - E[b], SIGMA_Q, None) for b in range(3)]
+        for a in range(3)
+    ]
+    assert S[1][0] > 6 and S[1][2] > 6 and S[0][2] < 1e-6
+
+
+def test_nonfinite_reading_is_a_fault_of_its_channel():
+    g = default_geometry(PlantConfig())
+    rng = np.random.default_rng(0)
+    q, qd = _readings(g, rng, np.zeros(3), np.zeros(3))
+    q[2] = np.nan
+    qd[4] = np.inf
+    st = KF.kinematic_fdi_step(q, qd, np.zeros(6, bool), np.zeros(6, bool), g, CFG)
+    assert st.new_jpf == [2] and st.new_jvf == [4]
+    assert np.all(np.isfinite(st.theta)) and np.all(np.isfinite(st.theta_dot))
+    q_true = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    assert abs(st.theta[2] - q_true[2]) < 1e-3  # replaced by its eq 7 estimate
+
+
+def test_paper_gammas_switch_to_euclidean_thresholds():
+    g = default_geometry(PlantConfig())
+    cfg = KF.KinematicFdiConfig(sigma_q=SIGMA_Q, sigma_v=CFG.sigma_v, gamma_p1=0.05, gamma_p2=0.05, gamma_v1=1.5, gamma_v2=1.5)
+    q = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    small, large = q.copy(), q.copy()
+    small[1] += 0.03
+    large[1] += 0.2
+    none = np.zeros(6, bool)
+    assert KF.kinematic_fdi_step(small, np.zeros(6), none, none, g, cfg).new_jpf == []
+    assert KF.kinematic_fdi_step(large, np.zeros(6), none, none, g, cfg).new_jpf == [1]
+
+
+def test_fdi_system_corrects_in_the_tick_it_declares():
+    s = Scenario()
+    from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
+
+    g = build_diagram(s).cooperative.geometry
+    fdi = make_kinematic_fdi(s, build_diagram(s).cooperative)
+    ctx = fdi.CreateDefaultContext()
+    q = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    bad = q.copy()
+    bad[3] += 0.2
+    fdi.GetInputPort("joint_position_measured").FixValue(ctx, bad)
+    fdi.GetInputPort("joint_velocity_estimated").FixValue(ctx, np.zeros(6))
+    np.testing.assert_allclose(fdi.GetOutputPort("joint_position_corrected").Eval(ctx), q, atol=1e-9)
+    assert np.all(np.isnan(fdi.GetOutputPort("sensor_faults").Eval(ctx)))  # not latched before the tick
+    sim = Simulator(fdi, ctx)
+    sim.AdvanceTo(0.01)
+    decl = fdi.GetOutputPort("sensor_faults").Eval(ctx)
+    assert decl[3] == 0.0 and np.isnan(np.delete(decl, 3)).all()
+
+
+def test_fig6_case_isolated_within_one_sample_and_load_error_as_fault_free():
+    """JPF arm 1 joint 2 at t = 1 s, bias 0.2 rad (paper Fig 6: isolated 0.05 s after the onset)."""
+    s = Scenario()
+    s.faults = [FaultConfig(kind="JPF", arm=1, joint=2, onset=1.0, mode="bias", magnitude=0.2)]
+    r = simulate(s, progress=False).summary
+    assert r["detections"][0] == {"time": pytest.approx(1.0), "kind": "JPF", "arm": 1, "joint": 2}
+    assert len(r["detections"]) == 1
+    assert r["first_detection_delay"] <= 0.05 + 1e-9 and r["isolated_correctly"] and not r["false_alarm"]
+    assert r["final_load_error"]["position"] < 5e-3
+    assert r["reconfigurations"][0]["strategy"] == "estimated_reading"
+
+
+def test_three_arm_run_finds_the_faulty_arm():
+    s = Scenario(duration=2.0)
+    s.plant.arms = 3
+    s.faults = [FaultConfig(kind="JPF", arm=3, joint=1, onset=1.0, mode="bias", magnitude=0.1)]
+    r = simulate(s, progress=False).summary
+    assert r["isolated_correctly"] and r["first_detection_delay"] <= 0.05 + 1e-9
+
+
+def test_nonfinite_sensor_at_run_time_is_flagged_not_a_crash():
+    s = Scenario(duration=2.0)
+    s.faults = [FaultConfig(kind="JVF", arm=2, joint=2, onset=1.0, mode="nonfinite")]
+    r = simulate(s, progress=False).summary
+    assert r["completed"] and not r["diverged"]
+    assert r["detections"][0]["kind"] == "JVF" and (r["detections"][0]["arm"], r["detections"][0]["joint"]) == (2, 2)
