@@ -93,6 +93,17 @@ def disagreement(d: np.ndarray, J_d: np.ndarray, sigma: float, gamma: float | No
     if gamma is not None:
         return float(np.linalg.norm(d) / gamma)
     C = sigma**2 * (J_d @ J_d.T)
+    return _mahalanobis(d, C)
+
+
+def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
+    """sqrt(d^T C^+ d); a plain solve when C is well conditioned (the fault-free case), else the
+    pseudo-inverse (directions pinned by substitutions have zero variance)."""
+    try:
+        if np.linalg.cond(C) < 1e8:
+            return float(np.sqrt(max(d @ np.linalg.solve(C, d), 0.0)))
+    except np.linalg.LinAlgError:
+        pass
     return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
 
 
@@ -197,12 +208,19 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
     n = 3 * m
     if len(usable) < 2:
         return 0.0, None, np.zeros(n), 0
-    E = estimate_jacobians(D, subs, healthy)
     limit = cfg.k_detect if gamma1 is None else 1.0
     S = np.zeros((m, m))
-    for ia, a in enumerate(usable):
-        for b in usable[ia + 1 :]:
-            S[a, b] = S[b, a] = disagreement(diff(est[a], est[b]), E[a] - E[b], sigma, gamma1)
+    if subs or gamma1 is not None:
+        E = estimate_jacobians(D, subs, healthy)
+        for ia, a in enumerate(usable):
+            for b in usable[ia + 1 :]:
+                S[a, b] = S[b, a] = disagreement(diff(est[a], est[b]), E[a] - E[b], sigma, gamma1)
+    else:  # no substitution: the arms' estimates are independent, C = sigma^2 (D_a D_a^T + D_b D_b^T)
+        DD = np.einsum("mij,mkj->mik", D, D) * sigma**2
+        for ia, a in enumerate(usable):
+            for b in usable[ia + 1 :]:
+                d = diff(est[a], est[b])
+                S[a, b] = S[b, a] = float(np.sqrt(max(d @ np.linalg.solve(DD[a] + DD[b], d), 0.0)))
     stat = float(S.max() / limit)
     fires = S > limit
     if len(usable) == 2:
