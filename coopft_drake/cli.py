@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from coopft_drake.fdi.neural import ModelError
 from coopft_drake.plant.models import ModelFileError
 from coopft_drake.scenario import ScenarioError, load_scenario
 
@@ -33,6 +34,22 @@ def _parser() -> argparse.ArgumentParser:
         help="override YAML applied after the file, e.g. --set 'plant: {arms: 3}' (repeatable)",
     )
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    tr = sub.add_parser(
+        "train", help="generate data, train the neural FDI (per-arm MLPs + RBFN); writes the model and a report"
+    )
+    tr.add_argument("--out", metavar="DIR", default="out/train", help="output directory (default: out/train)")
+    tr.add_argument("--seed", type=int, default=0, help="seed of every training run (default 0)")
+    tr.add_argument("--workers", type=int, default=None, help="simulation processes (default: all cores)")
+    tr.add_argument("--arms", type=int, default=2, help="number of arms (default 2)")
+    tr.add_argument(
+        "--data", metavar="DIR", default=None, help="reuse the run data saved in DIR (mlp_runs.npz, rbfn_runs.npz)"
+    )
+    tr.add_argument("--mlp-runs", type=int, default=250, help="fault-free runs for the MLPs (default 250)")
+    tr.add_argument("--per-class", type=int, default=30, help="runs per FSJF/LJF class for the RBFN (default 30)")
+    tr.add_argument("--fault-free", type=int, default=20, help="fault-free runs for the RBFN (default 20)")
+    tr.add_argument("--epochs", type=int, default=8000, help="MLP training epochs (default 8000)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     dg = sub.add_parser("diagram", help="write the default scenario's diagram as graphviz .dot and .svg")
     dg.add_argument("--out", metavar="DIR", default="out/diagram", help="output directory (default: out/diagram)")
@@ -83,13 +100,47 @@ def cmd_diagram(args) -> int:
     return EXIT_OK
 
 
+def cmd_train(args) -> int:
+    from coopft_drake.fdi.networks import TrainingDataError
+    from coopft_drake.fdi.training import train
+
+    for name in ("arms", "mlp_runs", "per_class", "fault_free", "epochs"):
+        value = getattr(args, name)
+        if value < (2 if name == "arms" else 1):
+            return _bad_input(f"--{name.replace('_', '-')} must be >= {2 if name == 'arms' else 1}, got {value}")
+    if args.workers is not None and args.workers < 1:
+        return _bad_input(f"--workers must be >= 1, got {args.workers}")
+    if args.data is not None and not Path(args.data).is_dir():
+        return _bad_input(f"--data: {args.data!r} is not a directory (allowed: a directory written by coopft train)")
+    try:
+        train(
+            args.out,
+            seed=args.seed,
+            workers=args.workers,
+            arms=args.arms,
+            data_dir=args.data,
+            mlp_runs=args.mlp_runs,
+            per_class=args.per_class,
+            fault_free=args.fault_free,
+            epochs=args.epochs,
+            progress=not args.no_progress,
+        )
+    except TrainingDataError as e:
+        print(f"coopft: training stopped: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING, format="coopft: %(levelname)s: %(message)s")
     args = _parser().parse_args(argv)
     try:
-        return {"simulate": cmd_simulate, "diagram": cmd_diagram}[args.command](args)
+        return {"simulate": cmd_simulate, "diagram": cmd_diagram, "train": cmd_train}[args.command](args)
     except ScenarioError as e:
         return _bad_input(str(e))
+    except ModelError as e:
+        print(f"coopft: model error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except ModelFileError as e:
         print(f"coopft: model error: {e}", file=sys.stderr)
         return EXIT_FAILURE

@@ -21,6 +21,7 @@ FAULT_KINDS = ("FSJF", "LJF", "JPF", "JVF")
 SENSOR_FAULT_MODES = ("bias", "frozen", "drift", "noise", "nonfinite")
 RECONFIGURATION_STRATEGIES = ("auto", "brake", "current_velocity", "none")
 CONTROLLERS = ("hybrid", "joint_hold")
+DETECTORS = ("auto", "mlp_rbfn", "momentum", "none")
 JOINTS_PER_ARM = 3
 
 
@@ -129,6 +130,20 @@ class ControlConfig:
 @dataclass
 class FdiConfig:
     """Fault detection and isolation (paper §4). See coopft_drake/fdi/kinematic.py for the tests."""
+
+    detector: str = "auto"
+    """FSJF/LJF detector: mlp_rbfn (the paper's per-arm MLPs + RBFN), momentum (the model-based baseline:
+    generalised-momentum residuals into an RBFN), none, or auto (mlp_rbfn when a model is given or one is
+    shipped for the arm count, which is the case for 2 arms; else none, with a warning)."""
+
+    model: typing.Optional[str] = None
+    """Neural FDI model file (made by `coopft train`); null = the model shipped with the package."""
+
+    consecutive: int = 4
+    """The paper's fault criterion: a fault is declared when its RBFN output wins d consecutive samples."""
+
+    zeta_threshold: float = 4.0e-3
+    """delta_i [rad/s] of the RBFN's joint-at-rest indicators zeta_i = |q̇_i| < delta_i (paper: 4e-3)."""
 
     k_detect: float = 6.0
     """Kinematic FDI detection threshold: Mahalanobis distance of the arms' disagreement under the
@@ -391,6 +406,11 @@ def validate(s: Scenario) -> None:
     _vector("sensors.wrench_noise_std", se.wrench_noise_std, 3)
     if min(se.wrench_noise_std) < 0:
         raise ScenarioError("sensors.wrench_noise_std", "values must be >= 0")
+    if s.fdi.detector not in DETECTORS:
+        raise ScenarioError("fdi.detector", f"unknown detector {s.fdi.detector!r}", ", ".join(DETECTORS))
+    if isinstance(s.fdi.consecutive, bool) or not isinstance(s.fdi.consecutive, int) or s.fdi.consecutive < 1:
+        raise ScenarioError("fdi.consecutive", f"got {s.fdi.consecutive!r}", "an integer >= 1")
+    _finite("fdi.zeta_threshold", s.fdi.zeta_threshold, positive=True)
     _finite("fdi.k_detect", s.fdi.k_detect, positive=True)
     _finite("fdi.k_isolate", s.fdi.k_isolate, positive=True)
     for name in ("gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):

@@ -35,7 +35,11 @@ def test_simulate_writes_summary_log_and_figures(tmp_path, capsys):
     assert s["first_detection_delay"] is None and s["isolated_correctly"] is None and s["false_alarm"] is False
     log = np.load(tmp_path / "o" / "log.npz")
     assert log["q_true"].shape[1] == 6 and len(log["time"]) == 40  # ticks 0, 0.05, ..., 1.95
-    assert sorted(p.name for p in (tmp_path / "o" / "figures").glob("*.png")) == ["load_pose.png", "squeeze.png"]
+    assert sorted(p.name for p in (tmp_path / "o" / "figures").glob("*.png")) == [
+        "load_pose.png",
+        "residuals.png",
+        "squeeze.png",
+    ]
 
 
 def test_override_text_applies_after_the_file(tmp_path):

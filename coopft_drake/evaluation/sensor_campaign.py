@@ -11,11 +11,10 @@ motion (30-60 % of the plan's duration: a frozen reading of a joint at rest is n
 import argparse
 import json
 import os
-import time
-from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
+
+from coopft_drake.evaluation.common import run_records, write_results
 
 MODES = ("bias", "frozen", "drift", "noise")
 
@@ -118,16 +117,10 @@ def main(argv=None):
     ap.add_argument("--out", default="out/sensor_campaign")
     args = ap.parse_args(argv)
     jobs = [(i, True, args.seed) for i in range(args.faulty)] + [(i, False, args.seed) for i in range(args.fault_free)]
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        records = list(pool.map(run_one, jobs, chunksize=4))
+    records, wall = run_records(run_one, jobs, args.workers, chunksize=4)
     result = {"command": " ".join(["python -m coopft_drake.evaluation.sensor_campaign", *(argv or [])]), **table(records)}
-    result["wall_time"] = time.perf_counter() - t0
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "records.json").write_text(json.dumps(records, indent=1))
-    (out / "table.json").write_text(json.dumps(result, indent=2))
-    print(json.dumps(result, indent=2))
+    result["wall_time"] = wall
+    write_results(args.out, records, result)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """One builder for the whole diagram of a scenario."""
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,6 +11,8 @@ from coopft_drake.control.hybrid import HybridController, LoadModel, design_gain
 from coopft_drake.control.joint_hold import JointHoldController
 from coopft_drake.control.trajectory import LoadPlan, LoadTrajectorySource, quintic_plan
 from coopft_drake.fdi.kinematic import KinematicFDI, KinematicFdiConfig, reading_noise
+from coopft_drake.fdi.momentum import MomentumFDI
+from coopft_drake.fdi.neural import NeuralFDI, default_model_path, load_model
 from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import arm_inertias
@@ -19,6 +22,38 @@ from coopft_drake.scenario import Scenario
 CONTROL_LOG_DELAY = 1
 """Control-rate logs publish at tick k + 1 what the tick-k updates stored (held samples, controller and
 trajectory state); :func:`coopft_drake.simulation.run.collect_log` shifts their times back by one period."""
+
+
+def neural_detector(scenario: Scenario) -> str:
+    """The FSJF/LJF detector the scenario gets ("auto" resolved)."""
+    d = scenario.fdi.detector
+    if d != "auto":
+        return d
+    if scenario.fdi.model or default_model_path(scenario.plant.arms).is_file():
+        return "mlp_rbfn"
+    logging.getLogger("coopft_drake").warning(
+        "no neural FDI model shipped for %d arms: FSJF/LJF are not detected (train one with `coopft train --arms %d`)",
+        scenario.plant.arms,
+        scenario.plant.arms,
+    )
+    return "none"
+
+
+def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
+    """The momentum-observer baseline: the nominal arm model with the scenario's model error."""
+    path = scenario.fdi.model or default_model_path(scenario.plant.arms, "momentum")
+    model = load_model(path, scenario.plant.arms)
+    arms = [a.scaled(1.0 + scenario.control.model_error) for a in arm_inertias(cp)]
+    return MomentumFDI(
+        cp.geometry, arms, model.rbfn, scenario.control.period, scenario.fdi.consecutive, scenario.fdi.zeta_threshold
+    )
+
+
+def make_neural_fdi(scenario: Scenario, cp=None) -> NeuralFDI:
+    """The neural FDI with the scenario's model file (or the one shipped for its arm count)."""
+    path = scenario.fdi.model or default_model_path(scenario.plant.arms)
+    model = load_model(path, scenario.plant.arms)
+    return NeuralFDI(model, scenario.control.period, scenario.fdi.consecutive, scenario.fdi.zeta_threshold)
 
 
 def make_kinematic_fdi(scenario: Scenario, cp) -> KinematicFDI:
@@ -96,6 +131,16 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
     builder.Connect(fdi.GetOutputPort("joint_position_corrected"), controller.GetInputPort("joint_position"))
     builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), controller.GetInputPort("joint_velocity"))
     builder.Connect(controller.GetOutputPort("joint_torque_commanded"), station.GetInputPort("joint_torque_commanded"))
+    neural = None
+    detector = neural_detector(scenario)
+    if detector in ("mlp_rbfn", "momentum"):
+        neural = builder.AddNamedSystem(
+            "neural_fdi", make_neural_fdi(scenario, cp) if detector == "mlp_rbfn" else make_momentum_fdi(scenario, cp)
+        )
+        builder.Connect(fdi.GetOutputPort("joint_position_corrected"), neural.GetInputPort("joint_position"))
+        builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), neural.GetInputPort("joint_velocity"))
+        builder.Connect(station.GetOutputPort("wrist_wrench_measured"), neural.GetInputPort("wrist_wrench"))
+        builder.Connect(controller.GetOutputPort("joint_torque_commanded"), neural.GetInputPort("joint_torque_commanded"))
 
     loggers = {}
 
@@ -117,6 +162,9 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
         log(name, hold.get_output_port(), c.period)
     log("joint_torque_commanded", controller.GetOutputPort("joint_torque_commanded"), c.period)
     log("sensor_faults", fdi.GetOutputPort("sensor_faults"), c.period)
+    if neural is not None:
+        log("joint_faults", neural.GetOutputPort("joint_faults"), c.period)
+        log("residual", neural.GetOutputPort("residual"), c.period)
     diagram = builder.Build()
     diagram.set_name("coopft")
     return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers)

@@ -14,8 +14,9 @@ def _mark_events(ax, onsets, detections, label=False):
 
 
 def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
-    """Writes ``load_pose.png`` (load pose vs desired, Figs 3 and 6), ``squeeze.png`` (Fig 4) and, when a
-    sensor fault was injected, ``sensor_fault.png`` (the faulty joint's reading, its correction, truth)."""
+    """Writes ``load_pose.png`` (load pose vs desired, Figs 3 and 6), ``squeeze.png`` (Fig 4),
+    ``residuals.png`` when the neural FDI ran (Fig 5) and, when a sensor fault was injected,
+    ``sensor_fault.png`` (the faulty joint's reading, its correction, truth)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -59,6 +60,25 @@ def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
     fig.savefig(fig_dir / "squeeze.png", dpi=110)
     plt.close(fig)
     written.append(fig_dir / "squeeze.png")
+
+    if "residual" in data and len(data["residual"]):
+        # Fig 5: the residual components until the detection (all of them when none)
+        tr, res = data["residual_time"], data["residual"]
+        t_end = detections[0] if detections else tr[-1]
+        sel = tr <= t_end + 1e-9
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for j in range(res.shape[1]):
+            ax.plot(tr[sel], res[sel, j], label=f"arm {j // 3 + 1} joint {j % 3 + 1}")
+        _mark_events(ax, onsets, detections)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("residual r = q̇ - MLP [rad/s]")
+        ax.set_title("Neural FDI residuals (eq 12) until the detection")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=7, ncol=2)
+        fig.tight_layout()
+        fig.savefig(fig_dir / "residuals.png", dpi=110)
+        plt.close(fig)
+        written.append(fig_dir / "residuals.png")
 
     sensor = [f for f in scenario.faults if f.kind in ("JPF", "JVF")]
     if sensor:

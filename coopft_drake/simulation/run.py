@@ -69,12 +69,9 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
         log.error("simulation failed at t = %.4f s: %s", context.get_time(), e)
     wall = time.perf_counter() - wall0
     data = collect_log(built, context)
-    data["sensor_fault_times"] = (
-        built.diagram.GetSubsystemByName("kinematic_fdi")
-        .GetOutputPort("sensor_faults")
-        .Eval(built.diagram.GetSubsystemByName("kinematic_fdi").GetMyContextFromRoot(context))
-        .copy()
-    )
+    data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
+    if built.diagram.HasSubsystemNamed("neural_fdi"):
+        data["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
     summary = make_summary(built, data, context.get_time(), wall, reason, error)
     if out_dir is not None:
         write_outputs(Path(out_dir), built, summary, data)
@@ -204,14 +201,25 @@ def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float,
     return summary
 
 
-def detections_from_fdi(sensor_fault_times: np.ndarray) -> list:
-    """[{"time", "kind", "arm", "joint"}] from the kinematic FDI's latched declaration times."""
-    n = len(sensor_fault_times) // 2
+def _state_output(built: CoopftDiagram, system: str, port: str, context) -> np.ndarray:
+    sys_ = built.diagram.GetSubsystemByName(system)
+    return sys_.GetOutputPort(port).Eval(sys_.GetMyContextFromRoot(context)).copy()
+
+
+def detections_from_fdi(sensor_fault_times: np.ndarray, joint_fault_times=None) -> list:
+    """[{"time", "kind", "arm", "joint"}] from the FDIs' latched declaration times (2n vectors each:
+    JPF then JVF from the kinematic FDI, FSJF then LJF from the neural FDI)."""
     out = []
-    for k, t in enumerate(sensor_fault_times):
-        if np.isfinite(t):
-            idx = k % n
-            out.append({"time": float(t), "kind": "JPF" if k < n else "JVF", "arm": idx // 3 + 1, "joint": idx % 3 + 1})
+    for times, kinds in ((sensor_fault_times, ("JPF", "JVF")), (joint_fault_times, ("FSJF", "LJF"))):
+        if times is None:
+            continue
+        n = len(times) // 2
+        for k, t in enumerate(times):
+            if np.isfinite(t):
+                idx = k % n
+                out.append(
+                    {"time": float(t), "kind": kinds[0] if k < n else kinds[1], "arm": idx // 3 + 1, "joint": idx % 3 + 1}
+                )
     return sorted(out, key=lambda d: (d["time"], d["kind"], d["arm"], d["joint"]))
 
 
@@ -222,7 +230,7 @@ def fault_fields(s: Scenario, data: dict) -> dict:
         | ({"mode": f.mode, "magnitude": f.magnitude} if f.kind in ("JPF", "JVF") else {})
         for f in s.faults
     ]
-    detections = detections_from_fdi(data.get("sensor_fault_times", np.zeros(0)))
+    detections = detections_from_fdi(data.get("sensor_fault_times", np.zeros(0)), data.get("joint_fault_times"))
     reconfigurations = [
         {
             "time": d["time"],
@@ -231,6 +239,7 @@ def fault_fields(s: Scenario, data: dict) -> dict:
             "fault": f"{d['kind']} arm {d['arm']} joint {d['joint']}",
         }
         for d in detections
+        if d["kind"] in ("JPF", "JVF")
     ]
     out = {
         "faults_injected": injected,

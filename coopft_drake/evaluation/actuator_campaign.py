@@ -1,0 +1,92 @@
+"""Held-out FSJF/LJF campaign for the neural FDI (issue 5 quality table).
+
+    python -m coopft_drake.evaluation.actuator_campaign --per-class 30 --fault-free 15 --load-mass 0.45 --out out/neural
+
+FSJF and LJF at each of the 6 joints, ``per_class`` runs each, plus ``fault_free`` runs; the same recipe
+as the training data (coopft_drake.fdi.dataset.fault_specs) with seeds disjoint from any training seed
+(9 000 000 + run number), onsets uniform in [0.5, 1.5] s, model error alternating -10 % / +10 %, encoder
+and wrist noise on. Every run is a full simulation of the diagram with the neural FDI in it.
+"""
+
+import argparse
+import os
+
+import numpy as np
+
+from coopft_drake.evaluation.common import run_records, write_results
+from coopft_drake.fdi import dataset as DS
+
+HELD_OUT_SEED = 9_000_000
+
+
+def run_one(args) -> dict:
+    spec, model, consecutive, detector = args
+    from coopft_drake.simulation.run import simulate
+
+    s = spec.scenario(detector=detector)
+    s.fdi.model = model
+    s.fdi.consecutive = consecutive
+    summary = simulate(s, progress=False).summary
+    keep = ("completed", "diverged", "detections", "first_detection_delay", "isolated_correctly", "false_alarm", "wall_time")
+    return {"seed": spec.seed, "fault": list(spec.fault) if spec.fault else None, **{k: summary[k] for k in keep}}
+
+
+def table(records: list) -> dict:
+    faulty = [r for r in records if r["fault"]]
+    free = [r for r in records if not r["fault"]]
+    detected = [r for r in faulty if r["first_detection_delay"] is not None]
+    confusion = {}
+    for r in detected:
+        first = next(d for d in r["detections"] if d["time"] >= r["fault"][2] - 1e-9)
+        key = f"{r['fault'][0]}->{first['kind']}"
+        confusion[key] = confusion.get(key, 0) + 1
+    by_kind = {}
+    for kind in DS.ACTUATOR_KINDS:
+        rs = [r for r in faulty if r["fault"][0] == kind]
+        det = [r for r in rs if r["first_detection_delay"] is not None]
+        by_kind[kind] = {
+            "runs": len(rs),
+            "detected": len(det),
+            "isolated": sum(bool(r["isolated_correctly"]) for r in rs),
+            "mtd": float(np.mean([r["first_detection_delay"] for r in det])) if det else None,
+        }
+    return {
+        "faulty_runs": len(faulty),
+        "fault_free_runs": len(free),
+        "detection_rate": len(detected) / max(len(faulty), 1),
+        "isolation_rate": sum(bool(r["isolated_correctly"]) for r in faulty) / max(len(faulty), 1),
+        "false_alarm_rate": sum(r["false_alarm"] for r in free) / max(len(free), 1),
+        "declarations_before_onset": sum(r["false_alarm"] for r in faulty),
+        "mtd": float(np.mean([r["first_detection_delay"] for r in detected])) if detected else None,
+        "diverged": sum(r["diverged"] for r in records),
+        "confusion_kind": confusion,
+        "by_kind": by_kind,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--per-class", type=int, default=30)
+    ap.add_argument("--fault-free", type=int, default=15)
+    ap.add_argument("--load-mass", type=float, default=0.45)
+    ap.add_argument("--model", default=None, help="model file (default: the shipped one)")
+    ap.add_argument("--detector", default="mlp_rbfn", choices=("mlp_rbfn", "momentum"))
+    ap.add_argument("--consecutive", type=int, default=4, help="the fault criterion's d (default 4, the paper's)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", default="out/neural_campaign")
+    args = ap.parse_args(argv)
+    specs = DS.fault_specs(HELD_OUT_SEED, args.per_class, args.fault_free, load_mass=args.load_mass)
+    records, wall = run_records(run_one, [(s, args.model, args.consecutive, args.detector) for s in specs], args.workers)
+    result = {
+        "command": "python -m coopft_drake.evaluation.actuator_campaign " + " ".join(argv or []),
+        "load_mass": args.load_mass,
+        "consecutive": args.consecutive,
+        "detector": args.detector,
+        **table(records),
+        "wall_time": wall,
+    }
+    write_results(args.out, records, result)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,196 @@
+"""Neural FDI of free-swinging (FSJF) and locked (LJF) joints (paper §4.2) and its model files."""
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from coopft_drake.fdi.networks import MLP_INPUTS, MlpInference, MlpWeights, RbfnWeights
+
+MODEL_FORMAT = "coopft_drake.neural_fdi/1"
+_MLP_KEYS = ("W1", "b1", "W2", "b2", "x_mean", "x_std", "y_mean", "y_std")
+
+
+class ModelError(ValueError):
+    """A neural FDI model file is missing, corrupt, or made for another system."""
+
+
+@dataclass
+class NeuralFdiModel:
+    """Per-arm MLPs, the RBFN, and how they were made."""
+
+    mlps: list
+    rbfn: RbfnWeights
+    meta: dict
+
+    @property
+    def num_arms(self) -> int:
+        return len(self.mlps) if self.mlps else int(self.meta["num_arms"])
+
+    @property
+    def residual(self) -> str:
+        """ "mlp" (eq 10-12) or "momentum" (the model-based baseline: no MLPs in the file)."""
+        return self.meta.get("residual", "mlp")
+
+
+def save_model(path, model: NeuralFdiModel) -> None:
+    arrays = {}
+    for i, w in enumerate(model.mlps):
+        for k in _MLP_KEYS:
+            arrays[f"mlp{i}_{k}"] = getattr(w, k)
+    for k in ("centres", "widths", "W", "r_std"):
+        arrays[f"rbfn_{k}"] = getattr(model.rbfn, k)
+    arrays["rbfn_zeta_scale"] = np.array(model.rbfn.zeta_scale)
+    meta = {**model.meta, "format": MODEL_FORMAT, "num_arms": model.num_arms, "residual": model.residual}
+    np.savez_compressed(path, meta=json.dumps(meta), **arrays)
+
+
+def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
+    """Loads a model file; raises ModelError naming the file and what was expected."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"neural FDI model {path} not found (make one with `coopft train --out DIR`)")
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            meta = json.loads(str(d["meta"]))
+            if meta.get("format") != MODEL_FORMAT:
+                raise ModelError(f"{path}: format {meta.get('format')!r}, expected {MODEL_FORMAT!r}")
+            m = int(meta["num_arms"])
+            n_mlps = 0 if meta.get("residual", "mlp") == "momentum" else m
+            mlps = [MlpWeights(*(np.array(d[f"mlp{i}_{k}"], dtype=float) for k in _MLP_KEYS)) for i in range(n_mlps)]
+            rbfn = RbfnWeights(
+                *(np.array(d[f"rbfn_{k}"], dtype=float) for k in ("centres", "widths", "W", "r_std")),
+                float(d["rbfn_zeta_scale"]),
+            )
+    except ModelError:
+        raise
+    except Exception as e:  # zip/npz/json/key errors: a corrupt or foreign file
+        raise ModelError(f"{path}: not a readable neural FDI model ({type(e).__name__}: {e})") from None
+    if num_arms is not None and m != num_arms:
+        raise ModelError(
+            f"{path} was trained for {m} arms, the scenario has {num_arms} (train one with `coopft train --arms {num_arms}`)"
+        )
+    for i, w in enumerate(mlps):
+        if w.W1.shape[1] != MLP_INPUTS or w.W2.shape[0] != 3:
+            raise ModelError(f"{path}: MLP {i + 1} has shape {w.W1.shape[1]}->{w.W2.shape[0]}, expected 12->3")
+    if rbfn.centres.shape[1] != 6 * m or rbfn.W.shape[1] != 6 * m + 1:
+        raise ModelError(f"{path}: RBFN sizes do not match {m} arms")
+    return NeuralFdiModel(mlps, rbfn, meta)
+
+
+def default_model_path(num_arms: int, residual: str = "mlp") -> Path:
+    """The model shipped with the package for ``num_arms`` arms (``residual`` "mlp" or "momentum")."""
+    from coopft_drake.plant.models import models_root
+
+    name = f"default_m{num_arms}.npz" if residual == "mlp" else f"momentum_m{num_arms}.npz"
+    return models_root() / "neural_fdi" / name
+
+
+class RbfnInference:
+    """Allocation-free single-sample RBFN evaluation (scratch buffers only, no state)."""
+
+    def __init__(self, w: RbfnWeights):
+        self._w = w
+        k, dim = w.centres.shape
+        self._u = np.zeros(dim)
+        self._diff = np.zeros((k, dim))
+        self._d2 = np.zeros(k)
+        self._phi = np.ones(k + 1)
+        self._out = np.zeros(w.W.shape[1])
+        self._scale = -0.5 / w.widths**2
+        self._n = dim // 2
+
+    def __call__(self, r: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+        w, n = self._w, self._n
+        np.divide(r, w.r_std, out=self._u[:n])
+        np.multiply(zeta, w.zeta_scale, out=self._u[n:])
+        np.subtract(w.centres, self._u, out=self._diff)
+        np.square(self._diff, out=self._diff)
+        np.sum(self._diff, axis=1, out=self._d2)
+        np.multiply(self._d2, self._scale, out=self._d2)
+        np.exp(self._d2, out=self._phi[:-1])
+        np.dot(self._phi, w.W, out=self._out)
+        return self._out
+
+
+def fault_criterion(k: int, last: int, count: int, faults: np.ndarray, d: int, t: float):
+    """The paper's fault criterion for one sample: class k won; returns (count, faults or None).
+
+    Fault k (k < 2n; the last class is normal operation) is declared when it wins ``d`` consecutive
+    samples; only the first actuator fault is declared (one fault at a time)."""
+    count = count + 1 if k == last else 1
+    if k < len(faults) and count >= d and not np.isfinite(faults).any():
+        f = faults.copy()
+        f[k] = t
+        return count, f
+    return count, None
+
+
+class NeuralFDI(LeafSystem):
+    """FSJF/LJF detection and isolation with per-arm MLPs and an RBFN (paper §4.2).
+
+    .. pydrake_system::
+
+        name: NeuralFDI
+        input_ports:
+        - joint_position
+        - joint_velocity
+        - wrist_wrench
+        - joint_torque_commanded
+        output_ports:
+        - joint_faults
+        - residual
+
+    Every ``period``: the residual of eq 12 compares the current velocities with each arm's MLP
+    prediction from the previous sample's [q_i, q̇_i, h_i] and the torque commanded over the last period
+    (the controller's held output); the RBFN classifies [r, zeta]; fault k is declared when it wins
+    ``consecutive`` samples in a row (the paper's criterion, d = 4). Inputs are the readings after the
+    kinematic FDI (§4 order). One actuator fault is declared (the first); later samples keep the residual
+    output going. ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN
+    while none); ``residual`` (3m) the last residual (Fig 5).
+    """
+
+    def __init__(self, model: NeuralFdiModel, period: float, consecutive: int = 4, zeta_threshold: float = 4e-3):
+        super().__init__()
+        m = model.num_arms
+        n = 3 * m
+        self._n, self._m = n, m
+        self._d, self._delta = int(consecutive), float(zeta_threshold)
+        self._mlps = [MlpInference(w) for w in model.mlps]
+        self._rbfn = RbfnInference(model.rbfn)
+        self._x = np.zeros(MLP_INPUTS)  # scratch
+        self._q = self.DeclareVectorInputPort("joint_position", n)
+        self._v = self.DeclareVectorInputPort("joint_velocity", n)
+        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
+        self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
+        self._prev = self.DeclareDiscreteState(3 * n + 1)  # [q, q̇, h] of the previous sample, valid flag
+        self._run = self.DeclareDiscreteState(2)  # [winning class, consecutive wins]
+        self._faults = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
+        self._resid = self.DeclareDiscreteState(n)
+        self.DeclareStateOutputPort("joint_faults", self._faults)
+        self.DeclareStateOutputPort("residual", self._resid)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
+
+    def _tick(self, context, state):
+        n = self._n
+        q, qd, h = self._q.Eval(context), self._v.Eval(context), self._h.Eval(context)
+        prev = context.get_discrete_state(self._prev).value()
+        state.get_mutable_vector(self._prev).SetFromVector(np.concatenate([q, qd, h, [1.0]]))
+        if prev[-1] < 0.5:
+            return
+        tau = self._tau.Eval(context)
+        r = np.empty(n)
+        for i, mlp in enumerate(self._mlps):
+            sl = slice(3 * i, 3 * i + 3)
+            self._x[0:3], self._x[3:6], self._x[6:9], self._x[9:12] = prev[sl], prev[n:][sl], prev[2 * n :][sl], tau[sl]
+            r[sl] = qd[sl] - mlp(self._x)
+        state.get_mutable_vector(self._resid).SetFromVector(r)
+        k = int(np.argmax(self._rbfn(r, (np.abs(qd) < self._delta).astype(float))))
+        last, count = context.get_discrete_state(self._run).value()
+        faults = context.get_discrete_state(self._faults).value()
+        count, declared = fault_criterion(k, int(last), int(count), faults, self._d, context.get_time())
+        state.get_mutable_vector(self._run).SetFromVector([k, count])
+        if declared is not None:
+            state.get_mutable_vector(self._faults).SetFromVector(declared)

@@ -1,0 +1,190 @@
+"""Neural FDI: networks, model files, the LeafSystem's decision rule, and `coopft train` end to end."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from coopft_drake.fdi import dataset as DS
+from coopft_drake.fdi import networks as NN
+from coopft_drake.fdi.neural import (
+    ModelError,
+    NeuralFDI,
+    NeuralFdiModel,
+    RbfnInference,
+    default_model_path,
+    load_model,
+    save_model,
+)
+
+
+def _tiny_mlp(rng, hidden=5):
+    return NN.MlpWeights(
+        rng.normal(size=(hidden, 12)),
+        rng.normal(size=hidden),
+        rng.normal(size=(3, hidden)),
+        rng.normal(size=3),
+        rng.normal(size=12),
+        rng.uniform(0.5, 2, 12),
+        rng.normal(size=3),
+        rng.uniform(0.5, 2, 3),
+    )
+
+
+def _tiny_model(arms=2, seed=0):
+    rng = np.random.default_rng(seed)
+    n = 3 * arms
+    rbfn = NN.RbfnWeights(rng.normal(size=(7, 2 * n)), rng.uniform(0.5, 2, 7), rng.normal(size=(8, 6 * arms + 1)), np.ones(n))
+    return NeuralFdiModel([_tiny_mlp(rng) for _ in range(arms)], rbfn, {"note": "test"})
+
+
+def test_class_layout_round_trip():
+    for arms in (2, 3):
+        assert DS.num_classes(arms) == 6 * arms + 1
+        assert DS.class_name(DS.class_index(None, 0, arms), arms) == (None, None, None)
+        for kind in DS.ACTUATOR_KINDS:
+            for idx in range(3 * arms):
+                assert DS.class_name(DS.class_index(kind, idx, arms), arms) == (kind, idx // 3 + 1, idx % 3 + 1)
+
+
+def test_mlp_learns_a_smooth_map_and_single_sample_inference_matches():
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(3000, 12))
+    Y = np.stack([np.sin(X[:, 0]) + 0.5 * X[:, 3], X[:, 1] * X[:, 2] * 0.3, np.tanh(X[:, 6] - X[:, 9])], axis=1)
+    w, m = NN.train_mlp(X, Y, 37, seed=0, epochs=800)
+    assert np.all(np.array(m["residual_std"]) < 0.15 * Y.std(0))  # explains > 97 % of each output's variance
+    inf = NN.MlpInference(w)
+    for x in X[:20]:
+        np.testing.assert_allclose(inf(x), w.predict(x[None])[0], rtol=1e-10, atol=1e-12)
+
+
+def test_rbfn_separates_clusters_and_single_sample_inference_matches():
+    rng = np.random.default_rng(2)
+    centres = rng.normal(scale=5, size=(13, 6))
+    labels = np.repeat(np.arange(13), 60)
+    R = centres[labels] + rng.normal(size=(len(labels), 6))
+    Z = (rng.random((len(labels), 6)) < 0.1).astype(float)
+    w, m = NN.train_rbfn(R, Z, labels, 13, np.ones(6), grid=(8, 8), seed=0)
+    assert m["per_sample_accuracy"] > 0.9
+    inf = RbfnInference(w)
+    for k in range(10):
+        np.testing.assert_allclose(inf(R[k], Z[k]), w.outputs(R[k : k + 1], Z[k : k + 1])[0], rtol=1e-9, atol=1e-12)
+
+
+def test_som_is_deterministic_per_seed():
+    U = np.random.default_rng(3).normal(size=(500, 4))
+    np.testing.assert_array_equal(NN.kohonen_som(U, (4, 4), seed=1), NN.kohonen_som(U, (4, 4), seed=1))
+
+
+@pytest.mark.parametrize("bad", [np.zeros((0, 12)), np.full((10, 12), np.nan)])
+def test_training_refuses_empty_or_nan_data(bad):
+    with pytest.raises(NN.TrainingDataError, match="empty|non-finite"):
+        NN.train_mlp(bad, np.zeros((len(bad), 3)), 5, epochs=2)
+
+
+def test_model_file_round_trip_and_errors(tmp_path):
+    model = _tiny_model()
+    path = tmp_path / "m.npz"
+    save_model(path, model)
+    back = load_model(path, 2)
+    np.testing.assert_array_equal(back.mlps[1].W1, model.mlps[1].W1)
+    np.testing.assert_array_equal(back.rbfn.W, model.rbfn.W)
+    with pytest.raises(ModelError, match="trained for 2 arms, the scenario has 3"):
+        load_model(path, 3)
+    with pytest.raises(ModelError, match="not found"):
+        load_model(tmp_path / "none.npz")
+    (tmp_path / "corrupt.npz").write_bytes(b"not a zip")
+    with pytest.raises(ModelError, match="corrupt.npz"):
+        load_model(tmp_path / "corrupt.npz")
+
+
+def test_decision_needs_d_consecutive_wins():
+    """A model whose RBFN always picks class 4 (FSJF at arm 2 joint 2): declared at the d-th residual."""
+    model = _tiny_model()
+    model.rbfn.W[:] = 0.0
+    model.rbfn.W[-1, 4] = 1.0  # bias row -> class 4 always wins
+    fdi = NeuralFDI(model, 0.05, consecutive=4)
+    ctx = fdi.CreateDefaultContext()
+    for name in ("joint_position", "joint_velocity", "wrist_wrench", "joint_torque_commanded"):
+        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    sim = Simulator(fdi, ctx)
+    sim.AdvanceTo(0.16)  # ticks at 0 (no previous sample), 0.05, 0.10, 0.15: three residuals
+    assert np.all(np.isnan(fdi.GetOutputPort("joint_faults").Eval(ctx)))
+    sim.AdvanceTo(0.21)  # the fourth
+    faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
+    assert faults[4] == pytest.approx(0.2) and np.isnan(np.delete(faults, 4)).all()
+
+
+def test_shipped_model_loads():
+    model = load_model(default_model_path(2), 2)
+    assert model.num_arms == 2 and model.mlps[0].hidden == 37
+    assert "command" in model.meta["training"]
+
+
+def test_train_end_to_end_on_a_tiny_data_set(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "coopft_drake",
+            "train",
+            "--out",
+            str(tmp_path),
+            "--seed",
+            "3",
+            "--workers",
+            "2",
+            "--mlp-runs",
+            "2",
+            "--per-class",
+            "1",
+            "--fault-free",
+            "1",
+            "--epochs",
+            "100",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["data"]["rbfn_runs"] == 13 and report["seed"] == 3
+    load_model(tmp_path / "model_m2.npz", 2)
+    r = subprocess.run([sys.executable, "-m", "coopft_drake", "train", "--per-class", "0"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--per-class" in r.stderr
+
+
+def test_momentum_observer_recovers_an_unmodelled_joint_torque():
+    """Simulate one free arm (no load, h = 0) with its own model plus a constant disturbance torque on
+    joint 2; the observer's residual converges to that torque (De Luca & Mattone)."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from coopft_drake.fdi.momentum import momentum_residual_sequence
+    from coopft_drake.kinematics.arm_dynamics import arm_bias, arm_mass_matrix
+    from coopft_drake.plant.cooperative import add_cooperative_plant, arm_inertias
+    from coopft_drake.scenario import PlantConfig
+
+    cp = add_cooperative_plant(DiagramBuilder(), PlantConfig())
+    arm = arm_inertias(cp)[0]
+    T, dt, steps = 0.05, 0.0005, 20
+    disturbance = np.array([0.0, 0.05, 0.0])
+    q, qd = cp.q0[:3].copy(), np.zeros(3)
+    Q, QD, TAU = [], [], []
+    for k in range(steps):
+        tau = 0.02 * np.array([np.sin(0.3 * k), np.cos(0.2 * k), 0.5])
+        Q.append(q.copy())
+        QD.append(qd.copy())
+        TAU.append(tau)
+        for _ in range(int(round(T / dt))):  # semi-implicit Euler through the tick, torque held
+            qdd = np.linalg.solve(arm_mass_matrix(q, arm), tau + disturbance - arm_bias(q, qd, arm))
+            qd = qd + dt * qdd
+            q = q + dt * qd
+    # Both arms fed the same motion: the residual of each is the disturbance.
+    Q, QD, TAU = (np.hstack([np.array(a), np.array(a)]) for a in (Q, QD, TAU))
+    R = momentum_residual_sequence(Q, QD, np.zeros_like(Q), TAU, cp.geometry, [arm, arm])
+    # K = 8/s: after ~10 samples (0.5 s) within 15 % (the 20 Hz rectangle rule limits it as the arm speeds up)
+    np.testing.assert_allclose(R[12:, :3], np.tile(disturbance, (steps - 12, 1)), atol=0.15 * 0.05)
