@@ -14,7 +14,7 @@ from pathlib import Path
 
 from coopft_drake.fdi.neural import ModelError
 from coopft_drake.plant.models import ModelFileError
-from coopft_drake.scenario import ScenarioError, load_scenario
+from coopft_drake.scenario import DEFAULT_SCENARIO_YAML, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -24,7 +24,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="run one scenario; writes summary.json, log.npz, figures/")
-    sim.add_argument("--scenario", metavar="FILE", help="scenario YAML (default: the embedded default scenario)")
+    sim.add_argument(
+        "--scenario", metavar="FILE", help="scenario YAML (default: the embedded default, the paper's Fig 3 FSJF case)"
+    )
     sim.add_argument("--out", metavar="DIR", default="out/simulate", help="output directory (default: out/simulate)")
     sim.add_argument(
         "--set",
@@ -62,10 +64,17 @@ def _bad_input(msg: str) -> int:
     return EXIT_BAD_INPUT
 
 
+def _scenario(filename, overrides):
+    """The scenario file plus overrides; without a file, the embedded default (the paper's Fig 3 case)."""
+    if filename is None:
+        return load_scenario(None, [DEFAULT_SCENARIO_YAML, *overrides])
+    return load_scenario(filename, overrides)
+
+
 def cmd_simulate(args) -> int:
     from coopft_drake.simulation.run import simulate
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = _scenario(args.scenario, args.set)
     try:
         result = simulate(scenario, out_dir=args.out, progress=not args.no_progress)
     except (ScenarioError, ModelFileError):
@@ -85,7 +94,7 @@ def cmd_simulate(args) -> int:
 def cmd_diagram(args) -> int:
     from coopft_drake.simulation.diagram import build_diagram
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args.scenario, [])
     built = build_diagram(scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -242,6 +242,26 @@ def _schema_keys(schema) -> str:
     return ", ".join(f.name for f in dataclasses.fields(schema))
 
 
+DEFAULT_SCENARIO_YAML = """\
+# The embedded default of `coopft simulate` and `coopft diagram` (SPEC §4): the paper's Figs 3-5 case, a
+# free-swinging joint fault at joint 1 of arm 1 from t = 1 s with the 0.45 kg load. Same as
+# scenarios/fig3_fsjf.yaml.
+duration: 5.0
+seed: 0
+plant: {arms: 2, load_mass: 0.45}
+trajectory: {goal: [0.03, 0.02, 0.1], duration: 3.0}
+faults:
+  - {kind: FSJF, arm: 1, joint: 1, onset: 1.0}
+reconfiguration: auto
+"""
+
+
+def default_scenario() -> Scenario:
+    """The embedded default scenario (DEFAULT_SCENARIO_YAML). ``Scenario()`` itself is fault-free: an
+    absent ``faults`` key means no faults."""
+    return load_scenario(overrides=[DEFAULT_SCENARIO_YAML])
+
+
 def load_scenario(filename: typing.Union[str, Path, None] = None, overrides: typing.Sequence[str] = ()) -> Scenario:
     """Loads the default scenario, then ``filename``, then each override YAML text, and validates.
 

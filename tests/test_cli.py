@@ -43,9 +43,8 @@ def test_simulate_writes_summary_log_and_figures(tmp_path, capsys):
 
 
 def test_override_text_applies_after_the_file(tmp_path):
-    assert (
-        main(["simulate", "--set", "duration: 0.5", "--set", "plant: {arms: 3}", "--out", str(tmp_path), "--no-progress"]) == 0
-    )
+    args = ["simulate", "--set", "duration: 0.5", "--set", "plant: {arms: 3}", "--set", "faults: []"]
+    assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["arms"] == 3 and s["sim_time"] == pytest.approx(0.5)
 

@@ -125,3 +125,17 @@ def test_fault_free_quality(overrides, pos_bound, rot_bound):
     assert s["final_load_error"]["orientation"] < rot_bound
     assert s["squeeze_error_after_transient"] < 0.10
     assert s["tracking_rms"]["position"] < 1e-3 and s["tracking_rms"]["orientation"] < 5e-3
+
+
+def test_fig3_case_is_detected_and_reconfigured():
+    """Paper Fig 3: FSJF at arm 1 joint 1 from t = 1 s; the supervisor replans from the current velocity
+    and switches to the passive-joint law (eq 21, 24, 28); the load still reaches its goal."""
+    from coopft_drake.scenario import default_scenario
+
+    s = simulate(default_scenario(), progress=False).summary
+    assert s["detections"][0]["kind"] == "FSJF" and (s["detections"][0]["arm"], s["detections"][0]["joint"]) == (1, 1)
+    assert s["isolated_correctly"] and not s["diverged"]
+    r = s["reconfigurations"][0]
+    assert r["controller"] == "passive" and r["strategy"] == "current_velocity" and r["time"] >= s["detections"][0]["time"]
+    assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
+    assert s["max_stray"]["position"] < 0.05

@@ -57,3 +57,12 @@ def test_errors_name_the_field_and_the_allowed_values(text, field, allowed):
 def test_defaults_are_valid():
     S.validate(S.Scenario())
     assert [f.name for f in dataclasses.fields(S.Scenario)][:3] == ["duration", "seed", "plant"]
+
+
+def test_embedded_default_is_the_fig3_case_and_matches_the_shipped_file():
+    s = S.default_scenario()
+    assert [(f.kind, f.arm, f.joint, f.onset) for f in s.faults] == [("FSJF", 1, 1, 1.0)]
+    assert s.plant.load_mass == 0.45
+    shipped = S.load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "fig3_fsjf.yaml")
+    assert shipped == s
+    assert S.Scenario().faults == []  # an absent faults key is fault-free

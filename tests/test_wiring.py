@@ -5,7 +5,7 @@ from coopft_drake.scenario import Scenario
 from coopft_drake.simulation.diagram import build_diagram
 
 TRUTH_PORTS = ("plant_state", "query_object")
-CONTROLLER_SIDE = ("kinematic_fdi", "controller")
+CONTROLLER_SIDE = ("kinematic_fdi", "neural_fdi", "supervisor", "controller")
 
 
 def _connections(diagram):

@@ -175,6 +175,75 @@ def hybrid_control(
     return tau_m + tau_s, e, x_o
 
 
+def reachable_squeeze_projector(x_o, J: np.ndarray, geometry: CooperativeGeometry, passive) -> np.ndarray:
+    """Orthogonal projector on the squeeze wrenches the actuated joints can still apply (§5.2, eq 28).
+
+    A squeeze wrench h (3m, world axes) adds to zero on the load (G h = 0, eq 3) and, with a passive joint p
+    of arm f, also needs no torque there: J_f[:, p]^T h_f = 0. With one passive joint of two arms the
+    squeeze subspace shrinks from 3 to 2 dimensions: pure compression along the bar is no longer reachable
+    in general, so the desired squeeze is projected here (the "components that are not directly
+    controlled" of eq 28 follow from the controlled ones through this projector)."""
+    from coopft_drake.kinematics.planar import grasp_matrix
+
+    rows = [grasp_matrix(x_o, geometry)]
+    n = 3 * geometry.num_arms
+    for idx in passive:
+        f, j = divmod(int(idx), 3)
+        r = np.zeros(n)
+        r[3 * f : 3 * f + 3] = J[f][:, j]
+        rows.append(r[None, :])
+    A = np.vstack(rows)
+    _, sv, Vt = np.linalg.svd(A)
+    rank = int(np.sum(sv > 1e-9 * sv[0]))
+    N = Vt[rank:].T
+    return N @ N.T
+
+
+def passive_hybrid_control(
+    theta,
+    theta_dot,
+    h_sensor,
+    desired,
+    z,
+    gains: HybridGains,
+    load: LoadModel,
+    geometry: CooperativeGeometry,
+    period: float,
+    squeeze: "SqueezeReference",
+    passive: list,
+):
+    """One tick of the reconfigured law for free-swinging joints ``passive`` (paper §5.2, eq 13).
+
+    Motion: tau_amg = Q^T F with Q(q) from eq 21/22 and F the same desired load wrench as the fault-free
+    law (eq 23-26: PD on the load error, M_o a_d + b_o compensation; g = 0 on the table). Squeeze (eq 28):
+    the desired squeeze, the measured squeeze error and its integral projected on the reachable squeeze
+    subspace (:func:`reachable_squeeze_projector`), applied through J^T (no torque at a passive joint).
+    The passive joints get zero torque. Returns (tau, squeeze error, load pose estimate) like
+    :func:`hybrid_control`.
+
+    Raises:
+        np.linalg.LinAlgError: Q(q) is undefined (rank-deficient R_p).
+    """
+    from coopft_drake.control.reconfigured import actuated_indices, passive_joint_jacobian
+
+    g = geometry
+    n = 3 * g.num_arms
+    x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
+    ck = chain_kinematics(theta, g)
+    x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
+    Q = passive_joint_jacobian(ck.D, passive)
+    tau = np.zeros(n)
+    tau[actuated_indices(n, passive)] = Q.T @ motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load)  # eq 23-24
+    P_r = reachable_squeeze_projector(x_o, ck.J, g, passive)
+    h_sd = P_r @ rotate_wrenches(squeeze.desired_load_frame, x_o[2])
+    e = h_sd - P_r @ rotate_wrenches(h_sensor, ck.ee[:, 2])
+    integral = np.clip(P_r @ z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)
+    J_pred = arm_jacobians(theta + 0.5 * period * theta_dot, g)
+    tau_s = squeeze_torques(J_pred, P_r @ (h_sd + integral))  # eq 28
+    tau_s[list(passive)] = 0.0
+    return tau + tau_s, e, x_o
+
+
 class HybridController(LeafSystem):
     """The fault-free hybrid motion/squeeze controller (paper §2).
 
@@ -186,6 +255,7 @@ class HybridController(LeafSystem):
         - joint_velocity
         - wrist_wrench
         - load_desired
+        - controller_mode (optional)
         output_ports:
         - joint_torque_commanded
         - squeeze_error
@@ -206,6 +276,7 @@ class HybridController(LeafSystem):
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._d = self.DeclareVectorInputPort("load_desired", 9)
+        self._mode = self.DeclareVectorInputPort("controller_mode", 3)
         self._tau = self.DeclareDiscreteState(n)
         self._z = self.DeclareDiscreteState(n)
         self._e = self.DeclareDiscreteState(n)
@@ -215,7 +286,7 @@ class HybridController(LeafSystem):
 
     def _tick(self, context, discrete_state):
         z = context.get_discrete_state(self._z).value()
-        tau, e, _ = hybrid_control(
+        args = (
             self._q.Eval(context),
             self._v.Eval(context),
             self._h.Eval(context),
@@ -227,6 +298,14 @@ class HybridController(LeafSystem):
             self._T,
             self._squeeze,
         )
+        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.array([0.0, -1.0, np.nan])
+        if int(mode[0]) == 1:
+            try:
+                tau, e, _ = passive_hybrid_control(*args, [int(mode[1])])
+            except np.linalg.LinAlgError:  # Q(q) undefined: command nothing rather than NaN torques
+                tau, e = np.zeros(len(z)), np.zeros(len(z))
+        else:
+            tau, e, _ = hybrid_control(*args)
         g = self._gains
         discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._z).SetFromVector(

@@ -151,20 +151,30 @@ class LoadTrajectorySource(LeafSystem):
         - load_desired
 
     ``load_desired`` is [x_d (3), v_d (3), a_d (3)] of the current plan at the context time; the periodic
-    controller reads it at its ticks. The plan lives in abstract state (so a supervisor can replace it at
-    a mode change); its initial value is the constructor's ``plan``.
+    controller reads it at its ticks. The nominal plan lives in abstract state (initial value: the
+    constructor's ``plan``); with ``with_replan_input``, an active plan on the ``replan`` input (the
+    supervisor's, see coopft_drake.supervisor.supervisor.encode_plan) takes over.
     """
 
-    def __init__(self, plan: LoadPlan):
+    def __init__(self, plan: LoadPlan, with_replan_input: bool = False):
         super().__init__()
         self._plan = self.DeclareAbstractState(AbstractValue.Make(plan))
+        self._replan = self.DeclareVectorInputPort("replan", 21) if with_replan_input else None
         self.DeclareVectorOutputPort(
-            "load_desired", 9, self._calc, prerequisites_of_calc={self.time_ticket(), self.abstract_state_ticket(self._plan)}
+            "load_desired",
+            9,
+            self._calc,
+            prerequisites_of_calc={self.time_ticket(), self.abstract_state_ticket(self._plan), self.all_input_ports_ticket()},
         )
 
     def plan_state_index(self) -> int:
         return int(self._plan)
 
     def _calc(self, context, output):
-        x, v, a = evaluate_plan(context.get_abstract_state(self._plan).get_value(), context.get_time())
+        plan = context.get_abstract_state(self._plan).get_value()
+        if self._replan is not None and self._replan.HasValue(context):
+            from coopft_drake.supervisor.supervisor import decode_plan
+
+            plan = decode_plan(self._replan.Eval(context)) or plan
+        x, v, a = evaluate_plan(plan, context.get_time())
         output.SetFromVector(np.concatenate([x, v, a]))

@@ -27,7 +27,18 @@ def run_one(args) -> dict:
     s.fdi.model = model
     s.fdi.consecutive = consecutive
     summary = simulate(s, progress=False).summary
-    keep = ("completed", "diverged", "detections", "first_detection_delay", "isolated_correctly", "false_alarm", "wall_time")
+    keep = (
+        "completed",
+        "diverged",
+        "detections",
+        "first_detection_delay",
+        "isolated_correctly",
+        "false_alarm",
+        "wall_time",
+        "final_load_error",
+        "max_squeeze_force",
+        "reconfigurations",
+    )
     return {"seed": spec.seed, "fault": list(spec.fault) if spec.fault else None, **{k: summary[k] for k in keep}}
 
 

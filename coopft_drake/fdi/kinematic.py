@@ -283,6 +283,7 @@ def kinematic_fdi_step(
     cfg: KinematicFdiConfig,
     evidence=None,
     counts=(0, 0),
+    actuator_faulty=None,
 ) -> FdiStep:
     """One tick of the kinematic FDI (eq 6–9) and of the §5.1 reading substitution.
 
@@ -292,6 +293,8 @@ def kinematic_fdi_step(
             replaced by estimates and the tests account for it).
         evidence: (6m,) isolation evidence of the current JPF and JVF alarms (zeros = none).
         counts: samples in the current JPF and JVF alarms.
+        actuator_faulty: (3m,) bool, joints with a declared FSJF/LJF: no JVF is declared on their arm (a
+            free-swinging joint's accelerations make the arm's velocity estimates lag; one fault at a time).
     """
     g = geometry
     m = g.num_arms
@@ -366,6 +369,10 @@ def kinematic_fdi_step(
         evidence[n:],
         counts[1],
     )
+    if found is not None and actuator_faulty is not None:
+        arm = found[0] // 3
+        if np.any(np.asarray(actuator_faulty, dtype=bool)[3 * arm : 3 * arm + 3]):
+            found, ev_v, count_v = None, np.zeros(n), 0
     if position_alarm_open:
         # §4 order: an unisolated JPF corrupts the derived velocities, so no JVF is declared meanwhile.
         found, ev_v, count_v = None, np.zeros(n), 0
@@ -422,6 +429,7 @@ class KinematicFDI(LeafSystem):
         input_ports:
         - joint_position_measured
         - joint_velocity_estimated
+        - actuator_faults (optional)
         output_ports:
         - joint_position_corrected
         - joint_velocity_corrected
@@ -440,6 +448,7 @@ class KinematicFDI(LeafSystem):
         self._n = n
         self._q = self.DeclareVectorInputPort("joint_position_measured", n)
         self._v = self.DeclareVectorInputPort("joint_velocity_estimated", n)
+        self._act = self.DeclareVectorInputPort("actuator_faults", 2 * n)
         self._decl = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
         self._step = self.DeclareCacheEntry(
@@ -456,6 +465,10 @@ class KinematicFDI(LeafSystem):
     def _calc_step(self, context, value):
         decl = context.get_discrete_state(self._decl).value()
         ev = context.get_discrete_state(self._evidence).value()
+        act = None
+        if self._act.HasValue(context):
+            a = self._act.Eval(context)
+            act = np.isfinite(a[: self._n]) | np.isfinite(a[self._n :])
         value.set_value(
             kinematic_fdi_step(
                 self._q.Eval(context),
@@ -466,6 +479,7 @@ class KinematicFDI(LeafSystem):
                 self._cfg,
                 ev[: 2 * self._n],
                 (int(ev[-2]), int(ev[-1])),
+                act,
             )
         )
 

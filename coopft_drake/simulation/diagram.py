@@ -18,6 +18,7 @@ from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import arm_inertias
 from coopft_drake.plant.station import STATION_OUTPUTS, Station, encoder_resolution, make_station
 from coopft_drake.scenario import Scenario
+from coopft_drake.supervisor.supervisor import Supervisor
 
 CONTROL_LOG_DELAY = 1
 """Control-rate logs publish at tick k + 1 what the tick-k updates stored (held samples, controller and
@@ -117,7 +118,12 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
     cp = st.cooperative
     c = scenario.control
     plan = nominal_plan(scenario)
-    trajectory = builder.AddNamedSystem("trajectory", LoadTrajectorySource(plan))
+    supervised = (
+        neural_detector(scenario) in ("mlp_rbfn", "momentum")
+        and scenario.reconfiguration != "none"
+        and c.controller == "hybrid"
+    )
+    trajectory = builder.AddNamedSystem("trajectory", LoadTrajectorySource(plan, with_replan_input=supervised))
     fdi = builder.AddNamedSystem("kinematic_fdi", make_kinematic_fdi(scenario, cp))
     builder.Connect(station.GetOutputPort("joint_position_measured"), fdi.GetInputPort("joint_position_measured"))
     builder.Connect(station.GetOutputPort("joint_velocity_estimated"), fdi.GetInputPort("joint_velocity_estimated"))
@@ -141,6 +147,19 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
         builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), neural.GetInputPort("joint_velocity"))
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), neural.GetInputPort("wrist_wrench"))
         builder.Connect(controller.GetOutputPort("joint_torque_commanded"), neural.GetInputPort("joint_torque_commanded"))
+        builder.Connect(neural.GetOutputPort("joint_faults"), fdi.GetInputPort("actuator_faults"))
+    if supervised:
+        if scenario.reconfiguration == "brake":
+            logging.getLogger("coopft_drake").warning("reconfiguration 'brake' is not available yet: using current_velocity")
+        sup = builder.AddNamedSystem(
+            "supervisor",
+            Supervisor(cp.geometry, plan.goal, plan.t0 + plan.duration, c.period, "current_velocity"),
+        )
+        builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
+        builder.Connect(fdi.GetOutputPort("joint_position_corrected"), sup.GetInputPort("joint_position"))
+        builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), sup.GetInputPort("joint_velocity"))
+        builder.Connect(sup.GetOutputPort("controller_mode"), controller.GetInputPort("controller_mode"))
+        builder.Connect(sup.GetOutputPort("replan"), trajectory.GetInputPort("replan"))
 
     loggers = {}
 

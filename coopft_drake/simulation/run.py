@@ -72,6 +72,8 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
     if built.diagram.HasSubsystemNamed("neural_fdi"):
         data["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
+    if built.diagram.HasSubsystemNamed("supervisor"):
+        data["controller_mode"] = _state_output(built, "supervisor", "controller_mode", context)
     summary = make_summary(built, data, context.get_time(), wall, reason, error)
     if out_dir is not None:
         write_outputs(Path(out_dir), built, summary, data)
@@ -241,6 +243,17 @@ def fault_fields(s: Scenario, data: dict) -> dict:
         for d in detections
         if d["kind"] in ("JPF", "JVF")
     ]
+    mode = data.get("controller_mode")
+    if mode is not None and int(mode[0]) == 1:
+        reconfigurations.append(
+            {
+                "time": float(mode[2]),
+                "controller": "passive",
+                "strategy": "current_velocity",
+                "fault": f"FSJF arm {int(mode[1]) // 3 + 1} joint {int(mode[1]) % 3 + 1}",
+            }
+        )
+        reconfigurations.sort(key=lambda r: r["time"])
     out = {
         "faults_injected": injected,
         "detections": detections,
