@@ -123,12 +123,18 @@ def train(
 
 
 def rbfn_patterns(runs, mlps, r_std, zeta_threshold: float, arms: int):
+    """RBFN training samples from the MLP residuals (see :func:`rbfn_samples`)."""
+    return rbfn_samples(runs, lambda r: DS.residual_features(r, mlps, zeta_threshold), r_std, arms)
+
+
+def rbfn_samples(runs, features, r_std, arms: int):
     """RBFN training samples: every fault-free sample; faulty runs up to RBFN_WINDOW after the onset,
-    with samples that still look normal (QUIET_RELABEL) labelled normal."""
+    with samples that still look normal (QUIET_RELABEL) labelled normal. ``features(run)`` gives a run's
+    (R, Z, labels, times)."""
     R, Z, L = [], [], []
     normal = DS.class_index(None, 0, arms)
     for r in runs:
-        Rr, Zr, Lr, t = DS.residual_features(r, mlps, zeta_threshold)
+        Rr, Zr, Lr, t = features(r)
         if r.spec.fault is not None:
             keep = t < r.spec.fault[2] + RBFN_WINDOW
             Rr, Zr, Lr = Rr[keep], Zr[keep], Lr[keep].copy()
@@ -183,18 +189,7 @@ def train_momentum_classifier(
     runs_dir = Path(runs_dir)
     free = DS.load_runs(runs_dir / "mlp_runs.npz")
     r_std = np.vstack([residuals(r)[0] for r in free]).std(axis=0)
-    R, Z, L = [], [], []
-    normal = DS.class_index(None, 0, arms)
-    for r in DS.load_runs(runs_dir / "rbfn_runs.npz"):
-        Rr, Zr, Lr, t = residuals(r)
-        if r.spec.fault is not None:
-            keep = t < r.spec.fault[2] + RBFN_WINDOW
-            Rr, Zr, Lr = Rr[keep], Zr[keep], Lr[keep].copy()
-            Lr[np.abs(Rr / r_std).max(axis=1) < QUIET_RELABEL] = normal
-        R.append(Rr)
-        Z.append(Zr)
-        L.append(Lr)
-    R, Z, L = np.vstack(R), np.vstack(Z), np.concatenate(L)
+    R, Z, L = rbfn_samples(DS.load_runs(runs_dir / "rbfn_runs.npz"), residuals, r_std, arms)
     rbfn, metrics = NN.train_rbfn(R, Z, L, DS.num_classes(arms), r_std, grid=grid, seed=seed)
     report = {
         "residual": "momentum",
