@@ -252,7 +252,7 @@ plant: {arms: 2, load_mass: 0.45}
 trajectory: {goal: [0.03, 0.02, 0.1], duration: 3.0}
 faults:
   - {kind: FSJF, arm: 1, joint: 1, onset: 1.0}
-reconfiguration: auto
+reconfiguration: current_velocity
 """
 
 

@@ -139,3 +139,21 @@ def test_fig3_case_is_detected_and_reconfigured():
     assert r["controller"] == "passive" and r["strategy"] == "current_velocity" and r["time"] >= s["detections"][0]["time"]
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
     assert s["max_stray"]["position"] < 0.05
+
+
+def test_brake_strategy_holds_every_joint_then_replans_from_rest():
+    from coopft_drake.scenario import default_scenario
+    from coopft_drake.supervisor.supervisor import BRAKE_HOLD
+
+    sc = default_scenario()
+    sc.reconfiguration = "brake"
+    r = simulate(sc, progress=False)
+    s = r.summary
+    t_switch = s["reconfigurations"][0]["time"]
+    assert s["reconfigurations"][0]["strategy"] == "brake" and not s["diverged"]
+    t, v = r.log["true_time"], r.log["v_true"]
+    # The brake command set at the switch tick is applied by the run loop at the next boundary (one period).
+    held = (t > t_switch + 0.05 + 1e-6) & (t < t_switch + BRAKE_HOLD + 0.05 - 1e-6)
+    assert held.any() and np.abs(v[held]).max() < 1e-9
+    assert np.abs(v[t > t_switch + BRAKE_HOLD + 0.15]).max() > 1e-3  # released and moving again
+    assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02

@@ -1,6 +1,6 @@
 """Structural checks of the diagram: names, and what the controller side may read."""
 
-from coopft_drake.plant.station import STATION_OUTPUTS
+from coopft_drake.plant.station import STATION_INPUTS, STATION_OUTPUTS
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation.diagram import build_diagram
 
@@ -48,6 +48,6 @@ def test_every_system_and_port_is_named():
             name = sys_.get_name()
             assert name and not name.startswith("drake/"), f"unnamed system {name!r} in {d.get_name()}"
     station = built.station.diagram
-    assert [station.get_input_port(i).get_name() for i in range(station.num_input_ports())] == ["joint_torque_commanded"]
+    assert [station.get_input_port(i).get_name() for i in range(station.num_input_ports())] == list(STATION_INPUTS)
     outs = [station.get_output_port(i).get_name() for i in range(station.num_output_ports())]
     assert outs == [*STATION_OUTPUTS, *TRUTH_PORTS]

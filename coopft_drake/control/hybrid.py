@@ -276,7 +276,7 @@ class HybridController(LeafSystem):
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._d = self.DeclareVectorInputPort("load_desired", 9)
-        self._mode = self.DeclareVectorInputPort("controller_mode", 3)
+        self._mode = self.DeclareVectorInputPort("controller_mode", 4)
         self._tau = self.DeclareDiscreteState(n)
         self._z = self.DeclareDiscreteState(n)
         self._e = self.DeclareDiscreteState(n)
@@ -298,7 +298,7 @@ class HybridController(LeafSystem):
             self._T,
             self._squeeze,
         )
-        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.array([0.0, -1.0, np.nan])
+        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.array([0.0, -1.0, np.nan, 0.0])
         if int(mode[0]) == 1:
             try:
                 tau, e, _ = passive_hybrid_control(*args, [int(mode[1])])

@@ -20,10 +20,11 @@ HELD_OUT_SEED = 9_000_000
 
 
 def run_one(args) -> dict:
-    spec, model, consecutive, detector = args
+    spec, model, consecutive, detector, reconfiguration = args
     from coopft_drake.simulation.run import simulate
 
     s = spec.scenario(detector=detector)
+    s.reconfiguration = reconfiguration
     s.fdi.model = model
     s.fdi.consecutive = consecutive
     summary = simulate(s, progress=False).summary
@@ -40,6 +41,22 @@ def run_one(args) -> dict:
         "reconfigurations",
     )
     return {"seed": spec.seed, "fault": list(spec.fault) if spec.fault else None, **{k: summary[k] for k in keep}}
+
+
+def final_errors(records: list) -> dict:
+    """Where the load ended: share within 5 mm / 0.02 rad of the goal, the worst errors, the squeeze peak."""
+    faulty = [r for r in records if r["fault"]]
+    if not faulty:
+        return {}
+    pos = np.array([r["final_load_error"]["position"] for r in faulty])
+    rot = np.array([r["final_load_error"]["orientation"] for r in faulty])
+    return {
+        "at_goal_rate": float(np.mean((pos < 5e-3) & (rot < 0.02))),
+        "final_position_error_median": float(np.median(pos)),
+        "final_position_error_max": float(pos.max()),
+        "final_orientation_error_max": float(rot.max()),
+        "max_squeeze_force": float(max(r["max_squeeze_force"] for r in faulty)),
+    }
 
 
 def table(records: list) -> dict:
@@ -82,17 +99,27 @@ def main(argv=None):
     ap.add_argument("--load-mass", type=float, default=0.45)
     ap.add_argument("--model", default=None, help="model file (default: the shipped one)")
     ap.add_argument("--detector", default="mlp_rbfn", choices=("mlp_rbfn", "momentum"))
+    ap.add_argument("--kinds", default="FSJF,LJF", help="fault kinds to run (default FSJF,LJF)")
+    ap.add_argument("--duration", type=float, default=3.0, help="run length [s] (default 3)")
+    ap.add_argument("--reconfiguration", default="auto", choices=("auto", "current_velocity", "none"))
     ap.add_argument("--consecutive", type=int, default=4, help="the fault criterion's d (default 4, the paper's)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--out", default="out/neural_campaign")
     args = ap.parse_args(argv)
-    specs = DS.fault_specs(HELD_OUT_SEED, args.per_class, args.fault_free, load_mass=args.load_mass)
-    records, wall = run_records(run_one, [(s, args.model, args.consecutive, args.detector) for s in specs], args.workers)
+    kinds = tuple(k for k in args.kinds.split(",") if k)
+    specs = DS.fault_specs(HELD_OUT_SEED, args.per_class, args.fault_free, load_mass=args.load_mass, duration=args.duration)
+    specs = [s for s in specs if s.fault is None or s.fault[0] in kinds]
+    records, wall = run_records(
+        run_one, [(s, args.model, args.consecutive, args.detector, args.reconfiguration) for s in specs], args.workers
+    )
     result = {
         "command": "python -m coopft_drake.evaluation.actuator_campaign " + " ".join(argv or []),
         "load_mass": args.load_mass,
         "consecutive": args.consecutive,
         "detector": args.detector,
+        "reconfiguration": args.reconfiguration,
+        "duration": args.duration,
+        **final_errors(records),
         **table(records),
         "wall_time": wall,
     }

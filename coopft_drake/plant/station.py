@@ -8,6 +8,7 @@ LCM hardware interface exposing the same names can replace it:
     name: station
     input_ports:
     - joint_torque_commanded
+    - joint_brake_commanded (optional)
     output_ports:
     - joint_position_measured
     - joint_velocity_estimated
@@ -25,9 +26,10 @@ tick t_k the plant's own step is applied first, so the sample is the state at t_
 All vectors are stacked arm-major (arm 1 joints 1-3, arm 2 joints 1-3, ...). ``joint_torque_commanded``
 passes the actuator fault injector (FSJF; LJF locks are applied by the run loop from its
 ``joint_locked`` output) and is clamped to the SDF effort limits (``torque_limits``) before it reaches
-the plant. The sensor fault channels sit after the encoders (JPF, so a position fault also corrupts the
-derived velocity, as on the real board) and after the velocity filter (JVF). The fault schedule comes
-from the scenario and is known only to this side.
+the plant. ``joint_brake_commanded`` (1.0 = brake on, per joint) holds joints still: the run loop
+applies it with ``Joint.Lock`` at its step boundaries, like an LJF. The sensor fault channels sit after
+the encoders (JPF, so a position fault also corrupts the derived velocity, as on the real board) and
+after the velocity filter (JVF). The fault schedule comes from the scenario and is known only to this side.
 ``plant_state`` (true [q; v]) and ``query_object`` exist for logging and visualization only: nothing on
 the controller side may read them (tests/test_wiring.py checks it).
 """
@@ -36,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import MatrixGain, Saturation
+from pydrake.systems.primitives import MatrixGain, PassThrough, Saturation
 
 from coopft_drake.faults.channels import SensorFaultChannel
 from coopft_drake.faults.injector import FaultInjector
@@ -47,7 +49,7 @@ from coopft_drake.sensors.encoders import JointEncoders
 from coopft_drake.sensors.velocity_filter import AdaptiveVelocityFilter, default_band
 from coopft_drake.sensors.wrist_ft import WristForceTorqueSensors
 
-STATION_INPUTS = ("joint_torque_commanded",)
+STATION_INPUTS = ("joint_torque_commanded", "joint_brake_commanded")
 STATION_OUTPUTS = ("joint_position_measured", "joint_velocity_estimated", "wrist_wrench_measured")
 """The port names the controller side may use (identical on the hardware interface)."""
 
@@ -90,6 +92,8 @@ def make_station(scenario: Scenario) -> Station:
     builder.Connect(limits.get_output_port(), to_actuation.get_input_port())
     builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port())
     builder.ExportInput(injector.GetInputPort("joint_torque_commanded"), "joint_torque_commanded")
+    brakes = builder.AddNamedSystem("brakes", PassThrough(n))
+    builder.ExportInput(brakes.get_input_port(), "joint_brake_commanded")
 
     encoders = builder.AddNamedSystem(
         "encoders",

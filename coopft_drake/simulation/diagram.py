@@ -149,12 +149,19 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
         builder.Connect(controller.GetOutputPort("joint_torque_commanded"), neural.GetInputPort("joint_torque_commanded"))
         builder.Connect(neural.GetOutputPort("joint_faults"), fdi.GetInputPort("actuator_faults"))
     if supervised:
-        if scenario.reconfiguration == "brake":
-            logging.getLogger("coopft_drake").warning("reconfiguration 'brake' is not available yet: using current_velocity")
         sup = builder.AddNamedSystem(
             "supervisor",
-            Supervisor(cp.geometry, plan.goal, plan.t0 + plan.duration, c.period, "current_velocity"),
+            Supervisor(
+                cp.geometry,
+                plan.goal,
+                plan.t0 + plan.duration,
+                c.period,
+                scenario.reconfiguration,
+                cp.joint_lower,
+                cp.joint_upper,
+            ),
         )
+        builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))
         builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
         builder.Connect(fdi.GetOutputPort("joint_position_corrected"), sup.GetInputPort("joint_position"))
         builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), sup.GetInputPort("joint_velocity"))

@@ -91,14 +91,17 @@ def _step_boundaries(scenario: Scenario) -> list:
 
 
 def apply_joint_locks(built: CoopftDiagram, root_context) -> None:
-    """Locks (Joint.Lock) the joints the fault injector flags and unlocks the others (plant side only)."""
+    """Locks (Joint.Lock) the joints the fault injector flags (LJF) or the brake command holds, and
+    unlocks the others (plant side only)."""
     station = built.station.diagram
     injector = station.GetSubsystemByName("fault_injector")
+    flags = injector.GetOutputPort("joint_locked").Eval(injector.GetMyContextFromRoot(root_context)).copy()
+    brake_port = station.GetInputPort("joint_brake_commanded")
     station_ctx = station.GetMyContextFromRoot(root_context)
-    flags = injector.GetOutputPort("joint_locked").Eval(injector.GetMyContextFromRoot(root_context))
+    if brake_port.HasValue(station_ctx):
+        flags = np.maximum(flags, brake_port.Eval(station_ctx))
     plant = built.cooperative.plant
     plant_ctx = plant.GetMyMutableContextFromRoot(root_context)
-    del station_ctx
     for joint, flag in zip((j for arm in built.cooperative.joints for j in arm), flags, strict=True):
         if flag > 0.5 and not joint.is_locked(plant_ctx):
             joint.Lock(plant_ctx)
@@ -249,7 +252,7 @@ def fault_fields(s: Scenario, data: dict) -> dict:
             {
                 "time": float(mode[2]),
                 "controller": "passive",
-                "strategy": "current_velocity",
+                "strategy": {1: "current_velocity", 2: "brake"}.get(int(mode[3]), "current_velocity"),
                 "fault": f"FSJF arm {int(mode[1]) // 3 + 1} joint {int(mode[1]) % 3 + 1}",
             }
         )

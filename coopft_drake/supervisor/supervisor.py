@@ -1,11 +1,11 @@
 """Supervisor (paper §3, Fig 1): normal -> fault declared -> replanned -> reconfigured.
 
-This first version handles free-swinging joints with the "current velocity" strategy: when the neural
-FDI declares an FSJF, the supervisor replans the load motion as a cubic from the current (estimated) load
-pose and velocity to the original goal (§3, control.trajectory.cubic_plan_from_state) and switches the
-controller to the passive-joint law (§5.2). Sensor faults need no switch (§5.1: the kinematic FDI's
-substitution keeps the fault-free law). Locked joints and the brake strategy are not handled yet: an LJF
-is recorded and the fault-free law goes on.
+This version handles free-swinging joints: when the neural FDI declares an FSJF, the supervisor either
+replans the load motion as a cubic from the current (estimated) load pose and velocity to the original
+goal (§3, control.trajectory.cubic_plan_from_state) or brakes every joint, then replans from rest, and
+switches the controller to the passive-joint law (§5.2). Sensor faults need no switch (§5.1: the
+kinematic FDI's substitution keeps the fault-free law). Locked joints are not handled yet: an LJF is
+recorded and the fault-free law goes on.
 """
 
 import numpy as np
@@ -32,8 +32,28 @@ def decode_plan(v: np.ndarray) -> LoadPlan | None:
     return LoadPlan(t0=float(v[1]), duration=float(v[2]), coeffs=np.asarray(v[3:21]).reshape(3, 6))
 
 
+STRATEGIES = {"current_velocity": 1, "brake": 2}
+BRAKE_HOLD = 0.2
+"""[s] the brakes hold every joint after an FSJF under the brake strategy, before the replan from rest."""
+AUTO_MAX_LOAD_SPEED = 0.1
+"""auto: above this load speed [m/s, or rad/s for the orientation] at the declaration, brake (§6: the
+current-velocity replan "should not be applied in cases where the velocities of the load are high").
+The project's plans peak near 0.03 m/s and 0.15 rad/s; 0.1 keeps the current-velocity replan for them
+unless it is infeasible."""
+
+
+def choose_strategy(strategy: str, v_o: np.ndarray, current_velocity_plan_problem: str | None) -> str:
+    """§3: brake + replan from rest, or replan from the current velocity without brakes. ``auto`` brakes
+    when the load is fast or the current-velocity plan leaves the reachable/joint-limit-safe set."""
+    if strategy != "auto":
+        return strategy
+    if np.linalg.norm(v_o[:2]) > AUTO_MAX_LOAD_SPEED or abs(v_o[2]) > AUTO_MAX_LOAD_SPEED:
+        return "brake"
+    return "brake" if current_velocity_plan_problem else "current_velocity"
+
+
 class Supervisor(LeafSystem):
-    """Switches the controller and replans when a joint fault is declared.
+    """Switches the controller and replans when a joint fault is declared (paper §3, Fig 1).
 
     .. pydrake_system::
 
@@ -45,27 +65,62 @@ class Supervisor(LeafSystem):
         output_ports:
         - controller_mode
         - replan
+        - joint_brake_commanded
 
     ``controller_mode`` = [mode (0 normal, 1 passive joint, 2 locked joint), stacked joint index, time of
-    the switch]; ``replan`` = the replanned trajectory (see :func:`encode_plan`), inactive until a switch.
-    Both are discrete state, changed at the tick that sees the declaration.
+    the switch, strategy (1 current velocity, 2 brake)]; ``replan`` = the replanned trajectory (see
+    :func:`encode_plan`), inactive until a replan; ``joint_brake_commanded`` = 1.0 per joint while the
+    brakes hold (the run loop applies it at its next step boundary, one period later). All discrete
+    state, changed at ticks. Strategy ``brake``: all brakes on at the
+    declaration, released BRAKE_HOLD later with a replan from rest; ``current_velocity``: replan at once
+    from the current load velocity; ``auto``: :func:`choose_strategy`.
     """
 
-    def __init__(self, geometry: CooperativeGeometry, goal: np.ndarray, nominal_end: float, period: float, strategy: str):
+    def __init__(
+        self,
+        geometry: CooperativeGeometry,
+        goal: np.ndarray,
+        nominal_end: float,
+        period: float,
+        strategy: str,
+        joint_lower=None,
+        joint_upper=None,
+    ):
         super().__init__()
         n = 3 * geometry.num_arms
         self._g, self._goal, self._end, self._strategy = geometry, np.asarray(goal, dtype=float), float(nominal_end), strategy
+        self._lower, self._upper = joint_lower, joint_upper
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
-        self._mode = self.DeclareDiscreteState(BasicVector([MODE_NORMAL, -1.0, np.nan]))
+        self._mode = self.DeclareDiscreteState(BasicVector([MODE_NORMAL, -1.0, np.nan, 0.0]))
         self._plan = self.DeclareDiscreteState(21)
+        self._brake = self.DeclareDiscreteState(BasicVector(np.append(np.zeros(n), np.nan)))  # [brakes, release time]
         self.DeclareStateOutputPort("controller_mode", self._mode)
         self.DeclareStateOutputPort("replan", self._plan)
+        self.DeclareVectorOutputPort("joint_brake_commanded", n, self._calc_brake, prerequisites_of_calc={self.xd_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
         self._n = n
 
+    def _calc_brake(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._brake).value()[: self._n])
+
+    def _replan(self, context, state, zero_velocity: bool):
+        t = context.get_time()
+        ck = chain_kinematics(self._q.Eval(context), self._g)
+        x_o, v_o = ck.load_pose(), ck.load_twist(self._v.Eval(context))
+        plan = cubic_plan_from_state(
+            x_o, 0.0 * v_o if zero_velocity else v_o, self._goal, max(self._end - t, REPLAN_MIN_DURATION), t
+        )
+        state.get_mutable_vector(self._plan).SetFromVector(encode_plan(plan))
+
     def _tick(self, context, state):
+        t = context.get_time()
+        brake = context.get_discrete_state(self._brake).value()
+        if np.isfinite(brake[-1]) and t >= brake[-1] - 1e-9:  # release the brakes, replan from rest
+            state.get_mutable_vector(self._brake).SetFromVector(np.append(np.zeros(self._n), np.nan))
+            self._replan(context, state, zero_velocity=True)
+            return
         if context.get_discrete_state(self._mode).value()[0] != MODE_NORMAL or self._strategy == "none":
             return
         faults = self._faults.Eval(context)
@@ -73,12 +128,20 @@ class Supervisor(LeafSystem):
         if len(declared) == 0:
             return
         k = int(declared[0])
-        t = context.get_time()
         if k >= self._n:  # LJF: not reconfigured in this version
-            state.get_mutable_vector(self._mode).SetFromVector([MODE_NORMAL, k - self._n, t])
+            state.get_mutable_vector(self._mode).SetFromVector([MODE_NORMAL, k - self._n, t, 0.0])
             return
         ck = chain_kinematics(self._q.Eval(context), self._g)
         x_o, v_o = ck.load_pose(), ck.load_twist(self._v.Eval(context))
-        plan = cubic_plan_from_state(x_o, v_o, self._goal, max(self._end - t, REPLAN_MIN_DURATION), t)
-        state.get_mutable_vector(self._mode).SetFromVector([MODE_PASSIVE, k, t])
-        state.get_mutable_vector(self._plan).SetFromVector(encode_plan(plan))
+        problem = None
+        if self._strategy == "auto" and self._lower is not None:
+            from coopft_drake.control.trajectory import check_plan_feasible
+
+            trial = cubic_plan_from_state(x_o, v_o, self._goal, max(self._end - t, REPLAN_MIN_DURATION), t)
+            problem = check_plan_feasible(trial, self._g, self._lower, self._upper)
+        strategy = choose_strategy(self._strategy, v_o, problem)
+        state.get_mutable_vector(self._mode).SetFromVector([MODE_PASSIVE, k, t, STRATEGIES[strategy]])
+        if strategy == "brake":
+            state.get_mutable_vector(self._brake).SetFromVector(np.append(np.ones(self._n), t + BRAKE_HOLD))
+        else:
+            self._replan(context, state, zero_velocity=False)
