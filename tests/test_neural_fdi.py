@@ -188,3 +188,13 @@ def test_momentum_observer_recovers_an_unmodelled_joint_torque():
     R = momentum_residual_sequence(Q, QD, np.zeros_like(Q), TAU, cp.geometry, [arm, arm])
     # K = 8/s: after ~10 samples (0.5 s) within 15 % (the 20 Hz rectangle rule limits it as the arm speeds up)
     np.testing.assert_allclose(R[12:, :3], np.tile(disturbance, (steps - 12, 1)), atol=0.15 * 0.05)
+
+
+def test_momentum_detector_runs_in_the_diagram_and_finds_the_fig3_fault():
+    from coopft_drake.scenario import default_scenario
+    from coopft_drake.simulation.run import simulate
+
+    s = default_scenario()
+    s.fdi.detector = "momentum"
+    r = simulate(s, progress=False).summary
+    assert r["completed"] and r["detections"] and r["detections"][0]["kind"] == "FSJF"

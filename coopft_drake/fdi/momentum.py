@@ -13,9 +13,8 @@ MLP residuals (``fdi.detector: momentum``).
 """
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
 
-from coopft_drake.fdi.neural import RbfnInference, fault_criterion
+from coopft_drake.fdi.neural import ActuatorFdiSystem
 from coopft_drake.kinematics.arm_dynamics import ArmInertia, arm_bias, arm_mass_matrix
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, rotate_wrenches
 
@@ -65,7 +64,7 @@ def momentum_residual_sequence(
     return R
 
 
-class MomentumFDI(LeafSystem):
+class MomentumFDI(ActuatorFdiSystem):
     """The momentum-observer baseline with the RBFN classifier and the paper's criterion.
 
     .. pydrake_system::
@@ -95,23 +94,11 @@ class MomentumFDI(LeafSystem):
         zeta_threshold: float = 4e-3,
         gain: float = OBSERVER_GAIN,
     ):
-        super().__init__()
         n = 3 * geometry.num_arms
-        self._g, self._arms, self._n, self._T, self._K = geometry, arms, n, float(period), float(gain)
-        self._d, self._delta = int(consecutive), float(zeta_threshold)
-        self._rbfn = RbfnInference(rbfn)
-        self._q = self.DeclareVectorInputPort("joint_position", n)
-        self._v = self.DeclareVectorInputPort("joint_velocity", n)
-        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
-        self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
+        super().__init__(n, rbfn, period, consecutive, zeta_threshold)
+        self._g, self._arms, self._K = geometry, arms, float(gain)
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]
         self._prev_qd_state = self.DeclareDiscreteState(3 * n)  # previous q, q̇, h (their rate needs tau read now)
-        self._run = self.DeclareDiscreteState(2)
-        self._faults = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
-        self._resid = self.DeclareDiscreteState(n)
-        self.DeclareStateOutputPort("joint_faults", self._faults)
-        self.DeclareStateOutputPort("residual", self._resid)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
     def _momentum_and_rate(self, q, qd, h, tau):
         ck = chain_kinematics(q, self._g)
@@ -137,11 +124,4 @@ class MomentumFDI(LeafSystem):
         r_prev = context.get_discrete_state(self._resid).value()
         integral, r = observer_step(p, prev_rate, obs[:n], r_prev, self._K, self._T)
         state.get_mutable_vector(self._obs).SetFromVector(np.append(integral, 1.0))
-        state.get_mutable_vector(self._resid).SetFromVector(r)
-        k = int(np.argmax(self._rbfn(r, (np.abs(qd) < self._delta).astype(float))))
-        last, count = context.get_discrete_state(self._run).value()
-        faults = context.get_discrete_state(self._faults).value()
-        count, declared = fault_criterion(k, int(last), int(count), faults, self._d, context.get_time())
-        state.get_mutable_vector(self._run).SetFromVector([k, count])
-        if declared is not None:
-            state.get_mutable_vector(self._faults).SetFromVector(declared)
+        self._decide(context, state, r, qd)

@@ -128,7 +128,43 @@ def fault_criterion(k: int, last: int, count: int, faults: np.ndarray, d: int, t
     return count, None
 
 
-class NeuralFDI(LeafSystem):
+class ActuatorFdiSystem(LeafSystem):
+    """What the FSJF/LJF detectors share: the four input ports, the residual and declaration outputs, and
+    the RBFN + criterion decision on a residual (subclasses compute the residual in their tick)."""
+
+    def __init__(self, num_joints: int, rbfn, period: float, consecutive: int, zeta_threshold: float):
+        super().__init__()
+        n = int(num_joints)
+        self._n, self._T = n, float(period)
+        self._d, self._delta = int(consecutive), float(zeta_threshold)
+        self._rbfn = RbfnInference(rbfn)
+        self._q = self.DeclareVectorInputPort("joint_position", n)
+        self._v = self.DeclareVectorInputPort("joint_velocity", n)
+        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
+        self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
+        self._run = self.DeclareDiscreteState(2)  # [winning class, consecutive wins]
+        self._faults = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
+        self._resid = self.DeclareDiscreteState(n)
+        self.DeclareStateOutputPort("joint_faults", self._faults)
+        self.DeclareStateOutputPort("residual", self._resid)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
+
+    def _tick(self, context, state):
+        raise NotImplementedError
+
+    def _decide(self, context, state, r: np.ndarray, qd: np.ndarray) -> None:
+        """Stores the residual, classifies [r, zeta] and applies the paper's criterion."""
+        state.get_mutable_vector(self._resid).SetFromVector(r)
+        k = int(np.argmax(self._rbfn(r, (np.abs(qd) < self._delta).astype(float))))
+        last, count = context.get_discrete_state(self._run).value()
+        faults = context.get_discrete_state(self._faults).value()
+        count, declared = fault_criterion(k, int(last), int(count), faults, self._d, context.get_time())
+        state.get_mutable_vector(self._run).SetFromVector([k, count])
+        if declared is not None:
+            state.get_mutable_vector(self._faults).SetFromVector(declared)
+
+
+class NeuralFDI(ActuatorFdiSystem):
     """FSJF/LJF detection and isolation with per-arm MLPs and an RBFN (paper §4.2).
 
     .. pydrake_system::
@@ -153,25 +189,11 @@ class NeuralFDI(LeafSystem):
     """
 
     def __init__(self, model: NeuralFdiModel, period: float, consecutive: int = 4, zeta_threshold: float = 4e-3):
-        super().__init__()
-        m = model.num_arms
-        n = 3 * m
-        self._n, self._m = n, m
-        self._d, self._delta = int(consecutive), float(zeta_threshold)
+        n = 3 * model.num_arms
+        super().__init__(n, model.rbfn, period, consecutive, zeta_threshold)
         self._mlps = [MlpInference(w) for w in model.mlps]
-        self._rbfn = RbfnInference(model.rbfn)
         self._x = np.zeros(MLP_INPUTS)  # scratch
-        self._q = self.DeclareVectorInputPort("joint_position", n)
-        self._v = self.DeclareVectorInputPort("joint_velocity", n)
-        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
-        self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
         self._prev = self.DeclareDiscreteState(3 * n + 1)  # [q, q̇, h] of the previous sample, valid flag
-        self._run = self.DeclareDiscreteState(2)  # [winning class, consecutive wins]
-        self._faults = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
-        self._resid = self.DeclareDiscreteState(n)
-        self.DeclareStateOutputPort("joint_faults", self._faults)
-        self.DeclareStateOutputPort("residual", self._resid)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
     def _tick(self, context, state):
         n = self._n
@@ -186,11 +208,4 @@ class NeuralFDI(LeafSystem):
             sl = slice(3 * i, 3 * i + 3)
             self._x[0:3], self._x[3:6], self._x[6:9], self._x[9:12] = prev[sl], prev[n:][sl], prev[2 * n :][sl], tau[sl]
             r[sl] = qd[sl] - mlp(self._x)
-        state.get_mutable_vector(self._resid).SetFromVector(r)
-        k = int(np.argmax(self._rbfn(r, (np.abs(qd) < self._delta).astype(float))))
-        last, count = context.get_discrete_state(self._run).value()
-        faults = context.get_discrete_state(self._faults).value()
-        count, declared = fault_criterion(k, int(last), int(count), faults, self._d, context.get_time())
-        state.get_mutable_vector(self._run).SetFromVector([k, count])
-        if declared is not None:
-            state.get_mutable_vector(self._faults).SetFromVector(declared)
+        self._decide(context, state, r, qd)
