@@ -157,3 +157,18 @@ def test_brake_strategy_holds_every_joint_then_replans_from_rest():
     assert held.any() and np.abs(v[held]).max() < 1e-9
     assert np.abs(v[t > t_switch + BRAKE_HOLD + 0.15]).max() > 1e-3  # released and moving again
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
+
+
+@pytest.mark.parametrize("joint", [1, 2, 3])
+def test_locked_joint_is_reconfigured_to_the_nearest_reachable_goal(joint):
+    """§5.3: after an LJF the supervisor replans to the nearest goal reachable with the joint locked; the
+    load gets there (the remaining error to the original goal is reported)."""
+    from coopft_drake.scenario import FaultConfig, default_scenario
+
+    sc = default_scenario()
+    sc.faults = [FaultConfig(kind="LJF", arm=1, joint=joint, onset=1.0)]
+    s = simulate(sc, progress=False).summary
+    assert s["detections"][0]["kind"] == "LJF" and s["isolated_correctly"]
+    assert s["reconfigurations"][0]["controller"] == "locked" and not s["diverged"]
+    assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
+    assert s["remaining_goal_error"]["position"] > 1e-3  # the original goal was not reachable any more

@@ -306,6 +306,10 @@ class HybridController(LeafSystem):
                 tau, e = np.zeros(len(z)), np.zeros(len(z))
         else:
             tau, e, _ = hybrid_control(*args)
+            if int(mode[0]) == 2:
+                # §5.3, eq 31-32: with the locked joint still, tau_a = Q_l^T F, Q_l = D_a / m, is the fault-free
+                # D^T F / m without the locked joint's column; that joint's motor torque is dropped.
+                tau[int(mode[1])] = 0.0
         g = self._gains
         discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._z).SetFromVector(

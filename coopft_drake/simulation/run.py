@@ -151,8 +151,19 @@ def collect_log(built: CoopftDiagram, context) -> dict:
     out["v_true"] = x[:, nq + cp.position_indices] if len(x) else np.zeros((0, 3 * cp.num_arms))
     out["load_pose_true"] = metrics.load_pose_series(out["q_true"], cp.geometry)
     if built.scenario.control.controller == "hybrid":
+        # The nominal plan, replaced from each tick on by what the trajectory source gave the controller
+        # (a supervisor's replan included); after the last logged tick the plan's own end.
         plan = nominal_plan(built.scenario)
-        out["load_pose_desired"] = np.array([evaluate_plan(plan, t)[0] for t in out["true_time"]]).reshape(-1, 3)
+        want = np.array([evaluate_plan(plan, t)[0] for t in out["true_time"]]).reshape(-1, 3)
+        td, xd = out["load_desired_time"], out["load_desired"][:, :3]
+        if len(td):
+            k = np.searchsorted(td, out["true_time"] + 1e-9) - 1
+            inside = (k >= 0) & (out["true_time"] <= td[-1] + 1e-9)
+            want[inside] = xd[k[inside]]
+            replanned = np.abs(xd[-1] - evaluate_plan(plan, td[-1])[0]).max() > 1e-9
+            if replanned:  # after the log ends, hold the replanned goal rather than the nominal one
+                want[~inside & (out["true_time"] > td[-1])] = xd[-1]
+        out["load_pose_desired"] = want
     else:
         out["load_pose_desired"] = np.tile(np.asarray(built.scenario.plant.load_initial_pose, dtype=float), (len(x), 1))
     out["loop_closure_error"] = metrics.loop_closure_series(out["q_true"], cp.geometry)
@@ -191,6 +202,7 @@ def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float,
         "controller": s.control.controller,
         "tracking_rms": metrics.tracking_rms(data["load_pose_true"], data["load_pose_desired"]),
         "squeeze_force_desired": s.control.squeeze_force if s.control.controller == "hybrid" else None,
+        "remaining_goal_error": _remaining_goal_error(built, data),
         "squeeze_force_final": float(np.mean(data["squeeze_force"][-10:])) if len(data["squeeze_force"]) else None,
         "squeeze_error_after_transient": metrics.squeeze_relative_error(
             data["time"], data["squeeze_wrench"], s.plant.arms, s.control.squeeze_force, SQUEEZE_TRANSIENT
@@ -204,6 +216,16 @@ def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float,
     if error is not None:
         summary["error"] = f"{type(error).__name__}: {error}"
     return summary
+
+
+def _remaining_goal_error(built: CoopftDiagram, data: dict):
+    """How far the goal the load was finally sent to lies from the scenario's goal (a replan after an LJF
+    aims at the nearest goal reachable with the joint locked); None without a replan."""
+    mode = data.get("controller_mode")
+    if mode is None or int(mode[0]) == 0 or not len(data["load_pose_desired"]):
+        return None
+    plan = nominal_plan(built.scenario)
+    return metrics.final_pose_error(data["load_pose_desired"][-1], plan.goal)
 
 
 def _state_output(built: CoopftDiagram, system: str, port: str, context) -> np.ndarray:
@@ -247,6 +269,15 @@ def fault_fields(s: Scenario, data: dict) -> dict:
         if d["kind"] in ("JPF", "JVF")
     ]
     mode = data.get("controller_mode")
+    if mode is not None and int(mode[0]) == 2:
+        reconfigurations.append(
+            {
+                "time": float(mode[2]),
+                "controller": "locked",
+                "strategy": "current_velocity",
+                "fault": f"LJF arm {int(mode[1]) // 3 + 1} joint {int(mode[1]) % 3 + 1}",
+            }
+        )
     if mode is not None and int(mode[0]) == 1:
         reconfigurations.append(
             {

@@ -4,8 +4,9 @@ This version handles free-swinging joints: when the neural FDI declares an FSJF,
 replans the load motion as a cubic from the current (estimated) load pose and velocity to the original
 goal (§3, control.trajectory.cubic_plan_from_state) or brakes every joint, then replans from rest, and
 switches the controller to the passive-joint law (§5.2). Sensor faults need no switch (§5.1: the
-kinematic FDI's substitution keeps the fault-free law). Locked joints are not handled yet: an LJF is
-recorded and the fault-free law goes on.
+kinematic FDI's substitution keeps the fault-free law). After an LJF the load has one degree of freedom
+less: the supervisor replans (from the current velocity) to the nearest goal reachable with the joint
+locked and switches to the locked-joint law (§5.3).
 """
 
 import numpy as np
@@ -40,6 +41,37 @@ AUTO_MAX_LOAD_SPEED = 0.1
 current-velocity replan "should not be applied in cases where the velocities of the load are high").
 The project's plans peak near 0.03 m/s and 0.15 rad/s; 0.1 keeps the current-velocity replan for them
 unless it is infeasible."""
+
+
+def reachable_goal_with_locked_joint(
+    q: np.ndarray, locked: int, goal: np.ndarray, geometry: CooperativeGeometry, angle_weight: float = 0.2
+) -> np.ndarray:
+    """§3 / §5.3: the load pose nearest to ``goal`` that the chain can reach with joint ``locked`` held at
+    its current angle: arm f = locked // 3 keeps that joint, its two others move (least squares on
+    [x, y, angle_weight * theta] over them), and every other arm must reach the result (IK)."""
+    from scipy.optimize import least_squares
+
+    from coopft_drake.kinematics.planar import cooperative_inverse_kinematics, load_pose_from_arm, wrap_angle
+
+    f, j = divmod(int(locked), 3)
+    qf = np.array(q[3 * f : 3 * f + 3], dtype=float)
+    free = [k for k in range(3) if k != j]
+    w = np.array([1.0, 1.0, angle_weight])
+
+    def pose(x):
+        qq = qf.copy()
+        qq[free] = x
+        return load_pose_from_arm(qq, geometry.bases[f], geometry.grasps[f], geometry.link_lengths)
+
+    def resid(x):
+        d = pose(x) - goal
+        d[2] = wrap_angle(d[2])
+        return w * d
+
+    sol = least_squares(resid, qf[free], method="lm")
+    best = pose(sol.x)
+    cooperative_inverse_kinematics(best, geometry)  # raises UnreachablePoseError if another arm cannot follow
+    return best
 
 
 def choose_strategy(strategy: str, v_o: np.ndarray, current_velocity_plan_problem: str | None) -> str:
@@ -128,8 +160,18 @@ class Supervisor(LeafSystem):
         if len(declared) == 0:
             return
         k = int(declared[0])
-        if k >= self._n:  # LJF: not reconfigured in this version
-            state.get_mutable_vector(self._mode).SetFromVector([MODE_NORMAL, k - self._n, t, 0.0])
+        if k >= self._n:  # LJF (§5.3): replan to the nearest goal reachable with the joint locked
+            locked = k - self._n
+            q = self._q.Eval(context)
+            ck = chain_kinematics(q, self._g)
+            x_o, v_o = ck.load_pose(), ck.load_twist(self._v.Eval(context))
+            try:
+                goal = reachable_goal_with_locked_joint(q, locked, self._goal, self._g)
+            except ValueError:  # no reachable goal near: stay where the load is
+                goal = x_o
+            plan = cubic_plan_from_state(x_o, v_o, goal, max(self._end - t, REPLAN_MIN_DURATION), t)
+            state.get_mutable_vector(self._mode).SetFromVector([MODE_LOCKED, locked, t, STRATEGIES["current_velocity"]])
+            state.get_mutable_vector(self._plan).SetFromVector(encode_plan(plan))
             return
         ck = chain_kinematics(self._q.Eval(context), self._g)
         x_o, v_o = ck.load_pose(), ck.load_twist(self._v.Eval(context))
