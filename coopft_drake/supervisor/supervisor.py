@@ -39,8 +39,8 @@ BRAKE_HOLD = 0.2
 AUTO_MAX_LOAD_SPEED = 0.1
 """auto: above this load speed [m/s, or rad/s for the orientation] at the declaration, brake (§6: the
 current-velocity replan "should not be applied in cases where the velocities of the load are high").
-The project's plans peak near 0.03 m/s and 0.15 rad/s; 0.1 keeps the current-velocity replan for them
-unless it is infeasible."""
+The campaigns' random plans (up to 4 cm per axis and 0.2 rad in 2 s or more, quintic: peak speed
+1.875 d/T) peak below 0.053 m/s and 0.19 rad/s; the default Fig 3 plan at 0.02 m/s and 0.063 rad/s."""
 
 
 def reachable_goal_with_locked_joint(
