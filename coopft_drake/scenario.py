@@ -49,7 +49,7 @@ class PlantConfig:
     """Load mass [kg]: 0.45 in the paper's sets 1 and 3, 0.025 in set 2."""
 
     time_step: float = 0.005
-    """Discrete plant step [s]. 5 ms: ~64x realtime for the bare chain (1 ms: ~13x), loop closure ~2e-5 m, and
+    """Discrete plant step [s]. 5 ms: 64-75x realtime for the bare chain (1 ms: 13-15x), loop closure below 1.2e-5 m in our runs, and
     load trajectories within 0.5 mm / 2.1 mrad of a 1 ms step (tests/test_plant.py checks 1 mm / 5 mrad);
     1 ms is the accurate choice."""
 
@@ -61,7 +61,7 @@ class PlantConfig:
 
     base_radius: float = 0.55
     """Distance [m] from the initial load centre to each arm base in the default layout: arm i's base
-    lies on the ray through its grasp point, 0.247 m from its wrist, elbows near 104 deg (well
+    lies on the ray through its grasp point, 0.247 m from its wrist, elbows at 105 deg (well
     conditioned, far from joint limits)."""
 
     base_poses: list[list[float]] = field(default_factory=list)
