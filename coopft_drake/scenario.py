@@ -49,9 +49,9 @@ class PlantConfig:
     """Load mass [kg]: 0.45 in the paper's sets 1 and 3, 0.025 in set 2."""
 
     time_step: float = 0.005
-    """Discrete plant step [s]. 5 ms: 64-75x realtime for the bare chain (1 ms: 13-15x), loop closure below 1.2e-5 m in our runs, and
-    load trajectories within 0.5 mm / 2.1 mrad of a 1 ms step (tests/test_plant.py checks 1 mm / 5 mrad);
-    1 ms is the accurate choice."""
+    """Discrete plant step [s]. 5 ms: 64-75x realtime for the bare chain (1 ms: 13-15x), loop closure
+    below 1.2e-5 m in our runs, and load trajectories within 0.5 mm / 2.1 mrad of a 1 ms step
+    (tests/test_plant.py checks 1 mm / 5 mrad); 1 ms is the accurate choice."""
 
     load_initial_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Initial load pose [x, y, theta] in the table frame [m, m, rad]."""
