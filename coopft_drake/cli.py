@@ -53,6 +53,15 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=int, default=8000, help="MLP training epochs (default 8000)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bars")
 
+    ev = sub.add_parser("evaluate", help="the Table 1 campaign: table.json, table.md and per-run records")
+    ev.add_argument("--sets", default="1,2,3", help="comma-separated sets among 1,2,3 (default 1,2,3)")
+    ev.add_argument("--runs-per-class", type=int, default=30, help="runs per fault class (default 30)")
+    ev.add_argument("--fault-free", type=int, default=15, help="fault-free runs per set (default 15)")
+    ev.add_argument("--faults", default="paper", help="paper (FSJF, LJF) or all (FSJF, LJF, JPF, JVF)")
+    ev.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    ev.add_argument("--workers", type=int, default=None, help="simulation processes (default: all cores)")
+    ev.add_argument("--out", metavar="DIR", default="out/evaluate", help="output directory (default: out/evaluate)")
+
     dg = sub.add_parser("diagram", help="write the default scenario's diagram as graphviz .dot and .svg")
     dg.add_argument("--out", metavar="DIR", default="out/diagram", help="output directory (default: out/diagram)")
     dg.add_argument("--scenario", metavar="FILE", help="scenario YAML (default: the embedded default scenario)")
@@ -140,11 +149,45 @@ def cmd_train(args) -> int:
     return EXIT_OK
 
 
+def cmd_evaluate(args) -> int:
+    import os
+
+    from coopft_drake.evaluation.table1 import evaluate
+
+    try:
+        sets = [int(x) for x in args.sets.split(",") if x.strip()]
+    except ValueError:
+        return _bad_input(f"--sets {args.sets!r} is not a list of set numbers (allowed: 1, 2, 3)")
+    if not sets or any(x not in (1, 2, 3) for x in sets):
+        return _bad_input(f"--sets {args.sets!r} (allowed: 1, 2, 3)")
+    if args.faults not in ("paper", "all"):
+        return _bad_input(f"--faults {args.faults!r} (allowed: paper, all)")
+    for name in ("runs_per_class", "fault_free"):
+        if getattr(args, name) < 1:
+            return _bad_input(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.workers is not None and args.workers < 1:
+        return _bad_input(f"--workers must be >= 1, got {args.workers}")
+    r = evaluate(
+        args.out,
+        sets=sets,
+        protocol=args.faults,
+        runs_per_class=args.runs_per_class,
+        fault_free=args.fault_free,
+        seed=args.seed,
+        workers=args.workers or os.cpu_count() or 1,
+    )
+    print((Path(args.out) / "table.md").read_text(), end="")
+    print(f"wrote {Path(args.out) / 'table.json'} in {r['wall_time']:.0f} s")
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING, format="coopft: %(levelname)s: %(message)s")
     args = _parser().parse_args(argv)
     try:
-        return {"simulate": cmd_simulate, "diagram": cmd_diagram, "train": cmd_train}[args.command](args)
+        return {"simulate": cmd_simulate, "diagram": cmd_diagram, "train": cmd_train, "evaluate": cmd_evaluate}[args.command](
+            args
+        )
     except ScenarioError as e:
         return _bad_input(str(e))
     except ModelError as e:

@@ -99,3 +99,43 @@ def test_committed_diagram_is_up_to_date(tmp_path):
     now = sorted((tmp_path / "coopft_diagram.dot").read_text().splitlines())
     assert now == sorted(committed.read_text().splitlines()), "the diagram changed: run `make diagrams`"
     assert r.returncode in (0, 1)  # 1 only when graphviz is missing (no SVG)
+
+
+def test_evaluate_writes_the_table_and_rejects_bad_options(tmp_path):
+    r = subprocess.run(
+        [
+            *COOPFT,
+            "evaluate",
+            "--sets",
+            "1",
+            "--runs-per-class",
+            "1",
+            "--fault-free",
+            "1",
+            "--faults",
+            "paper",
+            "--workers",
+            "2",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    t = json.loads((tmp_path / "table.json").read_text())
+    s = t["sets"][0]
+    assert t["protocol"] == "paper" and s["set"] == 1 and s["load_mass"] == 0.45
+    assert (s["faulty_runs"], s["fault_free_runs"]) == (12, 1)
+    for key in ("detection_rate", "isolation_rate", "false_alarm_rate"):
+        assert 0.0 <= s[key] <= 1.0
+    assert (tmp_path / "table.md").read_text().startswith("# Table 1")
+    assert len(json.loads((tmp_path / "set1_runs.json").read_text())) == 13
+    bad_options = (
+        (["--sets", "4"], "--sets"),
+        (["--faults", "some"], "--faults"),
+        (["--runs-per-class", "0"], "--runs-per-class"),
+    )
+    for bad, word in bad_options:
+        r = subprocess.run([*COOPFT, "evaluate", *bad, "--out", str(tmp_path / "bad")], capture_output=True, text=True)
+        assert r.returncode == 2 and word in r.stderr

@@ -52,6 +52,10 @@ class RunSpec:
     model_error: float = 0.0
     arms: int = 2
     fault: tuple | None = None
+    fault_mode: str = "bias"
+    """JPF/JVF runs only: the sensor fault mode."""
+    fault_magnitude: float = 0.2
+    """JPF/JVF runs only: the sensor fault magnitude."""
     spread: float = 1.0
     """Scales the random plan's range: displacement up to spread x (4 cm, 4 cm, 0.2 rad), durations from
     3.5 s down to 2 s / spread. The MLP data uses a wider spread than the test runs, so the networks see
@@ -85,7 +89,10 @@ class RunSpec:
         }
         if self.fault is not None:
             kind, idx, onset = self.fault
-            spec["faults"] = [{"kind": kind, "arm": idx // 3 + 1, "joint": idx % 3 + 1, "onset": float(onset)}]
+            f = {"kind": kind, "arm": idx // 3 + 1, "joint": idx % 3 + 1, "onset": float(onset)}
+            if kind in ("JPF", "JVF"):
+                f.update(mode=self.fault_mode, magnitude=float(self.fault_magnitude))
+            spec["faults"] = [f]
         return load_scenario(overrides=[json.dumps(spec)])
 
 
@@ -204,6 +211,7 @@ def load_runs(path) -> list:
                 mt["model_error"],
                 mt["arms"],
                 (fault[0], int(fault[1]), float(fault[2])) if fault else None,
+                spread=mt.get("spread", 1.0),
             )
             runs.append(
                 RunData(spec, *(d[f"r{k}_{n}"] for n in ("time", "q", "qd", "h", "tau", "labels")), diverged=mt["diverged"])

@@ -58,7 +58,7 @@ def train(
     if data_dir and mlp_path.is_file():
         runs_mlp = DS.load_runs(mlp_path)
     else:
-        specs = [DS.RunSpec(base + k, 4.0, 0.45, (-0.1, 0.1)[k % 2], arms, None, MLP_SPREAD) for k in range(mlp_runs)]
+        specs = [DS.RunSpec(base + k, 4.0, 0.45, (-0.1, 0.1)[k % 2], arms, None, spread=MLP_SPREAD) for k in range(mlp_runs)]
         runs_mlp = DS.generate(specs, workers, progress, desc="MLP data (fault-free runs)")
         DS.save_runs(out / "mlp_runs.npz", runs_mlp)
     t_data_mlp = time.perf_counter() - t0
