@@ -76,13 +76,6 @@ def design_gains(m_eff: np.ndarray, omega: float, zeta: float, kf: float, squeez
     )
 
 
-def estimate_load_state(theta: np.ndarray, theta_dot: np.ndarray, geometry: CooperativeGeometry):
-    """Load pose and twist from measured joints: the mean over arms of phi_i(theta_i) (eq 4) and of
-    D_i(theta_i) theta_dot_i (eq 5)."""
-    ck = chain_kinematics(theta, geometry)
-    return ck.load_pose(), ck.load_twist(theta_dot)
-
-
 def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel) -> np.ndarray:
     """Desired load wrench F = M_o a_d + b_o + K_p (x_d - x_o) + K_v (v_d - v_o) (§2; T = I in the plane)."""
     Mo = load_mass_matrix(x_o, load.mass, load.inertia_zz)
@@ -107,11 +100,6 @@ def desired_squeeze_wrench(x_o: np.ndarray, geometry: CooperativeGeometry, force
     u = -r / np.linalg.norm(r, axis=1, keepdims=True)
     h = np.column_stack([force * u, np.zeros(geometry.num_arms)]).ravel()
     return project_squeeze(h, x_o, geometry)
-
-
-def squeeze_error(x_o: np.ndarray, h_world: np.ndarray, h_sd: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
-    """h_sd - P_s h: the squeeze-force error (eq 27 treats the motion-induced part h_osm as a disturbance)."""
-    return h_sd - project_squeeze(h_world, x_o, geometry)
 
 
 def squeeze_torques(J: np.ndarray, h_c: np.ndarray) -> np.ndarray:
@@ -215,7 +203,8 @@ def passive_hybrid_control(
     """One tick of the reconfigured law for free-swinging joints ``passive`` (paper §5.2, eq 13).
 
     Motion: tau_amg = Q^T F with Q(q) from eq 21/22 and F the same desired load wrench as the fault-free
-    law (eq 23-26: PD on the load error, M_o a_d + b_o compensation; g = 0 on the table). Squeeze (eq 28):
+    law (eq 23-26: PD on the load error, M_o a_d + b_o compensation; with g = 0 on the table eq 25/26
+    reduce to the Q^T b_o inside Q^T F). Squeeze (eq 28):
     the desired squeeze, the measured squeeze error and its integral projected on the reachable squeeze
     subspace (:func:`reachable_squeeze_projector`), applied through J^T (no torque at a passive joint).
     The passive joints get zero torque. Returns (tau, squeeze error, load pose estimate) like

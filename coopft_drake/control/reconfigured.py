@@ -62,12 +62,6 @@ def motion_torques_passive(Q: np.ndarray, dx: np.ndarray, dv: np.ndarray, kp: np
     return Q.T @ (kp * dx + kv * dv)
 
 
-def compensation_torques_passive(Q: np.ndarray, b_o: np.ndarray) -> np.ndarray:
-    """tau_ag = g_a - (...)^T g_p + Q^T b_o, eq 25 (m even) / 26 (m odd); on the air table g = 0, so
-    both reduce to Q^T b_o."""
-    return Q.T @ b_o
-
-
 def squeeze_torques_passive(D: np.ndarray, passive, beta_s: np.ndarray) -> np.ndarray:
     """tau_as = -D_sa^T beta_s, eq 28: D_sa = blockdiag(D_a1, ..., D_am), each D_ai arm i's actuated
     columns; beta_s (3m) the squeeze forces each arm should apply (sign as in the paper).

@@ -8,9 +8,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-KIND_CODES = {"FSJF": 1, "LJF": 2, "JPF": 3, "JVF": 4}
-KIND_NAMES = {v: k for k, v in KIND_CODES.items()}
-
 
 @dataclass(frozen=True)
 class ScheduledFault:
@@ -49,10 +46,6 @@ def schedule_from_scenario(faults) -> tuple:
         )
         for f in faults
     )
-
-
-def of_kind(schedule, *kinds) -> tuple:
-    return tuple(f for f in schedule if f.kind in kinds)
 
 
 def active_mask(schedule, kinds, t: float, n: int) -> np.ndarray:

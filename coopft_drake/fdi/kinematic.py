@@ -204,7 +204,6 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
     m = est.shape[0]
     subs, unusable, healthy = _substitutions(declared, m)
     usable = [a for a in range(m) if a not in unusable]
-    _test_and_isolate.last_candidates = []
     n = 3 * m
     if len(usable) < 2:
         return 0.0, None, np.zeros(n), 0
@@ -264,7 +263,6 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
     for score2, idx, _ in candidates:
         new_evidence[idx] += score2
     mean = {idx: new_evidence[idx] / new_count for _, idx, _ in candidates}
-    _test_and_isolate.last_candidates = [(round(mean[c[1]], 3), c[1]) for c in candidates]  # diagnostics only
     accepted = [c for c in candidates if mean[c[1]] < 1.0]
     if len(accepted) == 1:
         # Early in an alarm, also ask the runner-up to be clearly out (ISOLATION_MARGIN) before deciding.

@@ -54,9 +54,6 @@ def squeeze_force_magnitude(squeeze: np.ndarray, num_arms: int) -> np.ndarray:
     return np.linalg.norm(s[:, :, :2], axis=2).max(axis=1)
 
 
-__all__ = ["pose_difference"]
-
-
 def final_pose_error(actual: np.ndarray, desired: np.ndarray) -> dict:
     """{"position": m, "orientation": rad} of actual vs desired planar pose."""
     d = pose_difference(actual, desired)
