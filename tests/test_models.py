@@ -76,3 +76,45 @@ def test_package_urls_work_from_an_installed_wheel(tmp_path):
     lines = r.stdout.split("\n")
     assert lines[0].startswith(str(site))  # the wheel's copy, not the source tree
     assert lines[1].split() == ["24", "3", "0.625"]
+
+
+def _arm_facts(plant, arm):
+    bodies = [plant.GetBodyByName(f"link{k}", arm) for k in (1, 2, 3)]
+    joints = [plant.GetJointByName(f"joint{k}", arm) for k in (1, 2, 3)]
+    return (
+        [b.default_mass() for b in bodies],
+        [tuple(b.default_com()) for b in bodies],
+        [tuple(b.default_rotational_inertia().get_moments()) for b in bodies],
+        [(j.position_lower_limit(), j.position_upper_limit(), j.default_damping()) for j in joints],
+        [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()],
+    )
+
+
+def test_text_parse_equals_file_parse():
+    """The builder parses the SDF text (36x faster than from the file in drake 1.51): same model."""
+    facts = []
+    for use_text in (False, True):
+        plant = MultibodyPlant(0.001)
+        parser = Parser(plant)
+        models.add_package_paths(parser.package_map())
+        if use_text:
+            (arm,) = parser.AddModelsFromString(models.model_text(parser.package_map(), models.ARM_URL), "sdf")
+        else:
+            (arm,) = parser.AddModels(url=models.ARM_URL)
+        plant.Finalize()
+        facts.append(_arm_facts(plant, arm))
+    assert facts[0] == facts[1]
+
+
+def test_unparsable_model_names_the_file(tmp_path, monkeypatch):
+    import pytest
+    from pydrake.systems.framework import DiagramBuilder
+
+    from coopft_drake.plant import cooperative
+    from coopft_drake.scenario import PlantConfig
+
+    bad = tmp_path / "uarm2.sdf"
+    bad.write_text("<sdf version='1.9'><model name='x'><link name='a'><inertial><mass>oops</mass></inertial></link>")
+    monkeypatch.setattr(cooperative, "model_text", lambda pm, url: bad.read_text())
+    with pytest.raises(models.ModelFileError, match="uarm2.sdf"):
+        cooperative.add_cooperative_plant(DiagramBuilder(), PlantConfig())

@@ -31,8 +31,10 @@ from coopft_drake.plant.models import (
     ARM_URL,
     LOAD_URL,
     WRIST_SENSOR_URL,
+    ModelFileError,
     add_package_paths,
     load_sdf_with_mass,
+    model_text,
     resolve_model_url,
 )
 from coopft_drake.scenario import PlantConfig, ScenarioError
@@ -136,10 +138,8 @@ def add_cooperative_plant(builder: DiagramBuilder, config: PlantConfig) -> Coope
     for i in range(config.arms):
         parser = Parser(plant, model_name_prefix=f"arm{i + 1}")
         add_package_paths(parser.package_map())
-        resolve_model_url(parser.package_map(), ARM_URL)
-        resolve_model_url(parser.package_map(), WRIST_SENSOR_URL)
-        (arm,) = parser.AddModels(url=ARM_URL)
-        (sensor_instance,) = parser.AddModels(url=WRIST_SENSOR_URL)
+        (arm,) = _parse(parser, ARM_URL)
+        (sensor_instance,) = _parse(parser, WRIST_SENSOR_URL)
         bx, by, byaw = geometry.bases[i]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", arm), planar_transform(bx, by, byaw))
         sensor = plant.GetBodyByName("sensor", sensor_instance)
@@ -180,6 +180,15 @@ def add_cooperative_plant(builder: DiagramBuilder, config: PlantConfig) -> Coope
         joint_upper=np.array([j.position_upper_limit() for j in flat]),
         effort_limit=effort,
     )
+
+
+def _parse(parser: Parser, url: str) -> list:
+    """Adds the models of ``url`` from its text (see :func:`model_text`), naming the file on a parse error."""
+    text = model_text(parser.package_map(), url)
+    try:
+        return parser.AddModelsFromString(text, "sdf")
+    except RuntimeError as e:
+        raise ModelFileError(f"cannot parse model {url} ({resolve_model_url(parser.package_map(), url)}): {e}") from None
 
 
 def _actuator_of(plant: MultibodyPlant, joint):

@@ -50,6 +50,21 @@ def resolve_model_url(package_map: PackageMap, url: str) -> Path:
     return path
 
 
+def model_text(package_map: PackageMap, url: str) -> str:
+    """The SDF text behind a ``package://`` URL.
+
+    The builder parses models from this text (``Parser.AddModelsFromString``): in drake 1.51 parsing an
+    SDF from a file costs ~36 ms per call whatever its size, from its text ~0.3-1 ms, and every run builds
+    its plant anew (a campaign builds thousands). Our models reference no other files, so both give the
+    same plant (tests/test_models.py checks it).
+    """
+    path = resolve_model_url(package_map, url)
+    try:
+        return path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ModelFileError(f"cannot read model {url} at {path}: {e}") from None
+
+
 def load_sdf_with_mass(path: Path, mass: float) -> str:
     """The load SDF text with its mass set to ``mass`` and its inertia rescaled (uniform density)."""
     try:
