@@ -118,3 +118,16 @@ def test_unparsable_model_names_the_file(tmp_path, monkeypatch):
     monkeypatch.setattr(cooperative, "model_text", lambda pm, url: bad.read_text())
     with pytest.raises(models.ModelFileError, match="uarm2.sdf"):
         cooperative.add_cooperative_plant(DiagramBuilder(), PlantConfig())
+
+
+def test_every_package_directory_is_installed():
+    """pyproject lists packages explicitly: a new sub-package left out would be missing from the wheel."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {
+        ".".join(d.relative_to(ROOT).parts)
+        for d in [ROOT / "coopft_drake", *(ROOT / "coopft_drake").rglob("*")]
+        if d.is_dir() and d.name != "__pycache__" and any(d.glob("*.py"))
+    }
+    assert found <= listed, f"not in pyproject [tool.setuptools] packages: {sorted(found - listed)}"
