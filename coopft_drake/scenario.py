@@ -142,6 +142,13 @@ class FdiConfig:
     consecutive: int = 4
     """The paper's fault criterion: a fault is declared when its RBFN output wins d consecutive samples."""
 
+    max_joint_faults: int = 1
+    """How many FSJF/LJF the neural FDI declares in a run, at most one per arm (paper: one fault at a time;
+    1). With more, an arm with a declared fault is shown to the classifier as normal so a later fault of
+    another arm can be isolated; the classifier was trained on single faults and, measured on the Fig 3
+    case, reads the transient after the first reconfiguration as a second fault (docs/results.md), so
+    this stays opt-in."""
+
     zeta_threshold: float = 4.0e-3
     """delta_i [rad/s] of the RBFN's joint-at-rest indicators zeta_i = |q̇_i| < delta_i (paper: 4e-3)."""
 
@@ -430,6 +437,9 @@ def validate(s: Scenario) -> None:
         raise ScenarioError("fdi.detector", f"unknown detector {s.fdi.detector!r}", ", ".join(DETECTORS))
     if isinstance(s.fdi.consecutive, bool) or not isinstance(s.fdi.consecutive, int) or s.fdi.consecutive < 1:
         raise ScenarioError("fdi.consecutive", f"got {s.fdi.consecutive!r}", "an integer >= 1")
+    mj = s.fdi.max_joint_faults
+    if isinstance(mj, bool) or not isinstance(mj, int) or not 1 <= mj <= s.plant.arms:
+        raise ScenarioError("fdi.max_joint_faults", f"got {mj!r}", f"an integer from 1 to plant.arms ({s.plant.arms})")
     _finite("fdi.zeta_threshold", s.fdi.zeta_threshold, positive=True)
     _finite("fdi.k_detect", s.fdi.k_detect, positive=True)
     _finite("fdi.k_isolate", s.fdi.k_isolate, positive=True)

@@ -66,3 +66,24 @@ def test_rank_deficient_R_p_is_reported_not_a_nan():
     D[1][:, 1] = 0.0
     with pytest.raises(np.linalg.LinAlgError, match="rank deficient"):
         RC.passive_joint_jacobian(D, [1])
+
+
+def test_reconfigured_jacobian_with_a_passive_and_a_locked_joint():
+    """A passive joint on one arm, a locked one on the other: Q (eq 21 on the chain without the locked
+    column) maps the actuated velocities of any motion that keeps the locked joint still to v_o."""
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        g, D = _chain(2, rng)
+        for locked in range(3, 6):
+            j = locked - 3
+            free = [k for k in range(3) if k != j]
+            v_o = D[1][:, free] @ rng.normal(size=2)
+            qdot = np.concatenate([np.linalg.solve(D[i], v_o) for i in range(2)])
+            assert abs(qdot[locked]) < 1e-9
+            for passive in range(3):
+                act = RC.actuated_indices(6, [passive])
+                Q = RC.reconfigured_jacobian(D, [passive], [locked])
+                np.testing.assert_allclose(Q @ qdot[act], v_o, atol=1e-9)
+                assert np.all(Q[:, act.index(locked)] == 0.0)  # no motion torque for the locked joint
+    g, D = _chain(2, rng)
+    np.testing.assert_allclose(RC.reconfigured_jacobian(D, [], [2])[:, [0, 1, 3, 4, 5]], RC.locked_joint_jacobian(D, [2]))

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_STOPPED
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_jacobians,
@@ -199,8 +200,11 @@ def passive_hybrid_control(
     period: float,
     squeeze: "SqueezeReference",
     passive: list,
+    locked=(),
 ):
-    """One tick of the reconfigured law for free-swinging joints ``passive`` (paper §5.2, eq 13).
+    """One tick of the reconfigured law for free-swinging joints ``passive`` (paper §5.2, eq 13), with
+    joints ``locked`` (LJF or a later fault) held still: their columns drop out of Q (eq 30) and their
+    motor torque is zero (the lock holds them).
 
     Motion: tau_amg = Q^T F with Q(q) from eq 21/22 and F the same desired load wrench as the fault-free
     law (eq 23-26: PD on the load error, M_o a_d + b_o compensation; with g = 0 on the table eq 25/26
@@ -213,14 +217,14 @@ def passive_hybrid_control(
     Raises:
         np.linalg.LinAlgError: Q(q) is undefined (rank-deficient R_p).
     """
-    from coopft_drake.control.reconfigured import actuated_indices, passive_joint_jacobian
+    from coopft_drake.control.reconfigured import actuated_indices, reconfigured_jacobian
 
     g = geometry
     n = 3 * g.num_arms
     x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
     ck = chain_kinematics(theta, g)
     x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
-    Q = passive_joint_jacobian(ck.D, passive)
+    Q = reconfigured_jacobian(ck.D, passive, locked)
     tau = np.zeros(n)
     tau[actuated_indices(n, passive)] = Q.T @ motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load)  # eq 23-24
     P_r = reachable_squeeze_projector(x_o, ck.J, g, passive)
@@ -230,7 +234,9 @@ def passive_hybrid_control(
     J_pred = arm_jacobians(theta + 0.5 * period * theta_dot, g)
     tau_s = squeeze_torques(J_pred, P_r @ (h_sd + integral))  # eq 28
     tau_s[list(passive)] = 0.0
-    return tau + tau_s, e, x_o
+    tau = tau + tau_s
+    tau[list(locked)] = 0.0
+    return tau, e, x_o
 
 
 class HybridController(LeafSystem):
@@ -254,6 +260,12 @@ class HybridController(LeafSystem):
     Every ``period`` the law reads the current inputs (the servo board's sample) and stores the torque it
     commands, the squeeze integral z (3m) and the squeeze error in discrete state; the torque output holds
     that value for the period (zero before the first tick).
+
+    ``controller_mode`` (the supervisor's; fault-free law when unconnected) = [phase, status of each joint]
+    (coopft_drake.supervisor.supervisor PHASE_* and JOINT_*): with passive joints the §5.2 law
+    (:func:`passive_hybrid_control`), with locked joints only the §5.3 law (the fault-free law without the
+    locked joints' columns and torques); while the brakes hold (braking or safe stop) zero torque, the
+    squeeze integral frozen. A torque that is not finite (Q undefined) is replaced by zero.
     """
 
     def __init__(self, geometry: CooperativeGeometry, gains: HybridGains, load: LoadModel, period: float):
@@ -265,7 +277,7 @@ class HybridController(LeafSystem):
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._d = self.DeclareVectorInputPort("load_desired", 9)
-        self._mode = self.DeclareVectorInputPort("controller_mode", 4)
+        self._mode = self.DeclareVectorInputPort("controller_mode", n + 1)
         self._tau = self.DeclareDiscreteState(n)
         self._z = self.DeclareDiscreteState(n)
         self._e = self.DeclareDiscreteState(n)
@@ -287,18 +299,27 @@ class HybridController(LeafSystem):
             self._T,
             self._squeeze,
         )
-        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.array([0.0, -1.0, np.nan, 0.0])
-        if int(mode[0]) == 1:
-            try:
-                tau, e, _ = passive_hybrid_control(*args, [int(mode[1])])
-            except np.linalg.LinAlgError:  # Q(q) undefined: command nothing rather than NaN torques
-                tau, e = np.zeros(len(z)), np.zeros(len(z))
-        else:
-            tau, e, _ = hybrid_control(*args)
-            if int(mode[0]) == 2:
-                # §5.3, eq 31-32: with the locked joint still, tau_a = Q_l^T F, Q_l = D_a / m, is the fault-free
-                # D^T F / m without the locked joint's column; that joint's motor torque is dropped.
-                tau[int(mode[1])] = 0.0
+        n = len(z)
+        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.zeros(n + 1)
+        phase, status = int(mode[0]), mode[1:]
+        if phase in (PHASE_BRAKING, PHASE_STOPPED):  # the brakes hold every joint: no torque, integrator frozen
+            discrete_state.get_mutable_vector(self._tau).SetFromVector(np.zeros(n))
+            discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
+            return
+        passive = [int(i) for i in np.flatnonzero(status == JOINT_PASSIVE)]
+        locked = [int(i) for i in np.flatnonzero(status == JOINT_LOCKED)]
+        try:
+            if passive:
+                tau, e, _ = passive_hybrid_control(*args, passive, locked)
+            else:
+                tau, e, _ = hybrid_control(*args)
+                # §5.3, eq 31-32: with the locked joints still, tau_a = Q_l^T F, Q_l = D_a / m, is the fault-free
+                # D^T F / m without the locked joints' columns; their motor torque is dropped.
+                tau[locked] = 0.0
+        except np.linalg.LinAlgError:  # Q(q) undefined (the supervisor stops the run there)
+            tau, e = np.zeros(n), np.zeros(n)
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(e))):
+            tau, e = np.zeros(n), np.zeros(n)
         g = self._gains
         discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._z).SetFromVector(

@@ -77,3 +77,21 @@ def squeeze_torques_passive(D: np.ndarray, passive, beta_s: np.ndarray) -> np.nd
 def locked_joint_jacobian(D: np.ndarray, locked) -> np.ndarray:
     """Q_l = D_a / m, eq 30: with the locked joints still, ẋ_o = Q_l q̇_a (eq 29)."""
     return partition_load_jacobian(D, locked)[0] / D.shape[0]
+
+
+def reconfigured_jacobian(D: np.ndarray, passive, locked=()) -> np.ndarray:
+    """Q(q) for passive joints ``passive`` when joints ``locked`` are also held still: eq 21/22 on the
+    chain without the locked joints (their columns of D are zero since q̇_l = 0; Q keeps a zero column
+    there, so Q^T F gives them no torque). With no passive joint it is eq 30's Q_l = D_a / m (zero
+    columns at the locked joints); with no locked joint, eq 21/22.
+
+    Raises:
+        np.linalg.LinAlgError: R_p rank deficient (see :func:`passive_joint_jacobian`).
+    """
+    D = np.array(D, dtype=float)
+    for idx in locked:
+        f, j = divmod(int(idx), 3)
+        D[f][:, j] = 0.0
+    if not list(passive):
+        return np.hstack(list(D)) / D.shape[0]
+    return passive_joint_jacobian(D, passive)

@@ -93,9 +93,10 @@ class MomentumFDI(ActuatorFdiSystem):
         consecutive: int = 4,
         zeta_threshold: float = 4e-3,
         gain: float = OBSERVER_GAIN,
+        max_faults: int = 1,
     ):
         n = 3 * geometry.num_arms
-        super().__init__(n, rbfn, period, consecutive, zeta_threshold)
+        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults)
         self._g, self._arms, self._K = geometry, arms, float(gain)
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]
         self._prev_qd_state = self.DeclareDiscreteState(3 * n)  # previous q, q̇, h (their rate needs tau read now)

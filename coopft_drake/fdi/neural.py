@@ -115,26 +115,37 @@ class RbfnInference:
         return self._out
 
 
-def fault_criterion(k: int, last: int, count: int, faults: np.ndarray, d: int, t: float):
+def fault_criterion(k: int, last: int, count: int, faults: np.ndarray, d: int, t: float, max_faults: int = 1):
     """The paper's fault criterion for one sample: class k won; returns (count, faults or None).
 
     Fault k (k < 2n; the last class is normal operation) is declared when it wins ``d`` consecutive
-    samples; only the first actuator fault is declared (one fault at a time)."""
+    samples, unless ``max_faults`` are declared already or its arm carries one (faults one at a time, at
+    most one per arm: the arm's residuals stop meaning anything once it is faulty)."""
     count = count + 1 if k == last else 1
-    if k < len(faults) and count >= d and not np.isfinite(faults).any():
+    n = len(faults) // 2
+    full = np.sum(np.isfinite(faults)) >= max_faults
+    if k < len(faults) and count >= d and not full and k % n not in faulty_joints_arms(faults):
         f = faults.copy()
         f[k] = t
         return count, f
     return count, None
 
 
+def faulty_joints_arms(faults: np.ndarray) -> set:
+    """Stacked indices of every joint on an arm that already has a declared fault (FSJF or LJF)."""
+    n = len(faults) // 2
+    declared = np.isfinite(faults[:n]) | np.isfinite(faults[n:])
+    return {3 * a + j for a in range(n // 3) if declared[3 * a : 3 * a + 3].any() for j in range(3)}
+
+
 class ActuatorFdiSystem(LeafSystem):
     """What the FSJF/LJF detectors share: the four input ports, the residual and declaration outputs, and
     the RBFN + criterion decision on a residual (subclasses compute the residual in their tick)."""
 
-    def __init__(self, num_joints: int, rbfn, period: float, consecutive: int, zeta_threshold: float):
+    def __init__(self, num_joints: int, rbfn, period: float, consecutive: int, zeta_threshold: float, max_faults: int = 1):
         super().__init__()
         n = int(num_joints)
+        self._max_faults = int(max_faults)
         self._n, self._T = n, float(period)
         self._d, self._delta = int(consecutive), float(zeta_threshold)
         self._rbfn = RbfnInference(rbfn)
@@ -155,10 +166,16 @@ class ActuatorFdiSystem(LeafSystem):
     def _decide(self, context, state, r: np.ndarray, qd: np.ndarray) -> None:
         """Stores the residual, classifies [r, zeta] and applies the paper's criterion."""
         state.get_mutable_vector(self._resid).SetFromVector(r)
-        k = int(np.argmax(self._rbfn(r, (np.abs(qd) < self._delta).astype(float))))
-        last, count = context.get_discrete_state(self._run).value()
         faults = context.get_discrete_state(self._faults).value()
-        count, declared = fault_criterion(k, int(last), int(count), faults, self._d, context.get_time())
+        zeta = (np.abs(qd) < self._delta).astype(float)
+        masked = list(faulty_joints_arms(faults)) if self._max_faults > 1 else []
+        if masked:  # a faulty arm looks normal to the classifier, so a later fault on another arm can show
+            r = r.copy()
+            r[masked] = 0.0
+            zeta[masked] = 0.0
+        k = int(np.argmax(self._rbfn(r, zeta)))
+        last, count = context.get_discrete_state(self._run).value()
+        count, declared = fault_criterion(k, int(last), int(count), faults, self._d, context.get_time(), self._max_faults)
         state.get_mutable_vector(self._run).SetFromVector([k, count])
         if declared is not None:
             state.get_mutable_vector(self._faults).SetFromVector(declared)
@@ -183,14 +200,18 @@ class NeuralFDI(ActuatorFdiSystem):
     prediction from the previous sample's [q_i, q̇_i, h_i] and the torque commanded over the last period
     (the controller's held output); the RBFN classifies [r, zeta]; fault k is declared when it wins
     ``consecutive`` samples in a row (the paper's criterion, d = 4). Inputs are the readings after the
-    kinematic FDI (§4 order). One actuator fault is declared (the first); later samples keep the residual
-    output going. ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN
-    while none); ``residual`` (3m) the last residual (Fig 5).
+    kinematic FDI (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the
+    paper's) and one per arm: once an arm has a declared fault, its residuals and zeta are shown to the
+    classifier as normal (zero) so that a later fault of another arm can still be isolated.
+    ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN while none);
+    ``residual`` (3m) the last residual (Fig 5).
     """
 
-    def __init__(self, model: NeuralFdiModel, period: float, consecutive: int = 4, zeta_threshold: float = 4e-3):
+    def __init__(
+        self, model: NeuralFdiModel, period: float, consecutive: int = 4, zeta_threshold: float = 4e-3, max_faults: int = 1
+    ):
         n = 3 * model.num_arms
-        super().__init__(n, model.rbfn, period, consecutive, zeta_threshold)
+        super().__init__(n, model.rbfn, period, consecutive, zeta_threshold, max_faults)
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._x = np.zeros(MLP_INPUTS)  # scratch
         self._prev = self.DeclareDiscreteState(3 * n + 1)  # [q, q̇, h] of the previous sample, valid flag

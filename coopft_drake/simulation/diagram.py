@@ -46,7 +46,13 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
     model = load_model(path, scenario.plant.arms)
     arms = [a.scaled(1.0 + scenario.control.model_error) for a in arm_inertias(cp)]
     return MomentumFDI(
-        cp.geometry, arms, model.rbfn, scenario.control.period, scenario.fdi.consecutive, scenario.fdi.zeta_threshold
+        cp.geometry,
+        arms,
+        model.rbfn,
+        scenario.control.period,
+        scenario.fdi.consecutive,
+        scenario.fdi.zeta_threshold,
+        max_faults=scenario.fdi.max_joint_faults,
     )
 
 
@@ -54,7 +60,8 @@ def make_neural_fdi(scenario: Scenario, cp=None) -> NeuralFDI:
     """The neural FDI with the scenario's model file (or the one shipped for its arm count)."""
     path = scenario.fdi.model or default_model_path(scenario.plant.arms)
     model = load_model(path, scenario.plant.arms)
-    return NeuralFDI(model, scenario.control.period, scenario.fdi.consecutive, scenario.fdi.zeta_threshold)
+    f = scenario.fdi
+    return NeuralFDI(model, scenario.control.period, f.consecutive, f.zeta_threshold, f.max_joint_faults)
 
 
 def make_kinematic_fdi(scenario: Scenario, cp) -> KinematicFDI:
@@ -191,6 +198,8 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
     if neural is not None:
         log("joint_faults", neural.GetOutputPort("joint_faults"), c.period)
         log("residual", neural.GetOutputPort("residual"), c.period)
+    if supervised:
+        log("supervisor_mode", sup.GetOutputPort("controller_mode"), c.period)  # [phase, joint status] per tick
     diagram = builder.Build()
     diagram.set_name("coopft")
     return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers)

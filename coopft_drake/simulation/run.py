@@ -74,7 +74,10 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
         data["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
     if built.diagram.HasSubsystemNamed("supervisor"):
         data["controller_mode"] = _state_output(built, "supervisor", "controller_mode", context)
+        data["transitions"] = _state_output(built, "supervisor", "transitions", context)
     summary = make_summary(built, data, context.get_time(), wall, reason, error)
+    if summary.get("safe_stop"):
+        log.warning("safe stop at t = %.3f s: %s (brakes on for the rest of the run)", *summary["safe_stop"].values())
     if out_dir is not None:
         write_outputs(Path(out_dir), built, summary, data)
     if error is not None:
@@ -250,6 +253,32 @@ def detections_from_fdi(sensor_fault_times: np.ndarray, joint_fault_times=None) 
     return sorted(out, key=lambda d: (d["time"], d["kind"], d["arm"], d["joint"]))
 
 
+def supervisor_transitions(transitions) -> list:
+    """summary.json ``reconfigurations`` entries from the supervisor's ``transitions`` output: each has the
+    time, the law that runs from then on (``controller``: passive, locked, braking, stopped), the
+    trajectory strategy, the event and, for a switch, the fault it answers (a safe stop: the reason)."""
+    from coopft_drake.supervisor.supervisor import decode_transitions
+
+    if transitions is None:
+        return []
+    out, law = [], "fault_free"
+    for tr in decode_transitions(transitions):
+        j = tr["joint"]
+        entry = {"time": tr["time"], "event": tr["event"], "strategy": tr["strategy"] or "current_velocity"}
+        if tr["event"] in ("passive", "locked"):
+            law = "passive" if tr["event"] == "passive" or law == "passive" else "locked"
+            kind = "FSJF" if tr["event"] == "passive" else "LJF"
+            entry |= {"controller": law, "fault": f"{kind} arm {j // 3 + 1} joint {j % 3 + 1}"}
+        elif tr["event"] == "brake":
+            entry |= {"controller": "braking"}
+        elif tr["event"] == "release":
+            entry |= {"controller": law}
+        else:
+            entry |= {"controller": "stopped", "reason": tr["reason"]}
+        out.append(entry)
+    return out
+
+
 def fault_fields(s: Scenario, data: dict) -> dict:
     """The fault part of the summary (SPEC §4, counting rules of SPEC §5)."""
     injected = [
@@ -268,26 +297,8 @@ def fault_fields(s: Scenario, data: dict) -> dict:
         for d in detections
         if d["kind"] in ("JPF", "JVF")
     ]
-    mode = data.get("controller_mode")
-    if mode is not None and int(mode[0]) == 2:
-        reconfigurations.append(
-            {
-                "time": float(mode[2]),
-                "controller": "locked",
-                "strategy": "current_velocity",
-                "fault": f"LJF arm {int(mode[1]) // 3 + 1} joint {int(mode[1]) % 3 + 1}",
-            }
-        )
-    if mode is not None and int(mode[0]) == 1:
-        reconfigurations.append(
-            {
-                "time": float(mode[2]),
-                "controller": "passive",
-                "strategy": {1: "current_velocity", 2: "brake"}.get(int(mode[3]), "current_velocity"),
-                "fault": f"FSJF arm {int(mode[1]) // 3 + 1} joint {int(mode[1]) % 3 + 1}",
-            }
-        )
-        reconfigurations.sort(key=lambda r: r["time"])
+    reconfigurations += supervisor_transitions(data.get("transitions"))
+    reconfigurations.sort(key=lambda r: r["time"])
     out = {
         "faults_injected": injected,
         "detections": detections,
@@ -295,6 +306,9 @@ def fault_fields(s: Scenario, data: dict) -> dict:
         "isolated_correctly": None,
         "false_alarm": False,
         "reconfigurations": reconfigurations,
+        "safe_stop": next(
+            ({"time": r["time"], "reason": r["reason"]} for r in reconfigurations if r["controller"] == "stopped"), None
+        ),
         "max_stray": None,
     }
     if not injected:
@@ -310,7 +324,8 @@ def fault_fields(s: Scenario, data: dict) -> dict:
         out["isolated_correctly"] = (d["kind"], d["arm"], d["joint"]) == (first.kind, first.arm, first.joint)
     else:
         out["isolated_correctly"] = False
-    t_end = after[0]["time"] if after else float("inf")
+    switches = [r["time"] for r in reconfigurations if r["time"] >= first.onset - 1e-9]
+    t_end = switches[0] if switches else (after[0]["time"] if after else float("inf"))
     t = data["true_time"]
     sel = (t >= first.onset - 1e-9) & (t <= t_end + 1e-9)
     if np.any(sel):

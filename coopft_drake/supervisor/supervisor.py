@@ -1,21 +1,58 @@
-"""Supervisor (paper §3, Fig 1): normal -> fault declared -> replanned -> reconfigured.
+"""Supervisor (paper §3, Fig 1): normal -> fault declared -> (brakes) -> replanned -> reconfigured.
 
-This version handles free-swinging joints: when the neural FDI declares an FSJF, the supervisor either
-replans the load motion as a cubic from the current (estimated) load pose and velocity to the original
-goal (§3, control.trajectory.cubic_plan_from_state) or brakes every joint, then replans from rest, and
-switches the controller to the passive-joint law (§5.2). Sensor faults need no switch (§5.1: the
-kinematic FDI's substitution keeps the fault-free law). After an LJF the load has one degree of freedom
-less: the supervisor replans (from the current velocity) to the nearest goal reachable with the joint
-locked and switches to the locked-joint law (§5.3).
+When the neural FDI declares an FSJF, the supervisor either replans the load motion as a cubic from the
+current (estimated) load pose and velocity to the goal (§3, control.trajectory.cubic_plan_from_state) or
+brakes every joint, then replans from rest, and switches the controller to the passive-joint law (§5.2).
+After an LJF the load has one degree of freedom less: the supervisor replans (from the current velocity)
+to the nearest goal reachable with the joint locked and switches to the locked-joint law (§5.3). Sensor
+faults need no switch (§5.1: the kinematic FDI's substitution keeps the fault-free law).
+
+Faults are handled one at a time, in the order they are declared; a later joint fault extends the set of
+passive / locked joints the controller accounts for. Before every switch, and at every tick while a
+passive joint is in the set, :func:`reconfiguration_problem` checks that the reconfigured law exists: at
+least as many actuated joints as the load has degrees of freedom (n_a >= k = 3), at most one locked
+joint per arm, and a well-conditioned Q(q) (R_p of eq 21/22). If not, the supervisor brakes every joint
+for the rest of the run (a safe stop) and records why.
 """
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from coopft_drake.control.modes import (
+    JOINT_HEALTHY,
+    JOINT_LOCKED,
+    JOINT_PASSIVE,
+    PHASE_BRAKING,
+    PHASE_RECONFIGURED,
+    PHASE_STOPPED,
+)
 from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
 
-MODE_NORMAL, MODE_PASSIVE, MODE_LOCKED = 0, 1, 2
+EVENT_PASSIVE, EVENT_LOCKED, EVENT_BRAKE, EVENT_RELEASE, EVENT_STOP = 1, 2, 3, 4, 5
+EVENT_NAMES = {
+    EVENT_PASSIVE: "passive",
+    EVENT_LOCKED: "locked",
+    EVENT_BRAKE: "brake",
+    EVENT_RELEASE: "release",
+    EVENT_STOP: "stopped",
+}
+STOP_REASONS = {
+    1: "fewer actuated joints than the load's degrees of freedom (n_a < k)",
+    2: "two locked joints on one arm",
+    3: "Q(q) ill-conditioned (R_p of eq 21/22 near rank deficiency)",
+    4: "load tracking lost under the reconfigured law (a misisolated joint?)",
+}
+TRACKING_LOST = (0.03, 0.25)
+"""[m, rad] under the reconfigured law, a measured load pose this far from the supervisor's own replanned
+path means the law does not fit the chain (e.g. the wrong joint was isolated): safe stop rather than
+divergence. The runs that reach their goal stay within about a fifth of it (docs/results.md)."""
+MAX_EVENTS = 16
+"""Rows of the ``transitions`` output: [time, event, joint, strategy, reason] per transition."""
+EVENT_FIELDS = 5
+Q_MIN_CONDITION = 1.0e-3
+"""Smallest sigma_min / sigma_max of Q(q) the passive-joint law is used with (at the Fig 3 case it is
+about 0.065 throughout; eq 21/22 blow up as it goes to zero)."""
 REPLAN_MIN_DURATION = 1.5
 """[s] shortest replanned motion: the rest of the nominal plan, but at least this long."""
 
@@ -34,6 +71,7 @@ def decode_plan(v: np.ndarray) -> LoadPlan | None:
 
 
 STRATEGIES = {"current_velocity": 1, "brake": 2}
+STRATEGY_NAMES = {v: k for k, v in STRATEGIES.items()}
 BRAKE_HOLD = 0.2
 """[s] the brakes hold every joint after an FSJF under the brake strategy, before the replan from rest."""
 AUTO_MAX_LOAD_SPEED = 0.1
@@ -84,8 +122,50 @@ def choose_strategy(strategy: str, v_o: np.ndarray, current_velocity_plan_proble
     return "brake" if current_velocity_plan_problem else "current_velocity"
 
 
+def reconfiguration_problem(q: np.ndarray, status: np.ndarray, geometry: CooperativeGeometry) -> int:
+    """0 if the reconfigured law exists for joint ``status`` (per joint: healthy, passive, locked) at q,
+    else the STOP_REASONS code: n_a < k (k = 3 load degrees of freedom), two locked joints on one arm,
+    or Q(q) (eq 21/22 with the locked joints' columns removed) ill-conditioned."""
+    from coopft_drake.control.reconfigured import reconfigured_jacobian
+
+    status = np.asarray(status)
+    if np.sum(status == JOINT_HEALTHY) < 3:
+        return 1
+    if np.any(np.sum(status.reshape(-1, 3) == JOINT_LOCKED, axis=1) > 1):
+        return 2
+    passive = [int(i) for i in np.flatnonzero(status == JOINT_PASSIVE)]
+    if passive:
+        locked = [int(i) for i in np.flatnonzero(status == JOINT_LOCKED)]
+        try:
+            Q = reconfigured_jacobian(chain_kinematics(q, geometry).D, passive, locked)
+        except np.linalg.LinAlgError:
+            return 3
+        sv = np.linalg.svd(Q, compute_uv=False)
+        if not np.all(np.isfinite(sv)) or sv[-1] < Q_MIN_CONDITION * sv[0]:
+            return 3
+    return 0
+
+
+def decode_transitions(v: np.ndarray) -> list:
+    """[{"time", "event", "joint" (stacked index or None), "strategy", "reason"}] from ``transitions``."""
+    out = []
+    for row in np.asarray(v, dtype=float).reshape(MAX_EVENTS, EVENT_FIELDS):
+        if not np.isfinite(row[0]):
+            break
+        out.append(
+            {
+                "time": float(row[0]),
+                "event": EVENT_NAMES[int(row[1])],
+                "joint": int(row[2]) if row[2] >= 0 else None,
+                "strategy": STRATEGY_NAMES.get(int(row[3])),
+                "reason": STOP_REASONS.get(int(row[4])),
+            }
+        )
+    return out
+
+
 class Supervisor(LeafSystem):
-    """Switches the controller and replans when a joint fault is declared (paper §3, Fig 1).
+    """Switches the controller and replans when joint faults are declared (paper §3, Fig 1).
 
     .. pydrake_system::
 
@@ -98,14 +178,15 @@ class Supervisor(LeafSystem):
         - controller_mode
         - replan
         - joint_brake_commanded
+        - transitions
 
-    ``controller_mode`` = [mode (0 normal, 1 passive joint, 2 locked joint), stacked joint index, time of
-    the switch, strategy (1 current velocity, 2 brake)]; ``replan`` = the replanned trajectory (see
-    :func:`encode_plan`), inactive until a replan; ``joint_brake_commanded`` = 1.0 per joint while the
-    brakes hold (the run loop applies it at its next step boundary, one period later). All discrete
-    state, changed at ticks. Strategy ``brake``: all brakes on at the
-    declaration, released BRAKE_HOLD later with a replan from rest; ``current_velocity``: replan at once
-    from the current load velocity; ``auto``: :func:`choose_strategy`.
+    ``controller_mode`` = [phase (PHASE_*), status of each joint (JOINT_*: healthy, passive, locked)];
+    ``replan`` = the replanned trajectory (see :func:`encode_plan`), inactive until a replan;
+    ``joint_brake_commanded`` = 1.0 per joint while the brakes hold (the run loop applies it at its next
+    step boundary, one period later); ``transitions`` = every transition so far (see
+    :func:`decode_transitions`). All discrete state, changed at ticks. Strategy ``brake``: all brakes on
+    at an FSJF declaration, released BRAKE_HOLD later with a replan from rest; ``current_velocity``:
+    replan at once from the current load velocity; ``auto``: :func:`choose_strategy`.
     """
 
     def __init__(
@@ -120,70 +201,133 @@ class Supervisor(LeafSystem):
     ):
         super().__init__()
         n = 3 * geometry.num_arms
-        self._g, self._goal, self._end, self._strategy = geometry, np.asarray(goal, dtype=float), float(nominal_end), strategy
+        self._g, self._end, self._strategy = geometry, float(nominal_end), strategy
         self._lower, self._upper = joint_lower, joint_upper
+        self._n = n
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
-        self._mode = self.DeclareDiscreteState(BasicVector([MODE_NORMAL, -1.0, np.nan, 0.0]))
+        self._mode = self.DeclareDiscreteState(BasicVector(np.zeros(n + 1)))
         self._plan = self.DeclareDiscreteState(21)
-        self._brake = self.DeclareDiscreteState(BasicVector(np.append(np.zeros(n), np.nan)))  # [brakes, release time]
+        # [brake release time, number of transitions, goal (3)]: the goal the load is sent to now
+        self._aux = self.DeclareDiscreteState(BasicVector(np.concatenate([[np.nan, 0.0], np.asarray(goal, dtype=float)])))
+        self._events = self.DeclareDiscreteState(BasicVector(np.full(MAX_EVENTS * EVENT_FIELDS, np.nan)))
         self.DeclareStateOutputPort("controller_mode", self._mode)
         self.DeclareStateOutputPort("replan", self._plan)
         self.DeclareVectorOutputPort("joint_brake_commanded", n, self._calc_brake, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareStateOutputPort("transitions", self._events)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
-        self._n = n
 
     def _calc_brake(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._brake).value()[: self._n])
+        phase = context.get_discrete_state(self._mode).value()[0]
+        output.SetFromVector(np.full(self._n, 1.0 if phase in (PHASE_BRAKING, PHASE_STOPPED) else 0.0))
 
-    def _replan(self, context, state, zero_velocity: bool):
+    def _record(self, context, state, event: int, joint: int = -1, strategy: int = 0, reason: int = 0):
+        aux = state.get_mutable_vector(self._aux).value().copy()
+        k = int(aux[1])
+        if k < MAX_EVENTS:
+            ev = state.get_mutable_vector(self._events).value().copy()
+            ev[EVENT_FIELDS * k : EVENT_FIELDS * (k + 1)] = [context.get_time(), event, joint, strategy, reason]
+            state.get_mutable_vector(self._events).SetFromVector(ev)
+        aux[1] = k + 1
+        state.get_mutable_vector(self._aux).SetFromVector(aux)
+
+    def _set_mode(self, state, phase: int, status: np.ndarray):
+        state.get_mutable_vector(self._mode).SetFromVector(np.concatenate([[phase], status]))
+
+    def _replan_to(self, context, state, goal: np.ndarray, zero_velocity: bool):
         t = context.get_time()
         ck = chain_kinematics(self._q.Eval(context), self._g)
         x_o, v_o = ck.load_pose(), ck.load_twist(self._v.Eval(context))
         plan = cubic_plan_from_state(
-            x_o, 0.0 * v_o if zero_velocity else v_o, self._goal, max(self._end - t, REPLAN_MIN_DURATION), t
+            x_o, 0.0 * v_o if zero_velocity else v_o, goal, max(self._end - t, REPLAN_MIN_DURATION), t
         )
         state.get_mutable_vector(self._plan).SetFromVector(encode_plan(plan))
 
+    def _tracking_lost(self, context, q) -> bool:
+        plan = decode_plan(context.get_discrete_state(self._plan).value())
+        if plan is None:
+            return False
+        from coopft_drake.control.trajectory import evaluate_plan
+        from coopft_drake.kinematics.planar import pose_difference
+
+        d = pose_difference(chain_kinematics(q, self._g).load_pose(), evaluate_plan(plan, context.get_time())[0])
+        return bool(np.hypot(d[0], d[1]) > TRACKING_LOST[0] or abs(d[2]) > TRACKING_LOST[1])
+
+    def _stop(self, context, state, status, reason: int):
+        self._set_mode(state, PHASE_STOPPED, status)
+        self._record(context, state, EVENT_STOP, -1, STRATEGIES["brake"], reason)
+
     def _tick(self, context, state):
         t = context.get_time()
-        brake = context.get_discrete_state(self._brake).value()
-        if np.isfinite(brake[-1]) and t >= brake[-1] - 1e-9:  # release the brakes, replan from rest
-            state.get_mutable_vector(self._brake).SetFromVector(np.append(np.zeros(self._n), np.nan))
-            self._replan(context, state, zero_velocity=True)
+        mode = context.get_discrete_state(self._mode).value()
+        phase, status = int(mode[0]), mode[1:].copy()
+        aux = context.get_discrete_state(self._aux).value()
+        goal = aux[2:5].copy()
+        if phase == PHASE_STOPPED or self._strategy == "none":
             return
-        if context.get_discrete_state(self._mode).value()[0] != MODE_NORMAL or self._strategy == "none":
+        if phase == PHASE_BRAKING:
+            if t >= aux[0] - 1e-9:  # release the brakes, replan from rest
+                self._set_mode(state, PHASE_RECONFIGURED, status)
+                a = aux.copy()
+                a[0] = np.nan
+                state.get_mutable_vector(self._aux).SetFromVector(a)
+                self._record(context, state, EVENT_RELEASE)
+                self._replan_to(context, state, goal, zero_velocity=True)
             return
+        q = self._q.Eval(context)
         faults = self._faults.Eval(context)
-        declared = np.flatnonzero(np.isfinite(faults))
-        if len(declared) == 0:
+        times = np.where(np.isfinite(faults), faults, np.inf)
+        for k in range(self._n):  # a joint declared twice (FSJF and LJF) counts once, by its first kind
+            times[k + (self._n if times[k] <= times[k + self._n] else 0)] = np.inf
+        new = [
+            int(k) for k in np.argsort(times, kind="stable") if np.isfinite(times[k]) and status[k % self._n] == JOINT_HEALTHY
+        ]
+        if not new:
+            if phase == PHASE_RECONFIGURED:
+                reason = reconfiguration_problem(q, status, self._g) if np.any(status == JOINT_PASSIVE) else 0
+                if not reason and self._tracking_lost(context, q):
+                    reason = 4
+                if reason:  # Q(q) changes as the chain moves; the tracking shows whether the law fits
+                    self._stop(context, state, status, reason)
             return
-        k = int(declared[0])
-        if k >= self._n:  # LJF (§5.3): replan to the nearest goal reachable with the joint locked
-            locked = k - self._n
-            q = self._q.Eval(context)
-            ck = chain_kinematics(q, self._g)
-            x_o, v_o = ck.load_pose(), ck.load_twist(self._v.Eval(context))
-            try:
-                goal = reachable_goal_with_locked_joint(q, locked, self._goal, self._g)
-            except ValueError:  # no reachable goal near: stay where the load is
-                goal = x_o
-            plan = cubic_plan_from_state(x_o, v_o, goal, max(self._end - t, REPLAN_MIN_DURATION), t)
-            state.get_mutable_vector(self._mode).SetFromVector([MODE_LOCKED, locked, t, STRATEGIES["current_velocity"]])
-            state.get_mutable_vector(self._plan).SetFromVector(encode_plan(plan))
+        k = new[0]  # one fault at a time: the earliest declaration first, the others at the next ticks
+        joint, locked = k % self._n, k >= self._n
+        status[joint] = JOINT_LOCKED if locked else JOINT_PASSIVE
+        reason = reconfiguration_problem(q, status, self._g)
+        if reason:
+            self._stop(context, state, status, reason)
             return
-        ck = chain_kinematics(self._q.Eval(context), self._g)
+        ck = chain_kinematics(q, self._g)
         x_o, v_o = ck.load_pose(), ck.load_twist(self._v.Eval(context))
+        if locked:  # §5.3: the nearest goal reachable with the joint locked (a second lock: stay where the load is)
+            goal = x_o
+            if np.sum(status == JOINT_LOCKED) == 1:
+                try:
+                    goal = reachable_goal_with_locked_joint(q, joint, aux[2:5], self._g)
+                except ValueError:
+                    pass
+            a = aux.copy()
+            a[2:5] = goal
+            state.get_mutable_vector(self._aux).SetFromVector(a)
+            self._set_mode(state, PHASE_RECONFIGURED, status)
+            self._record(context, state, EVENT_LOCKED, joint, STRATEGIES["current_velocity"])
+            self._replan_to(context, state, goal, zero_velocity=False)
+            return
         problem = None
         if self._strategy == "auto" and self._lower is not None:
             from coopft_drake.control.trajectory import check_plan_feasible
 
-            trial = cubic_plan_from_state(x_o, v_o, self._goal, max(self._end - t, REPLAN_MIN_DURATION), t)
+            trial = cubic_plan_from_state(x_o, v_o, goal, max(self._end - t, REPLAN_MIN_DURATION), t)
             problem = check_plan_feasible(trial, self._g, self._lower, self._upper)
         strategy = choose_strategy(self._strategy, v_o, problem)
-        state.get_mutable_vector(self._mode).SetFromVector([MODE_PASSIVE, k, t, STRATEGIES[strategy]])
+        self._record(context, state, EVENT_PASSIVE, joint, STRATEGIES[strategy])
         if strategy == "brake":
-            state.get_mutable_vector(self._brake).SetFromVector(np.append(np.ones(self._n), t + BRAKE_HOLD))
+            self._set_mode(state, PHASE_BRAKING, status)
+            a = state.get_mutable_vector(self._aux).value().copy()
+            a[0] = t + BRAKE_HOLD
+            state.get_mutable_vector(self._aux).SetFromVector(a)
+            self._record(context, state, EVENT_BRAKE, joint, STRATEGIES[strategy])
         else:
-            self._replan(context, state, zero_velocity=False)
+            self._set_mode(state, PHASE_RECONFIGURED, status)
+            self._replan_to(context, state, goal, zero_velocity=False)

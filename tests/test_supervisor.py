@@ -1,0 +1,139 @@
+"""Supervisor (issue 6): switching, brakes, several faults, safe stops; the controller's brake phase."""
+
+import numpy as np
+import pytest
+
+from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_RECONFIGURED, PHASE_STOPPED
+from coopft_drake.kinematics.planar import cooperative_inverse_kinematics
+from coopft_drake.plant.cooperative import default_geometry
+from coopft_drake.scenario import PlantConfig, Scenario
+from coopft_drake.supervisor import supervisor as S
+
+G = default_geometry(PlantConfig())
+Q0 = cooperative_inverse_kinematics(np.zeros(3), G)
+
+
+def test_reconfiguration_problem_codes(monkeypatch):
+    status = np.zeros(6)
+    assert S.reconfiguration_problem(Q0, status, G) == 0
+    status[[0, 3]] = JOINT_PASSIVE
+    assert S.reconfiguration_problem(Q0, status, G) == 0
+    status[[1, 4]] = JOINT_PASSIVE  # n_a = 2 < k = 3
+    assert S.reconfiguration_problem(Q0, status, G) == 1
+    status = np.zeros(6)
+    status[[0, 1]] = JOINT_LOCKED
+    assert S.reconfiguration_problem(Q0, status, G) == 2
+    status = np.zeros(6)
+    status[2] = JOINT_PASSIVE
+    monkeypatch.setattr(S, "Q_MIN_CONDITION", 1.0)  # every Q counts as ill-conditioned
+    assert S.reconfiguration_problem(Q0, status, G) == 3
+
+
+def _supervisor(strategy="current_velocity"):
+    sup = S.Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, strategy)
+    ctx = sup.CreateDefaultContext()
+    sup.GetInputPort("joint_position").FixValue(ctx, Q0)
+    sup.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
+    return sup, ctx
+
+
+def _tick(sup, ctx, t):
+    ctx.SetTime(t)
+    ctx.SetDiscreteState(sup.EvalUniquePeriodicDiscreteUpdate(ctx))
+
+
+def _declare(sup, ctx, times):
+    faults = np.full(12, np.nan)
+    for k, t in times.items():
+        faults[k] = t
+    sup.GetInputPort("joint_faults").FixValue(ctx, faults)
+
+
+def test_faults_are_taken_one_at_a_time_and_extend_the_joint_status():
+    sup, ctx = _supervisor()
+    _declare(sup, ctx, {0: 1.0, 6 + 4: 1.05})  # FSJF arm 1 joint 1, LJF arm 2 joint 2
+    _tick(sup, ctx, 1.1)
+    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
+    assert mode[0] == PHASE_RECONFIGURED and list(mode[1:]) == [JOINT_PASSIVE, 0, 0, 0, 0, 0]
+    _tick(sup, ctx, 1.15)
+    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
+    assert list(mode[1:]) == [JOINT_PASSIVE, 0, 0, 0, JOINT_LOCKED, 0]
+    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    assert [(e["event"], e["joint"]) for e in events] == [("passive", 0), ("locked", 4)]
+    assert sup.GetOutputPort("replan").Eval(ctx)[0] == 1.0
+
+
+def test_fewer_actuated_joints_than_load_dofs_is_a_safe_brake_stop():
+    sup, ctx = _supervisor()
+    declared = {0: 1.0, 1: 1.0, 3: 1.0, 4: 1.0}  # four free-swinging joints: n_a = 2 < 3
+    _declare(sup, ctx, declared)
+    for k in range(4):
+        _tick(sup, ctx, 1.1 + 0.05 * k)
+    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
+    assert mode[0] == PHASE_STOPPED
+    assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 1.0)
+    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    assert events[-1]["event"] == "stopped" and events[-1]["reason"] == S.STOP_REASONS[1]
+    _tick(sup, ctx, 2.0)  # stays stopped
+    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_STOPPED
+
+
+def test_brake_strategy_brakes_then_releases_with_a_replan_from_rest():
+    sup, ctx = _supervisor("brake")
+    _declare(sup, ctx, {2: 1.0})
+    _tick(sup, ctx, 1.05)
+    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_BRAKING
+    assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 1.0)
+    _tick(sup, ctx, 1.05 + S.BRAKE_HOLD)
+    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_RECONFIGURED
+    assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 0.0)
+    plan = S.decode_plan(sup.GetOutputPort("replan").Eval(ctx))
+    assert plan is not None and abs(plan.t0 - (1.05 + S.BRAKE_HOLD)) < 1e-12
+    assert [e["event"] for e in S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))] == [
+        "passive",
+        "brake",
+        "release",
+    ]
+
+
+def test_lost_tracking_under_the_reconfigured_law_is_a_safe_stop():
+    sup, ctx = _supervisor()
+    _declare(sup, ctx, {2: 1.0})
+    _tick(sup, ctx, 1.05)
+    _tick(sup, ctx, 1.1)
+    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_RECONFIGURED
+    far = cooperative_inverse_kinematics(np.array([0.04, 0.0, 0.0]), G)  # 4 cm off the replanned path
+    sup.GetInputPort("joint_position").FixValue(ctx, far)
+    _tick(sup, ctx, 1.15)
+    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    assert events[-1]["event"] == "stopped" and events[-1]["reason"] == S.STOP_REASONS[4]
+
+
+def test_controller_commands_nothing_and_freezes_its_integral_while_the_brakes_hold():
+    from coopft_drake.simulation.diagram import make_hybrid_controller, make_station
+
+    sc = Scenario()
+    cp = make_station(sc).cooperative
+    ctl = make_hybrid_controller(sc, cp)
+    ctx = ctl.CreateDefaultContext()
+    for name, value in (("joint_position", Q0), ("joint_velocity", np.zeros(6)), ("wrist_wrench", np.ones(6))):
+        ctl.GetInputPort(name).FixValue(ctx, value)
+    ctl.GetInputPort("load_desired").FixValue(ctx, np.zeros(9))
+    ctx.get_mutable_discrete_state(1).SetFromVector(np.full(6, 0.5))  # the squeeze integral z
+    for phase, zero in ((PHASE_BRAKING, True), (PHASE_STOPPED, True), (PHASE_RECONFIGURED, False)):
+        ctl.GetInputPort("controller_mode").FixValue(ctx, np.concatenate([[phase], [JOINT_PASSIVE], np.zeros(5)]))
+        state = ctl.EvalUniquePeriodicDiscreteUpdate(ctx)
+        tau, z = state.get_vector(0).value(), state.get_vector(1).value()
+        assert np.all(np.isfinite(tau))
+        if zero:
+            assert np.all(tau == 0.0) and np.all(z == 0.5)
+        else:
+            assert np.any(tau != 0.0) and tau[0] == 0.0  # the passive joint gets no torque
+
+
+@pytest.mark.parametrize("value", [0, 3, 1.5, True])
+def test_max_joint_faults_is_checked(value):
+    from coopft_drake.scenario import ScenarioError, load_scenario
+
+    with pytest.raises(ScenarioError, match="fdi.max_joint_faults"):
+        load_scenario(overrides=[f"fdi: {{max_joint_faults: {str(value).lower()}}}"])
