@@ -37,6 +37,9 @@ class ScenarioError(ValueError):
             msg += f" (allowed: {allowed})"
         super().__init__(msg)
 
+    def __reduce__(self):  # picklable, so an error raised in a campaign worker process reaches the parent
+        return (ScenarioError, (self.field, self.problem, self.allowed))
+
 
 @dataclass
 class PlantConfig:
@@ -111,6 +114,11 @@ class ControlConfig:
 
     squeeze_kf: float = 10.0
     """Squeeze integral gain [1/s]. The force loop is a one-tick delay: stable for kf * period < 2."""
+
+    squeeze_anti_windup: bool = True
+    """Clamp each component of the squeeze integral to 2 squeeze_force + 5 [N or N m]. After an FSJF the
+    lost torque is mostly squeeze torque: without the clamp the integral winds up until the fault is
+    reconfigured (docs/results.md measures the stray with and without it)."""
 
     model_error: float = 0.0
     """Relative error of every inertia the controller assumes (links and load): model = true * (1 + e)."""

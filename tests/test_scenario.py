@@ -66,3 +66,13 @@ def test_embedded_default_is_the_fig3_case_and_matches_the_shipped_file():
     shipped = S.load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "fig3_fsjf.yaml")
     assert shipped == s
     assert S.Scenario().faults == []  # an absent faults key is fault-free
+
+
+def test_scenario_error_survives_pickling():
+    """Campaign workers are processes: their errors are pickled back to the parent."""
+    import pickle
+
+    from coopft_drake.scenario import ScenarioError
+
+    e = pickle.loads(pickle.dumps(ScenarioError("plant.arms", "must be >= 2", "2, 3, ...")))
+    assert (e.field, e.problem, e.allowed) == ("plant.arms", "must be >= 2", "2, 3, ...") and "plant.arms" in str(e)

@@ -65,15 +65,18 @@ class HybridGains:
     integral_limit: float
 
 
-def design_gains(m_eff: np.ndarray, omega: float, zeta: float, kf: float, squeeze_force: float) -> HybridGains:
-    """Load-space PD gains that place the (model) closed loop at natural frequency omega, damping zeta."""
+def design_gains(
+    m_eff: np.ndarray, omega: float, zeta: float, kf: float, squeeze_force: float, anti_windup: bool = True
+) -> HybridGains:
+    """Load-space PD gains that place the (model) closed loop at natural frequency omega, damping zeta;
+    the squeeze integral clamped to 2 squeeze_force + 5 (infinite without ``anti_windup``)."""
     d = np.diag(np.asarray(m_eff, dtype=float))
     return HybridGains(
         kp=omega**2 * d,
         kv=2.0 * zeta * omega * d,
         kf=float(kf),
         squeeze_force=float(squeeze_force),
-        integral_limit=2.0 * float(squeeze_force) + 5.0,
+        integral_limit=2.0 * float(squeeze_force) + 5.0 if anti_windup else np.inf,
     )
 
 

@@ -20,10 +20,13 @@ HELD_OUT_SEED = 9_000_000
 
 
 def run_one(args) -> dict:
-    spec, model, consecutive, detector, reconfiguration = args
+    spec, model, consecutive, detector, reconfiguration, overrides = args
+    from coopft_drake.scenario import dump_scenario, load_scenario
     from coopft_drake.simulation.run import simulate
 
     s = spec.scenario(detector=detector)
+    if overrides:
+        s = load_scenario(overrides=[dump_scenario(s), *overrides])
     s.reconfiguration = reconfiguration
     s.fdi.model = model
     s.fdi.consecutive = consecutive
@@ -39,6 +42,7 @@ def run_one(args) -> dict:
         "final_load_error",
         "max_squeeze_force",
         "reconfigurations",
+        "max_stray",
     )
     return {"seed": spec.seed, "fault": list(spec.fault) if spec.fault else None, **{k: summary[k] for k in keep}}
 
@@ -56,6 +60,21 @@ def final_errors(records: list) -> dict:
         "final_position_error_max": float(pos.max()),
         "final_orientation_error_max": float(rot.max()),
         "max_squeeze_force": float(max(r["max_squeeze_force"] for r in faulty)),
+        **_stray_stats(faulty),
+    }
+
+
+def _stray_stats(faulty: list) -> dict:
+    """Median and largest max_stray (onset to reconfiguration) over the runs that have one."""
+    st = [r["max_stray"] for r in faulty if r.get("max_stray")]
+    if not st:
+        return {}
+    pos, rot = np.array([s["position"] for s in st]), np.array([s["orientation"] for s in st])
+    return {
+        "max_stray_position_median": float(np.median(pos)),
+        "max_stray_position_max": float(pos.max()),
+        "max_stray_orientation_median": float(np.median(rot)),
+        "max_stray_orientation_max": float(rot.max()),
     }
 
 
@@ -101,8 +120,9 @@ def main(argv=None):
     ap.add_argument("--detector", default="mlp_rbfn", choices=("mlp_rbfn", "momentum"))
     ap.add_argument("--kinds", default="FSJF,LJF", help="fault kinds to run (default FSJF,LJF)")
     ap.add_argument("--duration", type=float, default=3.0, help="run length [s] (default 3)")
-    ap.add_argument("--reconfiguration", default="auto", choices=("auto", "current_velocity", "none"))
+    ap.add_argument("--reconfiguration", default="auto", choices=("auto", "brake", "current_velocity", "none"))
     ap.add_argument("--consecutive", type=int, default=4, help="the fault criterion's d (default 4, the paper's)")
+    ap.add_argument("--set", action="append", default=[], help="scenario override YAML applied to every run (repeatable)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--out", default="out/neural_campaign")
     args = ap.parse_args(argv)
@@ -110,7 +130,9 @@ def main(argv=None):
     specs = DS.fault_specs(HELD_OUT_SEED, args.per_class, args.fault_free, load_mass=args.load_mass, duration=args.duration)
     specs = [s for s in specs if s.fault is None or s.fault[0] in kinds]
     records, wall = run_records(
-        run_one, [(s, args.model, args.consecutive, args.detector, args.reconfiguration) for s in specs], args.workers
+        run_one,
+        [(s, args.model, args.consecutive, args.detector, args.reconfiguration, args.set) for s in specs],
+        args.workers,
     )
     result = {
         "command": "python -m coopft_drake.evaluation.actuator_campaign " + " ".join(argv or []),

@@ -89,7 +89,7 @@ def make_hybrid_controller(scenario: Scenario, cp) -> HybridController:
     load = LoadModel(mass=scenario.plant.load_mass * scale, inertia_zz=load_izz * scale)
     arms = [a.scaled(scale) for a in arm_inertias(cp)]
     m_eff = load_space_inertia(cp.q0, cp.geometry, arms, load_mass_matrix(np.zeros(3), load.mass, load.inertia_zz))
-    gains = design_gains(m_eff, c.motion_omega, c.motion_zeta, c.squeeze_kf, c.squeeze_force)
+    gains = design_gains(m_eff, c.motion_omega, c.motion_zeta, c.squeeze_kf, c.squeeze_force, c.squeeze_anti_windup)
     return HybridController(cp.geometry, gains, load, c.period)
 
 
