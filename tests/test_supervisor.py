@@ -137,3 +137,39 @@ def test_max_joint_faults_is_checked(value):
 
     with pytest.raises(ScenarioError, match="fdi.max_joint_faults"):
         load_scenario(overrides=[f"fdi: {{max_joint_faults: {str(value).lower()}}}"])
+
+
+@pytest.mark.parametrize("arms, joint", [(3, 1), (3, 5)])
+def test_passive_joint_law_for_three_arms_reaches_the_goal(arms, joint):
+    """m = 3 (eq 22, odd m): switched to the passive-joint law at the FSJF onset (no neural model ships
+    for 3 arms, so the switch is commanded through the controller's controller_mode input)."""
+    from pydrake.systems.analysis import Simulator
+
+    from coopft_drake.kinematics.planar import chain_kinematics, pose_difference
+    from coopft_drake.scenario import load_scenario
+    from coopft_drake.simulation.diagram import build_diagram, nominal_plan
+
+    sc = load_scenario(
+        overrides=[
+            f"plant: {{arms: {arms}}}",
+            "fdi: {detector: none}",
+            f"faults: [{{kind: FSJF, arm: {joint // 3 + 1}, joint: {joint % 3 + 1}, onset: 1.0}}]",
+        ]
+    )
+    built = build_diagram(sc)
+    sim = Simulator(built.diagram)
+    ctx = sim.get_mutable_context()
+    ctl = built.diagram.GetSubsystemByName("controller")
+    ctl_ctx = ctl.GetMyMutableContextFromRoot(ctx)
+    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.zeros(3 * arms + 1))
+    sim.Initialize()
+    sim.AdvanceTo(1.0)
+    status = np.zeros(3 * arms)
+    status[joint] = JOINT_PASSIVE
+    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.concatenate([[PHASE_RECONFIGURED], status]))
+    sim.AdvanceTo(4.0)
+    plant = built.cooperative.plant
+    x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(ctx))
+    q = built.cooperative.stacked_positions(x[: plant.num_positions()])
+    err = pose_difference(chain_kinematics(q, built.cooperative.geometry).load_pose(), nominal_plan(sc).goal)
+    assert np.all(np.isfinite(x)) and np.linalg.norm(err[:2]) < 5e-3 and abs(err[2]) < 0.02
