@@ -173,3 +173,21 @@ def test_passive_joint_law_for_three_arms_reaches_the_goal(arms, joint):
     q = built.cooperative.stacked_positions(x[: plant.num_positions()])
     err = pose_difference(chain_kinematics(q, built.cooperative.geometry).load_pose(), nominal_plan(sc).goal)
     assert np.all(np.isfinite(x)) and np.linalg.norm(err[:2]) < 5e-3 and abs(err[2]) < 0.02
+
+
+def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog):
+    """Held-out seed 9 000 096: an FSJF of arm 1 joint 1 isolated as joint 3; the passive law for the wrong
+    joint loses the load, the supervisor brakes everything, the run completes and says why."""
+    from coopft_drake.evaluation.actuator_campaign import HELD_OUT_SEED
+    from coopft_drake.fdi import dataset as DS
+    from coopft_drake.simulation.run import simulate
+
+    spec = next(s for s in DS.fault_specs(HELD_OUT_SEED, 20, 0, load_mass=0.45, duration=5.0) if s.seed == 9_000_096)
+    with caplog.at_level("WARNING", logger="coopft_drake"):
+        r = simulate(spec.scenario(detector="mlp_rbfn"), progress=False)
+    s = r.summary
+    assert s["completed"] and not s["diverged"] and not s["isolated_correctly"]
+    assert s["safe_stop"] is not None and s["safe_stop"]["reason"] == S.STOP_REASONS[4]
+    assert "safe stop" in caplog.text
+    t, v = r.log["true_time"], r.log["v_true"]
+    assert np.abs(v[t > s["safe_stop"]["time"] + 0.1]).max() < 1e-9  # every joint held by its brake
