@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint diagrams clean venv
+.PHONY: demo test bench lint diagrams lcmtypes clean venv
 
 venv: $(STAMP)
 
@@ -25,10 +25,15 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_plant.py
 	$(BIN)/python benchmarks/bench_control.py
 	$(BIN)/python benchmarks/bench_fdi.py
+	$(BIN)/python benchmarks/bench_lcm.py
 
 # The committed rendering of the default scenario's diagram (tests/test_cli.py checks it is current).
 diagrams: $(STAMP)
 	$(BIN)/coopft diagram --out diagrams
+
+# The Python classes of the servo-board LCM messages (tests/test_hardware_messages.py checks they are current).
+lcmtypes: $(STAMP)
+	$(BIN)/lcm-gen -p lcmtypes/*.lcm --ppath coopft_drake/hardware/lcmtypes
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

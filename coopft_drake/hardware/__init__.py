@@ -1,0 +1,9 @@
+"""The LCM servo-board link (issue 8): the same controller side, talking to a servo board over LCM.
+
+- ``lcmtypes/`` (generated from the repository's ``lcmtypes/*.lcm``): the command and status messages.
+- :mod:`.messages`: message <-> vector conversions (pure).
+- :mod:`.link`: the link checks (missing, late, out-of-order, non-finite statuses; pure).
+- :mod:`.interface`: the controller side's hardware station (same port names as the simulated one).
+- :mod:`.servo`: ``coopft servo``, the servo-board stand-in (the simulated station behind LCM).
+- :mod:`.run`: the controller side's run loop for ``hardware: true`` scenarios.
+"""
