@@ -22,6 +22,9 @@ SENSOR_FAULT_MODES = ("bias", "frozen", "drift", "noise", "nonfinite")
 RECONFIGURATION_STRATEGIES = ("auto", "brake", "current_velocity", "none")
 CONTROLLERS = ("hybrid", "joint_hold")
 DETECTORS = ("auto", "mlp_rbfn", "momentum", "none")
+LINK_MODES = ("lockstep", "realtime")
+LINK_FAULT_KINDS = ("missing", "late", "out_of_order", "nonfinite")
+LCM_URL_FORMS = "udpm://GROUP:PORT?ttl=0 with a multicast GROUP (224.0.0.0-239.255.255.255), memq://"
 JOINTS_PER_ARM = 3
 
 
@@ -207,6 +210,67 @@ class FaultConfig:
 
 
 @dataclass
+class LinkFaultConfig:
+    """A fault of the LCM link itself, injected by the servo board into the statuses it publishes from
+    ``onset`` on (``coopft servo``'s scenario only: it tests how the controller side reacts)."""
+
+    kind: str = "missing"
+    """missing (not sent), late (held back ``delay`` periods: sent in order, with its old sample time),
+    out_of_order (the status of two periods ago is sent again, so its sequence number goes back), nonfinite
+    (a NaN joint reading)."""
+
+    onset: float = 1.0
+    """Time [s] on the board's clock from which the statuses are affected."""
+
+    clear: typing.Optional[float] = None
+    """Time [s] the link recovers; null = never."""
+
+    delay: int = 3
+    """late only: periods each status is held back (3 x 0.05 s is older than the default max_status_age)."""
+
+
+@dataclass
+class LinkConfig:
+    """The LCM link between the controller side and the servo board (``hardware: true`` / ``coopft servo``).
+    Both processes must agree on the mode, the channels and the control period."""
+
+    mode: str = "lockstep"
+    """lockstep: the board advances one control period per command and the controller waits for each
+    status (deterministic: same results as the in-process simulation); realtime: both sides run on the
+    wall clock, the board applies a command when it arrives."""
+
+    command_channel: str = "COOPFT_SERVO_COMMAND"
+    """LCM channel of servo_command_t (controller side -> board)."""
+
+    status_channel: str = "COOPFT_SERVO_STATUS"
+    """LCM channel of servo_status_t (board -> controller side)."""
+
+    max_missed_periods: int = 3
+    """Link fault "missing" when no new status arrives for more than this many control periods in a row
+    (0.15 s at 20 Hz: about the motion loop's time constant, 1/omega = 0.1 s)."""
+
+    max_status_age: float = 0.1
+    """Link fault "late" when a new status was sampled more than this [s] before the tick that reads it
+    (two periods; lock-step statuses have age 0, real-time ones about the round-trip latency)."""
+
+    status_timeout: float = 0.5
+    """Lock-step: wall time [s] the controller waits for each status before it counts the period as missed
+    (the board needs a few ms per period)."""
+
+    command_timeout: float = 5.0
+    """Wall time [s] the board waits for a command before it engages every brake and stops."""
+
+    connect_timeout: float = 30.0
+    """Wall time [s] each side waits for the other's first message (process start-up included)."""
+
+    resend_interval: float = 0.2
+    """Wall time [s] after which a side that got no answer sends its last message again (UDP may drop)."""
+
+    faults: list[LinkFaultConfig] = field(default_factory=list)
+    """Link faults the board injects (servo side only; the controller side ignores them)."""
+
+
+@dataclass
 class Scenario:
     """A whole run."""
 
@@ -236,6 +300,18 @@ class Scenario:
 
     reconfiguration: str = "auto"
     """auto, brake, current_velocity, none."""
+
+    hardware: bool = False
+    """true: the controller side talks over LCM (``lcm_url``) to a servo board (``coopft servo`` or the
+    real board) instead of simulating the station in-process. The plant, sensors and ``faults`` then
+    belong to the board's process; this side ignores ``faults``."""
+
+    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
+    """LCM bus of the servo-board link: UDP multicast (ttl=0 keeps it on this machine; LCM's default
+    group and port), or memq:// for one process (tests)."""
+
+    link: LinkConfig = field(default_factory=LinkConfig)
+    """The servo-board link's mode, channels and fault thresholds."""
 
 
 def _schema_keys(schema) -> str:
@@ -323,7 +399,7 @@ def _check_keys(raw, schema, prefix: str) -> None:
 
 
 def _type_name(tp) -> str:
-    return {float: "a number", int: "an integer", str: "a string"}.get(tp, str(tp))
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
 
 
 def _check_type(path: str, value, tp) -> None:
@@ -342,6 +418,7 @@ def _check_type(path: str, value, tp) -> None:
         float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
         int: lambda v: isinstance(v, int) and not isinstance(v, bool),
         str: lambda v: isinstance(v, str),
+        bool: lambda v: isinstance(v, bool),
     }.get(tp)
     if ok is not None and not ok(value):
         raise ScenarioError(path, f"must be {_type_name(tp)}, got {value!r}")
@@ -463,6 +540,58 @@ def validate(s: Scenario) -> None:
         if f.mode not in SENSOR_FAULT_MODES:
             raise ScenarioError(f"{path}.mode", f"unknown mode {f.mode!r}", ", ".join(SENSOR_FAULT_MODES))
         _finite(f"{path}.magnitude", f.magnitude)
+    validate_link(s)
+
+
+def check_lcm_url(url) -> None:
+    """Raises ScenarioError naming ``lcm_url`` unless it is a UDP-multicast or memq LCM URL."""
+    import re
+
+    if not isinstance(url, str):
+        raise ScenarioError("lcm_url", f"must be a string, got {url!r}", LCM_URL_FORMS)
+    if url == "memq://" or re.fullmatch(r"memq://[A-Za-z0-9_.-]*", url):
+        return
+    m = re.fullmatch(r"udpm://(\d{1,3})\.(\d{1,3})\.(\d{1,3})\.(\d{1,3}):(\d{1,5})(\?[A-Za-z0-9_=&.]*)?", url)
+    if m is None:
+        raise ScenarioError("lcm_url", f"not an LCM URL: {url!r}", LCM_URL_FORMS)
+    octets = [int(x) for x in m.groups()[:4]]
+    if any(o > 255 for o in octets) or not 224 <= octets[0] <= 239:
+        raise ScenarioError("lcm_url", f"{url!r} is not a multicast group address", LCM_URL_FORMS)
+    if not 1 <= int(m.group(5)) <= 65535:
+        raise ScenarioError("lcm_url", f"port {m.group(5)} out of range", "1..65535")
+    for option in (m.group(6) or "?").lstrip("?").split("&"):
+        if option and not re.fullmatch(r"(ttl|recv_buf_size)=\d+", option):
+            raise ScenarioError("lcm_url", f"unknown option {option!r} in {url!r}", "ttl=N, recv_buf_size=N")
+
+
+def validate_link(s: Scenario) -> None:
+    """The hardware-link part of :func:`validate`."""
+    check_lcm_url(s.lcm_url)
+    k = s.link
+    if k.mode not in LINK_MODES:
+        raise ScenarioError("link.mode", f"unknown mode {k.mode!r}", ", ".join(LINK_MODES))
+    for name in ("command_channel", "status_channel"):
+        value = getattr(k, name)
+        if not value or not all(c.isalnum() or c in "_-./" for c in value):
+            raise ScenarioError(f"link.{name}", f"bad channel name {value!r}", "letters, digits, _ - . /")
+    if k.command_channel == k.status_channel:
+        raise ScenarioError("link.status_channel", "must differ from link.command_channel")
+    if isinstance(k.max_missed_periods, bool) or not isinstance(k.max_missed_periods, int) or k.max_missed_periods < 0:
+        raise ScenarioError("link.max_missed_periods", f"got {k.max_missed_periods!r}", "an integer >= 0")
+    _finite("link.max_status_age", k.max_status_age, nonnegative=True)
+    for name in ("status_timeout", "command_timeout", "connect_timeout", "resend_interval"):
+        _finite(f"link.{name}", getattr(k, name), positive=True)
+    for i, f in enumerate(k.faults):
+        path = f"link.faults[{i}]"
+        if f.kind not in LINK_FAULT_KINDS:
+            raise ScenarioError(f"{path}.kind", f"unknown link fault {f.kind!r}", ", ".join(LINK_FAULT_KINDS))
+        _finite(f"{path}.onset", f.onset, nonnegative=True)
+        if f.clear is not None:
+            _finite(f"{path}.clear", f.clear)
+            if f.clear <= f.onset:
+                raise ScenarioError(f"{path}.clear", f"clear {f.clear} is not after onset {f.onset}", "> onset, or null")
+        if isinstance(f.delay, bool) or not isinstance(f.delay, int) or f.delay < 1:
+            raise ScenarioError(f"{path}.delay", f"got {f.delay!r}", "an integer >= 1")
 
 
 def dump_scenario(s: Scenario) -> str:
