@@ -1,5 +1,6 @@
 """One builder for the whole diagram of a scenario."""
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 
@@ -93,27 +94,42 @@ class CoopftDiagram:
     Attributes:
         loggers: name -> VectorLogSink. ``plant_state`` is sampled at the plant step, every other
             signal at the control period.
+        lcm: the DrakeLcm of a hardware run (``scenario.hardware``), else None.
     """
 
     diagram: Diagram
     station: Station
     scenario: Scenario
     loggers: dict = field(default_factory=dict)
+    lcm: object = None
 
     @property
     def cooperative(self):
         return self.station.cooperative
 
 
-def build_diagram(scenario: Scenario) -> CoopftDiagram:
+def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
     """Builds station + controller + loggers for ``scenario``.
 
     Signal path: station (plant, sensors, plant-side faults) -> kinematic FDI (JPF/JVF, §5.1 substitution)
     -> controller -> station. The controller side is connected to the station only through the
     station's measured outputs (``STATION_OUTPUTS``) and its ``joint_torque_commanded`` input.
+
+    With ``scenario.hardware`` the station is the LCM hardware interface
+    (:func:`coopft_drake.hardware.interface.make_hardware_station`, same port names, plus ``link_status``
+    into the supervisor) on ``lcm`` (a DrakeLcm; None = open ``scenario.lcm_url``), and the scenario's
+    ``faults`` are dropped: they are the servo board's business.
     """
     builder = DiagramBuilder()
-    st = make_station(scenario)
+    if scenario.hardware:
+        from coopft_drake.hardware.interface import make_hardware_station, open_lcm
+        from coopft_drake.plant.cooperative import add_cooperative_plant
+
+        scenario = dataclasses.replace(scenario, faults=[])
+        lcm = open_lcm(scenario.lcm_url) if lcm is None else lcm
+        st = make_hardware_station(scenario, lcm, add_cooperative_plant(DiagramBuilder(), scenario.plant))
+    else:
+        st = make_station(scenario)
     station = builder.AddNamedSystem("station", st.diagram)
     cp = st.cooperative
     c = scenario.control
@@ -159,8 +175,11 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
                 scenario.reconfiguration,
                 cp.joint_lower,
                 cp.joint_upper,
+                link_input=scenario.hardware,
             ),
         )
+        if scenario.hardware:
+            builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))
         builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
         builder.Connect(fdi.GetOutputPort("joint_position_corrected"), sup.GetInputPort("joint_position"))
@@ -175,11 +194,14 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
         sink.set_name(f"log_{name}")
         loggers[name] = sink
 
-    log("plant_state", station.GetOutputPort("plant_state"), scenario.plant.time_step)
+    if not scenario.hardware:
+        log("plant_state", station.GetOutputPort("plant_state"), scenario.plant.time_step)
     # What the controller reads is logged through zero-order holds that sample it in the same discrete
     # update as the controller, so the log holds exactly what the controller read, computed once per
     # tick; the controller's own state outputs are logged directly (see CONTROL_LOG_DELAY).
     sampled = [(name, station.GetOutputPort(name)) for name in STATION_OUTPUTS]
+    if scenario.hardware:
+        sampled.append(("link_status", station.GetOutputPort("link_status")))
     sampled.append(("load_desired", trajectory.GetOutputPort("load_desired")))
     sampled += [(name, fdi.GetOutputPort(name)) for name in ("joint_position_corrected", "joint_velocity_corrected")]
     for name, port in sampled:
@@ -193,4 +215,4 @@ def build_diagram(scenario: Scenario) -> CoopftDiagram:
         log("residual", neural.GetOutputPort("residual"), c.period)
     diagram = builder.Build()
     diagram.set_name("coopft")
-    return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers)
+    return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers, lcm=lcm)

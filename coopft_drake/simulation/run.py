@@ -52,8 +52,14 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     """Runs ``scenario``; writes ``summary.json``, ``log.npz`` and ``figures/`` into ``out_dir`` if given.
 
     Divergence stops the run early (``diverged: true``); an exception inside the simulation is logged,
-    recorded in the summary (``error``) and re-raised after the outputs are written.
+    recorded in the summary (``error``) and re-raised after the outputs are written. A ``hardware: true``
+    scenario runs the controller side against a servo board over LCM instead
+    (:func:`coopft_drake.hardware.run.simulate_hardware`).
     """
+    if scenario.hardware:
+        from coopft_drake.hardware.run import simulate_hardware
+
+        return simulate_hardware(scenario, out_dir, progress=progress)
     wall0 = time.perf_counter()
     built = build_diagram(scenario)
     diagram = built.diagram

@@ -13,6 +13,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state
+from coopft_drake.hardware.link import LINK_STATUS_SIZE
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
 
 MODE_NORMAL, MODE_PASSIVE, MODE_LOCKED = 0, 1, 2
@@ -94,6 +95,7 @@ class Supervisor(LeafSystem):
         - joint_faults
         - joint_position
         - joint_velocity
+        - link_status (only with ``link_input=True``)
         output_ports:
         - controller_mode
         - replan
@@ -106,6 +108,10 @@ class Supervisor(LeafSystem):
     state, changed at ticks. Strategy ``brake``: all brakes on at the
     declaration, released BRAKE_HOLD later with a replan from rest; ``current_velocity``: replan at once
     from the current load velocity; ``auto``: :func:`choose_strategy`.
+
+    With ``link_input=True`` (hardware runs, coopft_drake/hardware) a link fault on ``link_status``
+    (``link_status[0]`` > 0, see :mod:`coopft_drake.hardware.link`) engages every brake for good at the
+    tick it is reported, whatever the mode; the run loop then logs why and stops the run.
     """
 
     def __init__(
@@ -117,6 +123,7 @@ class Supervisor(LeafSystem):
         strategy: str,
         joint_lower=None,
         joint_upper=None,
+        link_input: bool = False,
     ):
         super().__init__()
         n = 3 * geometry.num_arms
@@ -125,6 +132,7 @@ class Supervisor(LeafSystem):
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
+        self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         self._mode = self.DeclareDiscreteState(BasicVector([MODE_NORMAL, -1.0, np.nan, 0.0]))
         self._plan = self.DeclareDiscreteState(21)
         self._brake = self.DeclareDiscreteState(BasicVector(np.append(np.zeros(n), np.nan)))  # [brakes, release time]
@@ -149,6 +157,10 @@ class Supervisor(LeafSystem):
     def _tick(self, context, state):
         t = context.get_time()
         brake = context.get_discrete_state(self._brake).value()
+        if self._link is not None and self._link.HasValue(context) and self._link.Eval(context)[0] > 0.5:
+            if not np.all(brake[: self._n] == 1.0) or np.isfinite(brake[-1]):  # link fault: every brake, never released
+                state.get_mutable_vector(self._brake).SetFromVector(np.append(np.ones(self._n), np.nan))
+            return
         if np.isfinite(brake[-1]) and t >= brake[-1] - 1e-9:  # release the brakes, replan from rest
             state.get_mutable_vector(self._brake).SetFromVector(np.append(np.zeros(self._n), np.nan))
             self._replan(context, state, zero_velocity=True)

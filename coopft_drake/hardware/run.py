@@ -1,0 +1,308 @@
+"""The controller side's run loop for ``hardware: true`` (``coopft simulate`` dispatches here).
+
+Lock-step (``link.mode: lockstep``), per control tick t_k:
+
+1. wait for a new status (sequence number not seen yet) for at most ``link.status_timeout`` s of wall time
+   (``link.connect_timeout`` for the first); a re-sent status means our last command was lost: send it
+   again;
+2. ``AdvanceTo(t_k + 2 * offset)``: the subscriber latches the status, every controller-side system updates
+   at t_k reading it, and the command publisher sends the tick's command ``offset`` after t_k
+   (:data:`coopft_drake.hardware.interface.COMMAND_OFFSET_FRACTION`);
+3. if ``link_status`` reports a link fault (the supervisor and the command encoder have already engaged
+   every brake in that command) or the measured chain diverged: log why, send the safe command (zero
+   torque, every brake) and stop.
+
+Real time (``link.mode: realtime``): the same, but the wait for tick k ends at the wall-clock deadline
+t0 + t_k + period / 2 (t0: when the first status arrived) whether or not a new status came.
+
+The summary has the fields of SPEC §4 as far as this side can know them: the fault schedule and the true
+plant state are the board's (its own summary.json has them), so ``faults_injected``,
+``first_detection_delay``, ``isolated_correctly``, ``false_alarm`` and ``max_stray`` are null, and
+``final_load_error`` / ``max_loop_closure_error`` come from the encoder readings
+(``final_load_error_source: "encoders"``). ``link_fault`` is null or {time, kind, detail}.
+"""
+
+import dataclasses
+import logging
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from coopft_drake.hardware.interface import COMMAND_OFFSET_FRACTION, limits_from_scenario
+from coopft_drake.hardware.lcmtypes import servo_status_t
+from coopft_drake.hardware.link import LINK_FAULT_NAMES, LINK_MISSING, LINK_OK, describe_link_fault
+from coopft_drake.hardware.messages import safe_command
+from coopft_drake.kinematics.planar import chain_kinematics
+from coopft_drake.scenario import Scenario
+from coopft_drake.simulation import metrics
+from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, build_diagram, nominal_plan
+
+log = logging.getLogger("coopft_drake")
+
+
+class StatusMonitor:
+    """What the run loop knows of the status stream: newest sequence number, message count, duplicates.
+    (The diagram's subscriber holds the message itself.)"""
+
+    def __init__(self, lcm, channel: str):
+        self.count = 0
+        self.latest_seq = None
+        self.duplicates = 0
+        lcm.Subscribe(channel, self._on_message)
+
+    def _on_message(self, data: bytes) -> None:
+        try:
+            seq = int(servo_status_t.decode(data).seq)
+        except Exception:  # a handler must not throw: the subscriber reports a bad message to the checks
+            seq = -(2**62)
+        if seq == self.latest_seq:
+            self.duplicates += 1
+        self.count += 1
+        self.latest_seq = seq
+
+
+def wait_for_status(lcm, monitor: StatusMonitor, seen_seq, deadline: float, idle=None, on_duplicate=None) -> bool:
+    """Pumps ``lcm`` until a status with a sequence number other than ``seen_seq`` arrives (True) or the
+    wall clock passes ``deadline`` (False). ``idle`` is called between pumps (in-process tests run the
+    board there); ``on_duplicate`` when the newest status is a re-send of ``seen_seq``."""
+    duplicates = monitor.duplicates
+    while True:
+        if monitor.count > 0 and monitor.latest_seq != seen_seq:
+            return True
+        if monitor.duplicates != duplicates:
+            duplicates = monitor.duplicates
+            if on_duplicate is not None:
+                on_duplicate()
+        remaining = deadline - time.perf_counter()
+        if remaining <= 0:
+            return False
+        if idle is not None:
+            idle()
+            lcm.HandleSubscriptions(0 if monitor.latest_seq != seen_seq else 1)
+        else:
+            lcm.HandleSubscriptions(max(1, min(10, int(1000 * remaining))))
+
+
+def _port_value(built: CoopftDiagram, system: str, port: str, context) -> np.ndarray:
+    sys_ = built.diagram.GetSubsystemByName(system)
+    return sys_.GetOutputPort(port).Eval(sys_.GetMyContextFromRoot(context)).copy()
+
+
+def _measured_divergence(built: CoopftDiagram, context) -> str | None:
+    """Why the encoder readings say the chain is tearing apart, or None (the run loop's stop test)."""
+    from coopft_drake.kinematics.planar import loop_closure_errors
+    from coopft_drake.simulation.run import DIVERGENCE_LOOP_ERROR
+
+    q = _port_value(built, "station", "joint_position_measured", context)
+    if loop_closure_errors(q, built.cooperative.geometry).max() > DIVERGENCE_LOOP_ERROR:
+        return f"measured loop-closure error above {DIVERGENCE_LOOP_ERROR} m"
+    return None
+
+
+def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, progress: bool = False):
+    """Runs the controller side of ``scenario`` against a servo board on ``lcm`` (None = ``scenario.lcm_url``).
+
+    ``idle``: called while waiting for a status (in-process tests pass the board's ``poll``). Returns a
+    :class:`coopft_drake.simulation.run.RunResult`; writes summary.json, log.npz, figures/ like
+    :func:`coopft_drake.simulation.run.simulate`.
+    """
+    from coopft_drake.simulation.run import RunResult
+
+    wall0 = time.perf_counter()
+    built = build_diagram(scenario, lcm=lcm)
+    s = built.scenario
+    lcm = built.lcm
+    link = s.link
+    period = s.control.period
+    n = 3 * s.plant.arms
+    monitor = StatusMonitor(lcm, link.status_channel)
+    simulator = Simulator(built.diagram)
+    context = simulator.get_mutable_context()
+    encoder = built.station.diagram.GetSubsystemByName("command_encoder")
+    ticks = int(np.floor(s.duration / period + 1e-9))
+    after_tick = 2.0 * COMMAND_OFFSET_FRACTION * period
+    stop = {"link_fault": None, "divergence": None}
+    resent = [0]
+    error = None
+
+    def resend_command():
+        msg = encoder.GetOutputPort("servo_command").Eval(encoder.GetMyContextFromRoot(context))
+        lcm.Publish(link.command_channel, msg.encode())
+        resent[0] += 1
+
+    def stop_safely(k: int):
+        for _ in range(3):  # UDP may drop one
+            lcm.Publish(link.command_channel, safe_command(k * period, k, n).encode())
+
+    seen = None
+    k = -1
+    try:
+        if not wait_for_status(lcm, monitor, None, time.perf_counter() + link.connect_timeout, idle):
+            detail = f"no status from the servo board within link.connect_timeout = {link.connect_timeout:g} s"
+            stop["link_fault"] = {"time": 0.0, "kind": LINK_FAULT_NAMES[LINK_MISSING], "detail": detail}
+            log.warning("link fault before the first tick: %s (nothing was commanded)", detail)
+        else:
+            t0_wall = time.perf_counter()
+            simulator.Initialize()
+            for k in range(ticks):
+                t_k = k * period
+                if k > 0:
+                    if link.mode == "lockstep":
+                        deadline = time.perf_counter() + link.status_timeout
+                    else:
+                        deadline = t0_wall + t_k + 0.5 * period
+                    wait_for_status(lcm, monitor, seen, deadline, idle, resend_command)
+                seen = monitor.latest_seq
+                simulator.AdvanceTo(t_k + after_tick)
+                status = _port_value(built, "station", "link_status", context)
+                if int(status[0]) != LINK_OK:
+                    detail = describe_link_fault(status, limits_from_scenario(s))
+                    kind = LINK_FAULT_NAMES[int(status[0])]
+                    stop["link_fault"] = {"time": float(status[1]), "kind": kind, "detail": detail}
+                    log.warning("link fault at t = %.3f s (%s): %s; every brake engaged, run stopped", status[1], kind, detail)
+                    stop_safely(k)
+                    break
+                why = _measured_divergence(built, context)
+                if why is not None:
+                    stop["divergence"] = why
+                    log.warning("run diverged at t = %.3f s: %s; every brake engaged, run stopped", t_k, why)
+                    stop_safely(k)
+                    break
+            else:
+                simulator.AdvanceTo(s.duration)  # the logs of the last tick are published at its end
+    except Exception as e:  # recorded, then re-raised once the outputs exist
+        error = e
+        log.error("hardware run failed at t = %.4f s: %s", context.get_time(), e)
+        try:
+            stop_safely(max(k, 0))
+        except Exception:
+            pass
+    wall = time.perf_counter() - wall0
+    data = collect_hardware_log(built, context)
+    data["sensor_fault_times"] = _port_value(built, "kinematic_fdi", "sensor_faults", context)
+    if built.diagram.HasSubsystemNamed("neural_fdi"):
+        data["joint_fault_times"] = _port_value(built, "neural_fdi", "joint_faults", context)
+    if built.diagram.HasSubsystemNamed("supervisor"):
+        data["controller_mode"] = _port_value(built, "supervisor", "controller_mode", context)
+    summary = make_hardware_summary(built, data, context.get_time(), wall, stop, error)
+    summary["link"] = {
+        "statuses_received": monitor.count,
+        "duplicate_statuses": monitor.duplicates,
+        "commands_resent": resent[0],
+        "ticks": k + 1,
+    }
+    if out_dir is not None:
+        from pathlib import Path
+
+        from coopft_drake.simulation.run import write_outputs
+
+        write_outputs(Path(out_dir), built, summary, data)
+    if error is not None:
+        raise error
+    return RunResult(summary=summary, log=data)
+
+
+def collect_hardware_log(built: CoopftDiagram, context) -> dict:
+    """The logged control-rate signals (time along axis 0), with the load pose and the squeeze from the
+    encoder and wrist readings. No true plant signals exist on this side."""
+    cp = built.cooperative
+    period = built.scenario.control.period
+    out = {}
+    for name, sink in built.loggers.items():
+        lg = sink.FindLog(context)
+        t, data = lg.sample_times().copy(), lg.data().T.copy()
+        t = t - CONTROL_LOG_DELAY * period  # the value of tick k is published at tick k + 1
+        keep = t > -1e-9
+        out[f"{name}_time"], out[name] = np.maximum(t[keep], 0.0), data[keep]
+    q_at = out["joint_position_measured"]
+    out["time"] = out["joint_position_measured_time"]
+    out["load_pose_measured"] = np.array([chain_kinematics(q, cp.geometry).load_pose() for q in q_at]).reshape(-1, 3)
+    if built.scenario.control.controller == "hybrid":
+        out["load_pose_desired"] = out["load_desired"][:, :3]
+    else:
+        pose0 = np.asarray(built.scenario.plant.load_initial_pose, dtype=float)
+        out["load_pose_desired"] = np.tile(pose0, (len(q_at), 1))
+    out["loop_closure_error_measured"] = metrics.loop_closure_series(q_at, cp.geometry)
+    h_world = metrics.world_wrenches(q_at, out["wrist_wrench_measured"], cp.geometry)
+    out["wrist_wrench_world"] = h_world
+    out["squeeze_wrench"] = metrics.squeeze_series(q_at, h_world, cp.geometry)
+    out["squeeze_force"] = metrics.squeeze_force_magnitude(out["squeeze_wrench"], cp.num_arms)
+    # The figures plot "true" against desired: on hardware the encoders' view stands in for the truth.
+    out["true_time"] = out["time"]
+    out["q_true"] = q_at
+    out["load_pose_true"] = out["load_pose_measured"]
+    out["loop_closure_error"] = out["loop_closure_error_measured"]
+    return out
+
+
+def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float, stop: dict, error) -> dict:
+    """The controller side's summary of a hardware run (see the module docstring)."""
+    from coopft_drake.simulation.run import SQUEEZE_TRANSIENT, fault_fields
+
+    s = built.scenario
+    faults = fault_fields(dataclasses.replace(s, faults=[]), data)
+    faults.update(faults_injected=None, first_detection_delay=None, isolated_correctly=None, false_alarm=None, max_stray=None)
+    pose, want = data["load_pose_measured"], data["load_pose_desired"]
+    final_err = metrics.final_pose_error(pose[-1], want[-1]) if len(pose) else {"position": None, "orientation": None}
+    hybrid = s.control.controller == "hybrid"
+    mode = data.get("controller_mode")
+    remaining = None
+    if mode is not None and int(mode[0]) != 0 and len(want):
+        remaining = metrics.final_pose_error(want[-1], nominal_plan(s).goal)
+    stopped = stop["link_fault"] is not None or stop["divergence"] is not None
+    summary = {
+        "completed": error is None and not stopped and sim_time >= s.duration - 1e-9,
+        "diverged": stop["divergence"] is not None,
+        "divergence_reason": stop["divergence"],
+        "sim_time": float(sim_time),
+        "wall_time": float(wall),
+        "realtime_rate": float(sim_time / wall) if wall > 0 else None,
+        "hardware": True,
+        "lcm_url": s.lcm_url,
+        "link_mode": s.link.mode,
+        "link_fault": stop["link_fault"],
+        **faults,
+        "final_load_error": final_err,
+        "final_load_error_source": "encoders",
+        "max_squeeze_force": float(np.max(data["squeeze_force"])) if len(data["squeeze_force"]) else 0.0,
+        "max_loop_closure_error": float(np.max(data["loop_closure_error"])) if len(data["loop_closure_error"]) else 0.0,
+        "controller": s.control.controller,
+        "tracking_rms": metrics.tracking_rms(pose, want),
+        "squeeze_force_desired": s.control.squeeze_force if hybrid else None,
+        "remaining_goal_error": remaining,
+        "squeeze_force_final": float(np.mean(data["squeeze_force"][-10:])) if len(data["squeeze_force"]) else None,
+        "squeeze_error_after_transient": metrics.squeeze_relative_error(
+            data["time"], data["squeeze_wrench"], s.plant.arms, s.control.squeeze_force, SQUEEZE_TRANSIENT
+        )
+        if hybrid
+        else None,
+        "arms": s.plant.arms,
+        "load_mass": s.plant.load_mass,
+        "seed": s.seed,
+    }
+    if error is not None:
+        summary["error"] = f"{type(error).__name__}: {error}"
+    return summary
+
+
+def simulate_in_process(scenario: Scenario, board_scenario: Scenario | None = None, out_dir=None):
+    """Both sides in this process over one ``memq://`` DrakeLcm (a memq bus is not shared between
+    instances): the board (``board_scenario``, default the same scenario with ``hardware: false``) runs in
+    lock-step from the controller's waits. Returns (controller RunResult, board ServoBoard)."""
+    from pydrake.lcm import DrakeLcm
+
+    from coopft_drake.hardware.servo import ServoBoard
+
+    lcm = DrakeLcm("memq://")
+    board_scenario = dataclasses.replace(scenario, hardware=False) if board_scenario is None else board_scenario
+    controller = dataclasses.replace(scenario, hardware=True, lcm_url="memq://")
+    board = ServoBoard(dataclasses.replace(board_scenario, lcm_url="memq://"), lcm)
+    board.start()
+    try:
+        result = simulate_hardware(controller, out_dir, lcm=lcm, idle=board.poll)
+        lcm.HandleSubscriptions(0)  # the last command: the board simulates the last period
+        board.poll()
+    finally:
+        board.finish("the controller side stopped")  # no-op when the board has finished its run
+    return result, board

@@ -1,0 +1,466 @@
+"""``coopft servo``: the servo-board stand-in, i.e. the simulated station behind LCM.
+
+The board's process owns the plant, the sensor models and the fault schedule (its own scenario; the
+controller side never sees them). Its diagram, named ``servo_board``:
+
+    command_subscriber (LcmSubscriberSystem on link.command_channel) -> command_decoder
+    (:class:`ServoCommandDecoder`) -> station (:func:`coopft_drake.plant.station.make_station`: plant,
+    encoders, velocity filter, wrist F/T, fault injection) -> status_encoder (:class:`ServoStatusEncoder`)
+
+and :class:`ServoBoard` runs it. At every control tick t_k it publishes the station's readings at t_k
+(what the in-process controller reads at its tick), and applies the command of tick k from the plant step
+after t_k on (the step at t_k still uses the command of tick k-1, as in the in-process diagram); brakes
+and locked-joint faults are applied with ``Joint.Lock`` between steps, like
+:func:`coopft_drake.simulation.run.apply_joint_locks`. Modes (``link.mode``):
+
+- ``lockstep``: the board waits for the command of tick k before it simulates the period after t_k, so
+  the result equals the in-process simulation (tests/test_hardware_lockstep.py);
+- ``realtime``: the board advances plant step by plant step on the wall clock and applies a command from
+  the step after it arrives; its watchdog engages every brake (zero torque) when no new command came for
+  more than ``link.max_missed_periods`` periods.
+
+Both stop at the scenario's ``duration``, or when no command came for ``link.command_timeout`` s of wall
+time (every brake engaged first), and write ``summary.json`` / ``log.npz`` with the true plant motion.
+For tests, ``link.faults`` makes the board itself break the link (:func:`injected_status`).
+"""
+
+import copy
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.lcm import LcmSubscriberSystem
+
+from coopft_drake.faults.schedule import event_times, schedule_from_scenario
+from coopft_drake.hardware.interface import open_lcm
+from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
+from coopft_drake.hardware.messages import decode_command, make_status, tick_index
+from coopft_drake.kinematics.planar import loop_closure_errors
+from coopft_drake.plant.station import make_station
+from coopft_drake.scenario import Scenario
+from coopft_drake.simulation import metrics
+
+log = logging.getLogger("coopft_drake")
+
+
+class ServoCommandDecoder(LeafSystem):
+    """Command message -> the station's torque and brake inputs (the board's side of the link).
+
+    .. pydrake_system::
+
+        name: ServoCommandDecoder
+        input_ports:
+        - servo_command
+        output_ports:
+        - joint_torque_commanded
+        - joint_brake_commanded
+        - command_seq
+
+    Before the first command: zero torque, brakes released, ``command_seq`` -1. A command of the wrong
+    size or with non-finite torques is replaced by zero torque with every brake engaged. Discrete state
+    ``safe`` (1 after the board's watchdog tripped, set by :meth:`trip`): from then on zero torque and
+    every brake, whatever arrives.
+    """
+
+    def __init__(self, num_joints: int):
+        super().__init__()
+        self._n = int(num_joints)
+        self._cmd = self.DeclareAbstractInputPort("servo_command", AbstractValue.Make(servo_command_t()))
+        self._safe = self.DeclareDiscreteState(BasicVector([0.0]))
+        deps = {self.all_input_ports_ticket(), self.xd_ticket()}
+        self.DeclareVectorOutputPort("joint_torque_commanded", self._n, self._calc_torque, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("joint_brake_commanded", self._n, self._calc_brake, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("command_seq", 1, self._calc_seq, prerequisites_of_calc=deps)
+
+    def trip(self, context) -> None:
+        """Latches the safe state in ``context`` (this system's context)."""
+        context.get_mutable_discrete_state(self._safe).SetFromVector([1.0])
+
+    def _decoded(self, context):
+        return decode_command(self._cmd.Eval(context), self._n)
+
+    def _calc_torque(self, context, output):
+        safe = context.get_discrete_state(self._safe).value()[0] > 0.5
+        output.SetFromVector(np.zeros(self._n) if safe else self._decoded(context).torque)
+
+    def _calc_brake(self, context, output):
+        safe = context.get_discrete_state(self._safe).value()[0] > 0.5
+        output.SetFromVector(np.ones(self._n) if safe else self._decoded(context).brake)
+
+    def _calc_seq(self, context, output):
+        output.SetFromVector([float(self._decoded(context).seq)])
+
+
+class ServoStatusSampler(LeafSystem):
+    """Samples the station's readings at every control tick into a status message (the board's side).
+
+    .. pydrake_system::
+
+        name: ServoStatusSampler
+        input_ports:
+        - joint_position_measured
+        - joint_velocity_estimated
+        - wrist_wrench_measured
+        - joint_brake_applied
+        - command_seq
+        output_ports:
+        - servo_status
+
+    A periodic discrete update at t_k = k * period stores the inputs, exactly where the in-process
+    controller reads the station: after the plant's step at t_k (Drake applies the discrete plant's step
+    before the other updates at the same time), before the sensors' own updates at t_k. The output is the
+    message of the latest sample, stamped t_k (``utime``) and k (``seq``). Discrete state: [q, v, h, brakes
+    (n each), command seq, tick index (-1 before the first sample)].
+    """
+
+    def __init__(self, num_joints: int, period: float):
+        super().__init__()
+        n = int(num_joints)
+        self._n, self._T = n, float(period)
+        self._inputs = [
+            self.DeclareVectorInputPort(name, n)
+            for name in ("joint_position_measured", "joint_velocity_estimated", "wrist_wrench_measured", "joint_brake_applied")
+        ]
+        self._seq = self.DeclareVectorInputPort("command_seq", 1)
+        self._sample = self.DeclareDiscreteState(BasicVector(np.concatenate([np.zeros(4 * n), [-1.0, -1.0]])))
+        self.DeclareAbstractOutputPort(
+            "servo_status",
+            lambda: AbstractValue.Make(servo_status_t()),
+            self._calc,
+            prerequisites_of_calc={self.xd_ticket()},
+        )
+        self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._update)
+
+    def _update(self, context, discrete_state):
+        k = tick_index(context.get_time(), self._T)
+        values = [port.Eval(context) for port in self._inputs]
+        discrete_state.get_mutable_vector(self._sample).SetFromVector(np.concatenate([*values, self._seq.Eval(context), [k]]))
+
+    def _calc(self, context, output):
+        x = context.get_discrete_state(self._sample).value()
+        n = self._n
+        k = int(x[-1])
+        output.set_value(make_status(k * self._T, k, int(x[-2]), x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n : 4 * n]))
+
+
+def active_link_faults(faults, t: float) -> frozenset:
+    """Kinds of the scenario's ``link.faults`` active at board time t."""
+    return frozenset(f.kind for f in faults if f.onset - 1e-9 <= t and (f.clear is None or t < f.clear - 1e-9))
+
+
+def injected_status(k: int, last_sent_seq: int, active: frozenset, delay: int) -> tuple:
+    """Which tick's status the board sends at tick k under the active link faults: (tick index or None for
+    nothing, corrupt with a NaN reading?). missing: nothing; out_of_order: the status of tick k - 2 again
+    (its seq goes back); late: the status of tick k - delay if it is newer than the last one sent (so the
+    stream stays in order, with old sample times), else nothing; nonfinite: this tick's, corrupted."""
+    if "missing" in active:
+        return None, False
+    if "out_of_order" in active and k >= 2:
+        return k - 2, False
+    if "late" in active:
+        j = k - int(delay)
+        return (j, False) if j >= 0 and j > last_sent_seq else (None, False)
+    return k, "nonfinite" in active
+
+
+SAMPLE_DELAY_FRACTION = 1e-2
+"""The board publishes the status of tick t_k at t_k + this fraction of the plant step (after the tick's
+events: the plant's step from t_k and the sampler's update), and latches a command that arrived then from
+that instant on: the plant's next step at t_k + h uses it, as in the in-process diagram."""
+
+
+def step_boundaries(scenario: Scenario) -> tuple:
+    """(Where the board stops, the subset where it publishes a status). Stops: the in-process run loop's
+    boundaries (rounded control ticks, fault onsets and clears, where locks are applied as
+    :func:`coopft_drake.simulation.run.apply_joint_locks` does), plus t_k + delta for each tick, delta =
+    SAMPLE_DELAY_FRACTION * plant step (the publish points), and the end."""
+    d, period = scenario.duration, scenario.control.period
+    k_max = int(np.floor(d / period + 1e-9))
+    delta = SAMPLE_DELAY_FRACTION * scenario.plant.time_step
+    ticks = {round(k * period, 12) for k in range(1, k_max + 1)}
+    publish = {k * period + delta for k in range(k_max) if k * period + delta < d}
+    events = {t for t in event_times(schedule_from_scenario(scenario.faults)) if 0.0 < t < d}
+    return sorted(t for t in ticks | events | publish | {d} if t <= d), sorted(publish)
+
+
+@dataclass
+class _Watchdog:
+    time: float
+    reason: str
+
+
+class ServoBoard:
+    """The servo-board stand-in on the bus ``lcm`` (a DrakeLcm; None = open ``scenario.lcm_url``).
+
+    Blocking use: :meth:`run`. In one process with the controller side (tests over ``memq://``):
+    :meth:`start`, then :meth:`poll` whenever the controller waits (lock-step only), then :meth:`finish`.
+    The state here is the run loop's (messages seen, wall clocks), not a System's: the diagram's state is
+    all in its Context.
+    """
+
+    def __init__(self, scenario: Scenario, lcm=None):
+        self.scenario = scenario
+        self.lcm = open_lcm(scenario.lcm_url) if lcm is None else lcm
+        n = 3 * scenario.plant.arms
+        self._n, self._T = n, scenario.control.period
+        builder = DiagramBuilder()
+        self.station = make_station(scenario)
+        station = builder.AddNamedSystem("station", self.station.diagram)
+        sub = builder.AddNamedSystem(
+            "command_subscriber", LcmSubscriberSystem.Make(scenario.link.command_channel, servo_command_t, self.lcm)
+        )
+        self._decoder = builder.AddNamedSystem("command_decoder", ServoCommandDecoder(n))
+        self._encoder = builder.AddNamedSystem("status_sampler", ServoStatusSampler(n, self._T))
+        builder.Connect(sub.get_output_port(), self._decoder.GetInputPort("servo_command"))
+        for name in ("joint_torque_commanded", "joint_brake_commanded"):
+            builder.Connect(self._decoder.GetOutputPort(name), station.GetInputPort(name))
+        for name in ("joint_position_measured", "joint_velocity_estimated", "wrist_wrench_measured"):
+            builder.Connect(station.GetOutputPort(name), self._encoder.GetInputPort(name))
+        builder.Connect(
+            self._decoder.GetOutputPort("joint_brake_commanded"), self._encoder.GetInputPort("joint_brake_applied")
+        )
+        builder.Connect(self._decoder.GetOutputPort("command_seq"), self._encoder.GetInputPort("command_seq"))
+        self.diagram = builder.Build()
+        self.diagram.set_name("servo_board")
+        self.simulator = Simulator(self.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self._boundaries, self._publish_points = step_boundaries(scenario)
+        self._command_seq = -1  # newest command seq seen on the bus
+        self._commands = 0
+        self._command_wall = None
+        self.lcm.Subscribe(scenario.link.command_channel, self._on_command)
+        self._sent = {}  # tick -> status message
+        self._last_sent = None
+        self._last_sent_seq = -1
+        self._k = 0
+        self._started = self._done = False
+        self._watchdog = None
+        self._stop_reason = None
+        self._samples = []  # (t, true q) at each tick
+        self.summary = None
+
+    @property
+    def cooperative(self):
+        return self.station.cooperative
+
+    # -- the run loop's view of the bus ---------------------------------------------------------------
+    def _on_command(self, data: bytes) -> None:
+        try:
+            seq = servo_command_t.decode(data).seq
+        except Exception:  # a handler must not throw; a garbage message is simply not a command
+            return
+        self._commands += 1
+        self._command_seq = max(self._command_seq, int(seq))
+        self._command_wall = time.perf_counter()
+
+    # -- shared steps -----------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Initializes the simulation and publishes the status of tick 0."""
+        from coopft_drake.simulation.run import apply_joint_locks
+
+        self._wall0 = time.perf_counter()
+        self.simulator.Initialize()
+        apply_joint_locks(self, self.context)
+        self._record_sample()
+        self._advance_to(self._publish_points[0])  # the events of t = 0: the plant's first step, the sample
+        self._publish_status()
+        self._started = True
+        self._wait_start = self._resend_at = time.perf_counter()
+
+    def _true_q(self) -> np.ndarray:
+        plant = self.cooperative.plant
+        x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(self.context))
+        return self.cooperative.stacked_positions(x[: plant.num_positions()])
+
+    def _record_sample(self) -> None:
+        self._samples.append((self.context.get_time(), self._true_q()))
+
+    def _publish_status(self) -> None:
+        k = self._k
+        msg = self._encoder.GetOutputPort("servo_status").Eval(self._encoder.GetMyContextFromRoot(self.context))
+        self._sent[k] = msg
+        self._sent.pop(k - 16, None)  # keep what a late/out-of-order fault may need
+        active = active_link_faults(self.scenario.link.faults, self.context.get_time())
+        delay = max([f.delay for f in self.scenario.link.faults if f.kind == "late"], default=1)
+        j, corrupt = injected_status(k, self._last_sent_seq, active, delay)
+        if j is None or j not in self._sent:
+            self._last_sent = None
+            return
+        out = copy.deepcopy(self._sent[j])
+        if corrupt:
+            out.joint_position[0] = float("nan")
+        self.lcm.Publish(self.scenario.link.status_channel, out.encode())
+        self._last_sent = out
+        self._last_sent_seq = max(self._last_sent_seq, int(out.seq))
+
+    def _advance_to(self, t_next: float) -> str | None:
+        """Simulates to t_next through the fault-event boundaries, applying locks; a divergence reason or None."""
+        from coopft_drake.simulation.run import _divergence, apply_joint_locks
+
+        for b in self._boundaries:
+            if self.context.get_time() + 1e-12 < b <= t_next + 1e-12:
+                self.simulator.AdvanceTo(b)
+                apply_joint_locks(self, self.context)
+        return _divergence(self, self.context)
+
+    def trip_watchdog(self, reason: str) -> None:
+        """Engages every brake with zero torque for good, and records why."""
+        if self._watchdog is not None:
+            return
+        from coopft_drake.simulation.run import apply_joint_locks
+
+        self._decoder.trip(self._decoder.GetMyMutableContextFromRoot(self.context))
+        apply_joint_locks(self, self.context)
+        self._watchdog = _Watchdog(self.context.get_time(), reason)
+        log.warning("servo board: every brake engaged at t = %.3f s: %s", self.context.get_time(), reason)
+
+    # -- lock-step ------------------------------------------------------------------------------------
+    def poll(self) -> bool:
+        """One non-blocking lock-step step: if the command of the current tick has arrived, simulate one
+        period and publish the next status; else re-send the status or time out. True when finished."""
+        if self._done:
+            return True
+        now = time.perf_counter()
+        link = self.scenario.link
+        if self._command_seq >= self._k:
+            last = self._k + 1 >= len(self._publish_points)
+            t_next = self.scenario.duration if last else self._publish_points[self._k + 1]
+            why = self._advance_to(t_next)
+            self._k += 1
+            self._record_sample()
+            if why is not None:
+                self.trip_watchdog(f"plant diverged: {why}")
+                self.finish(f"plant diverged: {why}")
+                return True
+            if last:
+                self.finish(None)
+                return True
+            self._publish_status()
+            self._wait_start = self._resend_at = now
+            return False
+        limit = link.connect_timeout if self._commands == 0 else link.command_timeout
+        if now - self._wait_start > limit:
+            self.trip_watchdog(f"no command for {limit:g} s of wall time")
+            self.finish(f"no command for {limit:g} s")
+            return True
+        if self._last_sent is not None and now - self._resend_at > link.resend_interval:
+            self.lcm.Publish(link.status_channel, self._last_sent.encode())
+            self._resend_at = now
+        return False
+
+    # -- real time ------------------------------------------------------------------------------------
+    def _run_realtime(self) -> None:
+        from coopft_drake.simulation.run import _divergence, apply_joint_locks
+
+        link = self.scenario.link
+        h = self.scenario.plant.time_step
+        while self._commands == 0:  # publish status 0 until the controller answers
+            if time.perf_counter() - self._wait_start > link.connect_timeout:
+                self.trip_watchdog(f"no command for {link.connect_timeout:g} s of wall time")
+                self.finish(f"no command for {link.connect_timeout:g} s")
+                return
+            self.lcm.HandleSubscriptions(int(1000 * link.resend_interval))
+            if self._commands == 0 and self._last_sent is not None:
+                self.lcm.Publish(link.status_channel, self._last_sent.encode())
+        wall0 = time.perf_counter() - self.context.get_time()  # board time now = the first command's arrival
+        d = self.scenario.duration
+        plant_steps = {j * h for j in range(1, int(np.floor(d / h + 1e-9)) + 1)}
+        steps = sorted(t for t in set(self._boundaries) | plant_steps if self.context.get_time() + 1e-12 < t <= d)
+        publish = set(self._publish_points)
+        seq_at_tick, missed = self._command_seq, 0
+        for t_next in steps:
+            while (wait := wall0 + t_next - time.perf_counter()) > 0:
+                self.lcm.HandleSubscriptions(max(1, int(1000 * wait)))
+            self.simulator.AdvanceTo(t_next)
+            apply_joint_locks(self, self.context)
+            if t_next not in publish:
+                continue
+            self._k += 1
+            self._record_sample()
+            why = _divergence(self, self.context)
+            if why is not None:
+                self.trip_watchdog(f"plant diverged: {why}")
+                self.finish(f"plant diverged: {why}")
+                return
+            if time.perf_counter() - self._command_wall > link.command_timeout:
+                self.trip_watchdog(f"no command for {link.command_timeout:g} s of wall time")
+                self.finish(f"no command for {link.command_timeout:g} s")
+                return
+            missed = missed + 1 if self._command_seq == seq_at_tick else 0
+            seq_at_tick = self._command_seq
+            if missed > link.max_missed_periods:
+                self.trip_watchdog(f"no new command for {missed} control periods")
+            self._publish_status()
+        self._record_sample()
+        self.finish(None)
+
+    # -- either mode ----------------------------------------------------------------------------------
+    def run(self, out_dir=None) -> dict:
+        """Runs the board until the end of its scenario or a timeout; returns (and writes) the summary."""
+        self.start()
+        if self.scenario.link.mode == "realtime":
+            self._run_realtime()
+        else:
+            while not self.poll():
+                self.lcm.HandleSubscriptions(5)
+        if out_dir is not None:
+            self.write_outputs(out_dir)
+        return self.summary
+
+    def finish(self, stop_reason) -> dict:
+        """Ends the run (idempotent) and builds the summary."""
+        if self._done:
+            return self.summary
+        self._done = True
+        self._stop_reason = stop_reason
+        self.summary = self._make_summary()
+        return self.summary
+
+    def _make_summary(self) -> dict:
+        s = self.scenario
+        cp = self.cooperative
+        q = np.array([x[1] for x in self._samples]).reshape(len(self._samples), self._n)
+        pose = metrics.load_pose_series(q, cp.geometry) if len(q) else np.zeros((0, 3))
+        from coopft_drake.simulation.diagram import nominal_plan
+
+        goal = nominal_plan(s).goal
+        sim_time = float(self.context.get_time())
+        wall = time.perf_counter() - self._wall0 if self._started else 0.0
+        return {
+            "role": "servo_board",
+            "completed": self._stop_reason is None and sim_time >= s.duration - 1e-9,
+            "stop_reason": self._stop_reason,
+            "mode": s.link.mode,
+            "lcm_url": s.lcm_url,
+            "sim_time": sim_time,
+            "wall_time": float(wall),
+            "realtime_rate": float(sim_time / wall) if wall > 0 else None,
+            "ticks": int(self._k),
+            "commands_received": int(self._commands),
+            "watchdog": None if self._watchdog is None else {"time": self._watchdog.time, "reason": self._watchdog.reason},
+            "faults_injected": [
+                {"kind": f.kind, "arm": f.arm, "joint": f.joint, "onset": f.onset, "clear": f.clear} for f in s.faults
+            ],
+            "link_faults_injected": [{"kind": f.kind, "onset": f.onset, "clear": f.clear} for f in s.link.faults],
+            "final_load_pose": pose[-1].tolist() if len(pose) else None,
+            "final_load_error_vs_scenario_goal": metrics.final_pose_error(pose[-1], goal) if len(pose) else None,
+            "max_loop_closure_error": float(max(loop_closure_errors(x, cp.geometry).max() for x in q)) if len(q) else 0.0,
+        }
+
+    def log_data(self) -> dict:
+        """True joint angles and load pose at each tick (and the end)."""
+        t = np.array([x[0] for x in self._samples])
+        q = np.array([x[1] for x in self._samples]).reshape(len(self._samples), self._n)
+        return {"time": t, "q_true": q, "load_pose_true": metrics.load_pose_series(q, self.cooperative.geometry)}
+
+    def write_outputs(self, out_dir) -> None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out / "log.npz", **self.log_data())
+        (out / "summary.json").write_text(json.dumps(self.summary, indent=2, allow_nan=True) + "\n")
