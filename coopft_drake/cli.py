@@ -62,6 +62,17 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=None, help="simulation processes (default: all cores)")
     ev.add_argument("--out", metavar="DIR", default="out/evaluate", help="output directory (default: out/evaluate)")
 
+    sv = sub.add_parser(
+        "servo", help="servo-board stand-in: the simulated station (plant, sensors, faults) behind LCM for a hardware run"
+    )
+    sv.add_argument("--lcm-url", metavar="URL", help="LCM bus, e.g. udpm://239.255.76.67:7667?ttl=0 (default: the scenario's)")
+    sv.add_argument(
+        "--scenario", metavar="FILE", help="the board's scenario: plant, sensors, faults (default: the embedded default)"
+    )
+    sv.add_argument("--set", metavar="YAML", action="append", default=[], help="override YAML after the file (repeatable)")
+    sv.add_argument("--mode", choices=("lockstep", "realtime"), help="link mode (default: the scenario's link.mode)")
+    sv.add_argument("--out", metavar="DIR", default=None, help="write the board's summary.json and log.npz (true motion) here")
+
     dg = sub.add_parser("diagram", help="write the default scenario's diagram as graphviz .dot and .svg")
     dg.add_argument("--out", metavar="DIR", default="out/diagram", help="output directory (default: out/diagram)")
     dg.add_argument("--scenario", metavar="FILE", help="scenario YAML (default: the embedded default scenario)")
@@ -181,13 +192,37 @@ def cmd_evaluate(args) -> int:
     return EXIT_OK
 
 
+def cmd_servo(args) -> int:
+    import yaml
+
+    from coopft_drake.hardware.servo import ServoBoard
+
+    overrides = list(args.set)
+    if args.lcm_url is not None:
+        overrides.append(yaml.safe_dump({"lcm_url": args.lcm_url}))
+    if args.mode is not None:
+        overrides.append(yaml.safe_dump({"link": {"mode": args.mode}}))
+    scenario = _scenario(args.scenario, overrides)
+    board = ServoBoard(scenario)
+    print(f"coopft servo: {scenario.link.mode} on {scenario.lcm_url}, waiting for the controller", file=sys.stderr)
+    s = board.run(args.out)
+    keys = ("completed", "stop_reason", "sim_time", "wall_time", "ticks", "commands_received", "watchdog", "final_load_pose")
+    print(json.dumps({k: s[k] for k in keys}))
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING, format="coopft: %(levelname)s: %(message)s")
     args = _parser().parse_args(argv)
     try:
-        return {"simulate": cmd_simulate, "diagram": cmd_diagram, "train": cmd_train, "evaluate": cmd_evaluate}[args.command](
-            args
-        )
+        commands = {
+            "simulate": cmd_simulate,
+            "diagram": cmd_diagram,
+            "train": cmd_train,
+            "evaluate": cmd_evaluate,
+            "servo": cmd_servo,
+        }
+        return commands[args.command](args)
     except ScenarioError as e:
         return _bad_input(str(e))
     except ModelError as e:

@@ -294,7 +294,7 @@ class ServoBoard:
             return
         out = copy.deepcopy(self._sent[j])
         if corrupt:
-            out.joint_position[0] = float("nan")
+            out.joint_position = [float("nan"), *list(out.joint_position)[1:]]
         self.lcm.Publish(self.scenario.link.status_channel, out.encode())
         self._last_sent = out
         self._last_sent_seq = max(self._last_sent_seq, int(out.seq))

@@ -1,0 +1,116 @@
+"""Lock-step over memq:// in one process (one shared DrakeLcm): same results as the in-process simulation;
+link faults end the run safely with a clear summary."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import Simulator
+
+from coopft_drake.hardware.run import simulate_hardware, simulate_in_process
+from coopft_drake.hardware.servo import ServoBoard
+from coopft_drake.scenario import default_scenario, load_scenario
+from coopft_drake.simulation.diagram import build_diagram
+from coopft_drake.simulation.run import simulate
+
+
+@pytest.fixture(scope="module")
+def fig3_reference():
+    return simulate(default_scenario(), progress=False)
+
+
+def test_lockstep_matches_the_in_process_simulation(fig3_reference, tmp_path):
+    ref = fig3_reference
+    res, board = simulate_in_process(default_scenario(), out_dir=tmp_path)
+    s, b = res.summary, board.summary
+    assert s["completed"] and b["completed"] and s["link_fault"] is None and b["watchdog"] is None
+    assert s["faults_injected"] is None and b["faults_injected"][0]["kind"] == "FSJF"  # the schedule stays with the board
+    period = default_scenario().control.period
+    (d_ref,), (d_hw,) = ref.summary["detections"], s["detections"]
+    assert (d_hw["kind"], d_hw["arm"], d_hw["joint"]) == (d_ref["kind"], d_ref["arm"], d_ref["joint"])
+    assert abs(d_hw["time"] - d_ref["time"]) <= period + 1e-9
+    assert s["reconfigurations"] == ref.summary["reconfigurations"]
+    true_final = ref.log["load_pose_true"][-1]
+    assert np.linalg.norm(np.asarray(b["final_load_pose"])[:2] - true_final[:2]) < 1e-3
+    assert abs(s["final_load_error"]["position"] - ref.summary["final_load_error"]["position"]) < 1e-3
+    # in fact bit for bit: the controller read the same samples and commanded the same torques
+    for key in ("joint_position_measured", "joint_velocity_estimated", "wrist_wrench_measured", "joint_torque_commanded"):
+        np.testing.assert_array_equal(res.log[key], ref.log[key])
+    np.testing.assert_array_equal(b["final_load_pose"], true_final)
+    assert json.loads((tmp_path / "summary.json").read_text())["hardware"] is True
+
+
+LINK_FAULT_RUN = ["duration: 1.5", "faults: []", "link: {status_timeout: 0.05}"]
+
+
+@pytest.mark.parametrize(
+    "fault, kind, first_tick",
+    [
+        ("{kind: missing, onset: 0.5}", "missing", 0.5 + 3 * 0.05),  # 4th period without a status
+        ("{kind: late, onset: 0.5, delay: 3}", "late", 0.5 + 3 * 0.05),  # arrives 3 periods late
+        ("{kind: out_of_order, onset: 0.5}", "out_of_order", 0.5),
+        ("{kind: nonfinite, onset: 0.5}", "nonfinite", 0.5),
+    ],
+)
+def test_link_fault_brakes_safely_and_ends_with_a_summary(tmp_path, fault, kind, first_tick, caplog):
+    controller = load_scenario(overrides=LINK_FAULT_RUN)
+    board_scenario = load_scenario(overrides=[*LINK_FAULT_RUN, f"link: {{faults: [{fault}]}}"])
+    res, board = simulate_in_process(controller, board_scenario, out_dir=tmp_path)
+    s = res.summary
+    assert s["completed"] is False and s["diverged"] is False
+    assert s["link_fault"]["kind"] == kind and s["link_fault"]["time"] == pytest.approx(first_tick)
+    assert s["link_fault"]["detail"] and kind.split("_")[0] in caplog.text.replace("-", "_")
+    assert s["sim_time"] < 1.0
+    # every brake engaged, zero torque: what the board applies at the end
+    decoder = board.diagram.GetSubsystemByName("command_decoder")
+    dec_ctx = decoder.GetMyContextFromRoot(board.context)
+    assert decoder.GetOutputPort("joint_brake_commanded").Eval(dec_ctx).all()
+    assert not decoder.GetOutputPort("joint_torque_commanded").Eval(dec_ctx).any()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["link_fault"]["kind"] == kind
+
+
+def test_supervisor_brakes_every_joint_on_a_link_fault():
+    s = dataclasses.replace(default_scenario(), hardware=True)
+    sup = build_diagram(s, lcm=DrakeLcm("memq://")).diagram.GetSubsystemByName("supervisor")
+    ctx = sup.CreateDefaultContext()
+    sup.GetInputPort("joint_faults").FixValue(ctx, np.full(12, np.nan))
+    sup.GetInputPort("joint_position").FixValue(ctx, np.zeros(6))
+    sup.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
+    sup.GetInputPort("link_status").FixValue(ctx, [0, np.nan, 0, 0, 3, -1])
+    sim = Simulator(sup, ctx)
+    sim.Initialize()
+    sim.AdvanceTo(0.06)
+    assert not sup.GetOutputPort("joint_brake_commanded").Eval(ctx).any()
+    sup.GetInputPort("link_status").FixValue(ctx, [4, 0.1, 0, 0, 3, 4])  # nonfinite status at t = 0.1
+    sim.AdvanceTo(0.11)
+    assert sup.GetOutputPort("joint_brake_commanded").Eval(ctx).all()
+    sup.GetInputPort("link_status").FixValue(ctx, [0, np.nan, 0, 0, 3, -1])
+    sim.AdvanceTo(1.0)
+    assert sup.GetOutputPort("joint_brake_commanded").Eval(ctx).all()  # never released
+
+
+def test_controller_without_a_board_stops_after_the_connect_timeout(tmp_path):
+    s = load_scenario(overrides=["duration: 1.0", "{hardware: true, lcm_url: 'memq://', link: {connect_timeout: 0.1}}"])
+    res = simulate_hardware(s, tmp_path, lcm=DrakeLcm("memq://"))
+    assert res.summary["completed"] is False and res.summary["link_fault"]["kind"] == "missing"
+    assert "connect_timeout" in res.summary["link_fault"]["detail"]
+    assert (tmp_path / "summary.json").is_file()
+
+
+def test_board_without_a_controller_brakes_and_stops(tmp_path):
+    s = load_scenario(overrides=["duration: 1.0", "{lcm_url: 'memq://', link: {connect_timeout: 0.1}}"])
+    board = ServoBoard(s, DrakeLcm("memq://"))
+    summary = board.run(tmp_path)
+    assert summary["completed"] is False and "no command" in summary["stop_reason"]
+    assert summary["watchdog"]["reason"].startswith("no command")
+    assert json.loads((tmp_path / "summary.json").read_text())["role"] == "servo_board"
+
+
+def test_board_scenario_is_its_own():
+    """The controller side's scenario may list faults: they are ignored (the board's are the real ones)."""
+    s = dataclasses.replace(default_scenario(), duration=0.5)
+    res, board = simulate_in_process(s, dataclasses.replace(s, faults=[]))
+    assert res.summary["faults_injected"] is None and board.summary["faults_injected"] == []
