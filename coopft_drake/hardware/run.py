@@ -137,6 +137,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
 
     seen = None
     k = -1
+    t0_wall = loop_end = None
     try:
         if not wait_for_status(lcm, monitor, None, time.perf_counter() + link.connect_timeout, idle):
             detail = f"no status from the servo board within link.connect_timeout = {link.connect_timeout:g} s"
@@ -171,6 +172,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
                     break
             else:
                 simulator.AdvanceTo(s.duration)  # the logs of the last tick are published at its end
+            loop_end = time.perf_counter()
     except Exception as e:  # recorded, then re-raised once the outputs exist
         error = e
         log.error("hardware run failed at t = %.4f s: %s", context.get_time(), e)
@@ -191,6 +193,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
         "duplicate_statuses": monitor.duplicates,
         "commands_resent": resent[0],
         "ticks": k + 1,
+        "loop_wall_time": None if loop_end is None else loop_end - t0_wall,  # first status to the end
     }
     if out_dir is not None:
         from pathlib import Path
