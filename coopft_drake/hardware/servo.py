@@ -5,7 +5,7 @@ controller side never sees them). Its diagram, named ``servo_board``:
 
     command_subscriber (LcmSubscriberSystem on link.command_channel) -> command_decoder
     (:class:`ServoCommandDecoder`) -> station (:func:`coopft_drake.plant.station.make_station`: plant,
-    encoders, velocity filter, wrist F/T, fault injection) -> status_encoder (:class:`ServoStatusEncoder`)
+    encoders, velocity filter, wrist F/T, fault injection) -> status_sampler (:class:`ServoStatusSampler`)
 
 and :class:`ServoBoard` runs it. At every control tick t_k it publishes the station's readings at t_k
 (what the in-process controller reads at its tick), and applies the command of tick k from the plant step
