@@ -27,6 +27,7 @@ from coopft_drake.control.modes import (
     PHASE_STOPPED,
 )
 from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state
+from coopft_drake.hardware.link import LINK_STATUS_SIZE
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
 
 EVENT_PASSIVE, EVENT_LOCKED, EVENT_BRAKE, EVENT_RELEASE, EVENT_STOP = 1, 2, 3, 4, 5
@@ -42,6 +43,7 @@ STOP_REASONS = {
     2: "two locked joints on one arm",
     3: "Q(q) ill-conditioned (R_p of eq 21/22 near rank deficiency)",
     4: "load tracking lost under the reconfigured law (a misisolated joint?)",
+    5: "servo-board link fault (hardware runs)",
 }
 TRACKING_LOST = (0.03, 0.25)
 """[m, rad] under the reconfigured law, a measured load pose this far from the supervisor's own replanned
@@ -174,6 +176,7 @@ class Supervisor(LeafSystem):
         - joint_faults
         - joint_position
         - joint_velocity
+        - link_status (only with ``link_input=True``)
         output_ports:
         - controller_mode
         - replan
@@ -187,6 +190,10 @@ class Supervisor(LeafSystem):
     :func:`decode_transitions`). All discrete state, changed at ticks. Strategy ``brake``: all brakes on
     at an FSJF declaration, released BRAKE_HOLD later with a replan from rest; ``current_velocity``:
     replan at once from the current load velocity; ``auto``: :func:`choose_strategy`.
+
+    With ``link_input=True`` (hardware runs, coopft_drake/hardware) a link fault on ``link_status``
+    (``link_status[0]`` > 0, see :mod:`coopft_drake.hardware.link`) is a safe stop (every brake on for
+    good, reason 5) at the tick it is reported, whatever the phase; the run loop then logs why and ends.
     """
 
     def __init__(
@@ -198,6 +205,7 @@ class Supervisor(LeafSystem):
         strategy: str,
         joint_lower=None,
         joint_upper=None,
+        link_input: bool = False,
     ):
         super().__init__()
         n = 3 * geometry.num_arms
@@ -207,6 +215,7 @@ class Supervisor(LeafSystem):
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
+        self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         self._mode = self.DeclareDiscreteState(BasicVector(np.zeros(n + 1)))
         self._plan = self.DeclareDiscreteState(21)
         # [brake release time, number of transitions, goal (3)]: the goal the load is sent to now
@@ -264,7 +273,12 @@ class Supervisor(LeafSystem):
         phase, status = int(mode[0]), mode[1:].copy()
         aux = context.get_discrete_state(self._aux).value()
         goal = aux[2:5].copy()
-        if phase == PHASE_STOPPED or self._strategy == "none":
+        if phase == PHASE_STOPPED:
+            return
+        if self._link is not None and self._link.HasValue(context) and self._link.Eval(context)[0] > 0.5:
+            self._stop(context, state, status, 5)  # the board's readings are no longer trustworthy
+            return
+        if self._strategy == "none":
             return
         if phase == PHASE_BRAKING:
             if t >= aux[0] - 1e-9:  # release the brakes, replan from rest
