@@ -51,6 +51,12 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--per-class", type=int, default=30, help="runs per FSJF/LJF class for the RBFN (default 30)")
     tr.add_argument("--fault-free", type=int, default=20, help="fault-free runs for the RBFN (default 20)")
     tr.add_argument("--epochs", type=int, default=8000, help="MLP training epochs (default 8000)")
+    tr.add_argument(
+        "--residual-leak",
+        type=float,
+        default=0.5,
+        help="lambda of the residual accumulation r + lambda r_prev the RBFN classifies, in [0, 1) (default 0.5; 0 = paper)",
+    )
     tr.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     ev = sub.add_parser("evaluate", help="the Table 1 campaign: table.json, table.md and per-run records")
@@ -139,6 +145,8 @@ def cmd_train(args) -> int:
             return _bad_input(f"--{name.replace('_', '-')} must be >= {2 if name == 'arms' else 1}, got {value}")
     if args.workers is not None and args.workers < 1:
         return _bad_input(f"--workers must be >= 1, got {args.workers}")
+    if not 0.0 <= args.residual_leak < 1.0:
+        return _bad_input(f"--residual-leak must be in [0, 1), got {args.residual_leak}")
     if args.data is not None and not Path(args.data).is_dir():
         return _bad_input(f"--data: {args.data!r} is not a directory (allowed: a directory written by coopft train)")
     try:
@@ -152,6 +160,7 @@ def cmd_train(args) -> int:
             per_class=args.per_class,
             fault_free=args.fault_free,
             epochs=args.epochs,
+            residual_leak=args.residual_leak,
             progress=not args.no_progress,
         )
     except TrainingDataError as e:

@@ -151,7 +151,13 @@ class FdiConfig:
     """Neural FDI model file (made by `coopft train`); null = the model shipped with the package."""
 
     consecutive: int = 4
-    """The paper's fault criterion: a fault is declared when its RBFN output wins d consecutive samples."""
+    """d of the fault criterion: a fault is declared when d consecutive samples agree (paper: d = 4)."""
+
+    criterion: str = "joint"
+    """What the d samples must agree on. joint: one joint's FSJF or LJF output wins d samples in a row,
+    and the kind is LJF if the joint was at rest (zeta) in most of them, else FSJF (beyond the paper: the
+    RBFN often alternates between the two kinds of the right joint); paper: one class wins d samples in
+    a row. Measured side by side in docs/results.md."""
 
     max_joint_faults: int = 1
     """How many FSJF/LJF the neural FDI declares in a run, at most one per arm (paper: one fault at a time;
@@ -522,6 +528,8 @@ def validate(s: Scenario) -> None:
         raise ScenarioError("fdi.detector", f"unknown detector {s.fdi.detector!r}", ", ".join(DETECTORS))
     if isinstance(s.fdi.consecutive, bool) or not isinstance(s.fdi.consecutive, int) or s.fdi.consecutive < 1:
         raise ScenarioError("fdi.consecutive", f"got {s.fdi.consecutive!r}", "an integer >= 1")
+    if s.fdi.criterion not in ("joint", "paper"):
+        raise ScenarioError("fdi.criterion", f"unknown value {s.fdi.criterion!r}", "joint, paper")
     mj = s.fdi.max_joint_faults
     if isinstance(mj, bool) or not isinstance(mj, int) or not 1 <= mj <= s.plant.arms:
         raise ScenarioError("fdi.max_joint_faults", f"got {mj!r}", f"an integer from 1 to plant.arms ({s.plant.arms})")

@@ -101,21 +101,59 @@ def test_model_file_round_trip_and_errors(tmp_path):
         load_model(tmp_path / "corrupt.npz")
 
 
-def test_decision_needs_d_consecutive_wins():
-    """A model whose RBFN always picks class 4 (FSJF at arm 2 joint 2): declared at the d-th residual."""
+@pytest.mark.parametrize(
+    "criterion, speed, declared",
+    [("paper", 0.0, 4), ("joint", 0.1, 4), ("joint", 0.0, 6 + 4)],  # joint: the kind from zeta (at rest = LJF)
+)
+def test_decision_needs_d_consecutive_wins(criterion, speed, declared):
+    """A model whose RBFN always picks class 4 (FSJF at arm 2 joint 2): declared at the d-th residual; by
+    the joint criterion the kind follows the joint's motion over those samples."""
     model = _tiny_model()
     model.rbfn.W[:] = 0.0
     model.rbfn.W[-1, 4] = 1.0  # bias row -> class 4 always wins
-    fdi = NeuralFDI(model, 0.05, consecutive=4)
+    fdi = NeuralFDI(model, 0.05, consecutive=4, criterion=criterion)
     ctx = fdi.CreateDefaultContext()
-    for name in ("joint_position", "joint_velocity", "wrist_wrench", "joint_torque_commanded"):
+    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
         fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, speed))
     sim = Simulator(fdi, ctx)
     sim.AdvanceTo(0.16)  # ticks at 0 (no previous sample), 0.05, 0.10, 0.15: three residuals
     assert np.all(np.isnan(fdi.GetOutputPort("joint_faults").Eval(ctx)))
     sim.AdvanceTo(0.21)  # the fourth
     faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
-    assert faults[4] == pytest.approx(0.2) and np.isnan(np.delete(faults, 4)).all()
+    assert faults[declared] == pytest.approx(0.2) and np.isnan(np.delete(faults, declared)).all()
+
+
+def test_joint_criterion_survives_kind_flicker():
+    """The RBFN alternating FSJF j / LJF j keeps the joint's count going (the per-class count restarts)."""
+    from coopft_drake.fdi.neural import fault_criterion, joint_criterion
+
+    faults = np.full(12, np.nan)
+    last, count, zrun, declared_at = -1, 0, np.zeros(4), None
+    c_last, c_count, c_declared = -1, 0, None
+    for i, k in enumerate([5, 11, 5, 11, 5, 11]):
+        last, count, zrun, f = joint_criterion(k, np.zeros(6), last, count, zrun, faults, 4, 0.05 * i)
+        if f is not None and declared_at is None:
+            declared_at = (int(np.flatnonzero(np.isfinite(f))[0]), 0.05 * i)
+        c_count, g = fault_criterion(k, c_last, c_count, faults, 4, 0.05 * i)
+        c_last = k
+        c_declared = c_declared or g
+    assert declared_at == (5, pytest.approx(0.15)) and c_declared is None  # moving joint: FSJF at the 4th sample
+    last, count, zrun, f = joint_criterion(12, np.zeros(6), 5, 3, np.zeros(4), faults, 4, 1.0)
+    assert (last, count, f) == (-1, 0, None)  # normal won: the run restarts
+
+
+def test_accumulated_residual_matches_training_features():
+    """The online accumulation and the training features use one function: same numbers."""
+    from coopft_drake.fdi.neural import accumulate_residual
+
+    rng = np.random.default_rng(0)
+    r = rng.normal(size=(10, 6))
+    acc, online = np.zeros(6), []
+    for x in r:
+        acc = accumulate_residual(x, acc, 0.5)
+        online.append(acc)
+    np.testing.assert_allclose(online[-1], sum(0.5 ** (9 - k) * r[k] for k in range(10)))
 
 
 def test_shipped_model_loads():

@@ -162,16 +162,24 @@ def mlp_patterns(runs, arm: int):
     return np.vstack(X), np.vstack(Y)
 
 
-def residual_features(run: RunData, mlps, zeta_threshold: float):
-    """Per tick k >= 1: residual r = q̇_k - MLP(tick k - 1) (eq 12) and zeta_k = |q̇_k| < delta.
+def residual_features(run: RunData, mlps, zeta_threshold: float, leak: float = 0.0):
+    """Per tick k >= 1: residual r = q̇_k - MLP(tick k - 1) (eq 12), accumulated with ``leak`` (see
+    coopft_drake.fdi.neural.accumulate_residual; 0 = the paper's raw residual) and zeta_k = |q̇_k| < delta.
 
     Returns (R (N-1, 3m), Z (N-1, 3m), labels (N-1,), times (N-1,))."""
+    from coopft_drake.fdi.neural import accumulate_residual
+
     m = run.spec.arms
     R = np.zeros((len(run.time) - 1, 3 * m))
     for i in range(m):
         sl = slice(3 * i, 3 * i + 3)
         X = np.hstack([run.q[:-1, sl], run.qd[:-1, sl], run.h[:-1, sl], run.tau[:-1, sl]])
         R[:, sl] = run.qd[1:, sl] - mlps[i].predict(X)
+    if leak:
+        acc = np.zeros(3 * m)
+        for k in range(len(R)):
+            acc = accumulate_residual(R[k], acc, leak)
+            R[k] = acc
     Z = (np.abs(run.qd[1:]) < zeta_threshold).astype(float)
     return R, Z, run.labels[1:], run.time[1:]
 

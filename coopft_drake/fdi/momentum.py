@@ -94,9 +94,10 @@ class MomentumFDI(ActuatorFdiSystem):
         zeta_threshold: float = 4e-3,
         gain: float = OBSERVER_GAIN,
         max_faults: int = 1,
+        criterion: str = "joint",
     ):
         n = 3 * geometry.num_arms
-        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults)
+        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults, criterion)
         self._g, self._arms, self._K = geometry, arms, float(gain)
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]
         self._prev_qd_state = self.DeclareDiscreteState(3 * n)  # previous q, q̇, h (their rate needs tau read now)

@@ -30,6 +30,11 @@ class NeuralFdiModel:
         return len(self.mlps) if self.mlps else int(self.meta["num_arms"])
 
     @property
+    def residual_leak(self) -> float:
+        """lambda of :func:`accumulate_residual` the RBFN was trained with (0 in older model files)."""
+        return float(self.meta.get("residual_leak", 0.0))
+
+    @property
     def residual(self) -> str:
         """ "mlp" (eq 10-12) or "momentum" (the model-based baseline: no MLPs in the file)."""
         return self.meta.get("residual", "mlp")
@@ -88,6 +93,54 @@ def default_model_path(num_arms: int, residual: str = "mlp") -> Path:
     return models_root() / "neural_fdi" / name
 
 
+def accumulate_residual(r: np.ndarray, previous: np.ndarray, leak: float) -> np.ndarray:
+    """r_acc,k = r_k + lambda r_acc,k-1: the residual the RBFN classifies when the model was trained with
+    a leak (beyond the paper, which classifies r_k). A fault's residual persists over samples while the
+    fault-free one is mostly noise, so accumulating raises the fault's signal: with lambda = 0.5 a steady
+    residual doubles while white noise grows by 1.15 (measured effect in docs/results.md)."""
+    return r + leak * previous
+
+
+def joint_criterion(
+    k: int,
+    zeta: np.ndarray,
+    last: int,
+    count: int,
+    zeta_run: np.ndarray,
+    faults: np.ndarray,
+    d: int,
+    t: float,
+    max_faults: int = 1,
+):
+    """The fault criterion by joint (beyond the paper's per-class one, :func:`fault_criterion`).
+
+    Joint j is declared faulty when one of its two classes (FSJF j or LJF j) wins ``d`` consecutive
+    samples; its kind is then LJF if zeta_j (|q̇_j| < delta: the joint is at rest) held in most of those
+    samples, else FSJF. The RBFN often alternates between the two kinds of the right joint while it is
+    certain of the joint, which resets the per-class count; a locked joint's encoder stops, a free-swinging
+    one moves with the chain. ``zeta_run`` (d,) holds zeta of the current joint over the current run,
+    newest last. Returns (last joint, count, zeta_run, faults or None); joint -1 = normal won.
+    """
+    n = len(faults) // 2
+    if k >= 2 * n:
+        return -1, 0, np.zeros(d), None
+    j = k % n
+    if j == last:
+        count += 1
+        zeta_run = np.append(zeta_run[1:], zeta[j])
+    else:
+        count, zeta_run = 1, np.append(np.zeros(d - 1), zeta[j])
+    full = np.sum(np.isfinite(faults)) >= max_faults
+    if count >= d and not full and j not in faulty_joints_arms(faults):
+        f = faults.copy()
+        f[j + (n if zeta_run.mean() > 0.5 else 0)] = t
+        return j, count, zeta_run, f
+    return j, count, zeta_run, None
+
+
+CRITERIA = ("joint", "paper")
+
+
 class RbfnInference:
     """Allocation-free single-sample RBFN evaluation (scratch buffers only, no state)."""
 
@@ -142,10 +195,22 @@ class ActuatorFdiSystem(LeafSystem):
     """What the FSJF/LJF detectors share: the four input ports, the residual and declaration outputs, and
     the RBFN + criterion decision on a residual (subclasses compute the residual in their tick)."""
 
-    def __init__(self, num_joints: int, rbfn, period: float, consecutive: int, zeta_threshold: float, max_faults: int = 1):
+    def __init__(
+        self,
+        num_joints: int,
+        rbfn,
+        period: float,
+        consecutive: int,
+        zeta_threshold: float,
+        max_faults: int = 1,
+        criterion: str = "joint",
+        residual_leak: float = 0.0,
+    ):
         super().__init__()
         n = int(num_joints)
-        self._max_faults = int(max_faults)
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion {criterion!r}: expected one of {CRITERIA}")
+        self._max_faults, self._criterion, self._leak = int(max_faults), criterion, float(residual_leak)
         self._n, self._T = n, float(period)
         self._d, self._delta = int(consecutive), float(zeta_threshold)
         self._rbfn = RbfnInference(rbfn)
@@ -153,7 +218,9 @@ class ActuatorFdiSystem(LeafSystem):
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
-        self._run = self.DeclareDiscreteState(2)  # [winning class, consecutive wins]
+        self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
+        self._zeta_run = self.DeclareDiscreteState(int(consecutive))  # joint criterion: zeta of the run's joint
+        self._acc = self.DeclareDiscreteState(n)  # the accumulated residual (accumulate_residual)
         self._faults = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._resid = self.DeclareDiscreteState(n)
         self.DeclareStateOutputPort("joint_faults", self._faults)
@@ -164,8 +231,12 @@ class ActuatorFdiSystem(LeafSystem):
         raise NotImplementedError
 
     def _decide(self, context, state, r: np.ndarray, qd: np.ndarray) -> None:
-        """Stores the residual, classifies [r, zeta] and applies the paper's criterion."""
+        """Stores the residual, classifies [r (accumulated with the model's leak), zeta] and applies the
+        criterion (``joint`` or the paper's per-class one)."""
         state.get_mutable_vector(self._resid).SetFromVector(r)
+        if self._leak:
+            r = accumulate_residual(r, context.get_discrete_state(self._acc).value(), self._leak)
+            state.get_mutable_vector(self._acc).SetFromVector(r)
         faults = context.get_discrete_state(self._faults).value()
         zeta = (np.abs(qd) < self._delta).astype(float)
         masked = list(faulty_joints_arms(faults)) if self._max_faults > 1 else []
@@ -175,7 +246,15 @@ class ActuatorFdiSystem(LeafSystem):
             zeta[masked] = 0.0
         k = int(np.argmax(self._rbfn(r, zeta)))
         last, count = context.get_discrete_state(self._run).value()
-        count, declared = fault_criterion(k, int(last), int(count), faults, self._d, context.get_time(), self._max_faults)
+        t = context.get_time()
+        if self._criterion == "joint":
+            zrun = context.get_discrete_state(self._zeta_run).value()
+            k, count, zrun, declared = joint_criterion(
+                k, zeta, int(last), int(count), zrun, faults, self._d, t, self._max_faults
+            )
+            state.get_mutable_vector(self._zeta_run).SetFromVector(zrun)
+        else:
+            count, declared = fault_criterion(k, int(last), int(count), faults, self._d, t, self._max_faults)
         state.get_mutable_vector(self._run).SetFromVector([k, count])
         if declared is not None:
             state.get_mutable_vector(self._faults).SetFromVector(declared)
@@ -198,8 +277,10 @@ class NeuralFDI(ActuatorFdiSystem):
 
     Every ``period``: the residual of eq 12 compares the current velocities with each arm's MLP
     prediction from the previous sample's [q_i, q̇_i, h_i] and the torque commanded over the last period
-    (the controller's held output); the RBFN classifies [r, zeta]; fault k is declared when it wins
-    ``consecutive`` samples in a row (the paper's criterion, d = 4). Inputs are the readings after the
+    (the controller's held output); the RBFN classifies [r, zeta], r accumulated over samples if the
+    model was trained so (:func:`accumulate_residual`); a fault is declared when ``consecutive`` (d = 4)
+    samples in a row agree: on the joint (``criterion="joint"``, :func:`joint_criterion`, the default) or
+    on the class (``criterion="paper"``, :func:`fault_criterion`). Inputs are the readings after the
     kinematic FDI (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the
     paper's) and one per arm: once an arm has a declared fault, its residuals and zeta are shown to the
     classifier as normal (zero) so that a later fault of another arm can still be isolated.
@@ -208,10 +289,16 @@ class NeuralFDI(ActuatorFdiSystem):
     """
 
     def __init__(
-        self, model: NeuralFdiModel, period: float, consecutive: int = 4, zeta_threshold: float = 4e-3, max_faults: int = 1
+        self,
+        model: NeuralFdiModel,
+        period: float,
+        consecutive: int = 4,
+        zeta_threshold: float = 4e-3,
+        max_faults: int = 1,
+        criterion: str = "joint",
     ):
         n = 3 * model.num_arms
-        super().__init__(n, model.rbfn, period, consecutive, zeta_threshold, max_faults)
+        super().__init__(n, model.rbfn, period, consecutive, zeta_threshold, max_faults, criterion, model.residual_leak)
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._x = np.zeros(MLP_INPUTS)  # scratch
         self._prev = self.DeclareDiscreteState(3 * n + 1)  # [q, q̇, h] of the previous sample, valid flag

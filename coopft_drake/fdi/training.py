@@ -26,6 +26,9 @@ itself: 2 false alarms in 200 runs)."""
 RBFN_WINDOW = 1.0
 """[s] after the onset: faulty runs contribute their samples up to this long after the fault (later the
 fault-free controller may have driven the chain far from anything the network will see online)."""
+RESIDUAL_LEAK = 0.5
+"""lambda of coopft_drake.fdi.neural.accumulate_residual for the RBFN's residual inputs (0 = the paper's
+raw residual; 0.5 measured best of 0, 0.3, 0.5, 0.7 on the held-out runs: docs/results.md)."""
 QUIET_RELABEL = 3.0
 """Samples after the onset whose residuals are all within this many std look normal and are labelled
 normal (the fault has no visible effect yet)."""
@@ -44,6 +47,7 @@ def train(
     epochs: int = 8000,
     grid=(15, 15),
     zeta_threshold: float = 4e-3,
+    residual_leak: float = RESIDUAL_LEAK,
     data_dir=None,
     progress: bool = True,
     log=print,
@@ -69,7 +73,7 @@ def train(
         mlps.append(w)
         mlp_metrics.append(m)
         log(f"MLP arm {arm + 1}: {m['patterns']} patterns, residual std {np.round(m['residual_std'], 4).tolist()} rad/s")
-    r_ff = np.vstack([DS.residual_features(r, mlps, zeta_threshold)[0] for r in runs_mlp])
+    r_ff = np.vstack([DS.residual_features(r, mlps, zeta_threshold, residual_leak)[0] for r in runs_mlp])
     r_std = r_ff.std(axis=0)
     t_mlp = time.perf_counter() - t0
     if data_dir and rbfn_path.is_file():
@@ -78,7 +82,7 @@ def train(
         specs = DS.fault_specs(base + 500_000, per_class, fault_free, arms=arms)
         runs_rbfn = DS.generate(specs, workers, progress, desc="RBFN data (faulty + fault-free runs)")
         DS.save_runs(out / "rbfn_runs.npz", runs_rbfn)
-    R, Z, L = rbfn_patterns(runs_rbfn, mlps, r_std, zeta_threshold, arms)
+    R, Z, L = rbfn_patterns(runs_rbfn, mlps, r_std, zeta_threshold, arms, residual_leak)
     rbfn, rbfn_metrics = NN.train_rbfn(R, Z, L, DS.num_classes(arms), r_std, grid=grid, seed=seed)
     log(
         f"RBFN: {rbfn_metrics['patterns']} patterns, {rbfn_metrics['centres']} centres, "
@@ -111,20 +115,21 @@ def train(
             "epochs": epochs,
             "grid": list(grid),
             "zeta_threshold": zeta_threshold,
+            "residual_leak": residual_leak,
             "rbfn_window": RBFN_WINDOW,
             "quiet_relabel": QUIET_RELABEL,
         },
     }
-    save_model(out / f"model_m{arms}.npz", NeuralFdiModel(mlps, rbfn, {"training": report}))
+    save_model(out / f"model_m{arms}.npz", NeuralFdiModel(mlps, rbfn, {"training": report, "residual_leak": residual_leak}))
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(_report_md(report))
     log(f"wrote {out / f'model_m{arms}.npz'} in {wall:.0f} s")
     return report
 
 
-def rbfn_patterns(runs, mlps, r_std, zeta_threshold: float, arms: int):
-    """RBFN training samples from the MLP residuals (see :func:`rbfn_samples`)."""
-    return rbfn_samples(runs, lambda r: DS.residual_features(r, mlps, zeta_threshold), r_std, arms)
+def rbfn_patterns(runs, mlps, r_std, zeta_threshold: float, arms: int, residual_leak: float = 0.0):
+    """RBFN training samples from the (accumulated) MLP residuals (see :func:`rbfn_samples`)."""
+    return rbfn_samples(runs, lambda r: DS.residual_features(r, mlps, zeta_threshold, residual_leak), r_std, arms)
 
 
 def rbfn_samples(runs, features, r_std, arms: int):

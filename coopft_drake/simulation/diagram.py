@@ -54,6 +54,7 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
         scenario.fdi.consecutive,
         scenario.fdi.zeta_threshold,
         max_faults=scenario.fdi.max_joint_faults,
+        criterion=scenario.fdi.criterion,
     )
 
 
@@ -62,7 +63,7 @@ def make_neural_fdi(scenario: Scenario, cp=None) -> NeuralFDI:
     path = scenario.fdi.model or default_model_path(scenario.plant.arms)
     model = load_model(path, scenario.plant.arms)
     f = scenario.fdi
-    return NeuralFDI(model, scenario.control.period, f.consecutive, f.zeta_threshold, f.max_joint_faults)
+    return NeuralFDI(model, scenario.control.period, f.consecutive, f.zeta_threshold, f.max_joint_faults, f.criterion)
 
 
 def make_kinematic_fdi(scenario: Scenario, cp) -> KinematicFDI:
