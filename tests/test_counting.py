@@ -1,0 +1,73 @@
+"""Table 1 counting rules (SPEC §5) on hand-made records: coopft_drake.evaluation.counting."""
+
+import random
+
+import pytest
+
+from coopft_drake.evaluation import counting
+
+
+def rec(kind=None, arm=1, joint=1, onset=1.0, detections=(), error=None):
+    fault = None if kind is None else {"kind": kind, "arm": arm, "joint": joint, "onset": onset}
+    dets = [{"time": t, "kind": k, "arm": a, "joint": j} for t, k, a, j in detections]
+    return {"fault": fault, "detections": dets, "error": error, "diverged": False}
+
+
+RECORDS = [
+    rec("FSJF", 1, 1, 1.0, [(1.4, "FSJF", 1, 1)]),  # detected, isolated, 0.4 s
+    rec("FSJF", 1, 2, 0.5, [(0.7, "FSJF", 1, 3)]),  # detected, wrong joint, 0.2 s
+    rec("FSJF", 2, 1, 1.0, [(0.9, "LJF", 2, 1), (1.6, "LJF", 2, 1)]),  # before the onset, then LJF at 0.6 s
+    rec("LJF", 1, 1, 1.0, [(1.0 - 1e-12, "LJF", 1, 1)]),  # at the onset (round-off): isolated, 0 s
+    rec("LJF", 2, 3, 1.2, []),  # missed
+    rec("LJF", 2, 3, 1.2, [], error="RuntimeError: boom"),  # failed run: counts as missed
+    rec(None, detections=[(2.0, "JPF", 1, 1)]),  # false alarm
+    rec(None),
+]
+
+
+def test_first_declaration_after_onset_and_isolation():
+    assert counting.first_after_onset(RECORDS[2])["time"] == 1.6
+    assert counting.is_isolated(RECORDS[0]) and not counting.is_isolated(RECORDS[1]) and not counting.is_isolated(RECORDS[2])
+    assert counting.is_isolated(RECORDS[3])  # a declaration 1e-12 s before the onset is at the onset
+    assert counting.declared_before_onset(RECORDS[2]) and not counting.declared_before_onset(RECORDS[3])
+    assert counting.first_after_onset(RECORDS[6]) is None  # fault-free
+
+
+def test_set_table_rates():
+    t = counting.set_table(RECORDS)
+    assert (t["faulty_runs"], t["fault_free_runs"]) == (6, 2)
+    assert (t["detected"], t["isolated"], t["false_alarms"]) == (4, 2, 1)
+    assert t["detection_rate"] == pytest.approx(4 / 6)
+    assert t["isolation_rate"] == pytest.approx(2 / 6)
+    assert t["false_alarm_rate"] == pytest.approx(0.5)
+    assert t["mtd"] == pytest.approx((0.4 + 0.2 + 0.6 + 1e-12) / 4)
+    assert t["declarations_before_onset"] == 1
+    assert t["failed_runs"] == 1
+
+
+def test_breakdowns_and_confusion():
+    t = counting.set_table(RECORDS)
+    assert list(t["by_kind"]) == ["FSJF", "LJF"]
+    assert t["by_kind"]["FSJF"]["detected"] == 3 and t["by_kind"]["FSJF"]["isolated"] == 1
+    assert t["by_kind"]["LJF"]["detection_rate"] == pytest.approx(1 / 3)
+    assert list(t["by_joint"]) == [
+        "FSJF arm 1 joint 1",
+        "FSJF arm 1 joint 2",
+        "FSJF arm 2 joint 1",
+        "LJF arm 1 joint 1",
+        "LJF arm 2 joint 3",
+    ]
+    assert t["by_joint"]["LJF arm 2 joint 3"]["faulty_runs"] == 2 and t["by_joint"]["LJF arm 2 joint 3"]["mtd"] is None
+    assert t["confusion"] == {"FSJF": {"FSJF": 2, "LJF": 1, "none": 0}, "LJF": {"FSJF": 0, "LJF": 1, "none": 2}}
+
+
+def test_counts_do_not_depend_on_record_order():
+    shuffled = RECORDS[:]
+    random.Random(3).shuffle(shuffled)
+    assert counting.set_table(shuffled) == counting.set_table(RECORDS)
+
+
+def test_empty_groups():
+    t = counting.set_table([rec(None)])
+    assert t["detection_rate"] is None and t["mtd"] is None and t["false_alarm_rate"] == 0.0
+    assert t["by_kind"] == {} and t["confusion"] == {}
