@@ -59,8 +59,21 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--fault-free", type=int, default=15, help="fault-free runs per set (default 15)")
     ev.add_argument("--faults", default="paper", help="paper (FSJF, LJF) or all (FSJF, LJF, JPF, JVF)")
     ev.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
-    ev.add_argument("--workers", type=int, default=None, help="simulation processes (default: all cores)")
-    ev.add_argument("--out", metavar="DIR", default="out/evaluate", help="output directory (default: out/evaluate)")
+    ev.add_argument("--workers", type=int, default=None, help="local simulation processes (default: all cores)")
+    ev.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run on the Dask distributed cluster whose scheduler is at ADDRESS (e.g. tcp://host:8786) instead of locally",
+    )
+    ev.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run, > 1.5 (default 3)")
+    ev.add_argument(
+        "--out",
+        metavar="DIR",
+        default="out/evaluate",
+        help="campaign directory (default: out/evaluate); the same command again continues a stopped campaign",
+    )
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     dg = sub.add_parser("diagram", help="write the default scenario's diagram as graphviz .dot and .svg")
     dg.add_argument("--out", metavar="DIR", default="out/diagram", help="output directory (default: out/diagram)")
@@ -150,34 +163,62 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    import os
+    import math
 
-    from coopft_drake.evaluation.table1 import evaluate
+    from coopft_drake.evaluation.engines import SchedulerError, check_scheduler
+    from coopft_drake.evaluation.store import CampaignParamsError
+    from coopft_drake.evaluation.table1 import LATEST_ONSET, PROTOCOLS, SETS, CampaignIncomplete, evaluate
 
+    allowed_sets = ", ".join(str(k) for k in SETS)
     try:
         sets = [int(x) for x in args.sets.split(",") if x.strip()]
     except ValueError:
-        return _bad_input(f"--sets {args.sets!r} is not a list of set numbers (allowed: 1, 2, 3)")
-    if not sets or any(x not in (1, 2, 3) for x in sets):
-        return _bad_input(f"--sets {args.sets!r} (allowed: 1, 2, 3)")
-    if args.faults not in ("paper", "all"):
-        return _bad_input(f"--faults {args.faults!r} (allowed: paper, all)")
+        return _bad_input(f"--sets {args.sets!r} is not a list of set numbers (allowed: {allowed_sets})")
+    if not sets or any(x not in SETS for x in sets) or len(set(sets)) != len(sets):
+        return _bad_input(f"--sets {args.sets!r} (allowed: a comma-separated list of distinct sets among {allowed_sets})")
+    if args.faults not in PROTOCOLS:
+        return _bad_input(f"--faults {args.faults!r} (allowed: {', '.join(PROTOCOLS)})")
     for name in ("runs_per_class", "fault_free"):
         if getattr(args, name) < 1:
             return _bad_input(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.workers is not None and args.workers < 1:
         return _bad_input(f"--workers must be >= 1, got {args.workers}")
-    r = evaluate(
-        args.out,
-        sets=sets,
-        protocol=args.faults,
-        runs_per_class=args.runs_per_class,
-        fault_free=args.fault_free,
-        seed=args.seed,
-        workers=args.workers or os.cpu_count() or 1,
-    )
+    if not math.isfinite(args.duration) or args.duration <= LATEST_ONSET:
+        return _bad_input(f"--duration must be a number > {LATEST_ONSET} s (the latest fault onset), got {args.duration}")
+    scheduler = None
+    if args.scheduler is not None:
+        try:
+            scheduler = check_scheduler(args.scheduler)
+        except SchedulerError as e:
+            return _bad_input(str(e))
+    try:
+        r = evaluate(
+            args.out,
+            sets=sets,
+            protocol=args.faults,
+            runs_per_class=args.runs_per_class,
+            fault_free=args.fault_free,
+            seed=args.seed,
+            duration=args.duration,
+            workers=args.workers,
+            scheduler=scheduler,
+            progress=not args.no_progress,
+        )
+    except CampaignParamsError as e:
+        return _bad_input(str(e))
+    except CampaignIncomplete as e:
+        print(f"coopft: campaign incomplete: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        print(
+            f"coopft: interrupted; the finished runs are saved in {args.out}: run the same command again to continue",
+            file=sys.stderr,
+        )
+        return 130
     print((Path(args.out) / "table.md").read_text(), end="")
-    print(f"wrote {Path(args.out) / 'table.json'} in {r['wall_time']:.0f} s")
+    ex = r["execution"]
+    done = f"{ex['runs_run']} runs run, {ex['runs_reused']} reused"
+    print(f"wrote {Path(args.out) / 'table.json'} in {r['wall_time']:.0f} s ({done})")
     return EXIT_OK
 
 

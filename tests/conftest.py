@@ -1,5 +1,9 @@
 """Shared helpers for the test suite."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -36,3 +40,23 @@ def run_hold(scenario: Scenario, q_ref=None, duration=None):
 @pytest.fixture
 def tmp_out(tmp_path):
     return tmp_path / "out"
+
+
+COOPFT = [sys.executable, "-m", "coopft_drake"]
+SMALL_CAMPAIGN = ["--sets", "1,2", "--runs-per-class", "1", "--fault-free", "1", "--faults", "paper", "--duration", "2.0"]
+"""A small Table 1 campaign: 2 sets x (12 faulty + 1 fault-free) runs of 2 s (about 15 s on 2 workers)."""
+
+
+def run_coopft(args: list, timeout: float = 300.0, **kwargs) -> subprocess.CompletedProcess:
+    """``coopft ARGS`` as a subprocess (never hangs: killed after ``timeout`` seconds)."""
+    return subprocess.run([*COOPFT, *args], capture_output=True, text=True, timeout=timeout, **kwargs)
+
+
+@pytest.fixture(scope="session")
+def small_campaign(tmp_path_factory) -> Path:
+    """The small campaign run once, uninterrupted, on 2 local workers (the reference the other tests compare with)."""
+    out = tmp_path_factory.mktemp("campaign") / "ref"
+    r = run_coopft(["evaluate", *SMALL_CAMPAIGN, "--workers", "2", "--out", str(out)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    (out.parent / "ref_stderr.txt").write_text(r.stderr)
+    return out
