@@ -59,7 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--fault-free", type=int, default=15, help="fault-free runs per set (default 15)")
     ev.add_argument("--faults", default="paper", help="paper (FSJF, LJF) or all (FSJF, LJF, JPF, JVF)")
     ev.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
-    ev.add_argument("--workers", type=int, default=None, help="local simulation processes (default: all cores)")
+    ev.add_argument(
+        "--workers", type=int, default=None, help="local simulation processes (default: all cores; not used with --scheduler)"
+    )
     ev.add_argument(
         "--scheduler",
         metavar="ADDRESS",
@@ -204,7 +206,7 @@ def cmd_evaluate(args) -> int:
             scheduler=scheduler,
             progress=not args.no_progress,
         )
-    except CampaignParamsError as e:
+    except (CampaignParamsError, SchedulerError) as e:
         return _bad_input(str(e))
     except CampaignIncomplete as e:
         print(f"coopft: campaign incomplete: {e}", file=sys.stderr)

@@ -204,3 +204,14 @@ def test_bad_options_exit_2_with_one_line(bad, words, tmp_path):
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and all(w in r.stderr for w in words), r.stderr
     assert time.monotonic() - t0 < 20 and not (tmp_path / "bad").exists()
+
+
+def test_an_address_where_no_dask_scheduler_answers_exits_2_quickly(tmp_path):
+    with socket.socket() as silent:  # accepts connections (kernel backlog) and never answers
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        t0 = time.monotonic()
+        r = run_coopft(["evaluate", "--scheduler", address, "--out", str(tmp_path / "bad")], timeout=60)
+    assert r.returncode == 2 and "--scheduler" in r.stderr and "no Dask scheduler answered" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and time.monotonic() - t0 < 20

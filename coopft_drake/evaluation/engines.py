@@ -9,6 +9,7 @@ A Dask cluster runs the same function on its workers, so ``coopft_drake`` must b
 one thread per worker process (``dask worker --nthreads 1``) is what a simulation wants.
 """
 
+import asyncio
 import ctypes
 import multiprocessing
 import os
@@ -62,8 +63,8 @@ def run_local(fn: Callable, jobs: dict, workers: int) -> Iterator[tuple]:
 
 
 def check_scheduler(address: str, timeout: float = CONNECT_TIMEOUT) -> str:
-    """The normalised scheduler address (``tcp://host:port``) after a TCP connect test; raises
-    SchedulerError when it is malformed or nothing listens there within ``timeout`` seconds."""
+    """The normalised scheduler address (``tcp://host:port``) once a Dask scheduler answered there; raises
+    SchedulerError when it is malformed, or nothing (or no Dask scheduler) answers within ``timeout`` seconds."""
     allowed = "allowed: the address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786"
     text = address if "://" in address else f"tcp://{address}"
     try:
@@ -80,17 +81,45 @@ def check_scheduler(address: str, timeout: float = CONNECT_TIMEOUT) -> str:
         raise SchedulerError(
             f"--scheduler {address!r}: cannot connect within {timeout:g} s ({e.strerror or e}; {allowed})"
         ) from None
-    return f"{scheme}://{host}:{port}" if ":" not in host else f"{scheme}://[{host}]:{port}"
+    normalised = f"{scheme}://{host}:{port}" if ":" not in host else f"{scheme}://[{host}]:{port}"
+    try:
+        kind = asyncio.run(_identity(normalised, timeout)).get("type")
+    except Exception as e:  # something listens there but does not answer as Dask does (it would hang a Client)
+        raise SchedulerError(
+            f"--scheduler {address!r}: no Dask scheduler answered within {timeout:g} s ({type(e).__name__}; {allowed})"
+        ) from None
+    if kind != "Scheduler":
+        raise SchedulerError(f"--scheduler {address!r} is a Dask {kind}, not a scheduler ({allowed})")
+    return normalised
 
 
-def run_dask(fn: Callable, jobs: dict, address: str, timeout: float = 30.0) -> Iterator[tuple]:
-    """Runs ``fn(job)`` for every ``{key: job}`` on the Dask cluster whose scheduler is at ``address``."""
+async def _identity(address: str, timeout: float) -> dict:
+    """The identity a Dask server reports at ``address`` (bounded by ``timeout``: a Client would wait forever)."""
+    from distributed.core import rpc
+
+    async def ask():
+        r = rpc(address, timeout=timeout)
+        try:
+            return await r.identity()
+        finally:
+            await r.close_rpc()
+
+    return await asyncio.wait_for(ask(), timeout)
+
+
+def run_dask(fn: Callable, jobs: dict, address: str, timeout: float = 10.0) -> Iterator[tuple]:
+    """Runs ``fn(job)`` for every ``{key: job}`` on the Dask cluster whose scheduler is at ``address``
+    (raises SchedulerError when no Dask scheduler answers there within ``timeout`` seconds)."""
     if not jobs:
         return
     from distributed import Client, as_completed
 
     tag = uuid.uuid4().hex[:8]  # task keys unique to this campaign invocation
-    with Client(address, timeout=timeout, set_as_default=False) as client:
+    try:
+        client = Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError) as e:
+        raise SchedulerError(f"--scheduler {address!r}: no Dask scheduler answered ({type(e).__name__}: {e})") from None
+    with client:
         futures = {client.submit(fn, job, key=f"coopft-{tag}-{key}", pure=False, retries=1): key for key, job in jobs.items()}
         for fut in as_completed(list(futures), loop=client.loop):
             key = futures.pop(fut)
