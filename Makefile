@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_plant.py
 	$(BIN)/python benchmarks/bench_control.py
 	$(BIN)/python benchmarks/bench_fdi.py
+	$(BIN)/python benchmarks/bench_campaign.py
 
 # The committed rendering of the default scenario's diagram (tests/test_cli.py checks it is current).
 diagrams: $(STAMP)
