@@ -26,6 +26,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_control.py
 	$(BIN)/python benchmarks/bench_fdi.py
 	$(BIN)/python benchmarks/bench_lcm.py
+	$(BIN)/python benchmarks/bench_campaign.py
+	$(BIN)/python benchmarks/bench_dispatch.py
 
 # The committed rendering of the default scenario's diagram (tests/test_cli.py checks it is current).
 diagrams: $(STAMP)

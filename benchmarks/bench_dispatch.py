@@ -45,11 +45,10 @@ def wall_per_tick(k: int, kind: str, ticks: int = 4000, period: float = 0.05) ->
     b = DiagramBuilder()
     src = b.AddSystem(ConstantVectorSource(np.ones(6)))
     prev = src.get_output_port()
-    last = None
     for _ in range(k):
         s = b.AddSystem(Trivial(6, period) if kind == "update" else TrivialCalc(6))
         b.Connect(prev, s.get_input_port())
-        prev, last = s.get_output_port(), s
+        prev = s.get_output_port()
     if kind == "calc" and k:  # something periodic must read the calc chain every tick
         sink = b.AddSystem(Trivial(6, period))
         b.Connect(prev, sink.get_input_port())
