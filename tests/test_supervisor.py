@@ -176,13 +176,13 @@ def test_passive_joint_law_for_three_arms_reaches_the_goal(arms, joint):
 
 
 def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog):
-    """Held-out seed 9 000 096: an FSJF of arm 1 joint 1 isolated as joint 3; the passive law for the wrong
-    joint loses the load, the supervisor brakes everything, the run completes and says why."""
+    """Held-out seed 9 000 204 (shipped model): an FSJF of arm 1 joint 1 isolated as joint 3; the passive
+    law for the wrong joint loses the load, the supervisor brakes everything, the run completes and says why."""
     from coopft_drake.evaluation.actuator_campaign import HELD_OUT_SEED
     from coopft_drake.fdi import dataset as DS
     from coopft_drake.simulation.run import simulate
 
-    spec = next(s for s in DS.fault_specs(HELD_OUT_SEED, 20, 0, load_mass=0.45, duration=5.0) if s.seed == 9_000_096)
+    spec = next(s for s in DS.fault_specs(HELD_OUT_SEED, 20, 0, load_mass=0.45, duration=5.0) if s.seed == 9_000_204)
     with caplog.at_level("WARNING", logger="coopft_drake"):
         r = simulate(spec.scenario(detector="mlp_rbfn"), progress=False)
     s = r.summary
