@@ -322,6 +322,13 @@ class Scenario:
     reconfiguration: str = "auto"
     """auto, brake, current_velocity, none."""
 
+    active_isolation: bool = False
+    """Beyond the paper (its §7 future work): before switching after an FSJF, test which joint of the
+    declared arm lost its actuator. The other arms brake, the declared arm's joints are released (with
+    the load held by the braked arms the arm cannot move), a small test torque is pulsed on each of its
+    joints, and the joint whose torque does not reach the wrist F/T sensor (J_f^T dh_f) is the free one;
+    then the load is replanned from rest. Adds 0.2 s of braking to every FSJF (coopft_drake/supervisor)."""
+
     hardware: bool = False
     """true: the controller side talks over LCM (``lcm_url``) to a servo board (``coopft servo`` or the
     real board) instead of simulating the station in-process. The plant, sensors and ``faults`` then

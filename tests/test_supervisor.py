@@ -54,10 +54,10 @@ def test_faults_are_taken_one_at_a_time_and_extend_the_joint_status():
     _declare(sup, ctx, {0: 1.0, 6 + 4: 1.05})  # FSJF arm 1 joint 1, LJF arm 2 joint 2
     _tick(sup, ctx, 1.1)
     mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert mode[0] == PHASE_RECONFIGURED and list(mode[1:]) == [JOINT_PASSIVE, 0, 0, 0, 0, 0]
+    assert mode[0] == PHASE_RECONFIGURED and list(mode[1:7]) == [JOINT_PASSIVE, 0, 0, 0, 0, 0]
     _tick(sup, ctx, 1.15)
     mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert list(mode[1:]) == [JOINT_PASSIVE, 0, 0, 0, JOINT_LOCKED, 0]
+    assert list(mode[1:7]) == [JOINT_PASSIVE, 0, 0, 0, JOINT_LOCKED, 0]
     events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
     assert [(e["event"], e["joint"]) for e in events] == [("passive", 0), ("locked", 4)]
     assert sup.GetOutputPort("replan").Eval(ctx)[0] == 1.0
@@ -121,7 +121,7 @@ def test_controller_commands_nothing_and_freezes_its_integral_while_the_brakes_h
     ctl.GetInputPort("load_desired").FixValue(ctx, np.zeros(9))
     ctx.get_mutable_discrete_state(1).SetFromVector(np.full(6, 0.5))  # the squeeze integral z
     for phase, zero in ((PHASE_BRAKING, True), (PHASE_STOPPED, True), (PHASE_RECONFIGURED, False)):
-        ctl.GetInputPort("controller_mode").FixValue(ctx, np.concatenate([[phase], [JOINT_PASSIVE], np.zeros(5)]))
+        ctl.GetInputPort("controller_mode").FixValue(ctx, np.concatenate([[phase], [JOINT_PASSIVE], np.zeros(11)]))
         state = ctl.EvalUniquePeriodicDiscreteUpdate(ctx)
         tau, z = state.get_vector(0).value(), state.get_vector(1).value()
         assert np.all(np.isfinite(tau))
@@ -161,12 +161,12 @@ def test_passive_joint_law_for_three_arms_reaches_the_goal(arms, joint):
     ctx = sim.get_mutable_context()
     ctl = built.diagram.GetSubsystemByName("controller")
     ctl_ctx = ctl.GetMyMutableContextFromRoot(ctx)
-    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.zeros(3 * arms + 1))
+    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.zeros(6 * arms + 1))
     sim.Initialize()
     sim.AdvanceTo(1.0)
     status = np.zeros(3 * arms)
     status[joint] = JOINT_PASSIVE
-    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.concatenate([[PHASE_RECONFIGURED], status]))
+    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.concatenate([[PHASE_RECONFIGURED], status, np.zeros(3 * arms)]))
     sim.AdvanceTo(4.0)
     plant = built.cooperative.plant
     x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(ctx))
@@ -191,3 +191,77 @@ def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog):
     assert "safe stop" in caplog.text
     t, v = r.log["true_time"], r.log["v_true"]
     assert np.abs(v[t > s["safe_stop"]["time"] + 0.1]).max() < 1e-9  # every joint held by its brake
+
+
+def test_active_test_decision_finds_the_joint_whose_torque_does_not_reach_the_sensor():
+    from coopft_drake.kinematics.planar import chain_kinematics
+
+    J = chain_kinematics(Q0, G).J[0]
+    tau = np.array(S.TEST_TORQUE)
+    for dead in range(3):
+        applied = tau.copy()
+        applied[dead] = 0.0
+        dh = np.linalg.solve(J.T, applied)  # tau = J^T h for the arm with a fixed end
+        for declared in range(3):
+            j, outcome, response = S.active_test_decision(J, dh, tau, declared)
+            assert j == dead and S.TEST_OUTCOMES[outcome] == ("confirmed" if declared == dead else "re-isolated")
+            np.testing.assert_allclose(response, np.where(np.arange(3) == dead, 0.0, 1.0), atol=1e-12)
+    j, outcome, _ = S.active_test_decision(J, np.linalg.solve(J.T, tau), tau, 1)  # every joint works
+    assert (j, S.TEST_OUTCOMES[outcome]) == (1, "inconclusive")
+    j, outcome, _ = S.active_test_decision(J, np.full(3, np.nan), tau, 2)  # no reading
+    assert (j, S.TEST_OUTCOMES[outcome]) == (2, "inconclusive")
+
+
+def test_active_test_sequence_brakes_the_other_arm_and_pulses_the_declared_arm():
+    sup = S.Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto", active_isolation=True)
+    ctx = sup.CreateDefaultContext()
+    sup.GetInputPort("joint_position").FixValue(ctx, Q0)
+    sup.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
+    sup.GetInputPort("wrist_wrench").FixValue(ctx, np.zeros(6))
+    _declare(sup, ctx, {4: 1.0})  # FSJF arm 2 joint 2
+    _tick(sup, ctx, 1.05)
+    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
+    assert mode[0] == S.PHASE_TESTING and np.all(mode[7:] == 0.0)
+    assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 1.0)  # first every joint stops
+    _tick(sup, ctx, 1.10)
+    assert list(sup.GetOutputPort("joint_brake_commanded").Eval(ctx)) == [1, 1, 1, 0, 0, 0]
+    _tick(sup, ctx, 1.15)  # baseline taken, test torques on arm 2
+    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
+    assert list(mode[7:]) == [0, 0, 0, *S.TEST_TORQUE]
+    # arm 2 joint 3 transmits nothing (in world axes the sensor angle is the end-effector's)
+    from coopft_drake.kinematics.planar import chain_kinematics, rotate_wrenches
+
+    ck = chain_kinematics(Q0, G)
+    applied = np.array([S.TEST_TORQUE[0], S.TEST_TORQUE[1], 0.0])
+    h_world = np.concatenate([np.zeros(3), np.linalg.solve(ck.J[1].T, applied)])
+    sup.GetInputPort("wrist_wrench").FixValue(ctx, rotate_wrenches(h_world, -ck.ee[:, 2]))
+    _tick(sup, ctx, 1.20)
+    _tick(sup, ctx, 1.25)  # decision
+    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
+    assert mode[0] == S.PHASE_RECONFIGURED and list(mode[1:7]) == [0, 0, 0, 0, 0, JOINT_PASSIVE]
+    assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 0.0)
+    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    assert [(e["event"], e["joint"], e["reason"]) for e in events] == [
+        ("brake", 4, None),
+        ("test", 5, "re-isolated"),
+        ("passive", 5, None),
+    ]
+    _tick(sup, ctx, 1.30)  # the FDI's own (wrong) declaration is not taken again
+    assert len(S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
+
+
+def test_active_isolation_repairs_a_misisolated_run():
+    """Held-out seed 9 000 204 with active_isolation: the FDI says arm 1 joint 3, the test finds joint 1,
+    and the load reaches its goal (without the test: a safe stop 39 mm off)."""
+    from coopft_drake.evaluation.actuator_campaign import HELD_OUT_SEED
+    from coopft_drake.fdi import dataset as DS
+    from coopft_drake.scenario import dump_scenario, load_scenario
+    from coopft_drake.simulation.run import simulate
+
+    spec = next(s for s in DS.fault_specs(HELD_OUT_SEED, 20, 0, load_mass=0.45, duration=5.0) if s.seed == 9_000_204)
+    sc = load_scenario(overrides=[dump_scenario(spec.scenario(detector="mlp_rbfn")), "active_isolation: true"])
+    s = simulate(sc, progress=False).summary
+    test = next(r for r in s["reconfigurations"] if r["event"] == "test")
+    assert test["outcome"] == "re-isolated" and test["joint_found"] == "arm 1 joint 1"
+    assert s["safe_stop"] is None and not s["diverged"]
+    assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02

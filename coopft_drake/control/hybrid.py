@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_STOPPED
+from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING, mode_size
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_jacobians,
@@ -264,11 +264,12 @@ class HybridController(LeafSystem):
     commands, the squeeze integral z (3m) and the squeeze error in discrete state; the torque output holds
     that value for the period (zero before the first tick).
 
-    ``controller_mode`` (the supervisor's; fault-free law when unconnected) = [phase, status of each joint]
-    (coopft_drake.supervisor.supervisor PHASE_* and JOINT_*): with passive joints the §5.2 law
-    (:func:`passive_hybrid_control`), with locked joints only the §5.3 law (the fault-free law without the
-    locked joints' columns and torques); while the brakes hold (braking or safe stop) zero torque, the
-    squeeze integral frozen. A torque that is not finite (Q undefined) is replaced by zero.
+    ``controller_mode`` (the supervisor's; fault-free law when unconnected) = [phase, status of each
+    joint, test torque of each joint] (coopft_drake.control.modes PHASE_* and JOINT_*): with passive
+    joints the §5.2 law (:func:`passive_hybrid_control`), with locked joints only the §5.3 law (the
+    fault-free law without the locked joints' columns and torques); while the brakes hold (braking or safe
+    stop) zero torque, during an active isolation test the test torques, the squeeze integral frozen in
+    both. A torque that is not finite (Q undefined) is replaced by zero.
     """
 
     def __init__(self, geometry: CooperativeGeometry, gains: HybridGains, load: LoadModel, period: float):
@@ -280,7 +281,7 @@ class HybridController(LeafSystem):
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._d = self.DeclareVectorInputPort("load_desired", 9)
-        self._mode = self.DeclareVectorInputPort("controller_mode", n + 1)
+        self._mode = self.DeclareVectorInputPort("controller_mode", mode_size(n))
         self._tau = self.DeclareDiscreteState(n)
         self._z = self.DeclareDiscreteState(n)
         self._e = self.DeclareDiscreteState(n)
@@ -303,10 +304,12 @@ class HybridController(LeafSystem):
             self._squeeze,
         )
         n = len(z)
-        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.zeros(n + 1)
-        phase, status = int(mode[0]), mode[1:]
-        if phase in (PHASE_BRAKING, PHASE_STOPPED):  # the brakes hold every joint: no torque, integrator frozen
-            discrete_state.get_mutable_vector(self._tau).SetFromVector(np.zeros(n))
+        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.zeros(mode_size(n))
+        phase, status = int(mode[0]), mode[1 : n + 1]
+        if phase in (PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING):
+            # brakes hold (some) joints: no torque but the active test's, integrator frozen
+            test = mode[n + 1 :] if phase == PHASE_TESTING else np.zeros(n)
+            discrete_state.get_mutable_vector(self._tau).SetFromVector(np.nan_to_num(test))
             discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
             return
         passive = [int(i) for i in np.flatnonzero(status == JOINT_PASSIVE)]

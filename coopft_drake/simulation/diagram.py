@@ -184,8 +184,10 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
                 cp.joint_lower,
                 cp.joint_upper,
                 link_input=scenario.hardware,
+                active_isolation=scenario.active_isolation,
             ),
         )
+        builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))
         if scenario.hardware:
             builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))

@@ -277,6 +277,8 @@ def supervisor_transitions(transitions) -> list:
             entry |= {"controller": law, "fault": f"{kind} arm {j // 3 + 1} joint {j % 3 + 1}"}
         elif tr["event"] == "brake":
             entry |= {"controller": "braking"}
+        elif tr["event"] == "test":  # active isolation: the joint the test found, and whether it moved the fault
+            entry |= {"controller": "testing", "outcome": tr["reason"], "joint_found": f"arm {j // 3 + 1} joint {j % 3 + 1}"}
         elif tr["event"] == "release":
             entry |= {"controller": law}
         else:

@@ -25,19 +25,33 @@ from coopft_drake.control.modes import (
     PHASE_BRAKING,
     PHASE_RECONFIGURED,
     PHASE_STOPPED,
+    PHASE_TESTING,
+    mode_size,
 )
 from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state
 from coopft_drake.hardware.link import LINK_STATUS_SIZE
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
 
-EVENT_PASSIVE, EVENT_LOCKED, EVENT_BRAKE, EVENT_RELEASE, EVENT_STOP = 1, 2, 3, 4, 5
+EVENT_PASSIVE, EVENT_LOCKED, EVENT_BRAKE, EVENT_RELEASE, EVENT_STOP, EVENT_TEST = 1, 2, 3, 4, 5, 6
 EVENT_NAMES = {
     EVENT_PASSIVE: "passive",
     EVENT_LOCKED: "locked",
     EVENT_BRAKE: "brake",
     EVENT_RELEASE: "release",
     EVENT_STOP: "stopped",
+    EVENT_TEST: "test",
 }
+TEST_OUTCOMES = {0: "confirmed", 1: "re-isolated", 2: "inconclusive"}
+"""Outcome of an active isolation test (the ``reason`` column of a test transition)."""
+TEST_TORQUE = (0.5, 0.5, 0.25)
+"""[N m] active isolation test torque on joints 1-3 of the tested arm (10 % of the SDF effort limits)."""
+TEST_RESPONSE = 0.5
+"""A joint whose torque reaches the wrist sensor at less than this fraction of its test torque has no
+working actuator (a working one measures about 1, a free-swinging one about 0)."""
+TEST_STEPS = 4
+"""Ticks of an active test: every brake on (0: the chain stops at its joints, not through the load), the
+tested arm's brakes off (1), baseline sample + test torque on (2), settle (3), test sample and decision
+(4): 0.2 s at 0.05 s."""
 STOP_REASONS = {
     1: "fewer actuated joints than the load's degrees of freedom (n_a < k)",
     2: "two locked joints on one arm",
@@ -148,6 +162,23 @@ def reconfiguration_problem(q: np.ndarray, status: np.ndarray, geometry: Coopera
     return 0
 
 
+def active_test_decision(J_f: np.ndarray, dh_world: np.ndarray, tau_test, declared: int) -> tuple:
+    """Which joint of arm f lost its actuator, from one active test (see Scenario.active_isolation).
+
+    With the other arms braked the load is fixed, so arm f is a 3R chain with a fixed end: its joint
+    torques balance the wrist wrench exactly, tau = J_f^T h_f. The torque that reached the sensor is
+    J_f^T dh_f (dh_f: wrench change between the test sample and the baseline, world axes); each joint's
+    response is that over its test torque. Returns (joint 0-2, TEST_OUTCOMES code, responses (3,)): the
+    one joint below TEST_RESPONSE (confirmed if it is ``declared``, else re-isolated), or ``declared``
+    when none or several are (inconclusive)."""
+    response = (np.asarray(J_f).T @ np.asarray(dh_world)) / np.asarray(tau_test, dtype=float)
+    dead = np.flatnonzero(~(response >= TEST_RESPONSE))  # NaN counts as dead
+    if len(dead) != 1:
+        return int(declared), 2, response
+    j = int(dead[0])
+    return j, 0 if j == int(declared) else 1, response
+
+
 def decode_transitions(v: np.ndarray) -> list:
     """[{"time", "event", "joint" (stacked index or None), "strategy", "reason"}] from ``transitions``."""
     out = []
@@ -160,7 +191,7 @@ def decode_transitions(v: np.ndarray) -> list:
                 "event": EVENT_NAMES[int(row[1])],
                 "joint": int(row[2]) if row[2] >= 0 else None,
                 "strategy": STRATEGY_NAMES.get(int(row[3])),
-                "reason": STOP_REASONS.get(int(row[4])),
+                "reason": (TEST_OUTCOMES if int(row[1]) == EVENT_TEST else STOP_REASONS).get(int(row[4])),
             }
         )
     return out
@@ -176,6 +207,7 @@ class Supervisor(LeafSystem):
         - joint_faults
         - joint_position
         - joint_velocity
+        - wrist_wrench (optional: read by active isolation tests only)
         - link_status (only with ``link_input=True``)
         output_ports:
         - controller_mode
@@ -183,13 +215,17 @@ class Supervisor(LeafSystem):
         - joint_brake_commanded
         - transitions
 
-    ``controller_mode`` = [phase (PHASE_*), status of each joint (JOINT_*: healthy, passive, locked)];
+    ``controller_mode`` = [phase (PHASE_*), status of each joint (JOINT_*: healthy, passive, locked), test
+    torque of each joint (active isolation tests, else 0)];
     ``replan`` = the replanned trajectory (see :func:`encode_plan`), inactive until a replan;
     ``joint_brake_commanded`` = 1.0 per joint while the brakes hold (the run loop applies it at its next
     step boundary, one period later); ``transitions`` = every transition so far (see
     :func:`decode_transitions`). All discrete state, changed at ticks. Strategy ``brake``: all brakes on
     at an FSJF declaration, released BRAKE_HOLD later with a replan from rest; ``current_velocity``:
-    replan at once from the current load velocity; ``auto``: :func:`choose_strategy`.
+    replan at once from the current load velocity; ``auto``: :func:`choose_strategy`. With
+    ``active_isolation`` every FSJF declaration first goes through an active test
+    (:func:`active_test_decision`, TEST_STEPS ticks with the other arms braked), the switch uses the joint
+    it finds, and the load is replanned from rest.
 
     With ``link_input=True`` (hardware runs, coopft_drake/hardware) a link fault on ``link_status``
     (``link_status[0]`` > 0, see :mod:`coopft_drake.hardware.link`) is a safe stop (every brake on for
@@ -206,6 +242,7 @@ class Supervisor(LeafSystem):
         joint_lower=None,
         joint_upper=None,
         link_input: bool = False,
+        active_isolation: bool = False,
     ):
         super().__init__()
         n = 3 * geometry.num_arms
@@ -215,8 +252,13 @@ class Supervisor(LeafSystem):
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
+        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
-        self._mode = self.DeclareDiscreteState(BasicVector(np.zeros(n + 1)))
+        self._active = bool(active_isolation)
+        self._mode = self.DeclareDiscreteState(BasicVector(np.zeros(mode_size(n))))
+        # active test: [step (NaN = none), arm, declared joint (0-2), baseline wrench of the arm (3, world axes)]
+        self._test = self.DeclareDiscreteState(BasicVector(np.concatenate([[np.nan, -1.0, -1.0], np.zeros(3)])))
+        self._handled = self.DeclareDiscreteState(n)  # 1 per joint whose declaration has been acted on
         self._plan = self.DeclareDiscreteState(21)
         # [brake release time, number of transitions, goal (3)]: the goal the load is sent to now
         self._aux = self.DeclareDiscreteState(BasicVector(np.concatenate([[np.nan, 0.0], np.asarray(goal, dtype=float)])))
@@ -229,7 +271,12 @@ class Supervisor(LeafSystem):
 
     def _calc_brake(self, context, output):
         phase = context.get_discrete_state(self._mode).value()[0]
-        output.SetFromVector(np.full(self._n, 1.0 if phase in (PHASE_BRAKING, PHASE_STOPPED) else 0.0))
+        brakes = np.full(self._n, 1.0 if phase in (PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING) else 0.0)
+        test = context.get_discrete_state(self._test).value()
+        if phase == PHASE_TESTING and test[0] >= 1:  # stopped by the brakes: now the tested arm is free
+            f = int(test[1])
+            brakes[3 * f : 3 * f + 3] = 0.0
+        output.SetFromVector(brakes)
 
     def _record(self, context, state, event: int, joint: int = -1, strategy: int = 0, reason: int = 0):
         aux = state.get_mutable_vector(self._aux).value().copy()
@@ -241,8 +288,45 @@ class Supervisor(LeafSystem):
         aux[1] = k + 1
         state.get_mutable_vector(self._aux).SetFromVector(aux)
 
-    def _set_mode(self, state, phase: int, status: np.ndarray):
-        state.get_mutable_vector(self._mode).SetFromVector(np.concatenate([[phase], status]))
+    def _set_mode(self, state, phase: int, status: np.ndarray, test_torque=None):
+        test = np.zeros(self._n) if test_torque is None else test_torque
+        state.get_mutable_vector(self._mode).SetFromVector(np.concatenate([[phase], status, test]))
+
+    def _arm_wrench(self, context, q, f: int) -> np.ndarray:
+        """Arm f's wrist wrench in world axes (the sensor turns with the end-effector)."""
+        from coopft_drake.kinematics.planar import rotate_wrenches
+
+        h = rotate_wrenches(self._h.Eval(context), chain_kinematics(q, self._g).ee[:, 2])
+        return h[3 * f : 3 * f + 3]
+
+    def _test_tick(self, context, state, status, goal):
+        """One tick of an active isolation test (TEST_STEPS ticks from the declaration)."""
+        test = context.get_discrete_state(self._test).value().copy()
+        step, f, declared = int(test[0]) + 1, int(test[1]), int(test[2])
+        q = self._q.Eval(context)
+        if step == 2:  # baseline sample (no torque for a tick), then the test torques for a tick
+            test[3:6] = self._arm_wrench(context, q, f)
+            torque = np.zeros(self._n)
+            torque[3 * f : 3 * f + 3] = TEST_TORQUE
+            self._set_mode(state, PHASE_TESTING, status, torque)
+        elif step >= TEST_STEPS:
+            J_f = chain_kinematics(q, self._g).J[f]
+            j, outcome, _ = active_test_decision(J_f, self._arm_wrench(context, q, f) - test[3:6], TEST_TORQUE, declared)
+            joint = 3 * f + j
+            self._record(context, state, EVENT_TEST, joint, STRATEGIES["brake"], outcome)
+            state.get_mutable_vector(self._test).SetFromVector(np.concatenate([[np.nan, -1.0, -1.0], np.zeros(3)]))
+            status = status.copy()
+            status[joint] = JOINT_PASSIVE
+            reason = reconfiguration_problem(q, status, self._g)
+            if reason:
+                self._stop(context, state, status, reason)
+                return
+            self._set_mode(state, PHASE_RECONFIGURED, status)
+            self._record(context, state, EVENT_PASSIVE, joint, STRATEGIES["brake"])
+            self._replan_to(context, state, goal, zero_velocity=True)
+            return
+        test[0] = step
+        state.get_mutable_vector(self._test).SetFromVector(test)
 
     def _replan_to(self, context, state, goal: np.ndarray, zero_velocity: bool):
         t = context.get_time()
@@ -270,7 +354,7 @@ class Supervisor(LeafSystem):
     def _tick(self, context, state):
         t = context.get_time()
         mode = context.get_discrete_state(self._mode).value()
-        phase, status = int(mode[0]), mode[1:].copy()
+        phase, status = int(mode[0]), mode[1 : self._n + 1].copy()
         aux = context.get_discrete_state(self._aux).value()
         goal = aux[2:5].copy()
         if phase == PHASE_STOPPED:
@@ -279,6 +363,9 @@ class Supervisor(LeafSystem):
             self._stop(context, state, status, 5)  # the board's readings are no longer trustworthy
             return
         if self._strategy == "none":
+            return
+        if phase == PHASE_TESTING:
+            self._test_tick(context, state, status, goal)
             return
         if phase == PHASE_BRAKING:
             if t >= aux[0] - 1e-9:  # release the brakes, replan from rest
@@ -294,8 +381,11 @@ class Supervisor(LeafSystem):
         times = np.where(np.isfinite(faults), faults, np.inf)
         for k in range(self._n):  # a joint declared twice (FSJF and LJF) counts once, by its first kind
             times[k + (self._n if times[k] <= times[k + self._n] else 0)] = np.inf
+        handled = context.get_discrete_state(self._handled).value()
         new = [
-            int(k) for k in np.argsort(times, kind="stable") if np.isfinite(times[k]) and status[k % self._n] == JOINT_HEALTHY
+            int(k)
+            for k in np.argsort(times, kind="stable")
+            if np.isfinite(times[k]) and status[k % self._n] == JOINT_HEALTHY and handled[k % self._n] < 0.5
         ]
         if not new:
             if phase == PHASE_RECONFIGURED:
@@ -307,6 +397,9 @@ class Supervisor(LeafSystem):
             return
         k = new[0]  # one fault at a time: the earliest declaration first, the others at the next ticks
         joint, locked = k % self._n, k >= self._n
+        h = handled.copy()
+        h[joint] = 1.0
+        state.get_mutable_vector(self._handled).SetFromVector(h)
         status[joint] = JOINT_LOCKED if locked else JOINT_PASSIVE
         reason = reconfiguration_problem(q, status, self._g)
         if reason:
@@ -327,6 +420,12 @@ class Supervisor(LeafSystem):
             self._set_mode(state, PHASE_RECONFIGURED, status)
             self._record(context, state, EVENT_LOCKED, joint, STRATEGIES["current_velocity"])
             self._replan_to(context, state, goal, zero_velocity=False)
+            return
+        if self._active:  # brake the other arms and test which joint of the declared arm is free
+            self._record(context, state, EVENT_BRAKE, joint, STRATEGIES["brake"])
+            state.get_mutable_vector(self._test).SetFromVector(np.concatenate([[0.0, joint // 3, joint % 3], np.zeros(3)]))
+            status[joint] = JOINT_HEALTHY  # the test decides which joint
+            self._set_mode(state, PHASE_TESTING, status)
             return
         problem = None
         if self._strategy == "auto" and self._lower is not None:
