@@ -55,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
         "--residual-leak",
         type=float,
         default=0.5,
-        help="lambda of the residual accumulation r + lambda r_prev the RBFN classifies, in [0, 1) (default 0.5; 0 = paper)",
+        help="lambda of the accumulated residual r_k + lambda r_acc,k-1 the RBFN classifies, in [0, 1) (0 = paper)",
     )
     tr.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -118,10 +118,11 @@ def cmd_simulate(args) -> int:
     scenario = _scenario(args.scenario, args.set)
     try:
         result = simulate(scenario, out_dir=args.out, progress=not args.no_progress)
-    except (ScenarioError, ModelFileError):
+    except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
         raise
     except Exception as e:
-        print(f"coopft: simulation failed: {type(e).__name__}: {e} (partial outputs in {args.out})", file=sys.stderr)
+        where = f" (partial outputs in {args.out})" if args.out and (Path(args.out) / "summary.json").is_file() else ""
+        print(f"coopft: simulation failed: {type(e).__name__}: {e}{where}", file=sys.stderr)
         return EXIT_FAILURE
     s = result.summary
     print(
@@ -189,7 +190,15 @@ def cmd_evaluate(args) -> int:
 
     from coopft_drake.evaluation.engines import SchedulerError, check_scheduler
     from coopft_drake.evaluation.store import CampaignParamsError
-    from coopft_drake.evaluation.table1 import LATEST_ONSET, PROTOCOLS, SETS, CampaignIncomplete, evaluate
+    from coopft_drake.evaluation.table1 import (
+        LATEST_ONSET,
+        MAX_CAMPAIGN_SEED,
+        MAX_RUNS_PER_SET,
+        PROTOCOLS,
+        SETS,
+        CampaignIncomplete,
+        evaluate,
+    )
 
     allowed_sets = ", ".join(str(k) for k in SETS)
     try:
@@ -205,6 +214,14 @@ def cmd_evaluate(args) -> int:
             return _bad_input(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.workers is not None and args.workers < 1:
         return _bad_input(f"--workers must be >= 1, got {args.workers}")
+    if not 0 <= args.seed < MAX_CAMPAIGN_SEED:
+        return _bad_input(
+            f"--seed must be in [0, {MAX_CAMPAIGN_SEED}), got {args.seed} (each seed owns a block of run seeds; larger ones "
+            "would reuse another set's)"
+        )
+    runs_per_set = args.runs_per_class * 6 * len(PROTOCOLS[args.faults]) + args.fault_free
+    if runs_per_set >= MAX_RUNS_PER_SET:
+        return _bad_input(f"--runs-per-class / --fault-free give {runs_per_set} runs per set (allowed: < {MAX_RUNS_PER_SET})")
     if not math.isfinite(args.duration) or args.duration <= LATEST_ONSET:
         return _bad_input(f"--duration must be a number > {LATEST_ONSET} s (the latest fault onset), got {args.duration}")
     scheduler = None

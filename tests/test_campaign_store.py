@@ -58,3 +58,19 @@ def test_store_refuses_run_files_without_manifest_and_cleans_temporaries(tmp_pat
     (tmp_path / "campaign.json").write_text(json.dumps(PARAMS))
     CampaignStore(tmp_path, PARAMS).open()
     assert not leftover.exists()
+
+
+def test_a_second_campaign_on_the_same_directory_is_refused(tmp_path):
+    """The directory lock: another process (here: another store) cannot open it while the first has it."""
+    import subprocess
+    import sys
+
+    a = CampaignStore(tmp_path / "c", {"x": 1})
+    a.open()
+    code = (
+        "import sys; from coopft_drake.evaluation.store import CampaignStore, CampaignParamsError\n"
+        f"s = CampaignStore({str(tmp_path / 'c')!r}, {{'x': 1}})\n"
+        "try:\n    s.open()\nexcept CampaignParamsError as e:\n    print(e); sys.exit(3)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3 and "in use by another coopft evaluate" in r.stdout

@@ -99,3 +99,22 @@ def test_committed_diagram_is_up_to_date(tmp_path):
     now = sorted((tmp_path / "coopft_diagram.dot").read_text().splitlines())
     assert now == sorted(committed.read_text().splitlines()), "the diagram changed: run `make diagrams`"
     assert r.returncode in (0, 1)  # 1 only when graphviz is missing (no SVG)
+
+
+def test_missing_model_file_exits_2_naming_it(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "coopft_drake",
+            "simulate",
+            "--set",
+            "fdi: {model: /nonexistent/m.npz}",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2 and "/nonexistent/m.npz" in r.stderr, r.stderr

@@ -71,3 +71,20 @@ def test_empty_groups():
     t = counting.set_table([rec(None)])
     assert t["detection_rate"] is None and t["mtd"] is None and t["false_alarm_rate"] == 0.0
     assert t["by_kind"] == {} and t["confusion"] == {}
+
+
+def test_run_recipes_do_not_tie_model_error_or_mode_to_a_joint():
+    """Every (kind, joint) class gets both model-error signs (and, for sensor faults, every mode) equally."""
+    from collections import Counter
+
+    from coopft_drake.evaluation.table1 import SENSOR_MODES, set_specs
+    from coopft_drake.fdi import dataset as DS
+
+    for specs in (DS.fault_specs(1_000, 4, 0), set_specs(1, "all", 4, 0, 0)):
+        by_class = {}
+        for sp in specs:
+            by_class.setdefault(sp.fault[:2], []).append(sp)
+        for (kind, _idx), runs in by_class.items():
+            assert Counter(sp.model_error for sp in runs) == {-0.1: 2, 0.1: 2}
+            if kind in ("JPF", "JVF"):
+                assert sorted(sp.fault_mode for sp in runs) == sorted(SENSOR_MODES)

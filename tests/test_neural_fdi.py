@@ -236,3 +236,51 @@ def test_momentum_detector_runs_in_the_diagram_and_finds_the_fig3_fault():
     s.fdi.detector = "momentum"
     r = simulate(s, progress=False).summary
     assert r["completed"] and r["detections"] and r["detections"][0]["kind"] == "FSJF"
+
+
+def test_online_residuals_equal_the_training_features():
+    """The NeuralFDI system, fed a recorded run tick by tick, computes exactly the (accumulated) residuals
+    the RBFN was trained on (coopft_drake.fdi.dataset.residual_features): no train/online mismatch."""
+    from coopft_drake.fdi import dataset as DS
+
+    model = load_model(default_model_path(2), 2)
+    assert model.residual_leak > 0.0
+    run = DS.simulate_run(DS.RunSpec(9_123_456, 1.5, 0.45, 0.1, 2, ("FSJF", 2, 0.6)))
+    R, _, _, _ = DS.residual_features(run, model.mlps, 4e-3, model.residual_leak)
+    fdi = NeuralFDI(model, 0.05)
+    ctx = fdi.CreateDefaultContext()
+    acc_index = fdi._acc  # the accumulated-residual state group (no output port exposes it)
+    online = []
+    for k in range(len(run.time)):
+        ctx.SetTime(run.time[k])
+        fdi.GetInputPort("joint_position").FixValue(ctx, run.q[k])
+        fdi.GetInputPort("joint_velocity").FixValue(ctx, run.qd[k])
+        fdi.GetInputPort("wrist_wrench").FixValue(ctx, run.h[k])
+        # the torque input is the controller's held output: what it commanded at the previous tick
+        fdi.GetInputPort("joint_torque_commanded").FixValue(ctx, run.tau[k - 1] if k else np.zeros(6))
+        ctx.SetDiscreteState(fdi.EvalUniquePeriodicDiscreteUpdate(ctx))
+        if k:
+            online.append(ctx.get_discrete_state(acc_index).value().copy())
+            np.testing.assert_allclose(  # the raw residual output (Fig 5) is eq 12 itself
+                fdi.GetOutputPort("residual").Eval(ctx),
+                R[k - 1] - model.residual_leak * (R[k - 2] if k > 1 else 0.0),
+                atol=1e-12,
+            )
+    np.testing.assert_allclose(np.array(online), R, rtol=1e-9, atol=1e-12)
+
+
+def test_a_second_fault_needs_max_joint_faults_and_another_arm():
+    """With max_faults = 2 an arm with a declared fault is masked and a later fault of the other arm is
+    declared; with the default 1, or on the same arm, it is not."""
+    from coopft_drake.fdi.neural import joint_criterion
+
+    faults = np.full(12, np.nan)
+    faults[0] = 1.0  # FSJF arm 1 joint 1 declared
+    for max_faults, k, expect in ((1, 4, False), (2, 4, True), (2, 1, False)):
+        last, count, zrun, declared = -1, 0, np.zeros(4), None
+        for i in range(4):
+            last, count, zrun, f = joint_criterion(k, np.zeros(6), last, count, zrun, faults, 4, 2.0 + 0.05 * i, max_faults)
+            declared = declared if f is None else f
+        assert (declared is not None) == expect, (max_faults, k)
+        if expect:
+            assert declared[k] == pytest.approx(2.15) and declared[0] == 1.0

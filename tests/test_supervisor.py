@@ -175,17 +175,31 @@ def test_passive_joint_law_for_three_arms_reaches_the_goal(arms, joint):
     assert np.all(np.isfinite(x)) and np.linalg.norm(err[:2]) < 5e-3 and abs(err[2]) < 0.02
 
 
-def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog):
-    """Held-out seed 9 000 204 (shipped model): an FSJF of arm 1 joint 1 isolated as joint 3; the passive
-    law for the wrong joint loses the load, the supervisor brakes everything, the run completes and says why."""
-    from coopft_drake.evaluation.actuator_campaign import HELD_OUT_SEED
-    from coopft_drake.fdi import dataset as DS
+def _swapped_model(tmp_path):
+    """The shipped model with the RBFN outputs of arm 1 joints 1 and 3 swapped (FSJF and LJF): an FDI that
+    isolates a fault of joint 1 as joint 3 and vice versa, to exercise what follows a misisolation."""
+    from coopft_drake.fdi.neural import default_model_path, load_model, save_model
+
+    m = load_model(default_model_path(2), 2)
+    for a, b in ((0, 2), (6, 8)):
+        m.rbfn.W[:, [a, b]] = m.rbfn.W[:, [b, a]]
+    path = tmp_path / "swapped_m2.npz"
+    save_model(path, m)
+    return path
+
+
+def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog, tmp_path):
+    """The Fig 3 case (FSJF arm 1 joint 1) with an FDI that names joint 3: the passive law for the wrong
+    joint loses the load, the supervisor brakes everything, the run completes and says why."""
+    from coopft_drake.scenario import default_scenario
     from coopft_drake.simulation.run import simulate
 
-    spec = next(s for s in DS.fault_specs(HELD_OUT_SEED, 20, 0, load_mass=0.45, duration=5.0) if s.seed == 9_000_204)
+    sc = default_scenario()
+    sc.fdi.model = str(_swapped_model(tmp_path))
     with caplog.at_level("WARNING", logger="coopft_drake"):
-        r = simulate(spec.scenario(detector="mlp_rbfn"), progress=False)
+        r = simulate(sc, progress=False)
     s = r.summary
+    assert (s["detections"][0]["arm"], s["detections"][0]["joint"]) == (1, 3)
     assert s["completed"] and not s["diverged"] and not s["isolated_correctly"]
     assert s["safe_stop"] is not None and s["safe_stop"]["reason"] == S.STOP_REASONS[4]
     assert "safe stop" in caplog.text
@@ -250,17 +264,16 @@ def test_active_test_sequence_brakes_the_other_arm_and_pulses_the_declared_arm()
     assert len(S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
 
 
-def test_active_isolation_repairs_a_misisolated_run():
-    """Held-out seed 9 000 204 with active_isolation: the FDI says arm 1 joint 3, the test finds joint 1,
-    and the load reaches its goal (without the test: a safe stop 39 mm off)."""
-    from coopft_drake.evaluation.actuator_campaign import HELD_OUT_SEED
-    from coopft_drake.fdi import dataset as DS
-    from coopft_drake.scenario import dump_scenario, load_scenario
+def test_active_isolation_repairs_a_misisolated_run(tmp_path):
+    """The same misisolating FDI with active_isolation: the test finds joint 1 and the load reaches its goal."""
+    from coopft_drake.scenario import default_scenario
     from coopft_drake.simulation.run import simulate
 
-    spec = next(s for s in DS.fault_specs(HELD_OUT_SEED, 20, 0, load_mass=0.45, duration=5.0) if s.seed == 9_000_204)
-    sc = load_scenario(overrides=[dump_scenario(spec.scenario(detector="mlp_rbfn")), "active_isolation: true"])
+    sc = default_scenario()
+    sc.fdi.model = str(_swapped_model(tmp_path))
+    sc.active_isolation = True
     s = simulate(sc, progress=False).summary
+    assert (s["detections"][0]["arm"], s["detections"][0]["joint"]) == (1, 3)
     test = next(r for r in s["reconfigurations"] if r["event"] == "test")
     assert test["outcome"] == "re-isolated" and test["joint_found"] == "arm 1 joint 1"
     assert s["safe_stop"] is None and not s["diverged"]

@@ -3,7 +3,11 @@
 Notation (paper §5.2): the stacked joint vector q of all arms splits into the actuated joints q_a and the
 passive (or locked) joints q_p, given as stacked indices. D_i is arm i's load Jacobian (eq 5) and
 v_o the load twist. Every function takes the arms' D_i as an (m, 3, 3) array (``ChainKinematics.D``).
-The LeafSystem that switches to these laws is the supervisor issue's; here is what it will call.
+The supervisor (coopft_drake/supervisor) switches to these laws; the controller (control/hybrid.py
+``passive_hybrid_control``) applies them through :func:`reconfigured_jacobian`. ``motion_torques_passive``
+and ``squeeze_torques_passive`` are the paper's literal eq 24 and eq 28 forms, kept as tested references:
+the controller uses Q^T F (eq 24 with the eq 25/26 compensation folded into F) and eq 28 as J^T of the
+squeeze wrench projected on the reachable subspace.
 """
 
 import numpy as np

@@ -65,6 +65,10 @@ def decode_record(text: str) -> dict:
     return data["record"]
 
 
+_PROCESS_LOCKS: dict = {}
+"""Campaign directories this process holds the lock of (path -> open descriptor)."""
+
+
 class CampaignStore:
     """The run files of one campaign directory whose parameters are ``params`` (a JSON-able dict)."""
 
@@ -77,6 +81,7 @@ class CampaignStore:
         """Creates the directory and its campaign.json, or checks that the one there has the same
         parameters (raises CampaignParamsError naming the differences)."""
         self.root.mkdir(parents=True, exist_ok=True)
+        self._lock()
         manifest = self.root / "campaign.json"
         if manifest.exists():
             try:
@@ -100,6 +105,23 @@ class CampaignStore:
             write_atomic(manifest, json.dumps(self.params, indent=2) + "\n")
         for tmp in self.runs_dir.rglob(".*.tmp") if self.runs_dir.exists() else ():
             tmp.unlink(missing_ok=True)  # left by a killed campaign: never renamed, so never counted
+
+    def _lock(self) -> None:
+        """An exclusive lock on DIR/.lock for as long as this process lives: two campaigns writing one
+        directory from two processes would break each other's files. The lock goes with the process (even
+        a killed one); within one process, stores of one directory share it (``_PROCESS_LOCKS``)."""
+        import fcntl
+
+        key = str((self.root / ".lock").resolve())
+        if key in _PROCESS_LOCKS:
+            return
+        fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise CampaignParamsError(f"--out {self.root} is in use by another coopft evaluate (lock {key})") from None
+        _PROCESS_LOCKS[key] = fd  # kept open: closing it would release the lock
 
     def path(self, set_id: int, run: int) -> Path:
         return self.runs_dir / f"set{set_id}" / f"run{run:04d}.json"

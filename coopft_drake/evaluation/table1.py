@@ -65,26 +65,35 @@ class CampaignRun:
         return f"set{self.set_id}-run{self.run:04d}"
 
 
+MAX_CAMPAIGN_SEED = 100
+"""``seed`` picks a block of 10 000 run seeds inside its trajectory group's 1 000 000: seeds from 100 on
+would reuse the next group's."""
+MAX_RUNS_PER_SET = 10_000
+"""Runs of one set must fit in their seed's block."""
+
+
 def set_specs(
     set_id: int, protocol: str, runs_per_class: int, fault_free: int, seed: int, duration: float = DEFAULT_DURATION
 ) -> list:
     group, load = SETS[set_id]
+    if not 0 <= seed < MAX_CAMPAIGN_SEED:
+        raise ValueError(f"seed must be in [0, {MAX_CAMPAIGN_SEED}), got {seed}")
     base = 20_000_000 + 1_000_000 * group + 10_000 * seed
     kinds = PROTOCOLS[protocol]
     rng = np.random.default_rng([base, 7])
     specs, k = [], 0
-    for _ in range(runs_per_class):
+    for rnd in range(runs_per_class):
         for kind in kinds:
             for idx in range(6):
                 onset = round(float(rng.uniform(0.5, LATEST_ONSET)), 3)
-                mode = SENSOR_MODES[k % 4]
+                mode = DS.balanced_choice(SENSOR_MODES, rnd, idx)
                 mag = float(np.exp(rng.uniform(np.log(0.05), np.log(0.5))) * rng.choice([-1.0, 1.0]))
                 specs.append(
                     DS.RunSpec(
                         base + k,
                         duration,
                         load,
-                        (-0.1, 0.1)[k % 2],
+                        DS.balanced_choice((-0.1, 0.1), rnd, idx),
                         2,
                         (kind, idx, onset),
                         fault_mode=mode,
@@ -155,6 +164,17 @@ def model_fingerprint() -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "none"
 
 
+def sources_fingerprint() -> str:
+    """SHA-256 over the package's Python sources: a campaign is not continued by other code (its runs
+    would mix two versions of the system in one table)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def campaign_params(sets, protocol, runs_per_class, fault_free, seed, duration) -> dict:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -171,6 +191,7 @@ def campaign_params(sets, protocol, runs_per_class, fault_free, seed, duration) 
         "duration": float(duration),
         "neural_fdi_model_sha256": model_fingerprint(),
         "coopft_drake_version": pkg,
+        "coopft_drake_sources_sha256": sources_fingerprint(),
     }
 
 

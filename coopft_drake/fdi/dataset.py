@@ -227,6 +227,13 @@ def load_runs(path) -> list:
     return runs
 
 
+def balanced_choice(values, round_index: int, joint_index: int):
+    """values[(round + joint) % len(values)]: within a round the joints alternate, and each joint's class
+    goes through every value over consecutive rounds (a run counter stepping through the joints would tie
+    a value to a joint: with two values, joints 1, 3, 5 would always get the first)."""
+    return values[(int(round_index) + int(joint_index)) % len(values)]
+
+
 def fault_specs(
     base_seed: int,
     per_class: int,
@@ -238,17 +245,17 @@ def fault_specs(
     model_errors=(-0.1, 0.1),
 ) -> list:
     """FSJF and LJF at every joint, ``per_class`` runs each, plus ``fault_free`` runs. Seeds are
-    base_seed + run number; onsets uniform in [0.5, 1.5] s; the model error alternates."""
+    base_seed + run number; onsets uniform in [0.5, 1.5] s; the model error cycles through
+    ``model_errors`` by :func:`balanced_choice`, so every class gets each value equally often."""
     specs = []
     k = 0
     rng = np.random.default_rng([base_seed, 6])
-    for _ in range(per_class):
+    for rnd in range(per_class):
         for kind in ACTUATOR_KINDS:
             for idx in range(3 * arms):
                 onset = round(float(rng.uniform(0.5, 1.5)), 3)
-                specs.append(
-                    RunSpec(base_seed + k, duration, load_mass, model_errors[k % len(model_errors)], arms, (kind, idx, onset))
-                )
+                error = balanced_choice(model_errors, rnd, idx)
+                specs.append(RunSpec(base_seed + k, duration, load_mass, error, arms, (kind, idx, onset)))
                 k += 1
     for _ in range(fault_free):
         specs.append(RunSpec(base_seed + k, duration, load_mass, model_errors[k % len(model_errors)], arms, None))

@@ -65,7 +65,7 @@ def momentum_residual_sequence(
 
 
 class MomentumFDI(ActuatorFdiSystem):
-    """The momentum-observer baseline with the RBFN classifier and the paper's criterion.
+    """The momentum-observer baseline with the RBFN classifier and the same fault criterion as the neural FDI.
 
     .. pydrake_system::
 
@@ -95,9 +95,10 @@ class MomentumFDI(ActuatorFdiSystem):
         gain: float = OBSERVER_GAIN,
         max_faults: int = 1,
         criterion: str = "joint",
+        residual_leak: float = 0.0,
     ):
         n = 3 * geometry.num_arms
-        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults, criterion)
+        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults, criterion, residual_leak)
         self._g, self._arms, self._K = geometry, arms, float(gain)
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]
         self._prev_qd_state = self.DeclareDiscreteState(3 * n)  # previous q, q̇, h (their rate needs tau read now)

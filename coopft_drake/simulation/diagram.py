@@ -55,6 +55,7 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
         scenario.fdi.zeta_threshold,
         max_faults=scenario.fdi.max_joint_faults,
         criterion=scenario.fdi.criterion,
+        residual_leak=model.residual_leak,
     )
 
 

@@ -270,7 +270,7 @@ def supervisor_transitions(transitions) -> list:
     out, law = [], "fault_free"
     for tr in decode_transitions(transitions):
         j = tr["joint"]
-        entry = {"time": tr["time"], "event": tr["event"], "strategy": tr["strategy"] or "current_velocity"}
+        entry = {"time": tr["time"], "event": tr["event"], "strategy": tr["strategy"]}
         if tr["event"] in ("passive", "locked"):
             law = "passive" if tr["event"] == "passive" or law == "passive" else "locked"
             kind = "FSJF" if tr["event"] == "passive" else "LJF"

@@ -373,7 +373,7 @@ class Supervisor(LeafSystem):
                 a = aux.copy()
                 a[0] = np.nan
                 state.get_mutable_vector(self._aux).SetFromVector(a)
-                self._record(context, state, EVENT_RELEASE)
+                self._record(context, state, EVENT_RELEASE, -1, STRATEGIES["brake"])
                 self._replan_to(context, state, goal, zero_velocity=True)
             return
         q = self._q.Eval(context)
