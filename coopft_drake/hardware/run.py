@@ -25,6 +25,7 @@ plant state are the board's (its own summary.json has them), so ``faults_injecte
 import dataclasses
 import logging
 import time
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -33,10 +34,18 @@ from coopft_drake.hardware.interface import COMMAND_OFFSET_FRACTION, limits_from
 from coopft_drake.hardware.lcmtypes import servo_status_t
 from coopft_drake.hardware.link import LINK_FAULT_NAMES, LINK_MISSING, LINK_OK, describe_link_fault
 from coopft_drake.hardware.messages import safe_command
-from coopft_drake.kinematics.planar import chain_kinematics
+from coopft_drake.kinematics.planar import chain_kinematics, loop_closure_errors
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, build_diagram, nominal_plan
+from coopft_drake.simulation.run import (
+    DIVERGENCE_LOOP_ERROR,
+    SQUEEZE_TRANSIENT,
+    RunResult,
+    _state_output,
+    fault_fields,
+    write_outputs,
+)
 
 log = logging.getLogger("coopft_drake")
 
@@ -84,17 +93,9 @@ def wait_for_status(lcm, monitor: StatusMonitor, seen_seq, deadline: float, idle
             lcm.HandleSubscriptions(max(1, min(10, int(1000 * remaining))))
 
 
-def _port_value(built: CoopftDiagram, system: str, port: str, context) -> np.ndarray:
-    sys_ = built.diagram.GetSubsystemByName(system)
-    return sys_.GetOutputPort(port).Eval(sys_.GetMyContextFromRoot(context)).copy()
-
-
 def _measured_divergence(built: CoopftDiagram, context) -> str | None:
     """Why the encoder readings say the chain is tearing apart, or None (the run loop's stop test)."""
-    from coopft_drake.kinematics.planar import loop_closure_errors
-    from coopft_drake.simulation.run import DIVERGENCE_LOOP_ERROR
-
-    q = _port_value(built, "station", "joint_position_measured", context)
+    q = _state_output(built, "station", "joint_position_measured", context)
     if loop_closure_errors(q, built.cooperative.geometry).max() > DIVERGENCE_LOOP_ERROR:
         return f"measured loop-closure error above {DIVERGENCE_LOOP_ERROR} m"
     return None
@@ -107,8 +108,6 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
     :class:`coopft_drake.simulation.run.RunResult`; writes summary.json, log.npz, figures/ like
     :func:`coopft_drake.simulation.run.simulate`.
     """
-    from coopft_drake.simulation.run import RunResult
-
     wall0 = time.perf_counter()
     built = build_diagram(scenario, lcm=lcm)
     s = built.scenario
@@ -156,7 +155,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
                     wait_for_status(lcm, monitor, seen, deadline, idle, resend_command)
                 seen = monitor.latest_seq
                 simulator.AdvanceTo(t_k + after_tick)
-                status = _port_value(built, "station", "link_status", context)
+                status = _state_output(built, "station", "link_status", context)
                 if int(status[0]) != LINK_OK:
                     detail = describe_link_fault(status, limits_from_scenario(s))
                     kind = LINK_FAULT_NAMES[int(status[0])]
@@ -182,12 +181,12 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
             pass
     wall = time.perf_counter() - wall0
     data = collect_hardware_log(built, context)
-    data["sensor_fault_times"] = _port_value(built, "kinematic_fdi", "sensor_faults", context)
+    data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
     if built.diagram.HasSubsystemNamed("neural_fdi"):
-        data["joint_fault_times"] = _port_value(built, "neural_fdi", "joint_faults", context)
+        data["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
     if built.diagram.HasSubsystemNamed("supervisor"):
-        data["controller_mode"] = _port_value(built, "supervisor", "controller_mode", context)
-        data["transitions"] = _port_value(built, "supervisor", "transitions", context)
+        data["controller_mode"] = _state_output(built, "supervisor", "controller_mode", context)
+        data["transitions"] = _state_output(built, "supervisor", "transitions", context)
     summary = make_hardware_summary(built, data, context.get_time(), wall, stop, error)
     summary["link"] = {
         "statuses_received": monitor.count,
@@ -197,10 +196,6 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
         "loop_wall_time": None if loop_end is None else loop_end - t0_wall,  # first status to the end
     }
     if out_dir is not None:
-        from pathlib import Path
-
-        from coopft_drake.simulation.run import write_outputs
-
         write_outputs(Path(out_dir), built, summary, data)
     if error is not None:
         raise error
@@ -242,8 +237,6 @@ def collect_hardware_log(built: CoopftDiagram, context) -> dict:
 
 def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float, stop: dict, error) -> dict:
     """The controller side's summary of a hardware run (see the module docstring)."""
-    from coopft_drake.simulation.run import SQUEEZE_TRANSIENT, fault_fields
-
     s = built.scenario
     faults = fault_fields(dataclasses.replace(s, faults=[]), data)
     faults.update(faults_injected=None, first_detection_delay=None, isolated_correctly=None, false_alarm=None, max_stray=None)

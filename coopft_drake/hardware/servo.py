@@ -37,7 +37,6 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmSubscriberSystem
 
-from coopft_drake.faults.schedule import event_times, schedule_from_scenario
 from coopft_drake.hardware.interface import open_lcm
 from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
 from coopft_drake.hardware.messages import decode_command, make_status, tick_index
@@ -45,6 +44,8 @@ from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.plant.station import make_station
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
+from coopft_drake.simulation.diagram import nominal_plan
+from coopft_drake.simulation.run import _divergence, _step_boundaries, apply_joint_locks
 
 log = logging.getLogger("coopft_drake")
 
@@ -177,16 +178,15 @@ that instant on: the plant's next step at t_k + h uses it, as in the in-process 
 
 def step_boundaries(scenario: Scenario) -> tuple:
     """(Where the board stops, the subset where it publishes a status). Stops: the in-process run loop's
-    boundaries (rounded control ticks, fault onsets and clears, where locks are applied as
-    :func:`coopft_drake.simulation.run.apply_joint_locks` does), plus t_k + delta for each tick, delta =
-    SAMPLE_DELAY_FRACTION * plant step (the publish points), and the end."""
+    boundaries (:func:`coopft_drake.simulation.run._step_boundaries`: rounded control ticks, fault onsets
+    and clears, where locks are applied as :func:`coopft_drake.simulation.run.apply_joint_locks` does, and
+    the end), plus t_k + delta for each tick, delta = SAMPLE_DELAY_FRACTION * plant step (the publish
+    points); none after the end (a rounded tick may lie a hair past it)."""
     d, period = scenario.duration, scenario.control.period
     k_max = int(np.floor(d / period + 1e-9))
     delta = SAMPLE_DELAY_FRACTION * scenario.plant.time_step
-    ticks = {round(k * period, 12) for k in range(1, k_max + 1)}
     publish = {k * period + delta for k in range(k_max) if k * period + delta < d}
-    events = {t for t in event_times(schedule_from_scenario(scenario.faults)) if 0.0 < t < d}
-    return sorted(t for t in ticks | events | publish | {d} if t <= d), sorted(publish)
+    return sorted(t for t in set(_step_boundaries(scenario)) | publish if t <= d), sorted(publish)
 
 
 @dataclass
@@ -262,7 +262,6 @@ class ServoBoard:
     # -- shared steps -----------------------------------------------------------------------------------
     def start(self) -> None:
         """Initializes the simulation and publishes the status of tick 0."""
-        from coopft_drake.simulation.run import apply_joint_locks
 
         self._wall0 = time.perf_counter()
         self.simulator.Initialize()
@@ -301,7 +300,6 @@ class ServoBoard:
 
     def _advance_to(self, t_next: float) -> str | None:
         """Simulates to t_next through the fault-event boundaries, applying locks; a divergence reason or None."""
-        from coopft_drake.simulation.run import _divergence, apply_joint_locks
 
         for b in self._boundaries:
             if self.context.get_time() + 1e-12 < b <= t_next + 1e-12:
@@ -313,7 +311,6 @@ class ServoBoard:
         """Engages every brake with zero torque for good, and records why."""
         if self._watchdog is not None:
             return
-        from coopft_drake.simulation.run import apply_joint_locks
 
         self._decoder.trip(self._decoder.GetMyMutableContextFromRoot(self.context))
         apply_joint_locks(self, self.context)
@@ -356,7 +353,6 @@ class ServoBoard:
 
     # -- real time ------------------------------------------------------------------------------------
     def _run_realtime(self) -> None:
-        from coopft_drake.simulation.run import _divergence, apply_joint_locks
 
         link = self.scenario.link
         h = self.scenario.plant.time_step
@@ -427,8 +423,6 @@ class ServoBoard:
         cp = self.cooperative
         q = np.array([x[1] for x in self._samples]).reshape(len(self._samples), self._n)
         pose = metrics.load_pose_series(q, cp.geometry) if len(q) else np.zeros((0, 3))
-        from coopft_drake.simulation.diagram import nominal_plan
-
         goal = nominal_plan(s).goal
         sim_time = float(self.context.get_time())
         wall = time.perf_counter() - self._wall0 if self._started else 0.0
