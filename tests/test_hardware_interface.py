@@ -6,10 +6,15 @@ from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from test_wiring import CONTROLLER_SIDE, _connections
 
-from coopft_drake.hardware.interface import HARDWARE_OUTPUTS, ServoCommandEncoder, ServoStatusDecoder
-from coopft_drake.hardware.lcmtypes import servo_command_t
-from coopft_drake.hardware.link import LINK_NONFINITE, LINK_OK, LINK_STATUS_SIZE, LinkLimits
-from coopft_drake.hardware.messages import make_command, make_status
+from coopft_drake.hardware.interface import (
+    HARDWARE_OUTPUTS,
+    ServoCommandEncoder,
+    ServoStatusDecoder,
+    make_tolerant_subscriber,
+)
+from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
+from coopft_drake.hardware.link import LINK_MALFORMED, LINK_NONFINITE, LINK_OK, LINK_STATUS_SIZE, LinkLimits
+from coopft_drake.hardware.messages import UNDECODABLE, make_command, make_status, undecodable_status
 from coopft_drake.hardware.servo import ServoBoard, ServoCommandDecoder, ServoStatusSampler
 from coopft_drake.plant.station import STATION_INPUTS, STATION_OUTPUTS
 from coopft_drake.scenario import default_scenario
@@ -105,6 +110,29 @@ def test_status_decoder_accepts_holds_and_latches():
     sim.AdvanceTo(2.5 * T)
     assert link_out.Eval(ctx)[0] == LINK_NONFINITE  # latched
     np.testing.assert_array_equal(q_out.Eval(ctx), np.full(6, 0.1))
+
+
+def test_tolerant_subscriber_turns_undecodable_bytes_into_a_malformed_status():
+    """drake's own serializer raises ValueError('Decode error') at the step after a bad message; ours
+    outputs the stand-in, which the decoder reports as a malformed link fault."""
+    lcm = DrakeLcm("memq://")
+    sub = make_tolerant_subscriber("STATUS", servo_status_t, lcm, undecodable_status)
+    dec = ServoStatusDecoder(6, T, LinkLimits(3, 0.1))
+    ctx, dec_ctx = sub.CreateDefaultContext(), dec.CreateDefaultContext()
+    sim = Simulator(sub, ctx)
+    sim.Initialize()
+    lcm.Publish("STATUS", _status(0, 0.1).encode())
+    lcm.HandleSubscriptions(0)
+    sim.AdvanceTo(T)
+    assert sub.get_output_port().Eval(ctx).seq == 0
+    for garbage in (b"not an LCM message", _status(1, 0.1).encode()[:30]):  # wrong fingerprint, truncated
+        lcm.Publish("STATUS", garbage)
+        lcm.HandleSubscriptions(0)
+        sim.AdvanceTo(sim.get_context().get_time() + T)  # the subscriber decodes in this step: no exception
+        msg = sub.get_output_port().Eval(ctx)
+        assert msg.num_joints == UNDECODABLE
+        dec.GetInputPort("servo_status").FixValue(dec_ctx, msg)
+        assert dec.GetOutputPort("link_status").Eval(dec_ctx)[0] == LINK_MALFORMED
 
 
 def test_command_encoder_stamps_the_tick_and_fails_safe():

@@ -22,9 +22,18 @@ from coopft_drake.scenario import ScenarioError, load_scenario
 LIMITS = LinkLimits(max_missed_periods=3, max_status_age=0.1)
 
 
-def check(last_seq, missed, now, seq, t, *, received=True, well_formed=True, finite=True):
+def check(last_seq, missed, now, seq, t, *, received=True, well_formed=True, finite=True, decodable=True):
     return check_status(
-        last_seq, missed, now, received=received, seq=seq, sample_time=t, well_formed=well_formed, finite=finite, limits=LIMITS
+        last_seq,
+        missed,
+        now,
+        received=received,
+        seq=seq,
+        sample_time=t,
+        well_formed=well_formed,
+        finite=finite,
+        limits=LIMITS,
+        decodable=decodable,
     )
 
 
@@ -52,6 +61,15 @@ def test_late_out_of_order_nonfinite_malformed():
     assert check(4, 0, 0.25, 5, 0.25, well_formed=False).code == LINK_MALFORMED
     for c in (check(4, 0, 0.40, 5, 0.25), check(4, 0, 0.25, 2, 0.1), check(4, 0, 0.25, 5, 0.25, finite=False)):
         assert not c.accept and c.last_seq == 4
+
+
+def test_undecodable_bytes_are_malformed_whatever_their_seq():
+    """The subscriber's stand-in for undecodable bytes has seq -1: not 'no new status' (before any status)
+    nor 'out of order' (after one), but malformed."""
+    for last_seq in (-1, 4):
+        c = check(last_seq, 0, 0.25, -1, 0.0, well_formed=False, decodable=False)
+        assert (c.code, c.accept, c.last_seq) == (LINK_MALFORMED, False, last_seq)
+    assert "does not decode" in describe_link_fault(np.array([LINK_MALFORMED, 0.25, 0, np.nan, 4, -1]), LIMITS)
 
 
 @pytest.mark.parametrize(

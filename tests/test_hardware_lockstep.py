@@ -114,3 +114,61 @@ def test_board_scenario_is_its_own():
     s = dataclasses.replace(default_scenario(), duration=0.5)
     res, board = simulate_in_process(s, dataclasses.replace(s, faults=[]))
     assert res.summary["faults_injected"] is None and board.summary["faults_injected"] == []
+
+
+def _pair_with_garbage(tmp_path, channel_of, tick: int):
+    """The in-process pair of LINK_FAULT_RUN over one memq:// bus; right after the board's status of
+    ``tick`` (i.e. while the controller computes that tick), bytes that are no LCM message of either type
+    go out on the channel ``channel_of(scenario.link)``."""
+    s = load_scenario(overrides=[*LINK_FAULT_RUN, "lcm_url: 'memq://'"])
+    lcm = DrakeLcm("memq://")
+    board = ServoBoard(s, lcm)
+    board.start()
+    sent = []
+
+    def idle():
+        board.poll()
+        if board.summary is None and board.context.get_time() > tick * s.control.period and not sent:
+            lcm.Publish(channel_of(s.link), b"\x00not an LCM message")
+            sent.append(board.context.get_time())
+
+    res = simulate_hardware(dataclasses.replace(s, hardware=True), tmp_path / "controller", lcm=lcm, idle=idle)
+    lcm.HandleSubscriptions(0)  # the last command (as simulate_in_process does)
+    board.poll()
+    board.finish("the controller side stopped")
+    board.write_outputs(tmp_path / "board")
+    assert sent
+    read = lambda side: json.loads((tmp_path / side / "summary.json").read_text())  # noqa: E731
+    return res, board, read("controller"), read("board")
+
+
+def test_undecodable_status_is_a_malformed_link_fault(tmp_path):
+    """drake's subscriber used to raise 'Decode error' at the next step (the run ended as an error)."""
+    res, board, ctrl, _ = _pair_with_garbage(tmp_path, lambda link: link.status_channel, 5)
+    assert "error" not in ctrl and ctrl["completed"] is False
+    assert ctrl["link_fault"]["kind"] == "malformed" and ctrl["link_fault"]["time"] == pytest.approx(0.25)
+    assert "decode" in ctrl["link_fault"]["detail"] and ctrl["link"]["undecodable_statuses"] == 1
+    decoder = board.diagram.GetSubsystemByName("command_decoder")
+    dec_ctx = decoder.GetMyContextFromRoot(board.context)
+    assert decoder.GetOutputPort("joint_brake_commanded").Eval(dec_ctx).all()  # the safe command arrived
+    assert not decoder.GetOutputPort("joint_torque_commanded").Eval(dec_ctx).any()
+
+
+def test_undecodable_command_trips_the_board(tmp_path):
+    res, board, ctrl, b = _pair_with_garbage(tmp_path, lambda link: link.command_channel, 5)
+    assert b["link_fault"]["kind"] == "malformed" and "decode" in b["link_fault"]["detail"]
+    assert b["watchdog"]["reason"].startswith("link fault (malformed)") and b["completed"] is False
+    assert b["undecodable_commands"] == 1 and b["sim_time"] < 0.5
+    assert ctrl["link_fault"]["kind"] == "missing"  # the board stopped publishing: the controller brakes too
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_board_run_stops_on_an_undecodable_command_and_writes_its_summary(tmp_path, mode):
+    s = load_scenario(overrides=["duration: 1.0", f"{{lcm_url: 'memq://', link: {{mode: {mode}, connect_timeout: 2.0}}}}"])
+    lcm = DrakeLcm("memq://")
+    board = ServoBoard(s, lcm)
+    lcm.Publish(s.link.command_channel, b"garbage")
+    summary = board.run(tmp_path)
+    assert summary["link_fault"]["kind"] == "malformed" and summary["watchdog"] is not None
+    assert json.loads((tmp_path / "summary.json").read_text())["link_fault"]["kind"] == "malformed"
+    assert (tmp_path / "log.npz").is_file()

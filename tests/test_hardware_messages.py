@@ -18,6 +18,8 @@ from coopft_drake.hardware.messages import (
     safe_command,
     tick_index,
     to_utime,
+    undecodable_command,
+    undecodable_status,
 )
 from coopft_drake.hardware.servo import active_link_faults, injected_status
 from coopft_drake.scenario import LinkFaultConfig
@@ -83,6 +85,14 @@ def test_status_round_trip_and_flags():
     bad = copy.deepcopy(msg)
     bad.wrist_wrench = (*msg.wrist_wrench[:2], float("inf"), *msg.wrist_wrench[3:])
     assert not decode_status(bad, 6).finite
+
+
+def test_undecodable_stand_ins_are_flagged():
+    s = decode_status(undecodable_status(), 6)
+    assert s.received and not s.decodable and not s.well_formed and s.seq == -1
+    assert decode_status(make_status(0.05, 1, 0, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)), 6).decodable
+    c = decode_command(undecodable_command(), 6)
+    assert not c.valid and not c.torque.any() and c.brake.all()
 
 
 def test_time_helpers():

@@ -17,7 +17,8 @@ FDI, supervisor and controllers are wired identically (tests/test_hardware_inter
     - link_status
 
 Inside: ``lcm_interface`` (drake's LcmInterfaceSystem, pumps the bus at every step) ->
-``status_subscriber`` (LcmSubscriberSystem on ``link.status_channel``) -> ``status_decoder``
+``status_subscriber`` (LcmSubscriberSystem on ``link.status_channel``, through a
+:class:`TolerantSerializer`: undecodable bytes become a ``malformed`` link fault, not an exception) -> ``status_decoder``
 (:class:`ServoStatusDecoder`) -> the measured outputs; the inputs -> ``command_encoder``
 (:class:`ServoCommandEncoder`) -> ``command_publisher`` (LcmPublisherSystem on ``link.command_channel``,
 one command per control period, :data:`COMMAND_OFFSET` after each tick so it carries that tick's torque).
@@ -29,7 +30,7 @@ schedule live in the servo board's process only. ``link_status`` reports link fa
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem, ValueProducer
-from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
+from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem, PySerializer
 
 from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
 from coopft_drake.hardware.link import (
@@ -38,7 +39,7 @@ from coopft_drake.hardware.link import (
     LinkLimits,
     check_status,
 )
-from coopft_drake.hardware.messages import decode_status, make_command, tick_index
+from coopft_drake.hardware.messages import decode_status, make_command, tick_index, undecodable_status
 from coopft_drake.plant.station import STATION_INPUTS, STATION_OUTPUTS, Station
 from coopft_drake.scenario import Scenario, ScenarioError
 
@@ -49,6 +50,36 @@ health (the simulated station's ``plant_state`` and ``query_object`` are truth t
 COMMAND_OFFSET_FRACTION = 1e-3
 """The command publisher fires this fraction of a period after each control tick (after the tick's
 discrete updates, so the message carries the torque computed at the tick)."""
+
+
+class TolerantSerializer(PySerializer):
+    """drake's PySerializer for ``lcm_type``, except that bytes which do not decode become ``sentinel()``.
+
+    LcmSubscriberSystem decodes the newest message in an update event at the simulator's next step, so a
+    decode error there (``ValueError: Decode error``, or ``struct.error`` for truncated bytes) would end
+    the run as an exception. With this serializer the subscriber outputs the stand-in message instead
+    (:func:`coopft_drake.hardware.messages.undecodable_status` / ``undecodable_command``), which the
+    decoders report as malformed. Stateless: the stand-in is made anew for each bad message.
+    """
+
+    def __init__(self, lcm_type, sentinel):
+        super().__init__(lcm_type)
+        self._type, self._sentinel = lcm_type, sentinel
+
+    def __repr__(self):
+        return f"TolerantSerializer({self._type.__name__})"
+
+    def Deserialize(self, buffer, abstract_value):
+        try:
+            message = self._type.decode(buffer)
+        except Exception:  # whatever lcm-gen's decoder raises: called from C++, it must not throw
+            message = self._sentinel()
+        abstract_value.set_value(message)
+
+
+def make_tolerant_subscriber(channel: str, lcm_type, lcm, sentinel) -> LcmSubscriberSystem:
+    """An LcmSubscriberSystem on ``channel`` whose undecodable messages become ``sentinel()``."""
+    return LcmSubscriberSystem(channel, TolerantSerializer(lcm_type, sentinel), lcm)
 
 
 def limits_from_scenario(scenario: Scenario) -> LinkLimits:
@@ -123,6 +154,7 @@ class ServoStatusDecoder(LeafSystem):
             well_formed=s.well_formed,
             finite=s.finite,
             limits=self._limits,
+            decodable=s.decodable,
         )
         readings = np.concatenate([s.position, s.velocity, s.wrench]) if c.accept else held
         fault_time = t if c.code != LINK_OK else np.nan
@@ -202,7 +234,9 @@ def make_hardware_station(scenario: Scenario, lcm, cooperative) -> Station:
     link = scenario.link
     builder = DiagramBuilder()
     builder.AddNamedSystem("lcm_interface", LcmInterfaceSystem(lcm))
-    sub = builder.AddNamedSystem("status_subscriber", LcmSubscriberSystem.Make(link.status_channel, servo_status_t, lcm))
+    sub = builder.AddNamedSystem(
+        "status_subscriber", make_tolerant_subscriber(link.status_channel, servo_status_t, lcm, undecodable_status)
+    )
     decoder = builder.AddNamedSystem("status_decoder", ServoStatusDecoder(n, period, limits_from_scenario(scenario)))
     builder.Connect(sub.get_output_port(), decoder.GetInputPort("servo_status"))
     encoder = builder.AddNamedSystem("command_encoder", ServoCommandEncoder(n, period))

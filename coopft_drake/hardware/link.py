@@ -7,7 +7,9 @@ still works. A link fault is one of:
 - ``late``: a new status whose sample time is older than ``link.max_status_age`` at the tick that reads it;
 - ``out_of_order``: a status whose sequence number is lower than the last one accepted;
 - ``nonfinite``: a status with a NaN or infinite reading;
-- ``malformed``: a status whose sizes do not match the controller's arms.
+- ``malformed``: a status whose sizes do not match the controller's arms, or bytes on the status channel
+  that do not decode as ``servo_status_t`` (the subscriber then holds a stand-in message, see
+  :func:`coopft_drake.hardware.messages.undecodable_status`; ``link_status`` shows sequence number -1).
 
 A repeated sequence number is a re-sent status and counts as "no new status". A gap in the sequence
 numbers (lost messages) is fine as long as the next status arrives in time. The first fault is latched:
@@ -62,6 +64,7 @@ def check_status(
     well_formed: bool,
     finite: bool,
     limits: LinkLimits,
+    decodable: bool = True,
 ) -> LinkCheck:
     """Checks the newest status at the tick ``now`` against the state of the previous tick.
 
@@ -72,7 +75,11 @@ def check_status(
         received: False while the subscriber holds no message at all.
         seq, sample_time, well_formed, finite: the newest message's (see messages.DecodedStatus).
         limits: the scenario's thresholds.
+        decodable: False when the newest message is the stand-in for undecodable bytes: malformed, whatever
+            its (meaningless) seq and sample time.
     """
+    if received and not decodable:
+        return LinkCheck(LINK_MALFORMED, last_seq, missed, float("nan"), False)
     age = now - sample_time
     if not received or seq == last_seq:
         missed += 1
@@ -101,6 +108,8 @@ def describe_link_fault(link_status, limits: LinkLimits) -> str:
         return f"status seq {int(bad_seq)} arrived after seq {int(last_seq)}"
     if code == LINK_NONFINITE:
         return f"status seq {int(bad_seq)} holds a non-finite reading"
+    if code == LINK_MALFORMED and bad_seq < 0:
+        return "a status message that does not decode as servo_status_t (LCM decode error)"
     if code == LINK_MALFORMED:
         return f"status seq {int(bad_seq)} has sizes that do not match the controller's arms"
     return "ok"

@@ -27,6 +27,28 @@ def tick_index(t: float, period: float) -> int:
     return int(np.floor(t / period + 1e-6))
 
 
+UNDECODABLE = -1
+"""``num_joints`` of the stand-in message a subscriber holds after bytes that do not decode as its type
+(:class:`coopft_drake.hardware.interface.TolerantSerializer`): :func:`decode_status` reports it as
+received but malformed (a ``malformed`` link fault), :func:`decode_command` as an invalid command."""
+
+
+def undecodable_status() -> servo_status_t:
+    """The stand-in status for undecodable bytes on the status channel (seq -1, num_joints UNDECODABLE)."""
+    msg = servo_status_t()
+    msg.seq = msg.command_seq = -1
+    msg.num_joints = UNDECODABLE
+    return msg
+
+
+def undecodable_command() -> servo_command_t:
+    """The stand-in command for undecodable bytes on the command channel (seq -1, num_joints UNDECODABLE)."""
+    msg = servo_command_t()
+    msg.seq = -1
+    msg.num_joints = UNDECODABLE
+    return msg
+
+
 def make_command(t: float, seq: int, torque, brake) -> servo_command_t:
     """A command message: torque [N m] and brake flags (> 0.5 = engage) per joint."""
     torque = np.asarray(torque, dtype=float)
@@ -59,7 +81,8 @@ class DecodedCommand:
 
 def decode_command(msg: servo_command_t, num_joints: int) -> DecodedCommand:
     """The torques and brakes of ``msg`` for a board with ``num_joints`` joints. A message with no joints
-    (the subscriber's value before the first command) is zero torque, brakes released, seq -1."""
+    (the subscriber's value before the first command) is zero torque, brakes released, seq -1; the
+    :func:`undecodable_command` stand-in is invalid (zero torque, every brake), like a wrong-sized one."""
     n = int(num_joints)
     if msg.num_joints == 0:
         return DecodedCommand(np.zeros(n), np.zeros(n), -1, from_utime(msg.utime), True)
@@ -92,8 +115,9 @@ def make_status(t: float, seq: int, command_seq: int, position, velocity, wrench
 @dataclass(frozen=True)
 class DecodedStatus:
     """A status as vectors. ``received`` is False for the subscriber's value before the first message;
-    ``well_formed`` is False when the sizes do not match the controller's arm count; ``finite`` is False
-    when any reading is NaN or infinite."""
+    ``well_formed`` is False when the sizes do not match the controller's arm count (or the message is the
+    :func:`undecodable_status` stand-in); ``finite`` is False when any reading is NaN or infinite;
+    ``decodable`` is False for the stand-in (its seq and time mean nothing)."""
 
     time: float
     seq: int
@@ -104,6 +128,7 @@ class DecodedStatus:
     received: bool
     well_formed: bool
     finite: bool
+    decodable: bool = True
 
 
 def decode_status(msg: servo_status_t, num_joints: int) -> DecodedStatus:
@@ -112,9 +137,19 @@ def decode_status(msg: servo_status_t, num_joints: int) -> DecodedStatus:
     q = np.asarray(msg.joint_position, dtype=float)
     v = np.asarray(msg.joint_velocity, dtype=float)
     h = np.asarray(msg.wrist_wrench, dtype=float)
-    received = msg.num_joints > 0
+    decodable = msg.num_joints != UNDECODABLE
+    received = msg.num_joints > 0 or not decodable
     well_formed = msg.num_joints == n and len(q) == n and len(v) == n and len(h) == n
     finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(h)))
     return DecodedStatus(
-        from_utime(msg.utime), int(msg.seq), int(msg.command_seq), q, v, h, received, received and well_formed, finite
+        from_utime(msg.utime),
+        int(msg.seq),
+        int(msg.command_seq),
+        q,
+        v,
+        h,
+        received,
+        received and well_formed,
+        finite,
+        decodable,
     )

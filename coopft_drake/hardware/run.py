@@ -51,20 +51,26 @@ log = logging.getLogger("coopft_drake")
 
 
 class StatusMonitor:
-    """What the run loop knows of the status stream: newest sequence number, message count, duplicates.
-    (The diagram's subscriber holds the message itself.)"""
+    """What the run loop knows of the status stream: newest sequence number, message count, duplicates,
+    undecodable messages. (The diagram's subscriber holds the message itself.)"""
+
+    UNDECODABLE_SEQ = -(2**62)
+    """``latest_seq`` after bytes that do not decode: differs from any seen, so the wait ends and the next
+    step's checks see the subscriber's stand-in message (a ``malformed`` link fault)."""
 
     def __init__(self, lcm, channel: str):
         self.count = 0
         self.latest_seq = None
         self.duplicates = 0
+        self.undecodable = 0
         lcm.Subscribe(channel, self._on_message)
 
     def _on_message(self, data: bytes) -> None:
         try:
             seq = int(servo_status_t.decode(data).seq)
-        except Exception:  # a handler must not throw: the subscriber reports a bad message to the checks
-            seq = -(2**62)
+        except Exception:  # a handler must not throw; the subscriber's TolerantSerializer makes it a stand-in
+            seq = self.UNDECODABLE_SEQ
+            self.undecodable += 1
         if seq == self.latest_seq:
             self.duplicates += 1
         self.count += 1
@@ -191,6 +197,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
     summary["link"] = {
         "statuses_received": monitor.count,
         "duplicate_statuses": monitor.duplicates,
+        "undecodable_statuses": monitor.undecodable,
         "commands_resent": resent[0],
         "ticks": k + 1,
         "loop_wall_time": None if loop_end is None else loop_end - t0_wall,  # first status to the end

@@ -3,7 +3,7 @@
 The board's process owns the plant, the sensor models and the fault schedule (its own scenario; the
 controller side never sees them). Its diagram, named ``servo_board``:
 
-    command_subscriber (LcmSubscriberSystem on link.command_channel) -> command_decoder
+    command_subscriber (LcmSubscriberSystem on link.command_channel, through a TolerantSerializer) -> command_decoder
     (:class:`ServoCommandDecoder`) -> station (:func:`coopft_drake.plant.station.make_station`: plant,
     encoders, velocity filter, wrist F/T, fault injection) -> status_sampler (:class:`ServoStatusSampler`)
 
@@ -19,8 +19,10 @@ and locked-joint faults are applied with ``Joint.Lock`` between steps, like
   the step after it arrives; its watchdog engages every brake (zero torque) when no new command came for
   more than ``link.max_missed_periods`` periods.
 
-Both stop at the scenario's ``duration``, or when no command came for ``link.command_timeout`` s of wall
-time (every brake engaged first), and write ``summary.json`` / ``log.npz`` with the true plant motion.
+Both stop at the scenario's ``duration``, when no command came for ``link.command_timeout`` s of wall
+time, or on bytes on the command channel that do not decode as ``servo_command_t`` (a ``malformed`` link
+fault in the summary's ``link_fault``) -- every brake engaged first -- and write ``summary.json`` /
+``log.npz`` with the true plant motion.
 For tests, ``link.faults`` makes the board itself break the link (:func:`injected_status`).
 """
 
@@ -35,11 +37,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.lcm import LcmSubscriberSystem
 
-from coopft_drake.hardware.interface import open_lcm
+from coopft_drake.hardware.interface import make_tolerant_subscriber, open_lcm
 from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
-from coopft_drake.hardware.messages import decode_command, make_status, tick_index
+from coopft_drake.hardware.messages import decode_command, make_status, tick_index, undecodable_command
 from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.plant.station import make_station
 from coopft_drake.scenario import Scenario
@@ -213,7 +214,8 @@ class ServoBoard:
         self.station = make_station(scenario)
         station = builder.AddNamedSystem("station", self.station.diagram)
         sub = builder.AddNamedSystem(
-            "command_subscriber", LcmSubscriberSystem.Make(scenario.link.command_channel, servo_command_t, self.lcm)
+            "command_subscriber",
+            make_tolerant_subscriber(scenario.link.command_channel, servo_command_t, self.lcm, undecodable_command),
         )
         self._decoder = builder.AddNamedSystem("command_decoder", ServoCommandDecoder(n))
         self._encoder = builder.AddNamedSystem("status_sampler", ServoStatusSampler(n, self._T))
@@ -233,6 +235,7 @@ class ServoBoard:
         self._boundaries, self._publish_points = step_boundaries(scenario)
         self._command_seq = -1  # newest command seq seen on the bus
         self._commands = 0
+        self._undecodable = 0  # messages on the command channel that are not a servo_command_t
         self._command_wall = None
         self.lcm.Subscribe(scenario.link.command_channel, self._on_command)
         self._sent = {}  # tick -> status message
@@ -241,6 +244,7 @@ class ServoBoard:
         self._k = 0
         self._started = self._done = False
         self._watchdog = None
+        self._link_fault = None
         self._stop_reason = None
         self._samples = []  # (t, true q) at each tick
         self.summary = None
@@ -253,7 +257,8 @@ class ServoBoard:
     def _on_command(self, data: bytes) -> None:
         try:
             seq = servo_command_t.decode(data).seq
-        except Exception:  # a handler must not throw; a garbage message is simply not a command
+        except Exception:  # a handler must not throw; the run loop stops on it (_stop_if_undecodable)
+            self._undecodable += 1
             return
         self._commands += 1
         self._command_seq = max(self._command_seq, int(seq))
@@ -317,11 +322,25 @@ class ServoBoard:
         self._watchdog = _Watchdog(self.context.get_time(), reason)
         log.warning("servo board: every brake engaged at t = %.3f s: %s", self.context.get_time(), reason)
 
+    def _stop_if_undecodable(self) -> bool:
+        """After bytes on the command channel that do not decode as servo_command_t: a ``malformed`` link
+        fault (every brake engaged, zero torque, the run ends; the subscriber's stand-in command is already
+        applied as zero torque with every brake). True when it stopped the run."""
+        if self._undecodable == 0:
+            return False
+        detail = "a command message that does not decode as servo_command_t (LCM decode error)"
+        self._link_fault = {"time": float(self.context.get_time()), "kind": "malformed", "detail": detail}
+        self.trip_watchdog(f"link fault (malformed): {detail}")
+        self.finish(f"link fault (malformed): {detail}")
+        return True
+
     # -- lock-step ------------------------------------------------------------------------------------
     def poll(self) -> bool:
         """One non-blocking lock-step step: if the command of the current tick has arrived, simulate one
         period and publish the next status; else re-send the status or time out. True when finished."""
         if self._done:
+            return True
+        if self._stop_if_undecodable():
             return True
         now = time.perf_counter()
         link = self.scenario.link
@@ -357,6 +376,8 @@ class ServoBoard:
         link = self.scenario.link
         h = self.scenario.plant.time_step
         while self._commands == 0:  # publish status 0 until the controller answers
+            if self._stop_if_undecodable():
+                return
             if time.perf_counter() - self._wait_start > link.connect_timeout:
                 self.trip_watchdog(f"no command for {link.connect_timeout:g} s of wall time")
                 self.finish(f"no command for {link.connect_timeout:g} s")
@@ -373,6 +394,8 @@ class ServoBoard:
         for t_next in steps:
             while (wait := wall0 + t_next - time.perf_counter()) > 0:
                 self.lcm.HandleSubscriptions(max(1, int(1000 * wait)))
+            if self._stop_if_undecodable():
+                return
             self.simulator.AdvanceTo(t_next)
             apply_joint_locks(self, self.context)
             if t_next not in publish:
@@ -438,6 +461,8 @@ class ServoBoard:
             "ticks": int(self._k),
             "commands_received": int(self._commands),
             "watchdog": None if self._watchdog is None else {"time": self._watchdog.time, "reason": self._watchdog.reason},
+            "link_fault": self._link_fault,
+            "undecodable_commands": int(self._undecodable),
             "faults_injected": [
                 {"kind": f.kind, "arm": f.arm, "joint": f.joint, "onset": f.onset, "clear": f.clear} for f in s.faults
             ],
