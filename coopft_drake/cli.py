@@ -1,15 +1,19 @@
 """The ``coopft`` command line (SPEC §4).
 
 Exit codes: 0 a run that completed (whatever faults it had, diverged included), 1 an internal failure
-(reported on stderr, outputs still written), 2 bad input (one line on stderr naming the field).
+(reported on stderr, outputs still written), 2 bad input (one line on stderr naming the field);
+``coopft servo`` stopped by Ctrl-C or SIGTERM: 128 + the signal number (outputs still written).
 """
 
 import argparse
+import contextlib
 import json
 import logging
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 from coopft_drake.fdi.neural import ModelError
@@ -244,6 +248,27 @@ def cmd_evaluate(args) -> int:
     return EXIT_OK
 
 
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """Within the block SIGTERM raises KeyboardInterrupt (like Ctrl-C), so ``finally`` clauses run: a
+    ``coopft servo &`` stopped with ``kill`` still brakes and writes its outputs. Yields a list that holds
+    the number of the signal received, if any. No-op outside the main thread (signals go there only)."""
+    received = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+
+    def handler(signum, frame):
+        received.append(signum)
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield received
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def cmd_servo(args) -> int:
     import yaml
 
@@ -255,9 +280,19 @@ def cmd_servo(args) -> int:
     if args.mode is not None:
         overrides.append(yaml.safe_dump({"link": {"mode": args.mode}}))
     scenario = _scenario(args.scenario, overrides)
-    board = ServoBoard(scenario)
-    print(f"coopft servo: {scenario.link.mode} on {scenario.lcm_url}, waiting for the controller", file=sys.stderr)
-    s = board.run(args.out)
+    board = None
+    with _sigterm_as_interrupt() as received:
+        try:
+            board = ServoBoard(scenario)
+            print(f"coopft servo: {scenario.link.mode} on {scenario.lcm_url}, waiting for the controller", file=sys.stderr)
+            s = board.run(args.out)  # brakes and writes its outputs on the interrupt too
+        except KeyboardInterrupt as e:
+            if board is None or board.summary is None:
+                done = "before the board ran"
+            else:
+                done = "every brake engaged" + (f", outputs in {args.out}" if args.out is not None else "")
+            print(f"coopft servo: interrupted ({str(e) or 'KeyboardInterrupt'}): {done}", file=sys.stderr)
+            return 128 + (received[0] if received else signal.SIGINT)
     keys = ("completed", "stop_reason", "sim_time", "wall_time", "ticks", "commands_received", "watchdog", "final_load_pose")
     print(json.dumps({k: s[k] for k in keys}))
     return EXIT_OK

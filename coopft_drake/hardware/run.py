@@ -15,6 +15,9 @@ Lock-step (``link.mode: lockstep``), per control tick t_k:
 Real time (``link.mode: realtime``): the same, but the wait for tick k ends at the wall-clock deadline
 t0 + t_k + period / 2 (t0: when the first status arrived) whether or not a new status came.
 
+An exception or an interrupt (Ctrl-C; ``coopft servo``-style SIGTERM handling is the caller's) sends the
+safe command too, and the outputs are written before it is re-raised (``error`` in the summary).
+
 The summary has the fields of SPEC §4 as far as this side can know them: the fault schedule and the true
 plant state are the board's (its own summary.json has them), so ``faults_injected``,
 ``first_detection_delay``, ``isolated_correctly``, ``false_alarm`` and ``max_stray`` are null, and
@@ -178,13 +181,16 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
             else:
                 simulator.AdvanceTo(s.duration)  # the logs of the last tick are published at its end
             loop_end = time.perf_counter()
-    except Exception as e:  # recorded, then re-raised once the outputs exist
+    except BaseException as e:  # Ctrl-C included: the safe command first, then the outputs, then re-raised
         error = e
-        log.error("hardware run failed at t = %.4f s: %s", context.get_time(), e)
+        if isinstance(e, KeyboardInterrupt):
+            log.warning("hardware run interrupted at t = %.4f s: safe command sent", context.get_time())
+        else:
+            log.error("hardware run failed at t = %.4f s: %s", context.get_time(), e)
         try:
             stop_safely(max(k, 0))
-        except Exception:
-            pass
+        except Exception as e2:
+            log.error("the safe command could not be sent: %s", e2)
     wall = time.perf_counter() - wall0
     data = collect_hardware_log(built, context)
     data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
@@ -286,7 +292,7 @@ def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wal
         "seed": s.seed,
     }
     if error is not None:
-        summary["error"] = f"{type(error).__name__}: {error}"
+        summary["error"] = f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
     return summary
 
 

@@ -318,8 +318,8 @@ class ServoBoard:
             return
 
         self._decoder.trip(self._decoder.GetMyMutableContextFromRoot(self.context))
-        apply_joint_locks(self, self.context)
         self._watchdog = _Watchdog(self.context.get_time(), reason)
+        apply_joint_locks(self, self.context)
         log.warning("servo board: every brake engaged at t = %.3f s: %s", self.context.get_time(), reason)
 
     def _stop_if_undecodable(self) -> bool:
@@ -421,16 +421,51 @@ class ServoBoard:
 
     # -- either mode ----------------------------------------------------------------------------------
     def run(self, out_dir=None) -> dict:
-        """Runs the board until the end of its scenario or a timeout; returns (and writes) the summary."""
-        self.start()
-        if self.scenario.link.mode == "realtime":
-            self._run_realtime()
-        else:
-            while not self.poll():
-                self.lcm.HandleSubscriptions(5)
-        if out_dir is not None:
-            self.write_outputs(out_dir)
+        """Runs the board until the end of its scenario or a timeout; returns (and writes) the summary.
+
+        On any exception, KeyboardInterrupt included (``coopft servo`` turns SIGTERM into one), the board
+        first engages every brake with zero torque (the watchdog), then writes its outputs with the reason
+        in ``stop_reason`` (and ``error``), then re-raises."""
+        error = None
+        try:
+            self.start()
+            if self.scenario.link.mode == "realtime":
+                self._run_realtime()
+            else:
+                while not self.poll():
+                    self.lcm.HandleSubscriptions(5)
+        except BaseException as e:
+            error = e
+            raise
+        finally:
+            if error is not None:
+                self._stop_on_error(error)
+            if out_dir is not None:
+                self.write_outputs(out_dir)
         return self.summary
+
+    def _stop_on_error(self, error: BaseException) -> None:
+        """The safe stop of :meth:`run` when ``error`` interrupts it (never raises: the outputs come next)."""
+        if isinstance(error, KeyboardInterrupt):
+            reason = f"interrupted ({str(error) or 'KeyboardInterrupt'})"
+            log.warning("servo board %s at t = %.3f s", reason, self.context.get_time())
+        else:
+            reason = f"error: {type(error).__name__}: {error}"
+            log.error("servo board failed at t = %.3f s: %s", self.context.get_time(), reason)
+        try:
+            self.trip_watchdog(reason)
+        except Exception as e:  # a broken context must not keep the outputs from being written
+            log.error("servo board: the watchdog could not engage the brakes: %s", e)
+        if self._done:  # the error came after the run had finished (e.g. while writing the outputs)
+            return
+        try:
+            self.finish(reason)
+        except Exception as e:
+            log.error("servo board: summary failed: %s", e)
+            self._done = True
+            self.summary = {"role": "servo_board", "completed": False, "stop_reason": reason, "summary_error": str(e)}
+        if not isinstance(error, KeyboardInterrupt):
+            self.summary["error"] = f"{type(error).__name__}: {error}"
 
     def finish(self, stop_reason) -> dict:
         """Ends the run (idempotent) and builds the summary."""

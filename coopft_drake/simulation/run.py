@@ -70,9 +70,9 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     try:
         simulator.Initialize()
         _advance_with_progress(simulator, built, scenario.duration, progress, reason)
-    except Exception as e:  # recorded, then re-raised once the outputs exist
+    except BaseException as e:  # recorded (Ctrl-C included), then re-raised once the outputs exist
         error = e
-        log.error("simulation failed at t = %.4f s: %s", context.get_time(), e)
+        log.error("simulation failed at t = %.4f s: %s", context.get_time(), str(e) or type(e).__name__)
     wall = time.perf_counter() - wall0
     data = collect_log(built, context)
     data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
