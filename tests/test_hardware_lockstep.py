@@ -26,7 +26,10 @@ def test_lockstep_matches_the_in_process_simulation(fig3_reference, tmp_path):
     res, board = simulate_in_process(default_scenario(), out_dir=tmp_path)
     s, b = res.summary, board.summary
     assert s["completed"] and b["completed"] and s["link_fault"] is None and b["watchdog"] is None
-    assert s["faults_injected"] is None and b["faults_injected"][0]["kind"] == "FSJF"  # the schedule stays with the board
+    assert s["fault_schedule"] == "servo_board" and b["faults_injected"][0]["kind"] == "FSJF"  # the schedule stays there
+    # SPEC §4 types, nothing judged on this side
+    assert s["faults_injected"] == [] and s["false_alarm"] is False
+    assert s["first_detection_delay"] is None and s["isolated_correctly"] is None and s["max_stray"] is None
     period = default_scenario().control.period
     (d_ref,), (d_hw,) = ref.summary["detections"], s["detections"]
     assert (d_hw["kind"], d_hw["arm"], d_hw["joint"]) == (d_ref["kind"], d_ref["arm"], d_ref["joint"])
@@ -113,7 +116,8 @@ def test_board_scenario_is_its_own():
     """The controller side's scenario may list faults: they are ignored (the board's are the real ones)."""
     s = dataclasses.replace(default_scenario(), duration=0.5)
     res, board = simulate_in_process(s, dataclasses.replace(s, faults=[]))
-    assert res.summary["faults_injected"] is None and board.summary["faults_injected"] == []
+    assert res.summary["faults_injected"] == [] and res.summary["fault_schedule"] == "servo_board"
+    assert board.summary["faults_injected"] == []
 
 
 def _pair_with_garbage(tmp_path, channel_of, tick: int):

@@ -53,3 +53,18 @@ def test_figures_notebook(short_runs, tmp_path):
     text = outputs_text(nb)
     assert "faults: FSJF arm 1 joint 1 at 1.0 s" in text and "faults: JPF arm 1 joint 2 at 1.0 s" in text
     assert images(nb) == 4  # Figs 3, 4, 5, 6
+
+
+def test_figures_notebook_on_a_hardware_run(tmp_path):
+    """A hardware run's summary has faults_injected [] (fault_schedule: servo_board): the figures still
+    draw, Fig 6 from the declared JPF."""
+    from coopft_drake.hardware.run import simulate_in_process
+    from coopft_drake.scenario import load_scenario
+
+    run = tmp_path / "hardware_jpf"
+    res, _ = simulate_in_process(load_scenario(SCENARIOS / "fig6_jpf.yaml", ["duration: 2.0"]), out_dir=run)
+    assert res.summary["faults_injected"] == [] and res.summary["fault_schedule"] == "servo_board"
+    nb = execute("figures.ipynb", {"fsjf_run": str(run), "jpf_run": str(run)}, tmp_path)
+    text = outputs_text(nb)
+    assert "faults: on the servo board" in text and "declared: JPF arm 1 joint 2 at 1.00 s" in text
+    assert images(nb) == 4

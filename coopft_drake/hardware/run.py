@@ -18,11 +18,13 @@ t0 + t_k + period / 2 (t0: when the first status arrived) whether or not a new s
 An exception or an interrupt (Ctrl-C; ``coopft servo``-style SIGTERM handling is the caller's) sends the
 safe command too, and the outputs are written before it is re-raised (``error`` in the summary).
 
-The summary has the fields of SPEC §4 as far as this side can know them: the fault schedule and the true
-plant state are the board's (its own summary.json has them), so ``faults_injected``,
-``first_detection_delay``, ``isolated_correctly``, ``false_alarm`` and ``max_stray`` are null, and
-``final_load_error`` / ``max_loop_closure_error`` come from the encoder readings
-(``final_load_error_source: "encoders"``). ``link_fault`` is null or {time, kind, detail}.
+The summary has the fields of SPEC §4 with their SPEC types, as far as this side can know them: the fault
+schedule and the true plant state are the board's (its own summary.json has them), so
+``"fault_schedule": "servo_board"`` says the fault fields are not judged here: ``faults_injected`` is
+``[]``, ``false_alarm`` false, ``first_detection_delay``, ``isolated_correctly`` and ``max_stray`` null
+(``detections`` and ``reconfigurations`` are this side's own). ``final_load_error`` /
+``max_loop_closure_error`` come from the encoder readings (``final_load_error_source: "encoders"``).
+``link_fault`` is null or {time, kind, detail}.
 """
 
 import dataclasses
@@ -252,7 +254,8 @@ def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wal
     """The controller side's summary of a hardware run (see the module docstring)."""
     s = built.scenario
     faults = fault_fields(dataclasses.replace(s, faults=[]), data)
-    faults.update(faults_injected=None, first_detection_delay=None, isolated_correctly=None, false_alarm=None, max_stray=None)
+    # SPEC §4 types (a list, a bool), with the marker that the schedule is the board's: nothing is judged here
+    faults.update(faults_injected=[], first_detection_delay=None, isolated_correctly=None, false_alarm=False, max_stray=None)
     pose, want = data["load_pose_measured"], data["load_pose_desired"]
     final_err = metrics.final_pose_error(pose[-1], want[-1]) if len(pose) else {"position": None, "orientation": None}
     hybrid = s.control.controller == "hybrid"
@@ -272,6 +275,7 @@ def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wal
         "lcm_url": s.lcm_url,
         "link_mode": s.link.mode,
         "link_fault": stop["link_fault"],
+        "fault_schedule": "servo_board",
         **faults,
         "final_load_error": final_err,
         "final_load_error_source": "encoders",
