@@ -3,6 +3,7 @@ link faults end the run safely with a clear summary."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -176,3 +177,15 @@ def test_board_run_stops_on_an_undecodable_command_and_writes_its_summary(tmp_pa
     assert summary["link_fault"]["kind"] == "malformed" and summary["watchdog"] is not None
     assert json.loads((tmp_path / "summary.json").read_text())["link_fault"]["kind"] == "malformed"
     assert (tmp_path / "log.npz").is_file()
+
+
+def test_a_sensor_fault_on_the_board_is_not_a_divergence(tmp_path):
+    """The run loop's stop test reads the FDI-corrected joints: a JPF's biased encoder reading broke the
+    measured loop closure and stopped the run as 'diverged' at the onset, though the FDI had handled it."""
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "fig6_jpf.yaml"
+    ref = simulate(load_scenario(scenario, ["duration: 2.0"]), progress=False)
+    res, board = simulate_in_process(load_scenario(scenario, ["duration: 2.0"]), out_dir=tmp_path)
+    s = res.summary
+    assert s["completed"] and not s["diverged"] and board.summary["completed"]
+    assert [d["kind"] for d in s["detections"]] == [d["kind"] for d in ref.summary["detections"]] == ["JPF"]
+    np.testing.assert_array_equal(board.summary["final_load_pose"], ref.log["load_pose_true"][-1])

@@ -105,10 +105,12 @@ def wait_for_status(lcm, monitor: StatusMonitor, seen_seq, deadline: float, idle
 
 
 def _measured_divergence(built: CoopftDiagram, context) -> str | None:
-    """Why the encoder readings say the chain is tearing apart, or None (the run loop's stop test)."""
-    q = _state_output(built, "station", "joint_position_measured", context)
+    """Why the joint readings say the chain is tearing apart, or None (the run loop's stop test). The
+    readings are the kinematic FDI's ``joint_position_corrected`` (what the controller uses): a raw
+    encoder reading with a JPF breaks the loop closure by itself although the chain is intact."""
+    q = _state_output(built, "kinematic_fdi", "joint_position_corrected", context)
     if loop_closure_errors(q, built.cooperative.geometry).max() > DIVERGENCE_LOOP_ERROR:
-        return f"measured loop-closure error above {DIVERGENCE_LOOP_ERROR} m"
+        return f"measured loop-closure error above {DIVERGENCE_LOOP_ERROR} m (FDI-corrected joint readings)"
     return None
 
 
