@@ -247,7 +247,9 @@ class LinkFaultConfig:
     """Time [s] the link recovers; null = never."""
 
     delay: int = 3
-    """late only: periods each status is held back (3 x 0.05 s is older than the default max_status_age)."""
+    """late only: periods each status is held back (3 x 0.05 s is older than the default max_status_age).
+    No status at all arrives during the first ``delay`` periods, so a controller side whose
+    ``link.max_missed_periods`` is below ``delay`` reports ``missing`` before the first late status."""
 
 
 @dataclass

@@ -189,3 +189,19 @@ def test_a_sensor_fault_on_the_board_is_not_a_divergence(tmp_path):
     assert s["completed"] and not s["diverged"] and board.summary["completed"]
     assert [d["kind"] for d in s["detections"]] == [d["kind"] for d in ref.summary["detections"]] == ["JPF"]
     np.testing.assert_array_equal(board.summary["final_load_pose"], ref.log["load_pose_true"][-1])
+
+
+def test_late_statuses_of_any_delay_arrive_late(tmp_path):
+    """The board kept 16 statuses: a late fault with delay >= 16 sent nothing at all (a silent 'missing',
+    here not even that before the end). Its buffer is now sized from the link faults."""
+    controller = load_scenario(
+        overrides=["duration: 2.0", "faults: []", "link: {status_timeout: 0.05, max_missed_periods: 30}"]
+    )
+    board_scenario = load_scenario(
+        overrides=["duration: 2.0", "faults: []", "link: {faults: [{kind: late, onset: 0.5, delay: 20}]}"]
+    )
+    res, board = simulate_in_process(controller, board_scenario, out_dir=tmp_path)
+    fault = res.summary["link_fault"]
+    assert fault["kind"] == "late" and fault["time"] == pytest.approx(0.5 + 20 * 0.05)
+    assert "sampled 1.000 s before" in fault["detail"]
+    assert len(board._sent) <= 21

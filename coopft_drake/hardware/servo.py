@@ -239,6 +239,9 @@ class ServoBoard:
         self._command_wall = None
         self.lcm.Subscribe(scenario.link.command_channel, self._on_command)
         self._sent = {}  # tick -> status message
+        self._late_delay = max([f.delay for f in scenario.link.faults if f.kind == "late"], default=1)
+        # what a late (tick k - delay) or out_of_order (tick k - 2) fault may send again: any delay is kept
+        self._keep = max(2, self._late_delay) + 1
         self._last_sent = None
         self._last_sent_seq = -1
         self._k = 0
@@ -289,10 +292,9 @@ class ServoBoard:
         k = self._k
         msg = self._encoder.GetOutputPort("servo_status").Eval(self._encoder.GetMyContextFromRoot(self.context))
         self._sent[k] = msg
-        self._sent.pop(k - 16, None)  # keep what a late/out-of-order fault may need
+        self._sent.pop(k - self._keep, None)
         active = active_link_faults(self.scenario.link.faults, self.context.get_time())
-        delay = max([f.delay for f in self.scenario.link.faults if f.kind == "late"], default=1)
-        j, corrupt = injected_status(k, self._last_sent_seq, active, delay)
+        j, corrupt = injected_status(k, self._last_sent_seq, active, self._late_delay)
         if j is None or j not in self._sent:
             self._last_sent = None
             return
