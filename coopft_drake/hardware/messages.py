@@ -94,7 +94,9 @@ def decode_command(msg: servo_command_t, num_joints: int) -> DecodedCommand:
 
 
 def make_status(t: float, seq: int, command_seq: int, position, velocity, wrench, brake) -> servo_status_t:
-    """A status message. ``velocity`` may be None or empty when the board gives no velocity estimates."""
+    """A status message. ``velocity`` None or empty gives ``num_velocities`` 0 (a board without velocity
+    estimates): :func:`decode_status` reports such a status as not well formed (a ``malformed`` link
+    fault), since this controller side needs the board's estimates."""
     position = np.asarray(position, dtype=float)
     velocity = np.zeros(0) if velocity is None else np.asarray(velocity, dtype=float)
     wrench = np.asarray(wrench, dtype=float)

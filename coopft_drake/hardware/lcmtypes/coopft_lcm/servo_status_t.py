@@ -54,7 +54,8 @@ class servo_status_t(object):
 
         self.num_velocities = 0
         """
-        num_joints when the board estimates joint velocities, 0 when it does not.
+        Must be num_joints: this controller side needs the board's joint velocity estimates. A status with
+        any other count (0 included: a board without estimates) is malformed, a link fault at the first status.
         LCM Type: int32_t
         """
 
