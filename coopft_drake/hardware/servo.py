@@ -270,7 +270,6 @@ class ServoBoard:
     # -- shared steps -----------------------------------------------------------------------------------
     def start(self) -> None:
         """Initializes the simulation and publishes the status of tick 0."""
-
         self._wall0 = time.perf_counter()
         self.simulator.Initialize()
         apply_joint_locks(self, self.context)
@@ -307,7 +306,6 @@ class ServoBoard:
 
     def _advance_to(self, t_next: float) -> str | None:
         """Simulates to t_next through the fault-event boundaries, applying locks; a divergence reason or None."""
-
         for b in self._boundaries:
             if self.context.get_time() + 1e-12 < b <= t_next + 1e-12:
                 self.simulator.AdvanceTo(b)
@@ -318,7 +316,6 @@ class ServoBoard:
         """Engages every brake with zero torque for good, and records why."""
         if self._watchdog is not None:
             return
-
         self._decoder.trip(self._decoder.GetMyMutableContextFromRoot(self.context))
         self._watchdog = _Watchdog(self.context.get_time(), reason)
         apply_joint_locks(self, self.context)
@@ -374,7 +371,6 @@ class ServoBoard:
 
     # -- real time ------------------------------------------------------------------------------------
     def _run_realtime(self) -> None:
-
         link = self.scenario.link
         h = self.scenario.plant.time_step
         while self._commands == 0:  # publish status 0 until the controller answers
