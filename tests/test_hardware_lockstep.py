@@ -3,6 +3,7 @@ link faults end the run safely with a clear summary."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +27,10 @@ def test_lockstep_matches_the_in_process_simulation(fig3_reference, tmp_path):
     res, board = simulate_in_process(default_scenario(), out_dir=tmp_path)
     s, b = res.summary, board.summary
     assert s["completed"] and b["completed"] and s["link_fault"] is None and b["watchdog"] is None
-    assert s["faults_injected"] is None and b["faults_injected"][0]["kind"] == "FSJF"  # the schedule stays with the board
+    assert s["fault_schedule"] == "servo_board" and b["faults_injected"][0]["kind"] == "FSJF"  # the schedule stays there
+    # SPEC §4 types, nothing judged on this side
+    assert s["faults_injected"] == [] and s["false_alarm"] is False
+    assert s["first_detection_delay"] is None and s["isolated_correctly"] is None and s["max_stray"] is None
     period = default_scenario().control.period
     (d_ref,), (d_hw,) = ref.summary["detections"], s["detections"]
     assert (d_hw["kind"], d_hw["arm"], d_hw["joint"]) == (d_ref["kind"], d_ref["arm"], d_ref["joint"])
@@ -113,4 +117,91 @@ def test_board_scenario_is_its_own():
     """The controller side's scenario may list faults: they are ignored (the board's are the real ones)."""
     s = dataclasses.replace(default_scenario(), duration=0.5)
     res, board = simulate_in_process(s, dataclasses.replace(s, faults=[]))
-    assert res.summary["faults_injected"] is None and board.summary["faults_injected"] == []
+    assert res.summary["faults_injected"] == [] and res.summary["fault_schedule"] == "servo_board"
+    assert board.summary["faults_injected"] == []
+
+
+def _pair_with_garbage(tmp_path, channel_of, tick: int):
+    """The in-process pair of LINK_FAULT_RUN over one memq:// bus; right after the board's status of
+    ``tick`` (i.e. while the controller computes that tick), bytes that are no LCM message of either type
+    go out on the channel ``channel_of(scenario.link)``."""
+    s = load_scenario(overrides=[*LINK_FAULT_RUN, "lcm_url: 'memq://'"])
+    lcm = DrakeLcm("memq://")
+    board = ServoBoard(s, lcm)
+    board.start()
+    sent = []
+
+    def idle():
+        board.poll()
+        if board.summary is None and board.context.get_time() > tick * s.control.period and not sent:
+            lcm.Publish(channel_of(s.link), b"\x00not an LCM message")
+            sent.append(board.context.get_time())
+
+    res = simulate_hardware(dataclasses.replace(s, hardware=True), tmp_path / "controller", lcm=lcm, idle=idle)
+    lcm.HandleSubscriptions(0)  # the last command (as simulate_in_process does)
+    board.poll()
+    board.finish("the controller side stopped")
+    board.write_outputs(tmp_path / "board")
+    assert sent
+    read = lambda side: json.loads((tmp_path / side / "summary.json").read_text())  # noqa: E731
+    return res, board, read("controller"), read("board")
+
+
+def test_undecodable_status_is_a_malformed_link_fault(tmp_path):
+    """drake's subscriber used to raise 'Decode error' at the next step (the run ended as an error)."""
+    res, board, ctrl, _ = _pair_with_garbage(tmp_path, lambda link: link.status_channel, 5)
+    assert "error" not in ctrl and ctrl["completed"] is False
+    assert ctrl["link_fault"]["kind"] == "malformed" and ctrl["link_fault"]["time"] == pytest.approx(0.25)
+    assert "decode" in ctrl["link_fault"]["detail"] and ctrl["link"]["undecodable_statuses"] == 1
+    decoder = board.diagram.GetSubsystemByName("command_decoder")
+    dec_ctx = decoder.GetMyContextFromRoot(board.context)
+    assert decoder.GetOutputPort("joint_brake_commanded").Eval(dec_ctx).all()  # the safe command arrived
+    assert not decoder.GetOutputPort("joint_torque_commanded").Eval(dec_ctx).any()
+
+
+def test_undecodable_command_trips_the_board(tmp_path):
+    res, board, ctrl, b = _pair_with_garbage(tmp_path, lambda link: link.command_channel, 5)
+    assert b["link_fault"]["kind"] == "malformed" and "decode" in b["link_fault"]["detail"]
+    assert b["watchdog"]["reason"].startswith("link fault (malformed)") and b["completed"] is False
+    assert b["undecodable_commands"] == 1 and b["sim_time"] < 0.5
+    assert ctrl["link_fault"]["kind"] == "missing"  # the board stopped publishing: the controller brakes too
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_board_run_stops_on_an_undecodable_command_and_writes_its_summary(tmp_path, mode):
+    s = load_scenario(overrides=["duration: 1.0", f"{{lcm_url: 'memq://', link: {{mode: {mode}, connect_timeout: 2.0}}}}"])
+    lcm = DrakeLcm("memq://")
+    board = ServoBoard(s, lcm)
+    lcm.Publish(s.link.command_channel, b"garbage")
+    summary = board.run(tmp_path)
+    assert summary["link_fault"]["kind"] == "malformed" and summary["watchdog"] is not None
+    assert json.loads((tmp_path / "summary.json").read_text())["link_fault"]["kind"] == "malformed"
+    assert (tmp_path / "log.npz").is_file()
+
+
+def test_a_sensor_fault_on_the_board_is_not_a_divergence(tmp_path):
+    """The run loop's stop test reads the FDI-corrected joints: a JPF's biased encoder reading broke the
+    measured loop closure and stopped the run as 'diverged' at the onset, though the FDI had handled it."""
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "fig6_jpf.yaml"
+    ref = simulate(load_scenario(scenario, ["duration: 2.0"]), progress=False)
+    res, board = simulate_in_process(load_scenario(scenario, ["duration: 2.0"]), out_dir=tmp_path)
+    s = res.summary
+    assert s["completed"] and not s["diverged"] and board.summary["completed"]
+    assert [d["kind"] for d in s["detections"]] == [d["kind"] for d in ref.summary["detections"]] == ["JPF"]
+    np.testing.assert_array_equal(board.summary["final_load_pose"], ref.log["load_pose_true"][-1])
+
+
+def test_late_statuses_of_any_delay_arrive_late(tmp_path):
+    """The board kept 16 statuses: a late fault with delay >= 16 sent nothing at all (a silent 'missing',
+    here not even that before the end). Its buffer is now sized from the link faults."""
+    controller = load_scenario(
+        overrides=["duration: 2.0", "faults: []", "link: {status_timeout: 0.05, max_missed_periods: 30}"]
+    )
+    board_scenario = load_scenario(
+        overrides=["duration: 2.0", "faults: []", "link: {faults: [{kind: late, onset: 0.5, delay: 20}]}"]
+    )
+    res, board = simulate_in_process(controller, board_scenario, out_dir=tmp_path)
+    fault = res.summary["link_fault"]
+    assert fault["kind"] == "late" and fault["time"] == pytest.approx(0.5 + 20 * 0.05)
+    assert "sampled 1.000 s before" in fault["detail"]
+    assert len(board._sent) <= 21

@@ -15,16 +15,22 @@ Lock-step (``link.mode: lockstep``), per control tick t_k:
 Real time (``link.mode: realtime``): the same, but the wait for tick k ends at the wall-clock deadline
 t0 + t_k + period / 2 (t0: when the first status arrived) whether or not a new status came.
 
-The summary has the fields of SPEC §4 as far as this side can know them: the fault schedule and the true
-plant state are the board's (its own summary.json has them), so ``faults_injected``,
-``first_detection_delay``, ``isolated_correctly``, ``false_alarm`` and ``max_stray`` are null, and
-``final_load_error`` / ``max_loop_closure_error`` come from the encoder readings
-(``final_load_error_source: "encoders"``). ``link_fault`` is null or {time, kind, detail}.
+An exception or an interrupt (Ctrl-C; ``coopft servo``-style SIGTERM handling is the caller's) sends the
+safe command too, and the outputs are written before it is re-raised (``error`` in the summary).
+
+The summary has the fields of SPEC §4 with their SPEC types, as far as this side can know them: the fault
+schedule and the true plant state are the board's (its own summary.json has them), so
+``"fault_schedule": "servo_board"`` says the fault fields are not judged here: ``faults_injected`` is
+``[]``, ``false_alarm`` false, ``first_detection_delay``, ``isolated_correctly`` and ``max_stray`` null
+(``detections`` and ``reconfigurations`` are this side's own). ``final_load_error`` /
+``max_loop_closure_error`` come from the encoder readings (``final_load_error_source: "encoders"``).
+``link_fault`` is null or {time, kind, detail}.
 """
 
 import dataclasses
 import logging
 import time
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -33,29 +39,43 @@ from coopft_drake.hardware.interface import COMMAND_OFFSET_FRACTION, limits_from
 from coopft_drake.hardware.lcmtypes import servo_status_t
 from coopft_drake.hardware.link import LINK_FAULT_NAMES, LINK_MISSING, LINK_OK, describe_link_fault
 from coopft_drake.hardware.messages import safe_command
-from coopft_drake.kinematics.planar import chain_kinematics
+from coopft_drake.kinematics.planar import chain_kinematics, loop_closure_errors
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, build_diagram, nominal_plan
+from coopft_drake.simulation.run import (
+    DIVERGENCE_LOOP_ERROR,
+    SQUEEZE_TRANSIENT,
+    RunResult,
+    _state_output,
+    fault_fields,
+    write_outputs,
+)
 
 log = logging.getLogger("coopft_drake")
 
 
 class StatusMonitor:
-    """What the run loop knows of the status stream: newest sequence number, message count, duplicates.
-    (The diagram's subscriber holds the message itself.)"""
+    """What the run loop knows of the status stream: newest sequence number, message count, duplicates,
+    undecodable messages. (The diagram's subscriber holds the message itself.)"""
+
+    UNDECODABLE_SEQ = -(2**62)
+    """``latest_seq`` after bytes that do not decode: differs from any seen, so the wait ends and the next
+    step's checks see the subscriber's stand-in message (a ``malformed`` link fault)."""
 
     def __init__(self, lcm, channel: str):
         self.count = 0
         self.latest_seq = None
         self.duplicates = 0
+        self.undecodable = 0
         lcm.Subscribe(channel, self._on_message)
 
     def _on_message(self, data: bytes) -> None:
         try:
             seq = int(servo_status_t.decode(data).seq)
-        except Exception:  # a handler must not throw: the subscriber reports a bad message to the checks
-            seq = -(2**62)
+        except Exception:  # a handler must not throw; the subscriber's TolerantSerializer makes it a stand-in
+            seq = self.UNDECODABLE_SEQ
+            self.undecodable += 1
         if seq == self.latest_seq:
             self.duplicates += 1
         self.count += 1
@@ -84,19 +104,13 @@ def wait_for_status(lcm, monitor: StatusMonitor, seen_seq, deadline: float, idle
             lcm.HandleSubscriptions(max(1, min(10, int(1000 * remaining))))
 
 
-def _port_value(built: CoopftDiagram, system: str, port: str, context) -> np.ndarray:
-    sys_ = built.diagram.GetSubsystemByName(system)
-    return sys_.GetOutputPort(port).Eval(sys_.GetMyContextFromRoot(context)).copy()
-
-
 def _measured_divergence(built: CoopftDiagram, context) -> str | None:
-    """Why the encoder readings say the chain is tearing apart, or None (the run loop's stop test)."""
-    from coopft_drake.kinematics.planar import loop_closure_errors
-    from coopft_drake.simulation.run import DIVERGENCE_LOOP_ERROR
-
-    q = _port_value(built, "station", "joint_position_measured", context)
+    """Why the joint readings say the chain is tearing apart, or None (the run loop's stop test). The
+    readings are the kinematic FDI's ``joint_position_corrected`` (what the controller uses): a raw
+    encoder reading with a JPF breaks the loop closure by itself although the chain is intact."""
+    q = _state_output(built, "kinematic_fdi", "joint_position_corrected", context)
     if loop_closure_errors(q, built.cooperative.geometry).max() > DIVERGENCE_LOOP_ERROR:
-        return f"measured loop-closure error above {DIVERGENCE_LOOP_ERROR} m"
+        return f"measured loop-closure error above {DIVERGENCE_LOOP_ERROR} m (FDI-corrected joint readings)"
     return None
 
 
@@ -107,8 +121,6 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
     :class:`coopft_drake.simulation.run.RunResult`; writes summary.json, log.npz, figures/ like
     :func:`coopft_drake.simulation.run.simulate`.
     """
-    from coopft_drake.simulation.run import RunResult
-
     wall0 = time.perf_counter()
     built = build_diagram(scenario, lcm=lcm)
     s = built.scenario
@@ -156,7 +168,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
                     wait_for_status(lcm, monitor, seen, deadline, idle, resend_command)
                 seen = monitor.latest_seq
                 simulator.AdvanceTo(t_k + after_tick)
-                status = _port_value(built, "station", "link_status", context)
+                status = _state_output(built, "station", "link_status", context)
                 if int(status[0]) != LINK_OK:
                     detail = describe_link_fault(status, limits_from_scenario(s))
                     kind = LINK_FAULT_NAMES[int(status[0])]
@@ -173,34 +185,34 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
             else:
                 simulator.AdvanceTo(s.duration)  # the logs of the last tick are published at its end
             loop_end = time.perf_counter()
-    except Exception as e:  # recorded, then re-raised once the outputs exist
+    except BaseException as e:  # Ctrl-C included: the safe command first, then the outputs, then re-raised
         error = e
-        log.error("hardware run failed at t = %.4f s: %s", context.get_time(), e)
+        if isinstance(e, KeyboardInterrupt):
+            log.warning("hardware run interrupted at t = %.4f s: safe command sent", context.get_time())
+        else:
+            log.error("hardware run failed at t = %.4f s: %s", context.get_time(), e)
         try:
             stop_safely(max(k, 0))
-        except Exception:
-            pass
+        except Exception as e2:
+            log.error("the safe command could not be sent: %s", e2)
     wall = time.perf_counter() - wall0
     data = collect_hardware_log(built, context)
-    data["sensor_fault_times"] = _port_value(built, "kinematic_fdi", "sensor_faults", context)
+    data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
     if built.diagram.HasSubsystemNamed("neural_fdi"):
-        data["joint_fault_times"] = _port_value(built, "neural_fdi", "joint_faults", context)
+        data["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
     if built.diagram.HasSubsystemNamed("supervisor"):
-        data["controller_mode"] = _port_value(built, "supervisor", "controller_mode", context)
-        data["transitions"] = _port_value(built, "supervisor", "transitions", context)
+        data["controller_mode"] = _state_output(built, "supervisor", "controller_mode", context)
+        data["transitions"] = _state_output(built, "supervisor", "transitions", context)
     summary = make_hardware_summary(built, data, context.get_time(), wall, stop, error)
     summary["link"] = {
         "statuses_received": monitor.count,
         "duplicate_statuses": monitor.duplicates,
+        "undecodable_statuses": monitor.undecodable,
         "commands_resent": resent[0],
         "ticks": k + 1,
         "loop_wall_time": None if loop_end is None else loop_end - t0_wall,  # first status to the end
     }
     if out_dir is not None:
-        from pathlib import Path
-
-        from coopft_drake.simulation.run import write_outputs
-
         write_outputs(Path(out_dir), built, summary, data)
     if error is not None:
         raise error
@@ -242,11 +254,10 @@ def collect_hardware_log(built: CoopftDiagram, context) -> dict:
 
 def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float, stop: dict, error) -> dict:
     """The controller side's summary of a hardware run (see the module docstring)."""
-    from coopft_drake.simulation.run import SQUEEZE_TRANSIENT, fault_fields
-
     s = built.scenario
     faults = fault_fields(dataclasses.replace(s, faults=[]), data)
-    faults.update(faults_injected=None, first_detection_delay=None, isolated_correctly=None, false_alarm=None, max_stray=None)
+    # SPEC §4 types (a list, a bool), with the marker that the schedule is the board's: nothing is judged here
+    faults.update(faults_injected=[], first_detection_delay=None, isolated_correctly=None, false_alarm=False, max_stray=None)
     pose, want = data["load_pose_measured"], data["load_pose_desired"]
     final_err = metrics.final_pose_error(pose[-1], want[-1]) if len(pose) else {"position": None, "orientation": None}
     hybrid = s.control.controller == "hybrid"
@@ -266,6 +277,7 @@ def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wal
         "lcm_url": s.lcm_url,
         "link_mode": s.link.mode,
         "link_fault": stop["link_fault"],
+        "fault_schedule": "servo_board",
         **faults,
         "final_load_error": final_err,
         "final_load_error_source": "encoders",
@@ -286,7 +298,7 @@ def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wal
         "seed": s.seed,
     }
     if error is not None:
-        summary["error"] = f"{type(error).__name__}: {error}"
+        summary["error"] = f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
     return summary
 
 

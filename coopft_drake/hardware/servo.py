@@ -3,7 +3,7 @@
 The board's process owns the plant, the sensor models and the fault schedule (its own scenario; the
 controller side never sees them). Its diagram, named ``servo_board``:
 
-    command_subscriber (LcmSubscriberSystem on link.command_channel) -> command_decoder
+    command_subscriber (LcmSubscriberSystem on link.command_channel, through a TolerantSerializer) -> command_decoder
     (:class:`ServoCommandDecoder`) -> station (:func:`coopft_drake.plant.station.make_station`: plant,
     encoders, velocity filter, wrist F/T, fault injection) -> status_sampler (:class:`ServoStatusSampler`)
 
@@ -19,8 +19,10 @@ and locked-joint faults are applied with ``Joint.Lock`` between steps, like
   the step after it arrives; its watchdog engages every brake (zero torque) when no new command came for
   more than ``link.max_missed_periods`` periods.
 
-Both stop at the scenario's ``duration``, or when no command came for ``link.command_timeout`` s of wall
-time (every brake engaged first), and write ``summary.json`` / ``log.npz`` with the true plant motion.
+Both stop at the scenario's ``duration``, when no command came for ``link.command_timeout`` s of wall
+time, or on bytes on the command channel that do not decode as ``servo_command_t`` (a ``malformed`` link
+fault in the summary's ``link_fault``) -- every brake engaged first -- and write ``summary.json`` /
+``log.npz`` with the true plant motion.
 For tests, ``link.faults`` makes the board itself break the link (:func:`injected_status`).
 """
 
@@ -35,16 +37,16 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.lcm import LcmSubscriberSystem
 
-from coopft_drake.faults.schedule import event_times, schedule_from_scenario
-from coopft_drake.hardware.interface import open_lcm
+from coopft_drake.hardware.interface import make_tolerant_subscriber, open_lcm
 from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
-from coopft_drake.hardware.messages import decode_command, make_status, tick_index
+from coopft_drake.hardware.messages import decode_command, make_status, tick_index, undecodable_command
 from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.plant.station import make_station
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
+from coopft_drake.simulation.diagram import nominal_plan
+from coopft_drake.simulation.run import _divergence, _step_boundaries, apply_joint_locks
 
 log = logging.getLogger("coopft_drake")
 
@@ -177,16 +179,15 @@ that instant on: the plant's next step at t_k + h uses it, as in the in-process 
 
 def step_boundaries(scenario: Scenario) -> tuple:
     """(Where the board stops, the subset where it publishes a status). Stops: the in-process run loop's
-    boundaries (rounded control ticks, fault onsets and clears, where locks are applied as
-    :func:`coopft_drake.simulation.run.apply_joint_locks` does), plus t_k + delta for each tick, delta =
-    SAMPLE_DELAY_FRACTION * plant step (the publish points), and the end."""
+    boundaries (:func:`coopft_drake.simulation.run._step_boundaries`: rounded control ticks, fault onsets
+    and clears, where locks are applied as :func:`coopft_drake.simulation.run.apply_joint_locks` does, and
+    the end), plus t_k + delta for each tick, delta = SAMPLE_DELAY_FRACTION * plant step (the publish
+    points); none after the end (a rounded tick may lie a hair past it)."""
     d, period = scenario.duration, scenario.control.period
     k_max = int(np.floor(d / period + 1e-9))
     delta = SAMPLE_DELAY_FRACTION * scenario.plant.time_step
-    ticks = {round(k * period, 12) for k in range(1, k_max + 1)}
     publish = {k * period + delta for k in range(k_max) if k * period + delta < d}
-    events = {t for t in event_times(schedule_from_scenario(scenario.faults)) if 0.0 < t < d}
-    return sorted(t for t in ticks | events | publish | {d} if t <= d), sorted(publish)
+    return sorted(t for t in set(_step_boundaries(scenario)) | publish if t <= d), sorted(publish)
 
 
 @dataclass
@@ -213,7 +214,8 @@ class ServoBoard:
         self.station = make_station(scenario)
         station = builder.AddNamedSystem("station", self.station.diagram)
         sub = builder.AddNamedSystem(
-            "command_subscriber", LcmSubscriberSystem.Make(scenario.link.command_channel, servo_command_t, self.lcm)
+            "command_subscriber",
+            make_tolerant_subscriber(scenario.link.command_channel, servo_command_t, self.lcm, undecodable_command),
         )
         self._decoder = builder.AddNamedSystem("command_decoder", ServoCommandDecoder(n))
         self._encoder = builder.AddNamedSystem("status_sampler", ServoStatusSampler(n, self._T))
@@ -233,14 +235,19 @@ class ServoBoard:
         self._boundaries, self._publish_points = step_boundaries(scenario)
         self._command_seq = -1  # newest command seq seen on the bus
         self._commands = 0
+        self._undecodable = 0  # messages on the command channel that are not a servo_command_t
         self._command_wall = None
         self.lcm.Subscribe(scenario.link.command_channel, self._on_command)
         self._sent = {}  # tick -> status message
+        self._late_delay = max([f.delay for f in scenario.link.faults if f.kind == "late"], default=1)
+        # what a late (tick k - delay) or out_of_order (tick k - 2) fault may send again: any delay is kept
+        self._keep = max(2, self._late_delay) + 1
         self._last_sent = None
         self._last_sent_seq = -1
         self._k = 0
         self._started = self._done = False
         self._watchdog = None
+        self._link_fault = None
         self._stop_reason = None
         self._samples = []  # (t, true q) at each tick
         self.summary = None
@@ -253,7 +260,8 @@ class ServoBoard:
     def _on_command(self, data: bytes) -> None:
         try:
             seq = servo_command_t.decode(data).seq
-        except Exception:  # a handler must not throw; a garbage message is simply not a command
+        except Exception:  # a handler must not throw; the run loop stops on it (_stop_if_undecodable)
+            self._undecodable += 1
             return
         self._commands += 1
         self._command_seq = max(self._command_seq, int(seq))
@@ -262,8 +270,6 @@ class ServoBoard:
     # -- shared steps -----------------------------------------------------------------------------------
     def start(self) -> None:
         """Initializes the simulation and publishes the status of tick 0."""
-        from coopft_drake.simulation.run import apply_joint_locks
-
         self._wall0 = time.perf_counter()
         self.simulator.Initialize()
         apply_joint_locks(self, self.context)
@@ -285,10 +291,9 @@ class ServoBoard:
         k = self._k
         msg = self._encoder.GetOutputPort("servo_status").Eval(self._encoder.GetMyContextFromRoot(self.context))
         self._sent[k] = msg
-        self._sent.pop(k - 16, None)  # keep what a late/out-of-order fault may need
+        self._sent.pop(k - self._keep, None)
         active = active_link_faults(self.scenario.link.faults, self.context.get_time())
-        delay = max([f.delay for f in self.scenario.link.faults if f.kind == "late"], default=1)
-        j, corrupt = injected_status(k, self._last_sent_seq, active, delay)
+        j, corrupt = injected_status(k, self._last_sent_seq, active, self._late_delay)
         if j is None or j not in self._sent:
             self._last_sent = None
             return
@@ -301,8 +306,6 @@ class ServoBoard:
 
     def _advance_to(self, t_next: float) -> str | None:
         """Simulates to t_next through the fault-event boundaries, applying locks; a divergence reason or None."""
-        from coopft_drake.simulation.run import _divergence, apply_joint_locks
-
         for b in self._boundaries:
             if self.context.get_time() + 1e-12 < b <= t_next + 1e-12:
                 self.simulator.AdvanceTo(b)
@@ -313,18 +316,30 @@ class ServoBoard:
         """Engages every brake with zero torque for good, and records why."""
         if self._watchdog is not None:
             return
-        from coopft_drake.simulation.run import apply_joint_locks
-
         self._decoder.trip(self._decoder.GetMyMutableContextFromRoot(self.context))
-        apply_joint_locks(self, self.context)
         self._watchdog = _Watchdog(self.context.get_time(), reason)
+        apply_joint_locks(self, self.context)
         log.warning("servo board: every brake engaged at t = %.3f s: %s", self.context.get_time(), reason)
+
+    def _stop_if_undecodable(self) -> bool:
+        """After bytes on the command channel that do not decode as servo_command_t: a ``malformed`` link
+        fault (every brake engaged, zero torque, the run ends; the subscriber's stand-in command is already
+        applied as zero torque with every brake). True when it stopped the run."""
+        if self._undecodable == 0:
+            return False
+        detail = "a command message that does not decode as servo_command_t (LCM decode error)"
+        self._link_fault = {"time": float(self.context.get_time()), "kind": "malformed", "detail": detail}
+        self.trip_watchdog(f"link fault (malformed): {detail}")
+        self.finish(f"link fault (malformed): {detail}")
+        return True
 
     # -- lock-step ------------------------------------------------------------------------------------
     def poll(self) -> bool:
         """One non-blocking lock-step step: if the command of the current tick has arrived, simulate one
         period and publish the next status; else re-send the status or time out. True when finished."""
         if self._done:
+            return True
+        if self._stop_if_undecodable():
             return True
         now = time.perf_counter()
         link = self.scenario.link
@@ -356,11 +371,11 @@ class ServoBoard:
 
     # -- real time ------------------------------------------------------------------------------------
     def _run_realtime(self) -> None:
-        from coopft_drake.simulation.run import _divergence, apply_joint_locks
-
         link = self.scenario.link
         h = self.scenario.plant.time_step
         while self._commands == 0:  # publish status 0 until the controller answers
+            if self._stop_if_undecodable():
+                return
             if time.perf_counter() - self._wait_start > link.connect_timeout:
                 self.trip_watchdog(f"no command for {link.connect_timeout:g} s of wall time")
                 self.finish(f"no command for {link.connect_timeout:g} s")
@@ -377,6 +392,8 @@ class ServoBoard:
         for t_next in steps:
             while (wait := wall0 + t_next - time.perf_counter()) > 0:
                 self.lcm.HandleSubscriptions(max(1, int(1000 * wait)))
+            if self._stop_if_undecodable():
+                return
             self.simulator.AdvanceTo(t_next)
             apply_joint_locks(self, self.context)
             if t_next not in publish:
@@ -402,16 +419,51 @@ class ServoBoard:
 
     # -- either mode ----------------------------------------------------------------------------------
     def run(self, out_dir=None) -> dict:
-        """Runs the board until the end of its scenario or a timeout; returns (and writes) the summary."""
-        self.start()
-        if self.scenario.link.mode == "realtime":
-            self._run_realtime()
-        else:
-            while not self.poll():
-                self.lcm.HandleSubscriptions(5)
-        if out_dir is not None:
-            self.write_outputs(out_dir)
+        """Runs the board until the end of its scenario or a timeout; returns (and writes) the summary.
+
+        On any exception, KeyboardInterrupt included (``coopft servo`` turns SIGTERM into one), the board
+        first engages every brake with zero torque (the watchdog), then writes its outputs with the reason
+        in ``stop_reason`` (and ``error``), then re-raises."""
+        error = None
+        try:
+            self.start()
+            if self.scenario.link.mode == "realtime":
+                self._run_realtime()
+            else:
+                while not self.poll():
+                    self.lcm.HandleSubscriptions(5)
+        except BaseException as e:
+            error = e
+            raise
+        finally:
+            if error is not None:
+                self._stop_on_error(error)
+            if out_dir is not None:
+                self.write_outputs(out_dir)
         return self.summary
+
+    def _stop_on_error(self, error: BaseException) -> None:
+        """The safe stop of :meth:`run` when ``error`` interrupts it (never raises: the outputs come next)."""
+        if isinstance(error, KeyboardInterrupt):
+            reason = f"interrupted ({str(error) or 'KeyboardInterrupt'})"
+            log.warning("servo board %s at t = %.3f s", reason, self.context.get_time())
+        else:
+            reason = f"error: {type(error).__name__}: {error}"
+            log.error("servo board failed at t = %.3f s: %s", self.context.get_time(), reason)
+        try:
+            self.trip_watchdog(reason)
+        except Exception as e:  # a broken context must not keep the outputs from being written
+            log.error("servo board: the watchdog could not engage the brakes: %s", e)
+        if self._done:  # the error came after the run had finished (e.g. while writing the outputs)
+            return
+        try:
+            self.finish(reason)
+        except Exception as e:
+            log.error("servo board: summary failed: %s", e)
+            self._done = True
+            self.summary = {"role": "servo_board", "completed": False, "stop_reason": reason, "summary_error": str(e)}
+        if not isinstance(error, KeyboardInterrupt):
+            self.summary["error"] = f"{type(error).__name__}: {error}"
 
     def finish(self, stop_reason) -> dict:
         """Ends the run (idempotent) and builds the summary."""
@@ -427,8 +479,6 @@ class ServoBoard:
         cp = self.cooperative
         q = np.array([x[1] for x in self._samples]).reshape(len(self._samples), self._n)
         pose = metrics.load_pose_series(q, cp.geometry) if len(q) else np.zeros((0, 3))
-        from coopft_drake.simulation.diagram import nominal_plan
-
         goal = nominal_plan(s).goal
         sim_time = float(self.context.get_time())
         wall = time.perf_counter() - self._wall0 if self._started else 0.0
@@ -444,6 +494,8 @@ class ServoBoard:
             "ticks": int(self._k),
             "commands_received": int(self._commands),
             "watchdog": None if self._watchdog is None else {"time": self._watchdog.time, "reason": self._watchdog.reason},
+            "link_fault": self._link_fault,
+            "undecodable_commands": int(self._undecodable),
             "faults_injected": [
                 {"kind": f.kind, "arm": f.arm, "joint": f.joint, "onset": f.onset, "clear": f.clear} for f in s.faults
             ],
