@@ -120,14 +120,21 @@ def cmd_simulate(args) -> int:
     from coopft_drake.simulation.run import simulate
 
     scenario = _scenario(args.scenario, args.set)
-    try:
-        result = simulate(scenario, out_dir=args.out, progress=not args.no_progress)
-    except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
-        raise
-    except Exception as e:
-        where = f" (partial outputs in {args.out})" if args.out and (Path(args.out) / "summary.json").is_file() else ""
-        print(f"coopft: simulation failed: {type(e).__name__}: {e}{where}", file=sys.stderr)
-        return EXIT_FAILURE
+    with _sigterm_as_interrupt() as received:
+        try:
+            result = simulate(
+                scenario, out_dir=args.out, progress=not args.no_progress
+            )  # writes its outputs on an interrupt too
+        except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
+            raise
+        except KeyboardInterrupt as e:
+            where = f", partial outputs in {args.out}" if args.out and (Path(args.out) / "summary.json").is_file() else ""
+            print(f"coopft: simulation interrupted ({str(e) or 'KeyboardInterrupt'}){where}", file=sys.stderr)
+            return 128 + (received[0] if received else signal.SIGINT)
+        except Exception as e:
+            where = f" (partial outputs in {args.out})" if args.out and (Path(args.out) / "summary.json").is_file() else ""
+            print(f"coopft: simulation failed: {type(e).__name__}: {e}{where}", file=sys.stderr)
+            return EXIT_FAILURE
     s = result.summary
     print(
         json.dumps(

@@ -108,3 +108,26 @@ def test_simulation_interrupted_writes_its_outputs(tmp_path, monkeypatch):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["completed"] is False and summary["sim_time"] == pytest.approx(0.2)
     assert np.load(tmp_path / "log.npz")["time"].size > 0
+
+
+def test_simulate_stopped_by_sigterm_writes_its_summary(tmp_path):
+    """`coopft simulate` killed with SIGTERM mid-run: the outputs so far are written, one line, exit 143."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "coopft_drake", "simulate", "--set", "duration: 60.0", "--no-progress", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(4.0)  # past start-up, inside the simulation
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 128 + signal.SIGTERM, err
+    assert "interrupted" in err and "Traceback" not in err
+    summary = (out / "summary.json").read_text()
+    assert '"completed": false' in summary and "KeyboardInterrupt" in summary

@@ -223,7 +223,7 @@ def make_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float,
         "seed": s.seed,
     }
     if error is not None:
-        summary["error"] = f"{type(error).__name__}: {error}"
+        summary["error"] = f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
     return summary
 
 
