@@ -284,3 +284,17 @@ def test_a_second_fault_needs_max_joint_faults_and_another_arm():
         assert (declared is not None) == expect, (max_faults, k)
         if expect:
             assert declared[k] == pytest.approx(2.15) and declared[0] == 1.0
+
+
+def test_three_arm_model_ships_and_a_three_arm_fsjf_is_reconfigured():
+    """m = 3 end to end: the shipped 3-arm model detects an FSJF and the supervisor switches to the
+    passive-joint law of eq 22 (m odd); the load reaches its goal."""
+    from coopft_drake.scenario import load_scenario
+    from coopft_drake.simulation.run import simulate
+
+    model = load_model(default_model_path(3), 3)
+    assert model.num_arms == 3 and len(model.mlps) == 3
+    sc = load_scenario(overrides=["plant: {arms: 3}", "faults: [{kind: FSJF, arm: 2, joint: 2, onset: 1.0}]"])
+    s = simulate(sc, progress=False).summary
+    assert s["isolated_correctly"] and not s["diverged"] and s["reconfigurations"][0]["controller"] == "passive"
+    assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02

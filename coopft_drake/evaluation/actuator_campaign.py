@@ -116,6 +116,7 @@ def main(argv=None):
     ap.add_argument("--per-class", type=int, default=30)
     ap.add_argument("--fault-free", type=int, default=15)
     ap.add_argument("--load-mass", type=float, default=0.45)
+    ap.add_argument("--arms", type=int, default=2, help="arms holding the load (default 2; needs a model for that count)")
     ap.add_argument("--model", default=None, help="model file (default: the shipped one)")
     ap.add_argument("--detector", default="mlp_rbfn", choices=("mlp_rbfn", "momentum"))
     ap.add_argument("--kinds", default="FSJF,LJF", help="fault kinds to run (default FSJF,LJF)")
@@ -127,7 +128,11 @@ def main(argv=None):
     ap.add_argument("--out", default="out/neural_campaign")
     args = ap.parse_args(argv)
     kinds = tuple(k for k in args.kinds.split(",") if k)
-    specs = DS.fault_specs(HELD_OUT_SEED, args.per_class, args.fault_free, load_mass=args.load_mass, duration=args.duration)
+    if args.arms < 2:
+        ap.error(f"--arms must be >= 2, got {args.arms}")
+    specs = DS.fault_specs(
+        HELD_OUT_SEED, args.per_class, args.fault_free, arms=args.arms, load_mass=args.load_mass, duration=args.duration
+    )
     specs = [s for s in specs if s.fault is None or s.fault[0] in kinds]
     records, wall = run_records(
         run_one,
@@ -137,6 +142,7 @@ def main(argv=None):
     result = {
         "command": "python -m coopft_drake.evaluation.actuator_campaign " + " ".join(argv or []),
         "load_mass": args.load_mass,
+        "arms": args.arms,
         "consecutive": args.consecutive,
         "detector": args.detector,
         "reconfiguration": args.reconfiguration,
