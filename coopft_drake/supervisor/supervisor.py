@@ -49,9 +49,9 @@ TEST_RESPONSE = 0.5
 """A joint whose torque reaches the wrist sensor at less than this fraction of its test torque has no
 working actuator (a working one measures about 1, a free-swinging one about 0)."""
 TEST_STEPS = 4
-"""Ticks of an active test: every brake on (0: the chain stops at its joints, not through the load), the
-tested arm's brakes off (1), baseline sample + test torque on (2), settle (3), test sample and decision
-(4): 0.2 s at 0.05 s."""
+"""Ticks of an active test: every brake on (0: the chain stops at its joints, not through the load), then
+only one arm other than the tested one braked (1), baseline sample + test torque on (2), settle (3), test
+sample and decision (4): 0.2 s at 0.05 s."""
 STOP_REASONS = {
     1: "fewer actuated joints than the load's degrees of freedom (n_a < k)",
     2: "two locked joints on one arm",
@@ -273,9 +273,15 @@ class Supervisor(LeafSystem):
         phase = context.get_discrete_state(self._mode).value()[0]
         brakes = np.full(self._n, 1.0 if phase in (PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING) else 0.0)
         test = context.get_discrete_state(self._test).value()
-        if phase == PHASE_TESTING and test[0] >= 1:  # stopped by the brakes: now the tested arm is free
+        if phase == PHASE_TESTING and test[0] >= 1:
+            # Stopped by the brakes: now one other arm alone holds the load and every other arm is free. Two
+            # braked arms would hold the load twice over (stiff welds fighting: ~45 N of internal force
+            # measured with three arms); a free arm with its end fixed cannot move, and one with no torque
+            # carries no wrench.
             f = int(test[1])
-            brakes[3 * f : 3 * f + 3] = 0.0
+            holder = 0 if f != 0 else 1
+            brakes[:] = 0.0
+            brakes[3 * holder : 3 * holder + 3] = 1.0
         output.SetFromVector(brakes)
 
     def _record(self, context, state, event: int, joint: int = -1, strategy: int = 0, reason: int = 0):
