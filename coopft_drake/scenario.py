@@ -162,9 +162,9 @@ class FdiConfig:
     max_joint_faults: int = 1
     """How many FSJF/LJF the neural FDI declares in a run, at most one per arm (paper: one fault at a time;
     1). With more, an arm with a declared fault is shown to the classifier as normal so a later fault of
-    another arm can be isolated; the classifier was trained on single faults and, measured on the Fig 3
-    case, reads the transient after the first reconfiguration as a second fault (docs/results.md), so
-    this stays opt-in."""
+    another arm can be isolated; but under the reconfigured law the other arm runs outside the MLPs'
+    fault-free training data, and on the Fig 3 case a working joint of arm 2 is declared 0.25 s after the
+    first switch (docs/results.md), so this stays opt-in."""
 
     zeta_threshold: float = 4.0e-3
     """delta_i [rad/s] of the RBFN's joint-at-rest indicators zeta_i = |q̇_i| < delta_i (paper: 4e-3)."""
