@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_lcm.py
 	$(BIN)/python benchmarks/bench_campaign.py
 	$(BIN)/python benchmarks/bench_dispatch.py
+	$(BIN)/python benchmarks/bench_replay.py
 
 # The committed rendering of the default scenario's diagram (tests/test_cli.py checks it is current).
 diagrams: $(STAMP)
