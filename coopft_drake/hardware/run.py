@@ -48,6 +48,7 @@ from coopft_drake.simulation.run import (
     SQUEEZE_TRANSIENT,
     RunResult,
     _state_output,
+    controller_side_final_state,
     fault_fields,
     write_outputs,
 )
@@ -197,12 +198,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
             log.error("the safe command could not be sent: %s", e2)
     wall = time.perf_counter() - wall0
     data = collect_hardware_log(built, context)
-    data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
-    if built.diagram.HasSubsystemNamed("neural_fdi"):
-        data["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
-    if built.diagram.HasSubsystemNamed("supervisor"):
-        data["controller_mode"] = _state_output(built, "supervisor", "controller_mode", context)
-        data["transitions"] = _state_output(built, "supervisor", "transitions", context)
+    data.update(controller_side_final_state(built, context))
     summary = make_hardware_summary(built, data, context.get_time(), wall, stop, error)
     summary["link"] = {
         "statuses_received": monitor.count,

@@ -75,12 +75,7 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
         log.error("simulation failed at t = %.4f s: %s", context.get_time(), str(e) or type(e).__name__)
     wall = time.perf_counter() - wall0
     data = collect_log(built, context)
-    data["sensor_fault_times"] = _state_output(built, "kinematic_fdi", "sensor_faults", context)
-    if built.diagram.HasSubsystemNamed("neural_fdi"):
-        data["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
-    if built.diagram.HasSubsystemNamed("supervisor"):
-        data["controller_mode"] = _state_output(built, "supervisor", "controller_mode", context)
-        data["transitions"] = _state_output(built, "supervisor", "transitions", context)
+    data.update(controller_side_final_state(built, context))
     summary = make_summary(built, data, context.get_time(), wall, reason, error)
     if summary.get("safe_stop"):
         log.warning("safe stop at t = %.3f s: %s (brakes on for the rest of the run)", *summary["safe_stop"].values())
@@ -235,6 +230,18 @@ def _remaining_goal_error(built: CoopftDiagram, data: dict):
         return None
     plan = nominal_plan(built.scenario)
     return metrics.final_pose_error(data["load_pose_desired"][-1], plan.goal)
+
+
+def controller_side_final_state(built: CoopftDiagram, context) -> dict:
+    """The FDIs' latched declarations and the supervisor's final mode and transitions at the end of a run
+    (what the summary's fault fields are made from; the same for simulated and hardware runs)."""
+    out = {"sensor_fault_times": _state_output(built, "kinematic_fdi", "sensor_faults", context)}
+    if built.diagram.HasSubsystemNamed("neural_fdi"):
+        out["joint_fault_times"] = _state_output(built, "neural_fdi", "joint_faults", context)
+    if built.diagram.HasSubsystemNamed("supervisor"):
+        out["controller_mode"] = _state_output(built, "supervisor", "controller_mode", context)
+        out["transitions"] = _state_output(built, "supervisor", "transitions", context)
+    return out
 
 
 def _state_output(built: CoopftDiagram, system: str, port: str, context) -> np.ndarray:
