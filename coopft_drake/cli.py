@@ -9,6 +9,7 @@ import argparse
 import contextlib
 import json
 import logging
+import math
 import shutil
 import signal
 import subprocess
@@ -61,6 +62,7 @@ def _parser() -> argparse.ArgumentParser:
         default=0.5,
         help="lambda of the accumulated residual r_k + lambda r_acc,k-1 the RBFN classifies, in [0, 1) (0 = paper)",
     )
+    tr.add_argument("--period", type=float, default=0.05, help="control period [s] the model is for (default 0.05)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     ev = sub.add_parser("evaluate", help="the Table 1 campaign: table.json, table.md and per-run records")
@@ -172,6 +174,8 @@ def cmd_train(args) -> int:
             return _bad_input(f"--{name.replace('_', '-')} must be >= {2 if name == 'arms' else 1}, got {value}")
     if args.workers is not None and args.workers < 1:
         return _bad_input(f"--workers must be >= 1, got {args.workers}")
+    if not (math.isfinite(args.period) and 0.0 < args.period <= 0.2):
+        return _bad_input(f"--period must be in (0, 0.2] s, got {args.period}")
     if not 0.0 <= args.residual_leak < 1.0:
         return _bad_input(f"--residual-leak must be in [0, 1), got {args.residual_leak}")
     if args.data is not None and not Path(args.data).is_dir():
@@ -188,6 +192,7 @@ def cmd_train(args) -> int:
             fault_free=args.fault_free,
             epochs=args.epochs,
             residual_leak=args.residual_leak,
+            period=args.period,
             progress=not args.no_progress,
         )
     except TrainingDataError as e:

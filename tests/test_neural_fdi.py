@@ -298,3 +298,21 @@ def test_three_arm_model_ships_and_a_three_arm_fsjf_is_reconfigured():
     s = simulate(sc, progress=False).summary
     assert s["isolated_correctly"] and not s["diverged"] and s["reconfigurations"][0]["controller"] == "passive"
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
+
+
+def test_a_model_serves_only_its_control_period(tmp_path):
+    """The MLPs predict one period ahead: a scenario at another period is refused, naming the file."""
+    from coopft_drake.scenario import load_scenario
+    from coopft_drake.simulation.diagram import build_diagram
+
+    assert load_model(default_model_path(2), 2).control_period == 0.05
+    sc = load_scenario(overrides=["control: {period: 0.025}"])
+    with pytest.raises(ModelError, match=r"default_m2.npz was trained at control.period 0.05 s.*0.025"):
+        build_diagram(sc)
+    r = subprocess.run(
+        [sys.executable, "-m", "coopft_drake", "train", "--period", "0", "--out", str(tmp_path / "t")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "--period" in r.stderr

@@ -61,6 +61,10 @@ class RunSpec:
     3.5 s down to 2 s / spread. The MLP data uses a wider spread than the test runs, so the networks see
     every motion they will meet (an MLP extrapolates badly)."""
 
+    period: float = 0.05
+    """Control and sampling period [s] of the run (the MLPs predict one period ahead: a model serves only
+    the period it was trained at)."""
+
     def scenario(self, detector: str = "none") -> Scenario:
         from pydrake.systems.framework import DiagramBuilder
 
@@ -83,7 +87,7 @@ class RunSpec:
             "seed": self.seed,
             "duration": self.duration,
             "plant": {"arms": self.arms, "load_mass": self.load_mass},
-            "control": {"model_error": self.model_error},
+            "control": {"model_error": self.model_error, "period": self.period},
             "trajectory": {"goal": [float(x) for x in plan.goal], "duration": float(plan.duration)},
             "fdi": {"detector": detector},
         }
@@ -200,6 +204,7 @@ def save_runs(path, runs) -> None:
                 "model_error": s.model_error,
                 "arms": s.arms,
                 "fault": list(s.fault) if s.fault else None,
+                "period": s.period,
                 "diverged": r.diverged,
             }
         )
@@ -220,6 +225,7 @@ def load_runs(path) -> list:
                 mt["arms"],
                 (fault[0], int(fault[1]), float(fault[2])) if fault else None,
                 spread=mt.get("spread", 1.0),
+                period=mt.get("period", 0.05),
             )
             runs.append(
                 RunData(spec, *(d[f"r{k}_{n}"] for n in ("time", "q", "qd", "h", "tau", "labels")), diverged=mt["diverged"])

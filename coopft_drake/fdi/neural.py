@@ -30,6 +30,11 @@ class NeuralFdiModel:
         return len(self.mlps) if self.mlps else int(self.meta["num_arms"])
 
     @property
+    def control_period(self) -> float:
+        """The control period [s] the model was trained at (0.05 s for files that do not record it)."""
+        return float(self.meta.get("control_period", 0.05))
+
+    @property
     def residual_leak(self) -> float:
         """lambda of :func:`accumulate_residual` the RBFN was trained with (0 in older model files)."""
         return float(self.meta.get("residual_leak", 0.0))

@@ -7,6 +7,7 @@ from ``seed``; the model error alternates -10 % / +10 % and the load is 0.45 kg.
 to the model so training can be repeated without re-simulating (``--data DIR``).
 """
 
+import dataclasses
 import json
 import platform
 import sys
@@ -48,6 +49,7 @@ def train(
     grid=(15, 15),
     zeta_threshold: float = 4e-3,
     residual_leak: float = RESIDUAL_LEAK,
+    period: float = 0.05,
     data_dir=None,
     progress: bool = True,
     log=print,
@@ -62,7 +64,10 @@ def train(
     if data_dir and mlp_path.is_file():
         runs_mlp = DS.load_runs(mlp_path)
     else:
-        specs = [DS.RunSpec(base + k, 4.0, 0.45, (-0.1, 0.1)[k % 2], arms, None, spread=MLP_SPREAD) for k in range(mlp_runs)]
+        specs = [
+            DS.RunSpec(base + k, 4.0, 0.45, (-0.1, 0.1)[k % 2], arms, None, spread=MLP_SPREAD, period=period)
+            for k in range(mlp_runs)
+        ]
         runs_mlp = DS.generate(specs, workers, progress, desc="MLP data (fault-free runs)")
         DS.save_runs(out / "mlp_runs.npz", runs_mlp)
     t_data_mlp = time.perf_counter() - t0
@@ -79,7 +84,9 @@ def train(
     if data_dir and rbfn_path.is_file():
         runs_rbfn = DS.load_runs(rbfn_path)
     else:
-        specs = DS.fault_specs(base + 500_000, per_class, fault_free, arms=arms)
+        specs = [
+            dataclasses.replace(sp, period=period) for sp in DS.fault_specs(base + 500_000, per_class, fault_free, arms=arms)
+        ]
         runs_rbfn = DS.generate(specs, workers, progress, desc="RBFN data (faulty + fault-free runs)")
         DS.save_runs(out / "rbfn_runs.npz", runs_rbfn)
     R, Z, L = rbfn_patterns(runs_rbfn, mlps, r_std, zeta_threshold, arms, residual_leak)
@@ -116,11 +123,15 @@ def train(
             "grid": list(grid),
             "zeta_threshold": zeta_threshold,
             "residual_leak": residual_leak,
+            "control_period": period,
             "rbfn_window": RBFN_WINDOW,
             "quiet_relabel": QUIET_RELABEL,
         },
     }
-    save_model(out / f"model_m{arms}.npz", NeuralFdiModel(mlps, rbfn, {"training": report, "residual_leak": residual_leak}))
+    save_model(
+        out / f"model_m{arms}.npz",
+        NeuralFdiModel(mlps, rbfn, {"training": report, "residual_leak": residual_leak, "control_period": period}),
+    )
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(_report_md(report))
     log(f"wrote {out / f'model_m{arms}.npz'} in {wall:.0f} s")
@@ -193,6 +204,7 @@ def train_momentum_classifier(
 
     runs_dir = Path(runs_dir)
     free = DS.load_runs(runs_dir / "mlp_runs.npz")
+    period = free[0].spec.period if free else 0.05
     r_std = np.vstack([residuals(r)[0] for r in free]).std(axis=0)
     R, Z, L = rbfn_samples(DS.load_runs(runs_dir / "rbfn_runs.npz"), residuals, r_std, arms)
     rbfn, metrics = NN.train_rbfn(R, Z, L, DS.num_classes(arms), r_std, grid=grid, seed=seed)
@@ -208,7 +220,8 @@ def train_momentum_classifier(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_model(
-        out / f"momentum_m{arms}.npz", NeuralFdiModel([], rbfn, {"training": report, "num_arms": arms, "residual": "momentum"})
+        out / f"momentum_m{arms}.npz",
+        NeuralFdiModel([], rbfn, {"training": report, "num_arms": arms, "residual": "momentum", "control_period": period}),
     )
     log(f"momentum baseline RBFN: {metrics['patterns']} patterns, per-sample accuracy {metrics['per_sample_accuracy']:.3f}")
     return report

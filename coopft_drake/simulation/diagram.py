@@ -13,7 +13,7 @@ from coopft_drake.control.joint_hold import JointHoldController
 from coopft_drake.control.trajectory import LoadPlan, LoadTrajectorySource, quintic_plan
 from coopft_drake.fdi.kinematic import KinematicFDI, KinematicFdiConfig, reading_noise
 from coopft_drake.fdi.momentum import MomentumFDI
-from coopft_drake.fdi.neural import NeuralFDI, default_model_path, load_model
+from coopft_drake.fdi.neural import ModelError, NeuralFDI, default_model_path, load_model
 from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import arm_inertias
@@ -41,10 +41,21 @@ def neural_detector(scenario: Scenario) -> str:
     return "none"
 
 
+def check_model_period(path, model, period: float) -> None:
+    """The MLPs predict one control period ahead and the RBFN learned residuals of that period: a model
+    serves only the period it was trained at."""
+    if abs(model.control_period - period) > 1e-12:
+        raise ModelError(
+            f"{path} was trained at control.period {model.control_period} s, the scenario has {period} s "
+            f"(train one with `coopft train --period {period}`)"
+        )
+
+
 def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
     """The momentum-observer baseline: the nominal arm model with the scenario's model error."""
     path = scenario.fdi.model or default_model_path(scenario.plant.arms, "momentum")
     model = load_model(path, scenario.plant.arms)
+    check_model_period(path, model, scenario.control.period)
     arms = [a.scaled(1.0 + scenario.control.model_error) for a in arm_inertias(cp)]
     return MomentumFDI(
         cp.geometry,
@@ -63,6 +74,7 @@ def make_neural_fdi(scenario: Scenario, cp=None) -> NeuralFDI:
     """The neural FDI with the scenario's model file (or the one shipped for its arm count)."""
     path = scenario.fdi.model or default_model_path(scenario.plant.arms)
     model = load_model(path, scenario.plant.arms)
+    check_model_period(path, model, scenario.control.period)
     f = scenario.fdi
     return NeuralFDI(model, scenario.control.period, f.consecutive, f.zeta_threshold, f.max_joint_faults, f.criterion)
 
