@@ -119,12 +119,12 @@ def test_simulate_stopped_by_sigterm_writes_its_summary(tmp_path):
 
     out = tmp_path / "run"
     p = subprocess.Popen(
-        [sys.executable, "-m", "coopft_drake", "simulate", "--set", "duration: 60.0", "--no-progress", "--out", str(out)],
+        [sys.executable, "-m", "coopft_drake", "simulate", "--set", "duration: 600.0", "--no-progress", "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(4.0)  # past start-up, inside the simulation
+    time.sleep(10.0)  # past start-up (a fresh checkout compiles its .pyc first), inside the 600 s simulation (~35 s)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 128 + signal.SIGTERM, err
