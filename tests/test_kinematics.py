@@ -196,6 +196,18 @@ def test_vectorized_chain_kinematics_and_squeeze_projection_match_the_per_arm_fu
         np.testing.assert_allclose(K.chain_kinematics(qc, g).load_pose(), x_o * [1, 1, 0.1], atol=1e-12)
 
 
+def test_scalar_chain_kinematics_is_bit_identical_to_the_vectorized_form(coop):
+    """The per-tick scalar form must not shift any result of the numpy form it replaced."""
+    cp, _ = coop
+    rng = np.random.default_rng(10)
+    for _ in range(N_CONFIGS):
+        q = rng.uniform(-2 * np.pi, 2 * np.pi, size=3 * cp.num_arms)
+        a, b = K.chain_kinematics(q, cp.geometry), K.chain_kinematics_vectorized(q, cp.geometry)
+        for name in ("ee", "phi", "J", "D", "r"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert K.chain_kinematics(list(q), cp.geometry).D.tobytes() == a.D.tobytes()
+
+
 def test_vectorized_arm_jacobians(coop):
     cp, _ = coop
     q = np.random.default_rng(9).uniform(-np.pi, np.pi, size=3 * cp.num_arms)

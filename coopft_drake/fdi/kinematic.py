@@ -26,13 +26,14 @@ times the standard deviation sqrt(trace of the position block of C). Setting the
 scenario (``fdi.gamma_p1`` ...) switches a test to the paper's Euclidean form.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, wrap_angle
+from coopft_drake.kinematics.planar import CooperativeGeometry, arm_kinematics_terms, chain_kinematics, wrap_angle
 
 ISOLATION_MARGIN = 4.0
 """During the first samples of an alarm the runner-up's mean squared residual must exceed this many
@@ -105,6 +106,71 @@ def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
     except np.linalg.LinAlgError:
         pass
     return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
+
+
+def independent_disagreement(d, Da0, Da1, Db0, Db1, sigma2: float) -> float:
+    """Eq 6 / eq 9 for two arms with no substituted reading: sqrt(d^T C^-1 d) with
+    C = sigma^2 (D_a D_a^T + D_b D_b^T) (the arms' estimates are independent).
+
+    Args:
+        d: (3,) difference of the two estimates.
+        Da0, Da1, Db0, Db1: rows 0 and 1 of D_a and D_b (row 2 of every D_i is [1, 1, 1]).
+        sigma2: variance of one reading.
+
+    Scalar arithmetic (the symmetric 3x3 solve by cofactors): this runs for every arm pair at every tick.
+    A singular C (an arm at a singularity) falls back to the pseudo-inverse of :func:`_mahalanobis`.
+    """
+    a0, a1, b0, b1 = Da0, Da1, Db0, Db1
+    c00 = (a0[0] * a0[0] + a0[1] * a0[1] + a0[2] * a0[2] + b0[0] * b0[0] + b0[1] * b0[1] + b0[2] * b0[2]) * sigma2
+    c01 = (a0[0] * a1[0] + a0[1] * a1[1] + a0[2] * a1[2] + b0[0] * b1[0] + b0[1] * b1[1] + b0[2] * b1[2]) * sigma2
+    c02 = (a0[0] + a0[1] + a0[2] + b0[0] + b0[1] + b0[2]) * sigma2
+    c11 = (a1[0] * a1[0] + a1[1] * a1[1] + a1[2] * a1[2] + b1[0] * b1[0] + b1[1] * b1[1] + b1[2] * b1[2]) * sigma2
+    c12 = (a1[0] + a1[1] + a1[2] + b1[0] + b1[1] + b1[2]) * sigma2
+    c22 = 6.0 * sigma2
+    A00, A01, A02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
+    A11, A12, A22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
+    det = c00 * A00 + c01 * A01 + c02 * A02
+    if not det > 1e-10 * c00 * c11 * c22:
+        C = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
+        return _mahalanobis(np.array([d[0], d[1], d[2]], dtype=float), C)
+    d0, d1, d2 = d[0], d[1], d[2]
+    q = d0 * (A00 * d0 + A01 * d1 + A02 * d2) + d1 * (A01 * d0 + A11 * d1 + A12 * d2) + d2 * (A02 * d0 + A12 * d1 + A22 * d2)
+    return math.sqrt(max(float(q / det), 0.0))
+
+
+def _wrap(a: float) -> float:
+    """wrap_angle for one Python float (the same arithmetic, bit for bit)."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+def _arm_twist(D0, D1, t0: float, t1: float, t2: float) -> tuple:
+    """D_i q̇_i (eq 5) from rows 0 and 1 of D_i (row 2 is [1, 1, 1])."""
+    return (D0[0] * t0 + D0[1] * t1 + D0[2] * t2, D1[0] * t0 + D1[1] * t1 + D1[2] * t2, t0 + t1 + t2)
+
+
+def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: KinematicFdiConfig):
+    """(pose statistic, twist statistic) of eq 6 and eq 9 when no reading is declared faulty: the largest
+    pairwise :func:`independent_disagreement` over the arms, in units of ``k_detect``.
+
+    The per-tick fast path of :func:`kinematic_fdi_step`: while both stay <= 1 no test fires and the
+    readings pass unchanged. Same arithmetic as the general path, so both give the same statistics.
+    """
+    terms = arm_kinematics_terms(theta, geometry)
+    td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
+    m = len(terms)
+    D = [((j0[0] + r[1], j0[1] + r[1], j0[2] + r[1]), (j1[0] - r[0], j1[1] - r[0], j1[2] - r[0])) for _, _, j0, j1, r in terms]
+    twists = [_arm_twist(D[a][0], D[a][1], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
+    sp, sv = 0.0, 0.0
+    s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
+    for a in range(m):
+        pa, va = terms[a][1], twists[a]
+        for b in range(a + 1, m):
+            pb, vb = terms[b][1], twists[b]
+            dp = (pa[0] - pb[0], pa[1] - pb[1], _wrap(pa[2] - pb[2]))
+            sp = max(sp, independent_disagreement(dp, D[a][0], D[a][1], D[b][0], D[b][1], s2p))
+            dv = (va[0] - vb[0], va[1] - vb[1], va[2] - vb[2])
+            sv = max(sv, independent_disagreement(dv, D[a][0], D[a][1], D[b][0], D[b][1], s2v))
+    return sp / cfg.k_detect, sv / cfg.k_detect
 
 
 def estimate_jacobians(D: np.ndarray, substituted: dict, refs: list) -> np.ndarray:
@@ -215,11 +281,10 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
             for b in usable[ia + 1 :]:
                 S[a, b] = S[b, a] = disagreement(diff(est[a], est[b]), E[a] - E[b], sigma, gamma1)
     else:  # no substitution: the arms' estimates are independent, C = sigma^2 (D_a D_a^T + D_b D_b^T)
-        DD = np.einsum("mij,mkj->mik", D, D) * sigma**2
+        s2 = sigma**2
         for ia, a in enumerate(usable):
             for b in usable[ia + 1 :]:
-                d = diff(est[a], est[b])
-                S[a, b] = S[b, a] = float(np.sqrt(max(d @ np.linalg.solve(DD[a] + DD[b], d), 0.0)))
+                S[a, b] = S[b, a] = independent_disagreement(diff(est[a], est[b]), D[a][0], D[a][1], D[b][0], D[b][1], s2)
     stat = float(S.max() / limit)
     fires = S > limit
     if len(usable) == 2:
@@ -297,11 +362,16 @@ def kinematic_fdi_step(
     g = geometry
     m = g.num_arms
     n = 3 * m
-    evidence = np.zeros(2 * n) if evidence is None else np.asarray(evidence, dtype=float)
     th = np.array(theta, dtype=float)
     thd = np.array(theta_dot, dtype=float)
     jpf = np.asarray(jpf_declared, dtype=bool).copy()
     jvf = np.asarray(jvf_declared, dtype=bool).copy()
+    if cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (jpf.any() or jvf.any()):
+        if np.isfinite(th).all() and np.isfinite(thd).all():
+            stat_p, stat_v = fault_free_statistics(th, thd, g, cfg)
+            if stat_p <= 1.0 and stat_v <= 1.0:  # no test fires: the general path below would change nothing
+                return FdiStep(th, thd, [], [], stat_p, stat_v, np.zeros(2 * n), np.zeros(2))
+    evidence = np.zeros(2 * n) if evidence is None else np.asarray(evidence, dtype=float)
     new_jpf = [int(i) for i in np.flatnonzero(~np.isfinite(th) & ~jpf)]
     jpf[new_jpf] = True
     new_jvf = [int(i) for i in np.flatnonzero(~np.isfinite(thd) & ~jvf & ~jpf)]
@@ -342,7 +412,7 @@ def kinematic_fdi_step(
     # --- velocities: substitute JPF- and JVF-declared joints, then test (eq 9) ---
     declared_v = jpf | jvf
     thd = _substitute_velocities(thd, declared_v, ck, g)
-    v_arms = np.einsum("mij,mj->mi", ck.D, thd.reshape(m, 3))
+    v_arms = np.array([_arm_twist(ck.D[a][0], ck.D[a][1], *thd[3 * a : 3 * a + 3]) for a in range(m)])
 
     def vel_estimate(f, j, reference):
         return joint_velocity_estimate(thd[3 * f : 3 * f + 3], j, reference)

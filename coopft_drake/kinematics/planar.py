@@ -323,9 +323,60 @@ def arm_jacobians(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
     return J
 
 
+def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
+    """Per arm, as Python floats: (ee (3,), phi (3,), J rows 0 and 1 (3,) each, r (2,)) — the scalar
+    core of :func:`chain_kinematics` (row 2 of J and D is [1, 1, 1]; D row 0 = J row 0 + r_y, D row 1 =
+    J row 1 - r_x).
+
+    The per-tick systems call this on 3m joint angles: scalar float arithmetic costs a fraction of
+    numpy's per-call overhead on 3-element arrays. The operations are ordered exactly as the vectorized
+    form's, so both give bit-identical results (tested).
+    """
+    ql = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]
+    L0, L1, L2 = geometry.link_lengths.tolist()
+    grasps = geometry.grasps.tolist()
+    out = []
+    for i, (bx, by, yaw) in enumerate(geometry.bases.tolist()):
+        gx, gy, beta = grasps[i]
+        q0, q1, q2 = ql[3 * i], ql[3 * i + 1], ql[3 * i + 2]
+        s01 = q0 + q1
+        a1, a2, a3 = q0 + yaw, s01 + yaw, (s01 + q2) + yaw  # cumulative joint angles + base yaw
+        lc0, lc1, lc2 = math.cos(a1) * L0, math.cos(a2) * L1, math.cos(a3) * L2
+        ls0, ls1, ls2 = math.sin(a1) * L0, math.sin(a2) * L1, math.sin(a3) * L2
+        c21, s21 = lc2 + lc1, ls2 + ls1
+        j0 = (-(s21 + ls0), -s21, -ls2)
+        j1 = (c21 + lc0, c21, lc2)
+        tho = a3 - beta
+        c, s = math.cos(tho), math.sin(tho)
+        r0, r1 = c * gx - s * gy, s * gx + c * gy
+        e0, e1 = bx + j1[0], by - j0[0]
+        out.append(((e0, e1, a3), (e0 - r0, e1 - r1, tho), j0, j1, (r0, r1)))
+    return out
+
+
 def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinematics:
     """The same quantities as arm_forward_kinematics, load_pose_from_arm, arm_jacobian and
-    load_jacobian for every arm, without per-arm Python loops (the per-tick path of the controllers)."""
+    load_jacobian for every arm at once (the per-tick path of the controllers and FDIs), from
+    :func:`arm_kinematics_terms`."""
+    terms = arm_kinematics_terms(q, geometry)
+    one = (1.0, 1.0, 1.0)
+    J = [(j0, j1, one) for _, _, j0, j1, _ in terms]
+    D = [
+        ((j0[0] + r[1], j0[1] + r[1], j0[2] + r[1]), (j1[0] - r[0], j1[1] - r[0], j1[2] - r[0]), one)
+        for _, _, j0, j1, r in terms
+    ]
+    return ChainKinematics(
+        ee=np.array([t[0] for t in terms]),
+        phi=np.array([t[1] for t in terms]),
+        J=np.array(J),
+        D=np.array(D),
+        r=np.array([t[4] for t in terms]),
+    )
+
+
+def chain_kinematics_vectorized(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinematics:
+    """:func:`chain_kinematics` in vectorized numpy: the reference the scalar form is tested
+    bit-identical against (tests/test_kinematics.py)."""
     g = geometry
     m = g.num_arms
     a = np.cumsum(np.asarray(q, dtype=float).reshape(m, 3), axis=1)
