@@ -75,6 +75,25 @@ def test_law_at_rest_on_target_with_the_desired_squeeze_is_pure_squeeze(geometry
     np.testing.assert_allclose(tau, H.squeeze_torques(ck.J, h_sd), atol=1e-12)
 
 
+@pytest.mark.parametrize("arms", [2, 3])
+def test_per_tick_law_is_bit_identical_to_the_composition_of_its_functions(arms):
+    """hybrid_control is written out on floats for speed; it must give exactly the torques, squeeze error
+    and load pose of the numpy composition of motion_wrench, motion_torques, squeeze_torques, ..."""
+    s = Scenario()
+    s.plant.arms = arms
+    cp = add_cooperative_plant(DiagramBuilder(), s.plant)
+    ctrl = make_hybrid_controller(s, cp)
+    args = (ctrl._gains, ctrl._load, cp.geometry, ctrl._T, ctrl._squeeze)
+    rng = np.random.default_rng(3)
+    n = 3 * arms
+    for _ in range(300):
+        q = cp.q0 + rng.normal(0, 0.1, n)
+        inputs = (q, rng.normal(0, 0.5, n), rng.normal(0, 5, n), rng.normal(0, 0.1, 9), rng.normal(0, 3, n))
+        fast, ref = H.hybrid_control(*inputs, *args), H.hybrid_control_reference(*inputs, *args)
+        for a, b in zip(fast, ref):
+            assert a.tobytes() == b.tobytes()
+
+
 def test_controller_system_ticks_and_holds_its_torque():
     s = Scenario()
     cp = add_cooperative_plant(DiagramBuilder(), s.plant)

@@ -27,14 +27,17 @@ from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKIN
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_jacobians,
+    arm_kinematics_terms,
     chain_kinematics,
     load_bias,
+    load_jacobian_rows,
     load_mass_matrix,
     project_squeeze,
     project_squeeze_fixed,
     rot2,
     rotate_wrenches,
     squeeze_projector,
+    wrap_float,
 )
 
 
@@ -142,6 +145,13 @@ def hybrid_control(
 ):
     """One tick of the fault-free hybrid law.
 
+    tau = :func:`motion_torques` (D, :func:`motion_wrench`) + :func:`squeeze_torques` (J at q + q̇ T/2,
+    h_c), with h_c = P_s (h_sd + z + K_f T e) (:func:`project_squeeze_fixed`) and e the squeeze error of the
+    measured wrenches in load axes, rotated to world axes. The arithmetic is written out on Python floats
+    (this runs every tick; numpy's per-call overhead on 3-vectors dominated it), in the same order as the
+    composition of those functions, so both give bit-identical torques (tests/test_control.py); the two
+    6x6 products with P_s and the load twist stay numpy calls for that reason.
+
     Args:
         desired: [x_d, v_d, a_d] (9,).
         z: (3m,) squeeze integral up to the previous sample.
@@ -151,12 +161,91 @@ def hybrid_control(
         (tau (3m,), squeeze error e (3m,), load pose estimate (3,)). The integral used in tau includes the
         current error: h_c = P_s (h_sd + z + K_f T e), and the caller stores z + K_f T e for the next tick.
     """
+    terms = arm_kinematics_terms(theta, geometry)
+    m = len(terms)
+    n = 3 * m
+    th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
+    thd = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
+    hs = h_sensor.tolist() if isinstance(h_sensor, np.ndarray) else [float(v) for v in h_sensor]
+    zl = z.tolist() if isinstance(z, np.ndarray) else [float(v) for v in z]
+    xd = desired.tolist() if isinstance(desired, np.ndarray) else [float(v) for v in desired]
+    one = (1.0, 1.0, 1.0)
+    D = [(*load_jacobian_rows(t), one) for t in terms]
+    # Load pose: mean of the arms' estimates (eq 4), the angle averaged about arm 1's (ChainKinematics.load_pose).
+    phi = [t[1] for t in terms]
+    sx, sy, sa = phi[0][0], phi[0][1], 0.0
+    for p in phi[1:]:
+        sx, sy = sx + p[0], sy + p[1]
+    for p in phi:
+        sa = sa + wrap_float(p[2] - phi[0][2])
+    x_o = (sx / m, sy / m, phi[0][2] + sa / m)
+    v_o = (np.einsum("mij,mj->i", np.array(D), np.reshape(theta_dot, (m, 3))) / m).tolist()  # eq 5, mean over arms
+    # motion_wrench: F = M_o a_d + b_o + K_p dx + K_v dv (M_o and b_o of a load frame at its centre of mass).
+    mass, izz = load.mass, load.inertia_zz
+    c, s = math.cos(x_o[2]), math.sin(x_o[2])
+    cx, cy = c * 0.0 - s * 0.0, s * 0.0 + c * 0.0  # the centre of mass (0, 0) in world axes, as load_bias
+    w2 = float(v_o[2]) ** 2
+    Ma = (mass * xd[6], mass * xd[7], (izz + mass * (cx * cx + cy * cy)) * xd[8])
+    b_o = (-mass * w2 * cx, -mass * w2 * cy, 0.0)
+    dx = (xd[0] - x_o[0], xd[1] - x_o[1], math.remainder(xd[2] - x_o[2], 2.0 * math.pi))
+    kp, kv = gains.kp.tolist(), gains.kv.tolist()
+    F = [Ma[i] + b_o[i] + kp[i] * dx[i] + kv[i] * (xd[3 + i] - v_o[i]) for i in range(3)]
+    # motion_torques: tau_m = D^T F / m.
+    tau_m = [(D[a][0][i] * F[0] + D[a][1][i] * F[1] + D[a][2][i] * F[2]) / m for a in range(m) for i in range(3)]
+    # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
+    h_load = _rotate_each(hs, [terms[a][0][2] - x_o[2] for a in range(m)])
+    Ph = (squeeze.projector @ np.array(h_load)).tolist()
+    hd = squeeze.desired_load_frame.tolist()
+    e = _rotate_each([hd[k] - Ph[k] for k in range(n)], [x_o[2]] * m)
+    kT, lim = gains.kf * period, gains.integral_limit
+    integral = [min(max(zl[k] + kT * e[k], -lim), lim) for k in range(n)]
+    hT = 0.5 * period
+    J_pred = arm_kinematics_terms([th[k] + hT * thd[k] for k in range(n)], geometry)
+    theta_pred = x_o[2] + hT * v_o[2]
+    h_world = _rotate_each(hd, [x_o[2]] * m)
+    h_c = _rotate_each(
+        (squeeze.projector @ np.array(_rotate_each([h_world[k] + integral[k] for k in range(n)], [-theta_pred] * m))).tolist(),
+        [theta_pred] * m,
+    )
+    # squeeze_torques: tau_s = J^T h_c (row 2 of J is [1, 1, 1]).
+    tau = []
+    for a in range(m):
+        j0, j1 = J_pred[a][2], J_pred[a][3]
+        h0, h1, h2 = h_c[3 * a], h_c[3 * a + 1], h_c[3 * a + 2]
+        for i in range(3):
+            tau.append(tau_m[3 * a + i] + (j0[i] * h0 + j1[i] * h1 + 1.0 * h2))
+    return np.array(tau), np.array(e), np.array(x_o)
+
+
+def _rotate_each(h: list, angles: list) -> list:
+    """rotate_wrenches on Python floats: [fx, fy, mz] of arm a rotated by angles[a]."""
+    out = list(h)
+    for a, ang in enumerate(angles):
+        c, s = math.cos(ang), math.sin(ang)
+        f0, f1 = h[3 * a], h[3 * a + 1]
+        out[3 * a], out[3 * a + 1] = c * f0 - s * f1, s * f0 + c * f1
+    return out
+
+
+def hybrid_control_reference(
+    theta,
+    theta_dot,
+    h_sensor,
+    desired,
+    z,
+    gains: HybridGains,
+    load: LoadModel,
+    geometry: CooperativeGeometry,
+    period: float,
+    squeeze: SqueezeReference,
+):
+    """:func:`hybrid_control` as the plain composition of the law's functions (numpy): the reference the
+    per-tick form is tested bit-identical against."""
     g = geometry
     x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
     ck = chain_kinematics(theta, g)
     x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
     tau_m = motion_torques(ck.D, motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load))
-    # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
     h_load = rotate_wrenches(h_sensor, ck.ee[:, 2] - x_o[2])
     e = rotate_wrenches(squeeze.desired_load_frame - squeeze.projector @ h_load, x_o[2])
     integral = np.clip(z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)
@@ -304,16 +393,19 @@ class HybridController(LeafSystem):
             self._squeeze,
         )
         n = len(z)
-        mode = self._mode.Eval(context) if self._mode.HasValue(context) else np.zeros(mode_size(n))
-        phase, status = int(mode[0]), mode[1 : n + 1]
+        if self._mode.HasValue(context):
+            mode = self._mode.Eval(context)
+            phase, status = int(mode[0]), mode[1 : n + 1].tolist()
+        else:
+            mode, phase, status = None, 0, [0.0] * n
         if phase in (PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING):
             # brakes hold (some) joints: no torque but the active test's, integrator frozen
             test = mode[n + 1 :] if phase == PHASE_TESTING else np.zeros(n)
             discrete_state.get_mutable_vector(self._tau).SetFromVector(np.nan_to_num(test))
             discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
             return
-        passive = [int(i) for i in np.flatnonzero(status == JOINT_PASSIVE)]
-        locked = [int(i) for i in np.flatnonzero(status == JOINT_LOCKED)]
+        passive = [i for i, st in enumerate(status) if st == JOINT_PASSIVE]
+        locked = [i for i, st in enumerate(status) if st == JOINT_LOCKED]
         try:
             if passive:
                 tau, e, _ = passive_hybrid_control(*args, passive, locked)
@@ -324,11 +416,12 @@ class HybridController(LeafSystem):
                 tau[locked] = 0.0
         except np.linalg.LinAlgError:  # Q(q) undefined (the supervisor stops the run there)
             tau, e = np.zeros(n), np.zeros(n)
-        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(e))):
-            tau, e = np.zeros(n), np.zeros(n)
+        tl, el = tau.tolist(), e.tolist()
+        if not all(math.isfinite(v) for v in tl + el):
+            tau, e, el = np.zeros(n), np.zeros(n), [0.0] * n
         g = self._gains
+        kT, lim = g.kf * self._T, g.integral_limit
+        zl = z.tolist()
         discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
-        discrete_state.get_mutable_vector(self._z).SetFromVector(
-            np.clip(z + g.kf * self._T * e, -g.integral_limit, g.integral_limit)
-        )
+        discrete_state.get_mutable_vector(self._z).SetFromVector([min(max(zl[k] + kT * el[k], -lim), lim) for k in range(n)])
         discrete_state.get_mutable_vector(self._e).SetFromVector(e)

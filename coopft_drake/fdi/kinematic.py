@@ -33,7 +33,14 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from coopft_drake.kinematics.planar import CooperativeGeometry, arm_kinematics_terms, chain_kinematics, wrap_angle
+from coopft_drake.kinematics.planar import (
+    CooperativeGeometry,
+    arm_kinematics_terms,
+    chain_kinematics,
+    load_jacobian_rows,
+    wrap_angle,
+    wrap_float,
+)
 
 ISOLATION_MARGIN = 4.0
 """During the first samples of an alarm the runner-up's mean squared residual must exceed this many
@@ -138,11 +145,6 @@ def independent_disagreement(d, Da0, Da1, Db0, Db1, sigma2: float) -> float:
     return math.sqrt(max(float(q / det), 0.0))
 
 
-def _wrap(a: float) -> float:
-    """wrap_angle for one Python float (the same arithmetic, bit for bit)."""
-    return math.pi - ((math.pi - a) % (2.0 * math.pi))
-
-
 def _arm_twist(D0, D1, t0: float, t1: float, t2: float) -> tuple:
     """D_i q̇_i (eq 5) from rows 0 and 1 of D_i (row 2 is [1, 1, 1])."""
     return (D0[0] * t0 + D0[1] * t1 + D0[2] * t2, D1[0] * t0 + D1[1] * t1 + D1[2] * t2, t0 + t1 + t2)
@@ -158,7 +160,7 @@ def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: 
     terms = arm_kinematics_terms(theta, geometry)
     td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
     m = len(terms)
-    D = [((j0[0] + r[1], j0[1] + r[1], j0[2] + r[1]), (j1[0] - r[0], j1[1] - r[0], j1[2] - r[0])) for _, _, j0, j1, r in terms]
+    D = [load_jacobian_rows(t) for t in terms]
     twists = [_arm_twist(D[a][0], D[a][1], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
     sp, sv = 0.0, 0.0
     s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
@@ -166,7 +168,7 @@ def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: 
         pa, va = terms[a][1], twists[a]
         for b in range(a + 1, m):
             pb, vb = terms[b][1], twists[b]
-            dp = (pa[0] - pb[0], pa[1] - pb[1], _wrap(pa[2] - pb[2]))
+            dp = (pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2]))
             sp = max(sp, independent_disagreement(dp, D[a][0], D[a][1], D[b][0], D[b][1], s2p))
             dv = (va[0] - vb[0], va[1] - vb[1], va[2] - vb[2])
             sv = max(sv, independent_disagreement(dv, D[a][0], D[a][1], D[b][0], D[b][1], s2v))

@@ -68,6 +68,11 @@ def wrap_angle(a):
     return np.pi - np.mod(np.pi - np.asarray(a), 2.0 * np.pi)
 
 
+def wrap_float(a: float) -> float:
+    """:func:`wrap_angle` of one Python float, bit for bit (Python's % is numpy's mod for floats)."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
 def pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a - b`` for planar poses, the angle wrapped to (-pi, pi]."""
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
@@ -354,6 +359,12 @@ def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
     return out
 
 
+def load_jacobian_rows(term) -> tuple:
+    """Rows 0 and 1 of D_i (eq 5) from one :func:`arm_kinematics_terms` entry (row 2 is [1, 1, 1])."""
+    _, _, j0, j1, r = term
+    return (j0[0] + r[1], j0[1] + r[1], j0[2] + r[1]), (j1[0] - r[0], j1[1] - r[0], j1[2] - r[0])
+
+
 def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinematics:
     """The same quantities as arm_forward_kinematics, load_pose_from_arm, arm_jacobian and
     load_jacobian for every arm at once (the per-tick path of the controllers and FDIs), from
@@ -361,10 +372,7 @@ def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinem
     terms = arm_kinematics_terms(q, geometry)
     one = (1.0, 1.0, 1.0)
     J = [(j0, j1, one) for _, _, j0, j1, _ in terms]
-    D = [
-        ((j0[0] + r[1], j0[1] + r[1], j0[2] + r[1]), (j1[0] - r[0], j1[1] - r[0], j1[2] - r[0]), one)
-        for _, _, j0, j1, r in terms
-    ]
+    D = [(*load_jacobian_rows(t), one) for t in terms]
     return ChainKinematics(
         ee=np.array([t[0] for t in terms]),
         phi=np.array([t[1] for t in terms]),
