@@ -90,7 +90,7 @@ def test_per_tick_law_is_bit_identical_to_the_composition_of_its_functions(arms)
         q = cp.q0 + rng.normal(0, 0.1, n)
         inputs = (q, rng.normal(0, 0.5, n), rng.normal(0, 5, n), rng.normal(0, 0.1, 9), rng.normal(0, 3, n))
         fast, ref = H.hybrid_control(*inputs, *args), H.hybrid_control_reference(*inputs, *args)
-        for a, b in zip(fast, ref):
+        for a, b in zip(fast, ref, strict=True):
             assert a.tobytes() == b.tobytes()
 
 

@@ -196,13 +196,43 @@ def test_vectorized_chain_kinematics_and_squeeze_projection_match_the_per_arm_fu
         np.testing.assert_allclose(K.chain_kinematics(qc, g).load_pose(), x_o * [1, 1, 0.1], atol=1e-12)
 
 
+def _vectorized_chain_kinematics(q, g):
+    """The first, vectorized numpy implementation of chain_kinematics: the scalar per-tick form must
+    reproduce it bit for bit."""
+    m = g.num_arms
+    a = np.cumsum(np.asarray(q, dtype=float).reshape(m, 3), axis=1)
+    a += g.bases[:, 2:3]
+    Lc = np.cos(a) * g.link_lengths
+    Ls = np.sin(a) * g.link_lengths
+    J = np.empty((m, 3, 3))
+    J[:, 0, ::-1] = -np.cumsum(Ls[:, ::-1], axis=1)
+    J[:, 1, ::-1] = np.cumsum(Lc[:, ::-1], axis=1)
+    J[:, 2, :] = 1.0
+    ee = np.empty((m, 3))
+    ee[:, 0] = g.bases[:, 0] + J[:, 1, 0]  # J[:, 1, 0] = sum of L_k cos(a_k)
+    ee[:, 1] = g.bases[:, 1] - J[:, 0, 0]  # J[:, 0, 0] = -sum of L_k sin(a_k)
+    ee[:, 2] = a[:, 2]
+    tho = a[:, 2] - g.grasps[:, 2]
+    c, s = np.cos(tho), np.sin(tho)
+    r = np.empty((m, 2))
+    r[:, 0] = c * g.grasps[:, 0] - s * g.grasps[:, 1]
+    r[:, 1] = s * g.grasps[:, 0] + c * g.grasps[:, 1]
+    phi = ee.copy()
+    phi[:, :2] -= r
+    phi[:, 2] = tho
+    D = J.copy()
+    D[:, 0, :] += r[:, 1:2]
+    D[:, 1, :] -= r[:, 0:1]
+    return K.ChainKinematics(ee=ee, phi=phi, J=J, D=D, r=r)
+
+
 def test_scalar_chain_kinematics_is_bit_identical_to_the_vectorized_form(coop):
     """The per-tick scalar form must not shift any result of the numpy form it replaced."""
     cp, _ = coop
     rng = np.random.default_rng(10)
     for _ in range(N_CONFIGS):
         q = rng.uniform(-2 * np.pi, 2 * np.pi, size=3 * cp.num_arms)
-        a, b = K.chain_kinematics(q, cp.geometry), K.chain_kinematics_vectorized(q, cp.geometry)
+        a, b = K.chain_kinematics(q, cp.geometry), _vectorized_chain_kinematics(q, cp.geometry)
         for name in ("ee", "phi", "J", "D", "r"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
         assert K.chain_kinematics(list(q), cp.geometry).D.tobytes() == a.D.tobytes()

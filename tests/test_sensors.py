@@ -17,6 +17,30 @@ RES = 2 * np.pi / 65536
 T = 0.05
 
 
+def _vectorized_velocity(samples: np.ndarray, period: float, band: float) -> np.ndarray:
+    """The filter's first, vectorized implementation (over windows and signals): the per-tick scalar
+    form must reproduce it bit for bit."""
+    y = np.asarray(samples, dtype=float)
+    depth = y.shape[0] - 1
+    if depth < 1:
+        return np.zeros(y.shape[1:])
+    newest = y[-1]
+    back = newest[None, :] - y[-2::-1]  # (depth, n): y_k - y_{k-j}, j = 1..depth
+    if depth >= 2:
+        # Window w (2..depth) is admissible when every intermediate j < w lies within the band of the end-fit
+        # line: |(y_k - y_{k-j}) - j (y_k - y_{k-w}) / w| <= band. ok[w-2] is (n,) for window w.
+        w = np.arange(2, depth + 1)[:, None, None]  # (W, 1, 1)
+        j = np.arange(1, depth)[None, :, None]  # (1, J, 1)
+        dev = np.abs(back[None, : depth - 1, :] - j * back[w[:, 0, 0] - 1][:, None, :] / w)
+        ok = np.all((dev <= band) | (j >= w), axis=1)  # (W, n)
+        alive = np.cumprod(ok, axis=0).astype(bool)
+        n_best = 1 + alive.sum(axis=0)
+    else:
+        n_best = np.ones(y.shape[1], dtype=int)
+    cols = np.arange(y.shape[1])
+    return back[n_best - 1, cols] / (n_best * period)
+
+
 def test_quantize_error_is_within_half_a_count():
     q = np.random.default_rng(0).uniform(-3, 3, size=10000)
     e = quantize(q, RES) - q
@@ -157,3 +181,15 @@ def test_wrist_sensor_reads_the_ft_joints_in_plane_components():
     forces = [SpatialForce([1, 2, 3], [4, 5, 6]), SpatialForce(), SpatialForce([0.1, 0.2, 0.3], [7, 8, 9])]
     sensors.GetInputPort("reaction_forces").FixValue(ctx, forces)
     np.testing.assert_allclose(sensors.GetOutputPort("wrench_measured").Eval(ctx), [7, 8, 0.3, 4, 5, 3])
+
+
+def test_scalar_filter_is_bit_identical_to_the_vectorized_form():
+    rng = np.random.default_rng(21)
+    T, band = 0.05, default_band(RES, 1e-4)
+    for depth in (0, 1, 2, 8):
+        for _ in range(300):
+            y = np.cumsum(rng.normal(0, rng.choice([1e-4, 1e-3, 1e-2]), (depth + 1, 6)), axis=0)
+            assert adaptive_window_velocity(y, T, band).tobytes() == _vectorized_velocity(y, T, band).tobytes()
+    y = np.zeros((9, 2))
+    y[4, 1] = np.nan
+    np.testing.assert_array_equal(adaptive_window_velocity(y, T, band), _vectorized_velocity(y, T, band))

@@ -382,37 +382,6 @@ def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinem
     )
 
 
-def chain_kinematics_vectorized(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinematics:
-    """:func:`chain_kinematics` in vectorized numpy: the reference the scalar form is tested
-    bit-identical against (tests/test_kinematics.py)."""
-    g = geometry
-    m = g.num_arms
-    a = np.cumsum(np.asarray(q, dtype=float).reshape(m, 3), axis=1)
-    a += g.bases[:, 2:3]
-    Lc = np.cos(a) * g.link_lengths
-    Ls = np.sin(a) * g.link_lengths
-    J = np.empty((m, 3, 3))
-    J[:, 0, ::-1] = -np.cumsum(Ls[:, ::-1], axis=1)
-    J[:, 1, ::-1] = np.cumsum(Lc[:, ::-1], axis=1)
-    J[:, 2, :] = 1.0
-    ee = np.empty((m, 3))
-    ee[:, 0] = g.bases[:, 0] + J[:, 1, 0]  # J[:, 1, 0] = sum of L_k cos(a_k)
-    ee[:, 1] = g.bases[:, 1] - J[:, 0, 0]  # J[:, 0, 0] = -sum of L_k sin(a_k)
-    ee[:, 2] = a[:, 2]
-    tho = a[:, 2] - g.grasps[:, 2]
-    c, s = np.cos(tho), np.sin(tho)
-    r = np.empty((m, 2))
-    r[:, 0] = c * g.grasps[:, 0] - s * g.grasps[:, 1]
-    r[:, 1] = s * g.grasps[:, 0] + c * g.grasps[:, 1]
-    phi = ee.copy()
-    phi[:, :2] -= r
-    phi[:, 2] = tho
-    D = J.copy()
-    D[:, 0, :] += r[:, 1:2]
-    D[:, 1, :] -= r[:, 0:1]
-    return ChainKinematics(ee=ee, phi=phi, J=J, D=D, r=r)
-
-
 def project_squeeze(h: np.ndarray, x_o: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
     """P_s(x_o) h without forming the 3m x 3m projector (same result as ``squeeze_projector(x_o) @ h``)."""
     g = geometry

@@ -38,25 +38,30 @@ def adaptive_window_velocity(samples: np.ndarray, period: float, band: float) ->
         the first inadmissible one (see the module docstring for the error bound).
     """
     y = np.asarray(samples, dtype=float)
-    depth = y.shape[0] - 1
-    if depth < 1:
+    if y.shape[0] < 2:
         return np.zeros(y.shape[1:])
-    newest = y[-1]
-    back = newest[None, :] - y[-2::-1]  # (depth, n): y_k - y_{k-j}, j = 1..depth
-    if depth >= 2:
-        # Window w (2..depth) is admissible when every intermediate j < w lies within the band of the end-fit
-        # line: |(y_k - y_{k-j}) - j (y_k - y_{k-w}) / w| <= band. ok[w-2] is (n,) for window w.
-        w = np.arange(2, depth + 1)[:, None, None]  # (W, 1, 1)
-        j = np.arange(1, depth)[None, :, None]  # (1, J, 1)
-        dev = np.abs(back[None, : depth - 1, :] - j * back[w[:, 0, 0] - 1][:, None, :] / w)
-        ok = np.all((dev <= band) | (j >= w), axis=1)  # (W, n)
-        # Windows grow from 1 and stop at the first inadmissible one.
-        alive = np.cumprod(ok, axis=0).astype(bool)
-        n_best = 1 + alive.sum(axis=0)
-    else:
-        n_best = np.ones(y.shape[1], dtype=int)
-    cols = np.arange(y.shape[1])
-    return back[n_best - 1, cols] / (n_best * period)
+    return np.array(end_fit_slopes(y.tolist(), period, band))
+
+
+def end_fit_slopes(rows: list, period: float, band: float) -> list:
+    """:func:`adaptive_window_velocity` on a list of N + 1 sample rows (oldest first): the per-tick form,
+    scalar (windows of a few samples of 3m joints; numpy's per-call overhead dominated the vectorized
+    form). Same arithmetic as the vectorized form, bit for bit (tests/test_sensors.py)."""
+    depth = len(rows) - 1
+    newest = rows[-1]
+    out = []
+    for c, yk in enumerate(newest):
+        back = [yk - rows[-1 - j][c] for j in range(1, depth + 1)]  # y_k - y_{k-j}, j = 1..depth
+        best = 1
+        for w in range(2, depth + 1):
+            bw = back[w - 1]
+            # window w is admissible when every intermediate sample lies within the band of the end-fit line
+            if all(abs(back[j - 1] - j * bw / w) <= band for j in range(1, w)):
+                best = w
+            else:
+                break  # windows grow from 1 and stop at the first inadmissible one
+        out.append(back[best - 1] / (best * period))
+    return out
 
 
 class AdaptiveVelocityFilter(LeafSystem):
@@ -93,16 +98,16 @@ class AdaptiveVelocityFilter(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._push)
         self.DeclareInitializationDiscreteUpdateEvent(self._fill)
 
-    def _history(self, context) -> np.ndarray:
-        return context.get_discrete_state(self._hist).value().reshape(self._N, self._n)
-
     def _calc_velocity(self, context, output):
-        samples = np.vstack([self._history(context), self._q_in.Eval(context)[None, :]])
-        output.SetFromVector(adaptive_window_velocity(samples, self._T, self._band))
+        flat = context.get_discrete_state(self._hist).value().tolist()
+        n = self._n
+        rows = [flat[k : k + n] for k in range(0, n * self._N, n)]
+        rows.append(self._q_in.Eval(context).tolist())
+        output.SetFromVector(end_fit_slopes(rows, self._T, self._band))
 
     def _push(self, context, discrete_state):
-        flat = context.get_discrete_state(self._hist).value()
-        discrete_state.get_mutable_vector().SetFromVector(np.concatenate([flat[self._n :], self._q_in.Eval(context)]))
+        flat = context.get_discrete_state(self._hist).value().tolist()
+        discrete_state.get_mutable_vector().SetFromVector(flat[self._n :] + self._q_in.Eval(context).tolist())
 
     def _fill(self, context, discrete_state):
         discrete_state.get_mutable_vector().SetFromVector(np.tile(self._q_in.Eval(context), self._N))
