@@ -1,9 +1,11 @@
 """Joint encoders read by the servo board (paper §6)."""
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from coopft_drake.sensors.noise import STREAM_ENCODERS, gaussian, tick_index
+from coopft_drake.sensors.noise import STREAM_ENCODERS, gaussian_list, tick_index
 
 
 def quantize(q: np.ndarray, resolution: float) -> np.ndarray:
@@ -34,6 +36,7 @@ class JointEncoders(LeafSystem):
     ):
         super().__init__()
         self._idx = np.asarray(position_indices, dtype=int)
+        self._idx_list = self._idx.tolist()
         self._res = float(resolution)
         self._std = float(noise_std)
         self._T = float(period)
@@ -51,8 +54,12 @@ class JointEncoders(LeafSystem):
         return int(self._seed)
 
     def _read(self, context, output):
-        q = self._state_in.Eval(context)[self._idx]
+        x = self._state_in.Eval(context).tolist()
+        q = [x[i] for i in self._idx_list]
         if self._std > 0.0:
             seed = int(context.get_numeric_parameter(self._seed).value()[0])
-            q = q + self._std * gaussian(seed, STREAM_ENCODERS, tick_index(context.get_time(), self._T), q.size)
-        output.SetFromVector(quantize(q, self._res))
+            noise = gaussian_list(seed, STREAM_ENCODERS, tick_index(context.get_time(), self._T), len(q))
+            q = [v + self._std * w for v, w in zip(q, noise, strict=True)]
+        res = self._res
+        # quantize() on floats (Python's round is numpy's: half to even); a non-finite angle passes through
+        output.SetFromVector([round(v / res) * res if math.isfinite(v) else v for v in q])

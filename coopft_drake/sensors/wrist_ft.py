@@ -3,7 +3,7 @@
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from coopft_drake.sensors.noise import STREAM_WRENCH, gaussian, tick_index
+from coopft_drake.sensors.noise import STREAM_WRENCH, gaussian_list, tick_index
 
 _PLANAR = np.array([3, 4, 2])  # fx, fy, mz in a SpatialForce's [torque; force] coefficients
 
@@ -40,6 +40,7 @@ class WristForceTorqueSensors(LeafSystem):
         self._joints = [int(i) for i in ft_joint_indices]
         m = len(self._joints)
         self._std = np.tile(np.asarray(noise_std, dtype=float), m)
+        self._std_list, self._any_noise = self._std.tolist(), bool(np.any(self._std > 0))
         self._T = float(period)
         self._rf_in = self.DeclareAbstractInputPort("reaction_forces", _reaction_forces_model())
         self._seed = self.DeclareNumericParameter(BasicVector([float(seed)]))
@@ -55,10 +56,14 @@ class WristForceTorqueSensors(LeafSystem):
 
     def _read(self, context, output):
         forces = self._rf_in.Eval(context)
-        h = np.concatenate([forces[j].get_coeffs()[_PLANAR] for j in self._joints])
-        if np.any(self._std > 0):
+        h = []
+        for j in self._joints:
+            c = forces[j].get_coeffs()
+            h += (float(c[3]), float(c[4]), float(c[2]))  # fx, fy, mz (_PLANAR)
+        if self._any_noise:
             seed = int(context.get_numeric_parameter(self._seed).value()[0])
-            h = h + self._std * gaussian(seed, STREAM_WRENCH, tick_index(context.get_time(), self._T), h.size)
+            noise = gaussian_list(seed, STREAM_WRENCH, tick_index(context.get_time(), self._T), len(h))
+            h = [v + s * w for v, s, w in zip(h, self._std_list, noise, strict=True)]
         output.SetFromVector(h)
 
 
