@@ -33,8 +33,8 @@ def full_run(s: Scenario):
     t0 = time.perf_counter()
     sim.AdvanceTo(SECONDS)
     wall = time.perf_counter() - t0
-    lg = built.loggers["joint_torque_commanded"].FindLog(sim.get_context())
-    return wall, lg.sample_times(), lg.data()
+    t, data = built.loggers["joint_torque_commanded"].read(sim.get_context())
+    return wall, t, data
 
 
 def replayed_plant(s: Scenario, times, torques) -> float:

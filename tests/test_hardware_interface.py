@@ -51,7 +51,7 @@ def test_controller_side_is_wired_identically_and_sees_no_truth(built_pair):
     hw = _connections(hardware.diagram)
     link = ("station", "link_status", "supervisor", "link_status")
     assert link in hw
-    assert sorted(c for c in hw if c != link and not c[2].startswith(("log_", "sample_link"))) == sorted(
+    assert sorted(c for c in hw if c[:2] != link[:2] and not c[2].startswith("log_")) == sorted(
         c for c in _connections(simulated.diagram) if not c[2].startswith("log_")
     )
     for src, src_port, dst, dst_port in hw:

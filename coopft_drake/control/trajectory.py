@@ -57,6 +57,21 @@ def quintic_plan(x0, x1, duration: float, t0: float = 0.0) -> LoadPlan:
     return LoadPlan(t0=float(t0), duration=T, coeffs=c)
 
 
+def encode_plan(plan: LoadPlan | None) -> np.ndarray:
+    """[active, t0, duration, coeffs (18)]: a plan as the vector the supervisor sends to the
+    trajectory source's ``replan`` input (None = no replan)."""
+    if plan is None:
+        return np.zeros(21)
+    return np.concatenate([[1.0, plan.t0, plan.duration], plan.coeffs.ravel()])
+
+
+def decode_plan(v: np.ndarray) -> LoadPlan | None:
+    """The plan of an :func:`encode_plan` vector (None when inactive)."""
+    if v[0] < 0.5:
+        return None
+    return LoadPlan(t0=float(v[1]), duration=float(v[2]), coeffs=np.asarray(v[3:21]).reshape(3, 6))
+
+
 def cubic_plan_from_state(x_now, v_now, x_goal, duration: float, t0: float) -> LoadPlan:
     """§3 replanning: a third-order polynomial that starts at the current load pose and velocity and
     ends at rest at ``x_goal`` after ``duration`` (the paper's "current velocity" strategy; with
@@ -153,7 +168,7 @@ class LoadTrajectorySource(LeafSystem):
     ``load_desired`` is [x_d (3), v_d (3), a_d (3)] of the current plan at the context time; the periodic
     controller reads it at its ticks. The nominal plan lives in abstract state (initial value: the
     constructor's ``plan``); with ``with_replan_input``, an active plan on the ``replan`` input (the
-    supervisor's, see coopft_drake.supervisor.supervisor.encode_plan) takes over.
+    supervisor's, see :func:`encode_plan`) takes over.
     """
 
     def __init__(self, plan: LoadPlan, with_replan_input: bool = False):
@@ -173,8 +188,6 @@ class LoadTrajectorySource(LeafSystem):
     def _calc(self, context, output):
         plan = context.get_abstract_state(self._plan).get_value()
         if self._replan is not None and self._replan.HasValue(context):
-            from coopft_drake.supervisor.supervisor import decode_plan
-
             plan = decode_plan(self._replan.Eval(context)) or plan
         x, v, a = evaluate_plan(plan, context.get_time())
         output.SetFromVector(np.concatenate([x, v, a]))

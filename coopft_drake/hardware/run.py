@@ -221,9 +221,9 @@ def collect_hardware_log(built: CoopftDiagram, context) -> dict:
     cp = built.cooperative
     period = built.scenario.control.period
     out = {}
-    for name, sink in built.loggers.items():
-        lg = sink.FindLog(context)
-        t, data = lg.sample_times().copy(), lg.data().T.copy()
+    for name, sink in built.loggers.items():  # name -> LoggedSignal
+        t, data = sink.read(context)
+        t, data = t.copy(), data.T.copy()
         t = t - CONTROL_LOG_DELAY * period  # the value of tick k is published at tick k + 1
         keep = t > -1e-9
         out[f"{name}_time"], out[name] = np.maximum(t[keep], 0.0), data[keep]

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrderHold
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink, ZeroOrderHold
 
 from coopft_drake.control.hybrid import HybridController, LoadModel, design_gains
 from coopft_drake.control.joint_hold import JointHoldController
@@ -108,13 +108,27 @@ def make_hybrid_controller(scenario: Scenario, cp) -> HybridController:
     return HybridController(cp.geometry, gains, load, c.period)
 
 
+@dataclass(frozen=True)
+class LoggedSignal:
+    """One logged signal: rows ``start:start + size`` of a (possibly shared) VectorLogSink's data."""
+
+    sink: VectorLogSink
+    start: int
+    size: int
+
+    def read(self, context) -> tuple:
+        """(sample times (N,), data (size, N)) of this signal in a root ``context``."""
+        lg = self.sink.FindLog(context)
+        return lg.sample_times(), lg.data()[self.start : self.start + self.size]
+
+
 @dataclass
 class CoopftDiagram:
     """The built diagram (named ``coopft``) and handles to its parts.
 
     Attributes:
-        loggers: name -> VectorLogSink. ``plant_state`` is sampled at the plant step, every other
-            signal at the control period.
+        loggers: signal name -> LoggedSignal. ``plant_state`` is sampled at the plant step, every
+            other signal at the control period.
         lcm: the DrakeLcm of a hardware run (``scenario.hardware``), else None.
     """
 
@@ -210,34 +224,49 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
         builder.Connect(sup.GetOutputPort("controller_mode"), controller.GetInputPort("controller_mode"))
         builder.Connect(sup.GetOutputPort("replan"), trajectory.GetInputPort("replan"))
 
+    # Logging. Every control-rate signal goes through two logs (each logger and hold is one more system
+    # the simulator visits at every plant step, so they are grouped): what the controller side reads
+    # (station outputs, the desired load motion and the FDI's corrected readings) is multiplexed into one
+    # zero-order hold that samples it in the same discrete update as the controller, so the log holds
+    # exactly what the controller read, computed once per tick; the controller side's own state outputs
+    # are multiplexed into a second log, published after the tick's updates (see CONTROL_LOG_DELAY).
     loggers = {}
-
-    def log(name, port, period):
-        sink: VectorLogSink = LogVectorOutput(port, builder, period)
-        sink.set_name(f"log_{name}")
-        loggers[name] = sink
-
     if not scenario.hardware:
-        log("plant_state", station.GetOutputPort("plant_state"), scenario.plant.time_step)
-    # What the controller reads is logged through zero-order holds that sample it in the same discrete
-    # update as the controller, so the log holds exactly what the controller read, computed once per
-    # tick; the controller's own state outputs are logged directly (see CONTROL_LOG_DELAY).
+        sink = LogVectorOutput(station.GetOutputPort("plant_state"), builder, scenario.plant.time_step)
+        sink.set_name("log_plant_state")
+        loggers["plant_state"] = LoggedSignal(sink, 0, station.GetOutputPort("plant_state").size())
     sampled = [(name, station.GetOutputPort(name)) for name in STATION_OUTPUTS]
-    if scenario.hardware:
-        sampled.append(("link_status", station.GetOutputPort("link_status")))
     sampled.append(("load_desired", trajectory.GetOutputPort("load_desired")))
     sampled += [(name, fdi.GetOutputPort(name)) for name in ("joint_position_corrected", "joint_velocity_corrected")]
-    for name, port in sampled:
-        hold = builder.AddNamedSystem(f"sample_{name}", ZeroOrderHold(c.period, port.size()))
-        builder.Connect(port, hold.get_input_port())
-        log(name, hold.get_output_port(), c.period)
-    log("joint_torque_commanded", controller.GetOutputPort("joint_torque_commanded"), c.period)
-    log("sensor_faults", fdi.GetOutputPort("sensor_faults"), c.period)
+    if scenario.hardware:
+        sampled.append(("link_status", station.GetOutputPort("link_status")))
+    control = [
+        ("joint_torque_commanded", controller.GetOutputPort("joint_torque_commanded")),
+        ("sensor_faults", fdi.GetOutputPort("sensor_faults")),
+    ]
     if neural is not None:
-        log("joint_faults", neural.GetOutputPort("joint_faults"), c.period)
-        log("residual", neural.GetOutputPort("residual"), c.period)
+        control += [("joint_faults", neural.GetOutputPort("joint_faults")), ("residual", neural.GetOutputPort("residual"))]
     if supervised:
-        log("supervisor_mode", sup.GetOutputPort("controller_mode"), c.period)  # [phase, joint status] per tick
+        control.append(("supervisor_mode", sup.GetOutputPort("controller_mode")))  # [phase, joint status] per tick
+
+    def grouped_log(group: str, signals: list, hold: bool) -> None:
+        mux = builder.AddNamedSystem(f"{'sample' if hold else 'log'}_{group}_mux", Multiplexer([p.size() for _, p in signals]))
+        for k, (_, port) in enumerate(signals):
+            builder.Connect(port, mux.get_input_port(k))
+        out = mux.get_output_port(0)
+        if hold:
+            zoh = builder.AddNamedSystem(f"sample_{group}", ZeroOrderHold(c.period, out.size()))
+            builder.Connect(out, zoh.get_input_port())
+            out = zoh.get_output_port()
+        sink = LogVectorOutput(out, builder, c.period)
+        sink.set_name(f"log_{group}")
+        start = 0
+        for name, port in signals:
+            loggers[name] = LoggedSignal(sink, start, port.size())
+            start += port.size()
+
+    grouped_log("sampled", sampled, hold=True)
+    grouped_log("control", control, hold=False)
     diagram = builder.Build()
     diagram.set_name("coopft")
     return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers, lcm=lcm)

@@ -140,9 +140,9 @@ def collect_log(built: CoopftDiagram, context) -> dict:
     nq = cp.plant.num_positions()
     out = {}
     period = built.scenario.control.period
-    for name, sink in built.loggers.items():
-        lg = sink.FindLog(context)
-        t, data = lg.sample_times().copy(), lg.data().T.copy()
+    for name, sink in built.loggers.items():  # name -> LoggedSignal
+        t, data = sink.read(context)
+        t, data = t.copy(), data.T.copy()
         if name != "plant_state":  # control-rate logs: the value of tick k is published at tick k + 1
             t = t - CONTROL_LOG_DELAY * period
             keep = t > -1e-9

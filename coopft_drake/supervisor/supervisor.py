@@ -23,12 +23,13 @@ from coopft_drake.control.modes import (
     JOINT_LOCKED,
     JOINT_PASSIVE,
     PHASE_BRAKING,
+    PHASE_NORMAL,
     PHASE_RECONFIGURED,
     PHASE_STOPPED,
     PHASE_TESTING,
     mode_size,
 )
-from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state
+from coopft_drake.control.trajectory import cubic_plan_from_state, decode_plan, encode_plan
 from coopft_drake.hardware.link import LINK_STATUS_SIZE
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
 
@@ -71,19 +72,6 @@ Q_MIN_CONDITION = 1.0e-3
 about 0.065 throughout; eq 21/22 blow up as it goes to zero)."""
 REPLAN_MIN_DURATION = 1.5
 """[s] shortest replanned motion: the rest of the nominal plan, but at least this long."""
-
-
-def encode_plan(plan: LoadPlan | None) -> np.ndarray:
-    """[active, t0, duration, coeffs (18)] for the trajectory source's ``replan`` input."""
-    if plan is None:
-        return np.zeros(21)
-    return np.concatenate([[1.0, plan.t0, plan.duration], plan.coeffs.ravel()])
-
-
-def decode_plan(v: np.ndarray) -> LoadPlan | None:
-    if v[0] < 0.5:
-        return None
-    return LoadPlan(t0=float(v[1]), duration=float(v[2]), coeffs=np.asarray(v[3:21]).reshape(3, 6))
 
 
 STRATEGIES = {"current_velocity": 1, "brake": 2}
@@ -382,8 +370,10 @@ class Supervisor(LeafSystem):
                 self._record(context, state, EVENT_RELEASE, -1, STRATEGIES["brake"])
                 self._replan_to(context, state, goal, zero_velocity=True)
             return
-        q = self._q.Eval(context)
         faults = self._faults.Eval(context)
+        if phase == PHASE_NORMAL and not np.isfinite(faults).any():
+            return  # nothing declared, nothing to do (the common tick)
+        q = self._q.Eval(context)
         times = np.where(np.isfinite(faults), faults, np.inf)
         for k in range(self._n):  # a joint declared twice (FSJF and LJF) counts once, by its first kind
             times[k + (self._n if times[k] <= times[k + self._n] else 0)] = np.inf
