@@ -158,7 +158,7 @@ def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: 
     readings pass unchanged. Same arithmetic as the general path, so both give the same statistics.
     """
     terms = arm_kinematics_terms(theta, geometry)
-    td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
+    td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else list(theta_dot)
     m = len(terms)
     D = [load_jacobian_rows(t) for t in terms]
     twists = [_arm_twist(D[a][0], D[a][1], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
@@ -368,9 +368,10 @@ def kinematic_fdi_step(
     thd = np.array(theta_dot, dtype=float)
     jpf = np.asarray(jpf_declared, dtype=bool).copy()
     jvf = np.asarray(jvf_declared, dtype=bool).copy()
-    if cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (jpf.any() or jvf.any()):
-        if np.isfinite(th).all() and np.isfinite(thd).all():
-            stat_p, stat_v = fault_free_statistics(th, thd, g, cfg)
+    if cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (np.count_nonzero(jpf) or np.count_nonzero(jvf)):
+        thl, thdl = th.tolist(), thd.tolist()
+        if math.isfinite(sum(thl) + sum(thdl)):  # every reading finite (NaN and inf propagate into the sum)
+            stat_p, stat_v = fault_free_statistics(thl, thdl, g, cfg)
             if stat_p <= 1.0 and stat_v <= 1.0:  # no test fires: the general path below would change nothing
                 return FdiStep(th, thd, [], [], stat_p, stat_v, np.zeros(2 * n), np.zeros(2))
     evidence = np.zeros(2 * n) if evidence is None else np.asarray(evidence, dtype=float)

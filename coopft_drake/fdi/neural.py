@@ -249,8 +249,8 @@ class ActuatorFdiSystem(LeafSystem):
             r = r.copy()
             r[masked] = 0.0
             zeta[masked] = 0.0
-        k = int(np.argmax(self._rbfn(r, zeta)))
-        last, count = context.get_discrete_state(self._run).value()
+        k = int(self._rbfn(r, zeta).argmax())
+        last, count = context.get_discrete_state(self._run).value().tolist()
         t = context.get_time()
         if self._criterion == "joint":
             zrun = context.get_discrete_state(self._zeta_run).value()

@@ -337,7 +337,7 @@ def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
     numpy's per-call overhead on 3-element arrays. The operations are ordered exactly as the vectorized
     form's, so both give bit-identical results (tested).
     """
-    ql = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]
+    ql = q.tolist() if isinstance(q, np.ndarray) else list(q)
     L0, L1, L2 = geometry.link_lengths.tolist()
     grasps = geometry.grasps.tolist()
     out = []
