@@ -193,3 +193,11 @@ def test_scalar_filter_is_bit_identical_to_the_vectorized_form():
     y = np.zeros((9, 2))
     y[4, 1] = np.nan
     np.testing.assert_array_equal(adaptive_window_velocity(y, T, band), _vectorized_velocity(y, T, band))
+
+
+def test_block_noise_is_bit_identical_to_the_one_value_definition():
+    from coopft_drake.sensors.noise import BLOCK_TICKS, gaussian_list, gaussian_reference
+
+    for seed, stream, n in ((0, STREAM_ENCODERS, 6), (123456789, STREAM_WRENCH, 9), (2**40 + 7, 17, 1)):
+        for tick in [*range(3 * BLOCK_TICKS), 10**6 + 5, 2**33]:
+            assert gaussian_list(seed, stream, tick, n) == gaussian_reference(seed, stream, tick, n)
