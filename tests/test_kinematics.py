@@ -236,6 +236,9 @@ def test_scalar_chain_kinematics_is_bit_identical_to_the_vectorized_form(coop):
         for name in ("ee", "phi", "J", "D", "r"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
         assert K.chain_kinematics(list(q), cp.geometry).D.tobytes() == a.D.tobytes()
+        qd = rng.normal(size=3 * cp.num_arms)
+        want = np.einsum("mij,mj->i", a.D, qd.reshape(-1, 3)) / cp.num_arms
+        np.testing.assert_allclose(a.load_twist(qd), want, rtol=0, atol=1e-15)
 
 
 def test_vectorized_arm_jacobians(coop):

@@ -32,6 +32,7 @@ from coopft_drake.kinematics.planar import (
     load_bias,
     load_jacobian_rows,
     load_mass_matrix,
+    mean_load_twist,
     project_squeeze,
     project_squeeze_fixed,
     rot2,
@@ -150,7 +151,7 @@ def hybrid_control(
     measured wrenches in load axes, rotated to world axes. The arithmetic is written out on Python floats
     (this runs every tick; numpy's per-call overhead on 3-vectors dominated it), in the same order as the
     composition of those functions, so both give bit-identical torques (tests/test_control.py); the two
-    6x6 products with P_s and the load twist stay numpy calls for that reason.
+    6x6 products with P_s stay numpy calls (BLAS) for that reason.
 
     Args:
         desired: [x_d, v_d, a_d] (9,).
@@ -179,7 +180,7 @@ def hybrid_control(
     for p in phi:
         sa = sa + wrap_float(p[2] - phi[0][2])
     x_o = (sx / m, sy / m, phi[0][2] + sa / m)
-    v_o = (np.einsum("mij,mj->i", np.array(D), np.reshape(theta_dot, (m, 3))) / m).tolist()  # eq 5, mean over arms
+    v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
     # motion_wrench: F = M_o a_d + b_o + K_p dx + K_v dv (M_o and b_o of a load frame at its centre of mass).
     mass, izz = load.mass, load.inertia_zz
     c, s = math.cos(x_o[2]), math.sin(x_o[2])

@@ -313,7 +313,27 @@ class ChainKinematics:
 
     def load_twist(self, qdot: np.ndarray) -> np.ndarray:
         """Mean over arms of D_i q̇_i (eq 5)."""
-        return np.einsum("mij,mj->i", self.D, np.asarray(qdot).reshape(-1, 3)) / self.D.shape[0]
+        qd = qdot.tolist() if isinstance(qdot, np.ndarray) else list(qdot)
+        return np.array(mean_load_twist(self.D.tolist(), qd))
+
+
+def mean_load_twist(D, qdot) -> list:
+    """(1/m) sum_i D_i q̇_i (eq 5) on Python floats; ``D`` is per arm the three rows of D_i.
+
+    Each product is summed as (d_0 q_0 + d_2 q_2) + d_1 q_1, arm after arm from 0.0: the order of the
+    numpy einsum this replaced (its SIMD lanes, on AVX2 and AVX-512), so results stayed bit for bit
+    what they were, now on any CPU.
+    """
+    m = len(D)
+    out = []
+    for i in range(3):
+        acc = 0.0
+        for a in range(m):
+            r = D[a][i]
+            q0, q1, q2 = qdot[3 * a], qdot[3 * a + 1], qdot[3 * a + 2]
+            acc = acc + ((r[0] * q0 + r[2] * q2) + r[1] * q1)
+        out.append(acc / m)
+    return out
 
 
 def arm_jacobians(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
