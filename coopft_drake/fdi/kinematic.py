@@ -562,7 +562,9 @@ class KinematicFDI(LeafSystem):
 
     def _latch(self, context, discrete_state):
         step = self._step.Eval(context)
-        discrete_state.get_mutable_vector(self._evidence).SetFromVector(np.concatenate([step.evidence, step.counts]))
+        if step.counts.any() or context.get_discrete_state(self._evidence).value().any():
+            # (an update that sets nothing keeps the state: the common fault-free tick stays all zeros)
+            discrete_state.get_mutable_vector(self._evidence).SetFromVector(np.concatenate([step.evidence, step.counts]))
         if not step.new_jpf and not step.new_jvf:
             return
         decl = context.get_discrete_state(self._decl).value().copy()
