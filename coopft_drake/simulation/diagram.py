@@ -250,12 +250,13 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
         control.append(("supervisor_mode", sup.GetOutputPort("controller_mode")))  # [phase, joint status] per tick
 
     def grouped_log(group: str, signals: list, hold: bool) -> None:
-        mux = builder.AddNamedSystem(f"{'sample' if hold else 'log'}_{group}_mux", Multiplexer([p.size() for _, p in signals]))
+        mux_name = "sample_mux" if hold else f"log_{group}_mux"  # (system names reading the station start sample_/log_)
+        mux = builder.AddNamedSystem(mux_name, Multiplexer([p.size() for _, p in signals]))
         for k, (_, port) in enumerate(signals):
             builder.Connect(port, mux.get_input_port(k))
         out = mux.get_output_port(0)
         if hold:
-            zoh = builder.AddNamedSystem(f"sample_{group}", ZeroOrderHold(c.period, out.size()))
+            zoh = builder.AddNamedSystem("sample_hold", ZeroOrderHold(c.period, out.size()))
             builder.Connect(out, zoh.get_input_port())
             out = zoh.get_output_port()
         sink = LogVectorOutput(out, builder, c.period)
