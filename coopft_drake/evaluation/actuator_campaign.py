@@ -13,6 +13,7 @@ import os
 
 import numpy as np
 
+from coopft_drake.evaluation import counting
 from coopft_drake.evaluation.common import run_records, write_results
 from coopft_drake.fdi import dataset as DS
 
@@ -78,34 +79,57 @@ def _stray_stats(faulty: list) -> dict:
     }
 
 
+def counting_record(record: dict) -> dict:
+    """A record of this campaign in the form :mod:`coopft_drake.evaluation.counting` counts (the fault as
+    {kind, arm, joint, onset}, 1-based)."""
+    f = record["fault"]
+    fault = None if not f else {"kind": f[0], "arm": int(f[1]) // 3 + 1, "joint": int(f[1]) % 3 + 1, "onset": float(f[2])}
+    return {**record, "fault": fault}
+
+
+def failed_record(job, message: str) -> dict:
+    """The record of a run whose process died: completed false, no declarations (counts as not detected)."""
+    spec = job[0]
+    return {
+        "seed": spec.seed,
+        "fault": list(spec.fault) if spec.fault else None,
+        "completed": False,
+        "diverged": False,
+        "detections": [],
+        "first_detection_delay": None,
+        "isolated_correctly": False if spec.fault else None,
+        "false_alarm": False,
+        "error": message,
+    }
+
+
 def table(records: list) -> dict:
-    faulty = [r for r in records if r["fault"]]
-    free = [r for r in records if not r["fault"]]
-    detected = [r for r in faulty if r["first_detection_delay"] is not None]
-    confusion = {}
-    for r in detected:
-        first = next(d for d in r["detections"] if d["time"] >= r["fault"][2] - 1e-9)
-        key = f"{r['fault'][0]}->{first['kind']}"
-        confusion[key] = confusion.get(key, 0) + 1
+    """Detection, isolation, false alarms and MTD (counted by :mod:`coopft_drake.evaluation.counting`, as
+    Table 1 is), the confusion of kinds and per-kind counts."""
+    recs = [counting_record(r) for r in records]
+    faulty = [r for r in recs if r["fault"]]
+    free = [r for r in recs if not r["fault"]]
+    row = counting.rates(faulty, free)
+    confusion = {
+        f"{injected}->{declared}": n
+        for injected, row_ in counting.confusion(recs).items()
+        for declared, n in row_.items()
+        if declared != counting.NOT_DETECTED and n
+    }
     by_kind = {}
     for kind in DS.ACTUATOR_KINDS:
-        rs = [r for r in faulty if r["fault"][0] == kind]
-        det = [r for r in rs if r["first_detection_delay"] is not None]
-        by_kind[kind] = {
-            "runs": len(rs),
-            "detected": len(det),
-            "isolated": sum(bool(r["isolated_correctly"]) for r in rs),
-            "mtd": float(np.mean([r["first_detection_delay"] for r in det])) if det else None,
-        }
+        g = counting.rates([r for r in faulty if r["fault"]["kind"] == kind], [])
+        by_kind[kind] = {"runs": g["faulty_runs"], "detected": g["detected"], "isolated": g["isolated"], "mtd": g["mtd"]}
     return {
-        "faulty_runs": len(faulty),
-        "fault_free_runs": len(free),
-        "detection_rate": len(detected) / max(len(faulty), 1),
-        "isolation_rate": sum(bool(r["isolated_correctly"]) for r in faulty) / max(len(faulty), 1),
-        "false_alarm_rate": sum(r["false_alarm"] for r in free) / max(len(free), 1),
-        "declarations_before_onset": sum(r["false_alarm"] for r in faulty),
-        "mtd": float(np.mean([r["first_detection_delay"] for r in detected])) if detected else None,
-        "diverged": sum(r["diverged"] for r in records),
+        "faulty_runs": row["faulty_runs"],
+        "fault_free_runs": row["fault_free_runs"],
+        "detection_rate": row["detection_rate"],
+        "isolation_rate": row["isolation_rate"],
+        "false_alarm_rate": row["false_alarm_rate"],
+        "declarations_before_onset": row["declarations_before_onset"],
+        "mtd": row["mtd"],
+        "diverged": sum(bool(r.get("diverged")) for r in records),
+        "failed_runs": sum(r.get("error") is not None for r in records),
         "confusion_kind": confusion,
         "by_kind": by_kind,
     }
@@ -138,6 +162,7 @@ def main(argv=None):
         run_one,
         [(s, args.model, args.consecutive, args.detector, args.reconfiguration, args.set) for s in specs],
         args.workers,
+        failed=failed_record,
     )
     result = {
         "command": "python -m coopft_drake.evaluation.actuator_campaign " + " ".join(argv or []),

@@ -2,18 +2,29 @@
 
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 
-def run_records(fn, jobs: list, workers: int, chunksize: int = 2) -> tuple:
-    """(records in job order, wall time [s]) of ``fn`` over ``jobs`` on ``workers`` processes."""
+def run_records(fn, jobs: list, workers: int, failed=None) -> tuple:
+    """(records in job order, wall time [s]) of ``fn`` over ``jobs``: in this process with one worker, else
+    on ``workers`` spawned processes (:func:`coopft_drake.evaluation.engines.run_local`). A job whose
+    process died (the simulation crashed it) gets ``failed(job, message)`` as its record; without
+    ``failed`` that raises RuntimeError naming the job."""
+    from coopft_drake.evaluation.engines import run_local
+
+    def on_failure(job, message):
+        if failed is None:
+            raise RuntimeError(f"a campaign run could not finish ({message}): {job!r}")
+        return failed(job, message)
+
     t0 = time.perf_counter()
     if workers == 1:
         records = [fn(j) for j in jobs]
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            records = list(pool.map(fn, jobs, chunksize=chunksize))
+        by_index = {}
+        for k, record, error in run_local(fn, dict(enumerate(jobs)), workers):
+            by_index[k] = on_failure(jobs[k], error) if error is not None else record
+        records = [by_index[k] for k in range(len(jobs))]
     return records, time.perf_counter() - t0
 
 

@@ -14,6 +14,7 @@ import os
 
 import numpy as np
 
+from coopft_drake.evaluation import counting
 from coopft_drake.evaluation.common import run_records, write_results
 
 MODES = ("bias", "frozen", "drift", "noise")
@@ -79,31 +80,57 @@ _KEEP = (
 )
 
 
+def counting_record(record: dict) -> dict:
+    """A record of this campaign in the form :mod:`coopft_drake.evaluation.counting` counts."""
+    return {**record, "fault": record["spec"]["faults"][0] if record["faulty"] else None}
+
+
+def failed_record(job, message: str) -> dict:
+    """The record of a run whose process died: completed false, no declarations (counts as not detected)."""
+    i, faulty, base_seed = job
+    return {
+        "index": i,
+        "faulty": faulty,
+        "spec": run_spec(i, faulty, base_seed),
+        "completed": False,
+        "diverged": False,
+        "detections": [],
+        "first_detection_delay": None,
+        "isolated_correctly": False if faulty else None,
+        "false_alarm": False,
+        "error": message,
+    }
+
+
 def table(records: list) -> dict:
-    faulty = [r for r in records if r["faulty"]]
-    free = [r for r in records if not r["faulty"]]
-    detected = [r for r in faulty if r["first_detection_delay"] is not None]
+    """Detection, isolation, false alarms and MTD (counted by :mod:`coopft_drake.evaluation.counting`, as
+    Table 1 is), per kind and reading-fault mode."""
+    recs = [counting_record(r) for r in records]
+    faulty = [r for r in recs if r["fault"]]
+    free = [r for r in recs if not r["fault"]]
+    row = counting.rates(faulty, free)
     out = {
-        "faulty_runs": len(faulty),
-        "fault_free_runs": len(free),
-        "detection_rate": len(detected) / max(len(faulty), 1),
-        "isolation_rate": sum(bool(r["isolated_correctly"]) for r in faulty) / max(len(faulty), 1),
-        "false_alarm_rate": sum(r["false_alarm"] for r in free) / max(len(free), 1),
-        "false_alarms_before_onset": sum(r["false_alarm"] for r in faulty),
-        "mtd": float(np.mean([r["first_detection_delay"] for r in detected])) if detected else None,
-        "diverged": sum(r["diverged"] for r in records),
+        "faulty_runs": row["faulty_runs"],
+        "fault_free_runs": row["fault_free_runs"],
+        "detection_rate": row["detection_rate"],
+        "isolation_rate": row["isolation_rate"],
+        "false_alarm_rate": row["false_alarm_rate"],
+        "false_alarms_before_onset": row["declarations_before_onset"],
+        "mtd": row["mtd"],
+        "diverged": sum(bool(r.get("diverged")) for r in records),
+        "failed_runs": sum(r.get("error") is not None for r in records),
         "by_kind_mode": {},
     }
     for kind in ("JPF", "JVF"):
         for mode in MODES:
-            rs = [r for r in faulty if r["spec"]["faults"][0]["kind"] == kind and r["spec"]["faults"][0]["mode"] == mode]
+            rs = [r for r in faulty if r["fault"]["kind"] == kind and r["fault"]["mode"] == mode]
             if rs:
-                det = [r for r in rs if r["first_detection_delay"] is not None]
+                g = counting.rates(rs, [])
                 out["by_kind_mode"][f"{kind}/{mode}"] = {
-                    "runs": len(rs),
-                    "detected": len(det),
-                    "isolated": sum(bool(r["isolated_correctly"]) for r in rs),
-                    "mtd": float(np.mean([r["first_detection_delay"] for r in det])) if det else None,
+                    "runs": g["faulty_runs"],
+                    "detected": g["detected"],
+                    "isolated": g["isolated"],
+                    "mtd": g["mtd"],
                 }
     return out
 
@@ -117,7 +144,7 @@ def main(argv=None):
     ap.add_argument("--out", default="out/sensor_campaign")
     args = ap.parse_args(argv)
     jobs = [(i, True, args.seed) for i in range(args.faulty)] + [(i, False, args.seed) for i in range(args.fault_free)]
-    records, wall = run_records(run_one, jobs, args.workers, chunksize=4)
+    records, wall = run_records(run_one, jobs, args.workers, failed=failed_record)
     result = {"command": " ".join(["python -m coopft_drake.evaluation.sensor_campaign", *(argv or [])]), **table(records)}
     result["wall_time"] = wall
     write_results(args.out, records, result)
