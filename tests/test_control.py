@@ -191,3 +191,18 @@ def test_locked_joint_is_reconfigured_to_the_nearest_reachable_goal(joint):
     assert s["reconfigurations"][0]["controller"] == "locked" and not s["diverged"]
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
     assert s["remaining_goal_error"]["position"] > 1e-3  # the original goal was not reachable any more
+
+
+def test_per_tick_law_on_infinite_readings_gives_the_numpy_forms_nans():
+    s = Scenario()
+    cp = add_cooperative_plant(DiagramBuilder(), s.plant)
+    ctrl = make_hybrid_controller(s, cp)
+    args = (ctrl._gains, ctrl._load, cp.geometry, ctrl._T, ctrl._squeeze)
+    qd = np.zeros(6)
+    qd[2] = np.inf
+    with np.errstate(invalid="ignore"):
+        fast = H.hybrid_control(cp.q0, qd, np.zeros(6), np.zeros(9), np.zeros(6), *args)
+        ref = H.hybrid_control_reference(cp.q0, qd, np.zeros(6), np.zeros(9), np.zeros(6), *args)
+    for a, b in zip(fast, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.isfinite(fast[0]).all()

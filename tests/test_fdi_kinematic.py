@@ -145,3 +145,46 @@ def test_nonfinite_sensor_at_run_time_is_flagged_not_a_crash():
     r = simulate(s, progress=False).summary
     assert r["completed"] and not r["diverged"]
     assert r["detections"][0]["kind"] == "JVF" and (r["detections"][0]["arm"], r["detections"][0]["joint"]) == (2, 2)
+
+
+@pytest.mark.parametrize("arms", [2, 3])
+def test_fault_free_fast_path_returns_what_the_general_path_does(arms, monkeypatch):
+    """The fast path (nothing declared, no test fires) must be indistinguishable from the general one."""
+    g = default_geometry(PlantConfig(arms=arms))
+    rng = np.random.default_rng(40 + arms)
+    n = 3 * arms
+    cases = []
+    for _ in range(150):
+        q, qd = _readings(g, rng, rng.uniform(-0.03, 0.03, 3) * [1, 1, 3], rng.normal(0, 0.02, 3))
+        if rng.uniform() < 0.3:  # some samples fire (a reading error), most do not
+            q[rng.integers(n)] += rng.choice([1e-3, 0.05])
+        ev = rng.uniform(0, 2, 2 * n) * (rng.uniform() < 0.5)
+        cases.append((q, qd, ev, (int(rng.integers(3)), int(rng.integers(3)))))
+    none = np.zeros(n, bool)
+    fast = [KF.kinematic_fdi_step(q, qd, none, none, g, CFG, ev, c) for q, qd, ev, c in cases]
+    monkeypatch.setattr(KF, "fault_free_statistics", lambda *a: None)  # forces the general path
+    general = [KF.kinematic_fdi_step(q, qd, none, none, g, CFG, ev, c) for q, qd, ev, c in cases]
+    for a, b in zip(fast, general, strict=True):
+        assert a.theta.tobytes() == b.theta.tobytes() and a.theta_dot.tobytes() == b.theta_dot.tobytes()
+        assert (a.new_jpf, a.new_jvf, a.jpf_statistic, a.jvf_statistic) == (
+            b.new_jpf,
+            b.new_jvf,
+            b.jpf_statistic,
+            b.jvf_statistic,
+        )
+        assert a.evidence.tobytes() == b.evidence.tobytes() and a.counts.tobytes() == b.counts.tobytes()
+
+
+def test_scalar_covariance_and_twists_match_the_vectorized_forms():
+    rng = np.random.default_rng(12)
+    for _ in range(200):
+        D = rng.normal(size=(2, 3, 3))
+        D[:, 2, :] = 1.0
+        qd = rng.normal(size=6)
+        want = np.einsum("mij,mj->mi", D, qd.reshape(2, 3))
+        got = [KF._arm_twist(D[a], *qd[3 * a : 3 * a + 3]) for a in range(2)]
+        np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)  # bit for bit on AVX2 / AVX-512 CPUs
+        d = rng.normal(size=3) * 1e-3
+        DD = np.einsum("mij,mkj->mik", D, D) * SIGMA_Q**2
+        ref = float(np.sqrt(max(d @ np.linalg.solve(DD[0] + DD[1], d), 0.0)))
+        assert KF.independent_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-14)

@@ -245,3 +245,13 @@ def test_vectorized_arm_jacobians(coop):
     cp, _ = coop
     q = np.random.default_rng(9).uniform(-np.pi, np.pi, size=3 * cp.num_arms)
     np.testing.assert_allclose(K.arm_jacobians(q, cp.geometry), K.chain_kinematics(q, cp.geometry).J, atol=1e-14)
+
+
+def test_non_finite_angles_give_nans_not_errors(coop):
+    cp, _ = coop
+    q = np.zeros(3 * cp.num_arms)
+    q[1] = np.inf
+    ck = K.chain_kinematics(q, cp.geometry)  # math.cos(inf) raises; numpy's NaNs are what callers expect
+    assert np.isnan(ck.phi[0]).any() and np.isfinite(ck.phi[1]).all()
+    with pytest.raises(ValueError, match="joint angles"):
+        K.chain_kinematics(np.zeros(3 * cp.num_arms + 1), cp.geometry)

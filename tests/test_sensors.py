@@ -201,3 +201,14 @@ def test_block_noise_is_bit_identical_to_the_one_value_definition():
     for seed, stream, n in ((0, STREAM_ENCODERS, 6), (123456789, STREAM_WRENCH, 9), (2**40 + 7, 17, 1)):
         for tick in [*range(3 * BLOCK_TICKS), 10**6 + 5, 2**33]:
             assert gaussian_list(seed, stream, tick, n) == gaussian_reference(seed, stream, tick, n)
+
+
+def test_encoder_quantization_on_floats_matches_numpy_round_bit_for_bit():
+    from coopft_drake.sensors.velocity_filter import end_fit_slopes
+
+    values = np.array([-1e-9, 1e-9, -0.0, 0.0, RES / 2, -RES / 2, 1.5 * RES, -2.5 * RES, 0.123456, np.nan, np.inf, -np.inf])
+    enc = JointEncoders(range(len(values)), num_plant_states=len(values), resolution=RES, noise_std=0.0, period=T)
+    ctx = enc.CreateDefaultContext()
+    enc.GetInputPort("plant_state").FixValue(ctx, values)
+    assert enc.GetOutputPort("position_measured").Eval(ctx).tobytes() == quantize(values, RES).tobytes()
+    assert end_fit_slopes([[0.1, 0.2]], 0.05, 1e-3) == [0.0, 0.0]  # one sample: no slope yet

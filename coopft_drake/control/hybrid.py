@@ -162,6 +162,14 @@ def hybrid_control(
         (tau (3m,), squeeze error e (3m,), load pose estimate (3,)). The integral used in tau includes the
         current error: h_c = P_s (h_sd + z + K_f T e), and the caller stores z + K_f T e for the next tick.
     """
+    try:
+        return _hybrid_control_floats(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze)
+    except ValueError:  # math.cos/sin of an infinite reading: the numpy form, which gives NaNs
+        with np.errstate(invalid="ignore"):
+            return hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze)
+
+
+def _hybrid_control_floats(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze):
     terms = arm_kinematics_terms(theta, geometry)
     m = len(terms)
     n = 3 * m
@@ -189,7 +197,7 @@ def hybrid_control(
     Ma = (mass * xd[6], mass * xd[7], (izz + mass * (cx * cx + cy * cy)) * xd[8])
     b_o = (-mass * w2 * cx, -mass * w2 * cy, 0.0)
     dx = (xd[0] - x_o[0], xd[1] - x_o[1], math.remainder(xd[2] - x_o[2], 2.0 * math.pi))
-    kp, kv = gains.kp.tolist(), gains.kv.tolist()
+    kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
     F = [Ma[i] + b_o[i] + kp[i] * dx[i] + kv[i] * (xd[3 + i] - v_o[i]) for i in range(3)]
     # motion_torques: tau_m = D^T F / m.
     tau_m = [(D[a][0][i] * F[0] + D[a][1][i] * F[1] + D[a][2][i] * F[2]) / m for a in range(m) for i in range(3)]

@@ -115,64 +115,62 @@ def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
     return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
 
 
-def independent_disagreement(d, Da0, Da1, Db0, Db1, sigma2: float) -> float:
+def _dd(r, q, s2: float) -> float:
+    """One entry of sigma^2 D_i D_i^T from rows r, q of D_i, summed as numpy's einsum did (its SIMD
+    lanes: (0 + 2) + 1), so the covariance is the one the vectorized form built, bit for bit."""
+    return ((r[0] * q[0] + r[2] * q[2]) + r[1] * q[1]) * s2
+
+
+def independent_disagreement(d, Da, Db, sigma2: float) -> float:
     """Eq 6 / eq 9 for two arms with no substituted reading: sqrt(d^T C^-1 d) with
     C = sigma^2 (D_a D_a^T + D_b D_b^T) (the arms' estimates are independent).
 
     Args:
         d: (3,) difference of the two estimates.
-        Da0, Da1, Db0, Db1: rows 0 and 1 of D_a and D_b (row 2 of every D_i is [1, 1, 1]).
+        Da, Db: the rows of D_a and D_b (sequences of three 3-vectors).
         sigma2: variance of one reading.
 
-    Scalar arithmetic (the symmetric 3x3 solve by cofactors): this runs for every arm pair at every tick.
-    A singular C (an arm at a singularity) falls back to the pseudo-inverse of :func:`_mahalanobis`.
+    C is built on floats; the solve stays numpy's (LAPACK), as before: a singular C raises LinAlgError.
     """
-    a0, a1, b0, b1 = Da0, Da1, Db0, Db1
-    c00 = (a0[0] * a0[0] + a0[1] * a0[1] + a0[2] * a0[2] + b0[0] * b0[0] + b0[1] * b0[1] + b0[2] * b0[2]) * sigma2
-    c01 = (a0[0] * a1[0] + a0[1] * a1[1] + a0[2] * a1[2] + b0[0] * b1[0] + b0[1] * b1[1] + b0[2] * b1[2]) * sigma2
-    c02 = (a0[0] + a0[1] + a0[2] + b0[0] + b0[1] + b0[2]) * sigma2
-    c11 = (a1[0] * a1[0] + a1[1] * a1[1] + a1[2] * a1[2] + b1[0] * b1[0] + b1[1] * b1[1] + b1[2] * b1[2]) * sigma2
-    c12 = (a1[0] + a1[1] + a1[2] + b1[0] + b1[1] + b1[2]) * sigma2
-    c22 = 6.0 * sigma2
-    A00, A01, A02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
-    A11, A12, A22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
-    det = c00 * A00 + c01 * A01 + c02 * A02
-    if not det > 1e-10 * c00 * c11 * c22:
-        C = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-        return _mahalanobis(np.array([d[0], d[1], d[2]], dtype=float), C)
-    d0, d1, d2 = d[0], d[1], d[2]
-    q = d0 * (A00 * d0 + A01 * d1 + A02 * d2) + d1 * (A01 * d0 + A11 * d1 + A12 * d2) + d2 * (A02 * d0 + A12 * d1 + A22 * d2)
-    return math.sqrt(max(float(q / det), 0.0))
+    C = np.array([[_dd(Da[i], Da[k], sigma2) + _dd(Db[i], Db[k], sigma2) for k in range(3)] for i in range(3)])
+    dv = np.array([d[0], d[1], d[2]], dtype=float)
+    return float(np.sqrt(max(dv @ np.linalg.solve(C, dv), 0.0)))
 
 
-def _arm_twist(D0, D1, t0: float, t1: float, t2: float) -> tuple:
-    """D_i q̇_i (eq 5) from rows 0 and 1 of D_i (row 2 is [1, 1, 1])."""
-    return (D0[0] * t0 + D0[1] * t1 + D0[2] * t2, D1[0] * t0 + D1[1] * t1 + D1[2] * t2, t0 + t1 + t2)
+def _arm_twist(D, t0: float, t1: float, t2: float) -> tuple:
+    """D_i q̇_i (eq 5) from the rows of D_i (row 2 is [1, 1, 1]), summed as numpy's einsum did
+    ((0 + 2) + 1), bit for bit."""
+    D0, D1 = D[0], D[1]
+    return ((D0[0] * t0 + D0[2] * t2) + D0[1] * t1, (D1[0] * t0 + D1[2] * t2) + D1[1] * t1, (t0 + t2) + t1)
 
 
 def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: KinematicFdiConfig):
     """(pose statistic, twist statistic) of eq 6 and eq 9 when no reading is declared faulty: the largest
-    pairwise :func:`independent_disagreement` over the arms, in units of ``k_detect``.
+    pairwise :func:`independent_disagreement` over the arms, in units of ``k_detect``; None when any pair
+    fires (or is NaN): then the general path decides.
 
-    The per-tick fast path of :func:`kinematic_fdi_step`: while both stay <= 1 no test fires and the
-    readings pass unchanged. Same arithmetic as the general path, so both give the same statistics.
+    The per-tick fast path of :func:`kinematic_fdi_step`: while no pair fires the readings pass unchanged.
+    Same arithmetic as the general path, so both give the same statistics.
     """
     terms = arm_kinematics_terms(theta, geometry)
     td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else list(theta_dot)
     m = len(terms)
-    D = [load_jacobian_rows(t) for t in terms]
-    twists = [_arm_twist(D[a][0], D[a][1], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
+    one = (1.0, 1.0, 1.0)
+    D = [(*load_jacobian_rows(t), one) for t in terms]
+    twists = [_arm_twist(D[a], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
     sp, sv = 0.0, 0.0
     s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
+    limit = cfg.k_detect
     for a in range(m):
         pa, va = terms[a][1], twists[a]
         for b in range(a + 1, m):
             pb, vb = terms[b][1], twists[b]
-            dp = (pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2]))
-            sp = max(sp, independent_disagreement(dp, D[a][0], D[a][1], D[b][0], D[b][1], s2p))
-            dv = (va[0] - vb[0], va[1] - vb[1], va[2] - vb[2])
-            sv = max(sv, independent_disagreement(dv, D[a][0], D[a][1], D[b][0], D[b][1], s2v))
-    return sp / cfg.k_detect, sv / cfg.k_detect
+            p = independent_disagreement((pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2])), D[a], D[b], s2p)
+            v = independent_disagreement((va[0] - vb[0], va[1] - vb[1], va[2] - vb[2]), D[a], D[b], s2v)
+            if not (p <= limit and v <= limit):
+                return None
+            sp, sv = max(sp, p), max(sv, v)
+    return sp / limit, sv / limit
 
 
 def estimate_jacobians(D: np.ndarray, substituted: dict, refs: list) -> np.ndarray:
@@ -286,7 +284,7 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
         s2 = sigma**2
         for ia, a in enumerate(usable):
             for b in usable[ia + 1 :]:
-                S[a, b] = S[b, a] = independent_disagreement(diff(est[a], est[b]), D[a][0], D[a][1], D[b][0], D[b][1], s2)
+                S[a, b] = S[b, a] = independent_disagreement(diff(est[a], est[b]), D[a], D[b], s2)
     stat = float(S.max() / limit)
     fires = S > limit
     if len(usable) == 2:
@@ -371,9 +369,9 @@ def kinematic_fdi_step(
     if cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (np.count_nonzero(jpf) or np.count_nonzero(jvf)):
         thl, thdl = th.tolist(), thd.tolist()
         if math.isfinite(sum(thl) + sum(thdl)):  # every reading finite (NaN and inf propagate into the sum)
-            stat_p, stat_v = fault_free_statistics(thl, thdl, g, cfg)
-            if stat_p <= 1.0 and stat_v <= 1.0:  # no test fires: the general path below would change nothing
-                return FdiStep(th, thd, [], [], stat_p, stat_v, np.zeros(2 * n), np.zeros(2))
+            stats = fault_free_statistics(thl, thdl, g, cfg)
+            if stats is not None:  # no test fires: the general path below would change nothing
+                return FdiStep(th, thd, [], [], stats[0], stats[1], np.zeros(2 * n), np.zeros(2))
     evidence = np.zeros(2 * n) if evidence is None else np.asarray(evidence, dtype=float)
     new_jpf = [int(i) for i in np.flatnonzero(~np.isfinite(th) & ~jpf)]
     jpf[new_jpf] = True
@@ -415,7 +413,7 @@ def kinematic_fdi_step(
     # --- velocities: substitute JPF- and JVF-declared joints, then test (eq 9) ---
     declared_v = jpf | jvf
     thd = _substitute_velocities(thd, declared_v, ck, g)
-    v_arms = np.array([_arm_twist(ck.D[a][0], ck.D[a][1], *thd[3 * a : 3 * a + 3]) for a in range(m)])
+    v_arms = np.array([_arm_twist(ck.D[a], *thd[3 * a : 3 * a + 3]) for a in range(m)])
 
     def vel_estimate(f, j, reference):
         return joint_velocity_estimate(thd[3 * f : 3 * f + 3], j, reference)

@@ -358,6 +358,16 @@ def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
     form's, so both give bit-identical results (tested).
     """
     ql = q.tolist() if isinstance(q, np.ndarray) else list(q)
+    if len(ql) != 3 * geometry.num_arms:
+        raise ValueError(f"{len(ql)} joint angles for {geometry.num_arms} arms (expected {3 * geometry.num_arms})")
+    try:
+        return _arm_terms(ql, geometry, math.cos, math.sin)
+    except ValueError:  # math.cos/sin of an infinite angle: the NaNs numpy gives
+        with np.errstate(invalid="ignore"):
+            return _arm_terms(ql, geometry, np.cos, np.sin)
+
+
+def _arm_terms(ql: list, geometry: CooperativeGeometry, cos, sin) -> list:
     L0, L1, L2 = geometry.link_lengths.tolist()
     grasps = geometry.grasps.tolist()
     out = []
@@ -366,13 +376,13 @@ def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
         q0, q1, q2 = ql[3 * i], ql[3 * i + 1], ql[3 * i + 2]
         s01 = q0 + q1
         a1, a2, a3 = q0 + yaw, s01 + yaw, (s01 + q2) + yaw  # cumulative joint angles + base yaw
-        lc0, lc1, lc2 = math.cos(a1) * L0, math.cos(a2) * L1, math.cos(a3) * L2
-        ls0, ls1, ls2 = math.sin(a1) * L0, math.sin(a2) * L1, math.sin(a3) * L2
+        lc0, lc1, lc2 = cos(a1) * L0, cos(a2) * L1, cos(a3) * L2
+        ls0, ls1, ls2 = sin(a1) * L0, sin(a2) * L1, sin(a3) * L2
         c21, s21 = lc2 + lc1, ls2 + ls1
         j0 = (-(s21 + ls0), -s21, -ls2)
         j1 = (c21 + lc0, c21, lc2)
         tho = a3 - beta
-        c, s = math.cos(tho), math.sin(tho)
+        c, s = cos(tho), sin(tho)
         r0, r1 = c * gx - s * gy, s * gx + c * gy
         e0, e1 = bx + j1[0], by - j0[0]
         out.append(((e0, e1, a3), (e0 - r0, e1 - r1, tho), j0, j1, (r0, r1)))

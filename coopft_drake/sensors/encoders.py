@@ -1,7 +1,5 @@
 """Joint encoders read by the servo board (paper §6)."""
 
-import math
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -61,5 +59,6 @@ class JointEncoders(LeafSystem):
             noise = gaussian_list(seed, STREAM_ENCODERS, tick_index(context.get_time(), self._T), len(q))
             q = [v + self._std * w for v, w in zip(q, noise, strict=True)]
         res = self._res
-        # quantize() on floats (Python's round is numpy's: half to even); a non-finite angle passes through
-        output.SetFromVector([round(v / res) * res if math.isfinite(v) else v for v in q])
+        # quantize() on floats: round(x, 0) is numpy's round bit for bit (half to even, the sign of zero
+        # kept, NaN and inf passed through)
+        output.SetFromVector([round(v / res, 0) * res for v in q])

@@ -49,6 +49,8 @@ def end_fit_slopes(rows: list, period: float, band: float) -> list:
     form). Same arithmetic as the vectorized form, bit for bit (tests/test_sensors.py)."""
     depth = len(rows) - 1
     newest = rows[-1]
+    if depth < 1:
+        return [0.0] * len(newest)
     out = []
     for c, yk in enumerate(newest):
         back = [yk - rows[-1 - j][c] for j in range(1, depth + 1)]  # y_k - y_{k-j}, j = 1..depth
