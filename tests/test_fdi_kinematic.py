@@ -166,12 +166,9 @@ def test_fault_free_fast_path_returns_what_the_general_path_does(arms, monkeypat
     general = [KF.kinematic_fdi_step(q, qd, none, none, g, CFG, ev, c) for q, qd, ev, c in cases]
     for a, b in zip(fast, general, strict=True):
         assert a.theta.tobytes() == b.theta.tobytes() and a.theta_dot.tobytes() == b.theta_dot.tobytes()
-        assert (a.new_jpf, a.new_jvf, a.jpf_statistic, a.jvf_statistic) == (
-            b.new_jpf,
-            b.new_jvf,
-            b.jpf_statistic,
-            b.jvf_statistic,
-        )
+        assert (a.new_jpf, a.new_jvf) == (b.new_jpf, b.new_jvf)
+        assert a.jpf_statistic == pytest.approx(b.jpf_statistic, rel=1e-12)  # cofactor vs LAPACK solve
+        assert a.jvf_statistic == pytest.approx(b.jvf_statistic, rel=1e-12)
         assert a.evidence.tobytes() == b.evidence.tobytes() and a.counts.tobytes() == b.counts.tobytes()
 
 
@@ -188,3 +185,4 @@ def test_scalar_covariance_and_twists_match_the_vectorized_forms():
         DD = np.einsum("mij,mkj->mik", D, D) * SIGMA_Q**2
         ref = float(np.sqrt(max(d @ np.linalg.solve(DD[0] + DD[1], d), 0.0)))
         assert KF.independent_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-14)
+        assert KF._cofactor_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-12)

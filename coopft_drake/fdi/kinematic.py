@@ -144,13 +144,35 @@ def _arm_twist(D, t0: float, t1: float, t2: float) -> tuple:
     return ((D0[0] * t0 + D0[2] * t2) + D0[1] * t1, (D1[0] * t0 + D1[2] * t2) + D1[1] * t1, (t0 + t2) + t1)
 
 
-def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: KinematicFdiConfig):
-    """(pose statistic, twist statistic) of eq 6 and eq 9 when no reading is declared faulty: the largest
-    pairwise :func:`independent_disagreement` over the arms, in units of ``k_detect``; None when any pair
-    fires (or is NaN): then the general path decides.
+SCREEN_MARGIN = 1e-9
+"""Relative margin below ``k_detect`` under which the fast path's cofactor statistic clears a pair: the
+cofactor solve differs from LAPACK's by ~1e-14 relative, so a cleared pair is one the exact test clears."""
 
-    The per-tick fast path of :func:`kinematic_fdi_step`: while no pair fires the readings pass unchanged.
-    Same arithmetic as the general path, so both give the same statistics.
+
+def _cofactor_disagreement(d, Da, Db, sigma2: float) -> float:
+    """:func:`independent_disagreement` by the symmetric 3x3 cofactor solve on floats (no LAPACK call):
+    equal to it within ~1e-14 relative; inf when C is ill-conditioned (the caller then asks the exact one)."""
+    c = [[_dd(Da[i], Da[k], sigma2) + _dd(Db[i], Db[k], sigma2) for k in range(3)] for i in range(3)]
+    c00, c01, c02, c11, c12, c22 = c[0][0], c[0][1], c[0][2], c[1][1], c[1][2], c[2][2]
+    A00, A01, A02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
+    A11, A12, A22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
+    det = c00 * A00 + c01 * A01 + c02 * A02
+    if not det > 1e-10 * c00 * c11 * c22:
+        return math.inf
+    d0, d1, d2 = d
+    q = d0 * (A00 * d0 + A01 * d1 + A02 * d2) + d1 * (A01 * d0 + A11 * d1 + A12 * d2) + d2 * (A02 * d0 + A12 * d1 + A22 * d2)
+    return math.sqrt(max(q / det, 0.0))
+
+
+def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: KinematicFdiConfig):
+    """(pose statistic, twist statistic) of eq 6 and eq 9, in units of ``k_detect``, when no reading is
+    declared faulty and no arm pair comes near firing; None otherwise (the general path then decides).
+
+    The per-tick fast path of :func:`kinematic_fdi_step`: it screens every pair with the cofactor solve
+    (:func:`_cofactor_disagreement`) and clears the tick only when every statistic is below ``k_detect``
+    by the relative :data:`SCREEN_MARGIN`, so what it clears the exact test clears too: the readings pass
+    unchanged, as the general path would pass them. (The statistics it returns are the cofactor ones,
+    within ~1e-14 of the exact ones; nothing downstream reads them.)
     """
     terms = arm_kinematics_terms(theta, geometry)
     td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else list(theta_dot)
@@ -160,17 +182,17 @@ def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: 
     twists = [_arm_twist(D[a], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
     sp, sv = 0.0, 0.0
     s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
-    limit = cfg.k_detect
+    clear = cfg.k_detect * (1.0 - SCREEN_MARGIN)
     for a in range(m):
         pa, va = terms[a][1], twists[a]
         for b in range(a + 1, m):
             pb, vb = terms[b][1], twists[b]
-            p = independent_disagreement((pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2])), D[a], D[b], s2p)
-            v = independent_disagreement((va[0] - vb[0], va[1] - vb[1], va[2] - vb[2]), D[a], D[b], s2v)
-            if not (p <= limit and v <= limit):
+            p = _cofactor_disagreement((pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2])), D[a], D[b], s2p)
+            v = _cofactor_disagreement((va[0] - vb[0], va[1] - vb[1], va[2] - vb[2]), D[a], D[b], s2v)
+            if not (p < clear and v < clear):  # near or above the threshold, or NaN: the exact test decides
                 return None
             sp, sv = max(sp, p), max(sv, v)
-    return sp / limit, sv / limit
+    return sp / cfg.k_detect, sv / cfg.k_detect
 
 
 def estimate_jacobians(D: np.ndarray, substituted: dict, refs: list) -> np.ndarray:
