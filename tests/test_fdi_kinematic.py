@@ -179,7 +179,7 @@ def test_scalar_covariance_and_twists_match_the_vectorized_forms():
         D[:, 2, :] = 1.0
         qd = rng.normal(size=6)
         want = np.einsum("mij,mj->mi", D, qd.reshape(2, 3))
-        got = [KF._arm_twist(D[a], *qd[3 * a : 3 * a + 3]) for a in range(2)]
+        got = [K.arm_load_twist(D[a], *qd[3 * a : 3 * a + 3]) for a in range(2)]
         np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)  # bit for bit on AVX2 / AVX-512 CPUs
         d = rng.normal(size=3) * 1e-3
         DD = np.einsum("mij,mkj->mik", D, D) * SIGMA_Q**2

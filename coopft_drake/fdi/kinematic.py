@@ -36,6 +36,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_kinematics_terms,
+    arm_load_twist,
     chain_kinematics,
     load_jacobian_rows,
     wrap_angle,
@@ -137,13 +138,6 @@ def independent_disagreement(d, Da, Db, sigma2: float) -> float:
     return float(np.sqrt(max(dv @ np.linalg.solve(C, dv), 0.0)))
 
 
-def _arm_twist(D, t0: float, t1: float, t2: float) -> tuple:
-    """D_i q̇_i (eq 5) from the rows of D_i (row 2 is [1, 1, 1]), summed as numpy's einsum did
-    ((0 + 2) + 1), bit for bit."""
-    D0, D1 = D[0], D[1]
-    return ((D0[0] * t0 + D0[2] * t2) + D0[1] * t1, (D1[0] * t0 + D1[2] * t2) + D1[1] * t1, (t0 + t2) + t1)
-
-
 SCREEN_MARGIN = 1e-9
 """Relative margin below ``k_detect`` under which the fast path's cofactor statistic clears a pair: the
 cofactor solve differs from LAPACK's by ~1e-14 relative, so a cleared pair is one the exact test clears."""
@@ -179,7 +173,7 @@ def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: 
     m = len(terms)
     one = (1.0, 1.0, 1.0)
     D = [(*load_jacobian_rows(t), one) for t in terms]
-    twists = [_arm_twist(D[a], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
+    twists = [arm_load_twist(D[a], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
     sp, sv = 0.0, 0.0
     s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
     clear = cfg.k_detect * (1.0 - SCREEN_MARGIN)
@@ -435,7 +429,7 @@ def kinematic_fdi_step(
     # --- velocities: substitute JPF- and JVF-declared joints, then test (eq 9) ---
     declared_v = jpf | jvf
     thd = _substitute_velocities(thd, declared_v, ck, g)
-    v_arms = np.array([_arm_twist(ck.D[a], *thd[3 * a : 3 * a + 3]) for a in range(m)])
+    v_arms = np.array([arm_load_twist(ck.D[a], *thd[3 * a : 3 * a + 3]) for a in range(m)])
 
     def vel_estimate(f, j, reference):
         return joint_velocity_estimate(thd[3 * f : 3 * f + 3], j, reference)

@@ -317,23 +317,24 @@ class ChainKinematics:
         return np.array(mean_load_twist(self.D.tolist(), qd))
 
 
-def mean_load_twist(D, qdot) -> list:
-    """(1/m) sum_i D_i q̇_i (eq 5) on Python floats; ``D`` is per arm the three rows of D_i.
+def arm_load_twist(D_i, q0: float, q1: float, q2: float) -> tuple:
+    """D_i q̇_i (eq 5) on Python floats, ``D_i`` the three rows of D_i.
 
-    Each product is summed as (d_0 q_0 + d_2 q_2) + d_1 q_1, arm after arm from 0.0: the order of the
-    numpy einsum this replaced (its SIMD lanes, on AVX2 and AVX-512), so results stayed bit for bit
-    what they were, now on any CPU.
+    Each row is summed as (d_0 q_0 + d_2 q_2) + d_1 q_1: the order of the numpy einsum this replaced (its
+    SIMD lanes, on AVX2 and AVX-512), so results stayed bit for bit what they were, now on any CPU.
     """
+    return tuple((r[0] * q0 + r[2] * q2) + r[1] * q1 for r in D_i)
+
+
+def mean_load_twist(D, qdot) -> list:
+    """(1/m) sum_i D_i q̇_i (eq 5) on Python floats; ``D`` is per arm the three rows of D_i. The arms'
+    twists (:func:`arm_load_twist`) are summed arm after arm from 0.0, as the einsum did."""
     m = len(D)
-    out = []
-    for i in range(3):
-        acc = 0.0
-        for a in range(m):
-            r = D[a][i]
-            q0, q1, q2 = qdot[3 * a], qdot[3 * a + 1], qdot[3 * a + 2]
-            acc = acc + ((r[0] * q0 + r[2] * q2) + r[1] * q1)
-        out.append(acc / m)
-    return out
+    acc = [0.0, 0.0, 0.0]
+    for a in range(m):
+        v = arm_load_twist(D[a], qdot[3 * a], qdot[3 * a + 1], qdot[3 * a + 2])
+        acc = [acc[i] + v[i] for i in range(3)]
+    return [acc[i] / m for i in range(3)]
 
 
 def arm_jacobians(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
