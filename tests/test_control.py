@@ -76,9 +76,12 @@ def test_law_at_rest_on_target_with_the_desired_squeeze_is_pure_squeeze(geometry
 
 
 @pytest.mark.parametrize("arms", [2, 3])
-def test_per_tick_law_is_bit_identical_to_the_composition_of_its_functions(arms):
-    """hybrid_control is written out on floats for speed; it must give exactly the torques, squeeze error
-    and load pose of the numpy composition of motion_wrench, motion_torques, squeeze_torques, ..."""
+def test_per_tick_law_equals_the_composition_of_its_functions(arms):
+    """hybrid_control is written out on floats for speed; it must give the torques, squeeze error and load
+    pose of the numpy composition of motion_wrench, motion_torques, squeeze_torques, ... It sums in the
+    order numpy's kernels do on AVX2 / AVX-512 CPUs, so there they agree bit for bit (what
+    benchmarks/compare_logs.py checks on whole runs); numpy may sum otherwise on other CPUs, hence a
+    rounding-level tolerance here."""
     s = Scenario()
     s.plant.arms = arms
     cp = add_cooperative_plant(DiagramBuilder(), s.plant)
@@ -91,7 +94,7 @@ def test_per_tick_law_is_bit_identical_to_the_composition_of_its_functions(arms)
         inputs = (q, rng.normal(0, 0.5, n), rng.normal(0, 5, n), rng.normal(0, 0.1, 9), rng.normal(0, 3, n))
         fast, ref = H.hybrid_control(*inputs, *args), H.hybrid_control_reference(*inputs, *args)
         for a, b in zip(fast, ref, strict=True):
-            assert a.tobytes() == b.tobytes()
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-12)
 
 
 def test_controller_system_ticks_and_holds_its_torque():
