@@ -23,7 +23,6 @@ import os
 import platform
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +33,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_breakdown import CALLBACKS  # noqa: E402
+from bench_plant import timed_advance  # noqa: E402
 from bench_replay import full_run, replayed_plant  # noqa: E402
 
 import coopft_drake.plant.cooperative as cooperative  # noqa: E402
@@ -70,11 +70,7 @@ def plant_with_idle_systems(k: int, sampled: bool) -> float:
     builder.Connect(zero.get_output_port(), cp.plant.get_actuation_input_port())
     for _ in range(k):
         builder.AddSystem(Idle())
-    sim = Simulator(builder.Build())
-    sim.Initialize()
-    t0 = time.perf_counter()
-    sim.AdvanceTo(SECONDS)
-    return time.perf_counter() - t0
+    return timed_advance(Simulator(builder.Build()), SECONDS)
 
 
 def zero_work_callbacks():

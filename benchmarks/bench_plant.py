@@ -25,10 +25,15 @@ def bare_plant_rate(time_step: float, sim_seconds: float, arms: int = 2) -> floa
     sim = Simulator(diagram)
     ctx = sim.get_mutable_context()
     cp.plant.get_actuation_input_port().FixValue(cp.plant.GetMyContextFromRoot(ctx), np.zeros(cp.plant.num_actuators()))
+    return sim_seconds / timed_advance(sim, sim_seconds)
+
+
+def timed_advance(sim: Simulator, seconds: float) -> float:
+    """Wall time [s] of advancing an (un-initialized) simulator by ``seconds``, initialization excluded."""
     sim.Initialize()
     t0 = time.perf_counter()
-    sim.AdvanceTo(sim_seconds)
-    return sim_seconds / (time.perf_counter() - t0)
+    sim.AdvanceTo(seconds)
+    return time.perf_counter() - t0
 
 
 def main():

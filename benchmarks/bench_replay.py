@@ -17,7 +17,7 @@ from pydrake.systems.primitives import MatrixGain, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_plant import bare_plant_rate  # noqa: E402
+from bench_plant import bare_plant_rate, timed_advance  # noqa: E402
 
 from coopft_drake.plant.cooperative import actuation_order, add_cooperative_plant  # noqa: E402
 from coopft_drake.scenario import Scenario  # noqa: E402
@@ -48,11 +48,7 @@ def replayed_plant(s: Scenario, times, torques) -> float:
     gain = builder.AddNamedSystem("actuation_order", MatrixGain(permutation))
     builder.Connect(src.get_output_port(), gain.get_input_port())
     builder.Connect(gain.get_output_port(), cp.plant.get_actuation_input_port())
-    sim = Simulator(builder.Build())
-    sim.Initialize()
-    t0 = time.perf_counter()
-    sim.AdvanceTo(SECONDS)
-    return time.perf_counter() - t0
+    return timed_advance(Simulator(builder.Build()), SECONDS)
 
 
 def main():

@@ -14,7 +14,7 @@ import os
 import numpy as np
 
 from coopft_drake.evaluation import counting
-from coopft_drake.evaluation.common import run_records, write_results
+from coopft_drake.evaluation.common import failed_run_fields, run_records, write_results
 from coopft_drake.fdi import dataset as DS
 
 HELD_OUT_SEED = 9_000_000
@@ -93,13 +93,7 @@ def failed_record(job, message: str) -> dict:
     return {
         "seed": spec.seed,
         "fault": list(spec.fault) if spec.fault else None,
-        "completed": False,
-        "diverged": False,
-        "detections": [],
-        "first_detection_delay": None,
-        "isolated_correctly": False if spec.fault else None,
-        "false_alarm": False,
-        "error": message,
+        **failed_run_fields(bool(spec.fault), message),
     }
 
 

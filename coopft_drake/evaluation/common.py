@@ -28,6 +28,20 @@ def run_records(fn, jobs: list, workers: int, failed=None) -> tuple:
     return records, time.perf_counter() - t0
 
 
+def failed_run_fields(faulty: bool, message: str) -> dict:
+    """The summary fields of a run whose process died: not completed, no declarations (it counts as not
+    detected), with the error message."""
+    return {
+        "completed": False,
+        "diverged": False,
+        "detections": [],
+        "first_detection_delay": None,
+        "isolated_correctly": False if faulty else None,
+        "false_alarm": False,
+        "error": message,
+    }
+
+
 def write_results(out_dir, records: list, result: dict) -> None:
     """``records.json`` (one entry per run) and ``table.json`` (the result) in ``out_dir``; prints the result."""
     out = Path(out_dir)

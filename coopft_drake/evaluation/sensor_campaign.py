@@ -15,7 +15,7 @@ import os
 import numpy as np
 
 from coopft_drake.evaluation import counting
-from coopft_drake.evaluation.common import run_records, write_results
+from coopft_drake.evaluation.common import failed_run_fields, run_records, write_results
 
 MODES = ("bias", "frozen", "drift", "noise")
 
@@ -88,18 +88,7 @@ def counting_record(record: dict) -> dict:
 def failed_record(job, message: str) -> dict:
     """The record of a run whose process died: completed false, no declarations (counts as not detected)."""
     i, faulty, base_seed = job
-    return {
-        "index": i,
-        "faulty": faulty,
-        "spec": run_spec(i, faulty, base_seed),
-        "completed": False,
-        "diverged": False,
-        "detections": [],
-        "first_detection_delay": None,
-        "isolated_correctly": False if faulty else None,
-        "false_alarm": False,
-        "error": message,
-    }
+    return {"index": i, "faulty": faulty, "spec": run_spec(i, faulty, base_seed), **failed_run_fields(faulty, message)}
 
 
 def table(records: list) -> dict:

@@ -33,12 +33,11 @@ class JointEncoders(LeafSystem):
         self, position_indices, num_plant_states: int, resolution: float, noise_std: float, period: float, seed: int = 0
     ):
         super().__init__()
-        self._idx = np.asarray(position_indices, dtype=int)
-        self._idx_list = self._idx.tolist()
+        self._idx_list = [int(i) for i in position_indices]
         self._res = float(resolution)
         self._std = float(noise_std)
         self._T = float(period)
-        n = len(self._idx)
+        n = len(self._idx_list)
         self._state_in = self.DeclareVectorInputPort("plant_state", num_plant_states)
         self._seed = self.DeclareNumericParameter(BasicVector([float(seed)]))
         self.DeclareVectorOutputPort(

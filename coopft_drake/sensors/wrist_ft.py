@@ -39,8 +39,8 @@ class WristForceTorqueSensors(LeafSystem):
         super().__init__()
         self._joints = [int(i) for i in ft_joint_indices]
         m = len(self._joints)
-        self._std = np.tile(np.asarray(noise_std, dtype=float), m)
-        self._std_list, self._any_noise = self._std.tolist(), bool(np.any(self._std > 0))
+        std = np.tile(np.asarray(noise_std, dtype=float), m)
+        self._std_list, self._any_noise = std.tolist(), bool(np.any(std > 0))
         self._T = float(period)
         self._rf_in = self.DeclareAbstractInputPort("reaction_forces", _reaction_forces_model())
         self._seed = self.DeclareNumericParameter(BasicVector([float(seed)]))
