@@ -22,6 +22,8 @@ SENSOR_FAULT_MODES = ("bias", "frozen", "drift", "noise", "nonfinite")
 RECONFIGURATION_STRATEGIES = ("auto", "brake", "current_velocity", "none")
 CONTROLLERS = ("hybrid", "joint_hold")
 DETECTORS = ("auto", "mlp_rbfn", "momentum", "none")
+PLANT_PROFILES = ("ideal", "realistic")
+FDI_METHODS = ("default", "paper")
 LINK_MODES = ("lockstep", "realtime")
 LINK_FAULT_KINDS = ("missing", "late", "out_of_order", "nonfinite")
 LCM_URL_FORMS = "udpm://GROUP:PORT?ttl=0 with a multicast GROUP (224.0.0.0-239.255.255.255), memq://"
@@ -50,6 +52,12 @@ class PlantConfig:
 
     arms: int = 2
     """Number of arms m >= 2 holding the load (the paper's system has 2)."""
+
+    profile: str = "ideal"
+    """ideal (no joint friction, perfect locks and brakes, torque applied as commanded, every run the same
+    plant) or realistic (the UARM II as far as it is known: friction with stiction, pneumatic brakes with a
+    delay and a finite holding torque, actuator bias, ripple and latency, per-run spread of the plant's
+    parameters, wrist F/T bias and drift). The profile fills in every realism key left unset (null)."""
 
     load_mass: float = 0.45
     """Load mass [kg]: 0.45 in the paper's sets 1 and 3, 0.025 in set 2."""
@@ -141,6 +149,10 @@ class ControlConfig:
 @dataclass
 class FdiConfig:
     """Fault detection and isolation (paper §4). See coopft_drake/fdi/kinematic.py for the tests."""
+
+    method: str = "default"
+    """default (this project's detectors) or paper (the paper's §4 method as published: raw residual,
+    per-class criterion, d = 4, the paper's gamma thresholds for JPF/JVF)."""
 
     detector: str = "auto"
     """FSJF/LJF detector: mlp_rbfn (the paper's per-arm MLPs + RBFN), momentum (the model-based baseline:
@@ -533,6 +545,10 @@ def validate(s: Scenario) -> None:
     _vector("sensors.wrench_noise_std", se.wrench_noise_std, 3)
     if min(se.wrench_noise_std) < 0:
         raise ScenarioError("sensors.wrench_noise_std", "values must be >= 0")
+    if p.profile not in PLANT_PROFILES:
+        raise ScenarioError("plant.profile", f"unknown profile {p.profile!r}", ", ".join(PLANT_PROFILES))
+    if s.fdi.method not in FDI_METHODS:
+        raise ScenarioError("fdi.method", f"unknown method {s.fdi.method!r}", ", ".join(FDI_METHODS))
     if s.fdi.detector not in DETECTORS:
         raise ScenarioError("fdi.detector", f"unknown detector {s.fdi.detector!r}", ", ".join(DETECTORS))
     if isinstance(s.fdi.consecutive, bool) or not isinstance(s.fdi.consecutive, int) or s.fdi.consecutive < 1:

@@ -65,6 +65,9 @@ class RunSpec:
     """Control and sampling period [s] of the run (the MLPs predict one period ahead: a model serves only
     the period it was trained at)."""
 
+    overrides: tuple = ()
+    """Scenario YAML overrides applied after the run's own keys (e.g. ``plant: {profile: realistic}``)."""
+
     def scenario(self, detector: str = "none") -> Scenario:
         from pydrake.systems.framework import DiagramBuilder
 
@@ -97,7 +100,7 @@ class RunSpec:
             if kind in ("JPF", "JVF"):
                 f.update(mode=self.fault_mode, magnitude=float(self.fault_magnitude))
             spec["faults"] = [f]
-        return load_scenario(overrides=[json.dumps(spec)])
+        return load_scenario(overrides=[json.dumps(spec), *self.overrides])
 
 
 @dataclass
