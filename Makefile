@@ -31,6 +31,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_replay.py
 	$(BIN)/python benchmarks/bench_breakdown.py
 	$(BIN)/python benchmarks/bench_floor.py
+	$(BIN)/python benchmarks/bench_realism.py
 
 # The committed rendering of the default scenario's diagram (tests/test_cli.py checks it is current).
 diagrams: $(STAMP)

@@ -52,15 +52,43 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument(
         "--data", metavar="DIR", default=None, help="reuse the run data saved in DIR (mlp_runs.npz, rbfn_runs.npz)"
     )
-    tr.add_argument("--mlp-runs", type=int, default=250, help="fault-free runs for the MLPs (default 250)")
-    tr.add_argument("--per-class", type=int, default=30, help="runs per FSJF/LJF class for the RBFN (default 30)")
-    tr.add_argument("--fault-free", type=int, default=20, help="fault-free runs for the RBFN (default 20)")
+    tr.add_argument(
+        "--budget",
+        default="default",
+        help="data budget: default (250 MLP runs; 30 runs per class + 20 fault-free for the RBFN) or paper "
+        "(§6: 50 MLP runs, 3250 patterns; 240 faulty + 20 fault-free RBFN runs); explicit counts below win",
+    )
+    tr.add_argument(
+        "--method",
+        default="default",
+        help="default (RBFN on the accumulated residual, --residual-leak 0.5) or paper (the raw residual: leak 0; "
+        "the model serves fdi.method paper)",
+    )
+    tr.add_argument(
+        "--profile", default=None, help="plant profile of every run: ideal or realistic (= --set 'plant: {profile: X}')"
+    )
+    tr.add_argument(
+        "--set",
+        metavar="YAML",
+        action="append",
+        default=[],
+        help="scenario override applied to every training run after its own keys, e.g. --set 'sensors: {position_noise_std: "
+        "2.0e-4}' (repeatable; after --profile)",
+    )
+    tr.add_argument(
+        "--mlp-runs", type=int, default=None, help="fault-free runs for the MLPs (default: the budget's, 250 / 50)"
+    )
+    tr.add_argument(
+        "--per-class", type=int, default=None, help="runs per FSJF/LJF class for the RBFN (default: the budget's, 30 / 20)"
+    )
+    tr.add_argument("--fault-free", type=int, default=None, help="fault-free runs for the RBFN (default: the budget's, 20)")
     tr.add_argument("--epochs", type=int, default=8000, help="MLP training epochs (default 8000)")
     tr.add_argument(
         "--residual-leak",
         type=float,
-        default=0.5,
-        help="lambda of the accumulated residual r_k + lambda r_acc,k-1 the RBFN classifies, in [0, 1) (0 = paper)",
+        default=None,
+        help="lambda of the accumulated residual r_k + lambda r_acc,k-1 the RBFN classifies, in [0, 1) "
+        "(default: the method's, 0.5 / paper 0)",
     )
     tr.add_argument("--period", type=float, default=0.05, help="control period [s] the model is for (default 0.05)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -70,7 +98,37 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--runs-per-class", type=int, default=30, help="runs per fault class (default 30)")
     ev.add_argument("--fault-free", type=int, default=15, help="fault-free runs per set (default 15)")
     ev.add_argument("--faults", default="paper", help="paper (FSJF, LJF) or all (FSJF, LJF, JPF, JVF)")
-    ev.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    ev.add_argument(
+        "--seed",
+        metavar="S",
+        default="0",
+        help="campaign seed, any integer >= 0 (default 0): the run seeds are drawn from (split, S, trajectory group) "
+        "with numpy's SeedSequence, so two seeds never share runs",
+    )
+    ev.add_argument(
+        "--split",
+        metavar="validation|test",
+        default="test",
+        help="run seeds: validation in [2**51, 2**52) (tune on it; the held-out runs of actuator_campaign, seeds "
+        "9000000+, are validation too), test in [2**52, 2**53) (report from it); both disjoint from the training "
+        "seeds (below 2**40) (default test)",
+    )
+    ev.add_argument("--profile", metavar="ideal|realistic", default="ideal", help="plant profile of every run (default ideal)")
+    ev.add_argument("--method", metavar="default|paper", default="default", help="FDI method of every run (default default)")
+    ev.add_argument(
+        "--model",
+        metavar="FILE",
+        default=None,
+        help="the neural FDI model file to evaluate (made by coopft train; default: the shipped model)",
+    )
+    ev.add_argument(
+        "--set",
+        metavar="YAML",
+        action="append",
+        default=[],
+        help="scenario override YAML for every run, after the run's own keys and the options above, e.g. "
+        "--set 'fdi: {consecutive: 3}' (repeatable)",
+    )
     ev.add_argument(
         "--workers", type=int, default=None, help="local simulation processes (default: all cores; not used with --scheduler)"
     )
@@ -166,26 +224,48 @@ def cmd_diagram(args) -> int:
 
 def cmd_train(args) -> int:
     from coopft_drake.fdi.networks import TrainingDataError
-    from coopft_drake.fdi.training import train
+    from coopft_drake.fdi.training import BUDGETS, check_training_overrides, train
+    from coopft_drake.scenario import FDI_METHODS, PLANT_PROFILES
 
+    for option, value, allowed in (
+        ("--budget", args.budget, BUDGETS),
+        ("--method", args.method, FDI_METHODS),
+        ("--profile", args.profile, (None, *PLANT_PROFILES)),
+    ):
+        if value not in allowed:
+            return _bad_input(f"{option} {value!r} (allowed: {', '.join(a for a in allowed if a)})")
+    if args.seed < 0:
+        return _bad_input(f"--seed must be >= 0, got {args.seed}")
     for name in ("arms", "mlp_runs", "per_class", "fault_free", "epochs"):
         value = getattr(args, name)
-        if value < (2 if name == "arms" else 1):
+        if value is not None and value < (2 if name == "arms" else 1):
             return _bad_input(f"--{name.replace('_', '-')} must be >= {2 if name == 'arms' else 1}, got {value}")
     if args.workers is not None and args.workers < 1:
         return _bad_input(f"--workers must be >= 1, got {args.workers}")
     if not (math.isfinite(args.period) and 0.0 < args.period <= 0.2):
         return _bad_input(f"--period must be in (0, 0.2] s, got {args.period}")
-    if not 0.0 <= args.residual_leak < 1.0:
+    if args.residual_leak is not None and not 0.0 <= args.residual_leak < 1.0:
         return _bad_input(f"--residual-leak must be in [0, 1), got {args.residual_leak}")
+    if args.method == "paper" and args.residual_leak not in (None, 0.0):
+        return _bad_input(f"--residual-leak {args.residual_leak} with --method paper (allowed: 0, the paper's raw residual)")
     if args.data is not None and not Path(args.data).is_dir():
         return _bad_input(f"--data: {args.data!r} is not a directory (allowed: a directory written by coopft train)")
+    overrides = ([json.dumps({"plant": {"profile": args.profile}})] if args.profile else []) + list(args.set)
+    if args.data is not None and overrides:
+        return _bad_input("--set/--profile with --data: the reused runs keep their own scenario (allowed: one or the other)")
+    try:  # before any simulation: a bad override names its field
+        check_training_overrides(overrides, arms=args.arms, period=args.period, method=args.method)
+    except ScenarioError as e:
+        return _bad_input(f"{'--set' if args.set else '--profile'}: {e}")
     try:
         train(
             args.out,
             seed=args.seed,
             workers=args.workers,
             arms=args.arms,
+            budget=args.budget,
+            method=args.method,
+            overrides=overrides,
             data_dir=args.data,
             mlp_runs=args.mlp_runs,
             per_class=args.per_class,
@@ -203,18 +283,22 @@ def cmd_train(args) -> int:
 
 def cmd_evaluate(args) -> int:
     import math
+    import re
 
     from coopft_drake.evaluation.engines import SchedulerError, check_scheduler
     from coopft_drake.evaluation.store import CampaignParamsError
     from coopft_drake.evaluation.table1 import (
         LATEST_ONSET,
-        MAX_CAMPAIGN_SEED,
         MAX_RUNS_PER_SET,
+        METHODS,
+        PROFILES,
         PROTOCOLS,
         SETS,
+        SPLITS,
         CampaignIncomplete,
         evaluate,
     )
+    from coopft_drake.fdi.neural import load_model
 
     allowed_sets = ", ".join(str(k) for k in SETS)
     try:
@@ -230,11 +314,22 @@ def cmd_evaluate(args) -> int:
             return _bad_input(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.workers is not None and args.workers < 1:
         return _bad_input(f"--workers must be >= 1, got {args.workers}")
-    if not 0 <= args.seed < MAX_CAMPAIGN_SEED:
-        return _bad_input(
-            f"--seed must be in [0, {MAX_CAMPAIGN_SEED}), got {args.seed} (each seed owns a block of run seeds; larger ones "
-            "would reuse another set's)"
-        )
+    for name, allowed in (("profile", PROFILES), ("method", METHODS), ("split", SPLITS)):
+        if getattr(args, name) not in allowed:
+            return _bad_input(f"--{name} {getattr(args, name)!r} (allowed: {', '.join(allowed)})")
+    if re.fullmatch(r"[0-9]+", args.seed.strip()) is None:
+        return _bad_input(f"--seed {args.seed!r} (allowed: an integer >= 0)")
+    seed = int(args.seed.strip())
+    if args.model is not None:
+        try:
+            with open(args.model, "rb") as f:
+                f.read(1)
+            load_model(args.model, 2)
+        except OSError as e:
+            why = e.strerror or e
+            return _bad_input(f"--model {args.model!r}: cannot read it ({why}; allowed: a model file made by coopft train)")
+        except ModelError as e:
+            return _bad_input(f"--model {args.model!r}: {e}")
     runs_per_set = args.runs_per_class * 6 * len(PROTOCOLS[args.faults]) + args.fault_free
     if runs_per_set >= MAX_RUNS_PER_SET:
         return _bad_input(f"--runs-per-class / --fault-free give {runs_per_set} runs per set (allowed: < {MAX_RUNS_PER_SET})")
@@ -253,8 +348,13 @@ def cmd_evaluate(args) -> int:
             protocol=args.faults,
             runs_per_class=args.runs_per_class,
             fault_free=args.fault_free,
-            seed=args.seed,
+            seed=seed,
             duration=args.duration,
+            profile=args.profile,
+            method=args.method,
+            split=args.split,
+            model=args.model,
+            overrides=args.set,
             workers=args.workers,
             scheduler=scheduler,
             progress=not args.no_progress,

@@ -46,6 +46,163 @@ class ScenarioError(ValueError):
         return (ScenarioError, (self.field, self.problem, self.allowed))
 
 
+# The realistic profile's values, one place (issue: a plant as hard as the real UARM II). Each is a
+# documented assumption where ../REALISM.md found no measurement; the field docstrings below give the
+# reason. Per joint of every arm: [joint 1, joint 2, joint 3].
+REALISTIC = {
+    "friction.viscous": [0.02, 0.02, 0.02],
+    "friction.coulomb": [0.05, 0.05, 0.025],
+    "friction.static": [0.075, 0.075, 0.0375],
+    "friction.stribeck_velocity": 0.01,
+    "brakes.holding_torque": [7.5, 7.5, 3.75],
+    "brakes.delay": 0.03,
+    "actuator.bias": [0.02, 0.02, 0.01],
+    "actuator.gain_error": 0.05,
+    "actuator.ripple": [0.025, 0.025, 0.0125],
+    "actuator.ripple_cycles": 16,
+    "actuator.noise": [0.005, 0.005, 0.0025],
+    "actuator.latency": 0.005,
+    "spread.mass": 0.05,
+    "spread.inertia": 0.1,
+    "spread.damping": 0.3,
+    "spread.friction": 0.3,
+    "links.inertia": [0.0075, 0.0075, 0.0060],
+    "links.com": [0.096, 0.096, 0.077],
+    "start_spread": [0.03, 0.03, 0.15],
+    "sensors.wrench_bias": [0.2, 0.2, 0.02],
+    "sensors.wrench_drift": [0.02, 0.02, 0.002],
+}
+IDEAL = {
+    "friction.viscous": None,  # the SDF's 0.02 N m s/rad
+    "friction.coulomb": [0.0, 0.0, 0.0],
+    "friction.static": [0.0, 0.0, 0.0],
+    "friction.stribeck_velocity": 0.01,
+    "brakes.holding_torque": [1000.0, 1000.0, 1000.0],
+    "brakes.delay": 0.0,
+    "actuator.bias": [0.0, 0.0, 0.0],
+    "actuator.gain_error": 0.0,
+    "actuator.ripple": [0.0, 0.0, 0.0],
+    "actuator.ripple_cycles": 16,
+    "actuator.noise": [0.0, 0.0, 0.0],
+    "actuator.latency": 0.0,
+    "spread.mass": 0.0,
+    "spread.inertia": 0.0,
+    "spread.damping": 0.0,
+    "spread.friction": 0.0,
+    "links.inertia": None,  # the SDF's uniform bars
+    "links.com": None,
+    "start_spread": [0.0, 0.0, 0.0],
+    "sensors.wrench_bias": [0.0, 0.0, 0.0],
+    "sensors.wrench_drift": [0.0, 0.0, 0.0],
+}
+PROFILE_VALUES = {"ideal": IDEAL, "realistic": REALISTIC}
+
+
+@dataclass
+class FrictionConfig:
+    """Joint friction: viscous + Coulomb + stiction with a Stribeck drop (per joint of each arm, N m).
+    At rest a joint holds until the external torque exceeds ``static``; sliding, the friction falls from
+    ``static`` to ``coulomb`` over ``stribeck_velocity`` (linear drop, then flat), plus ``viscous`` x v.
+    null = the profile's value."""
+
+    viscous: typing.Optional[list[float]] = None
+    """[N m s/rad] ideal: the SDF's 0.02 (bearing and eddy-current losses of a direct drive); realistic:
+    the same 0.02, spread per run by ``spread.damping``."""
+
+    coulomb: typing.Optional[list[float]] = None
+    """Kinetic friction [N m]. ideal 0; realistic [0.05, 0.05, 0.025]: 1 % of the motors' peak torque, the
+    order direct-drive motors show (assumption; the paper says only "significantly reduced")."""
+
+    static: typing.Optional[list[float]] = None
+    """Breakaway (static) friction [N m], >= coulomb. ideal 0; realistic 1.5 x coulomb (assumption: the
+    usual ratio for lubricated bearings and brush-less motors with cogging)."""
+
+    stribeck_velocity: typing.Optional[float] = None
+    """[rad/s] over which friction falls from static to coulomb. 0.01 (assumption: a few encoder counts
+    per sample at 20 Hz)."""
+
+
+@dataclass
+class BrakeConfig:
+    """The pneumatic brake of every joint (paper §5-6: used to stop the arms before replanning and to
+    produce locked-joint faults). It serves the supervisor's ``joint_brake_commanded`` and the LJF."""
+
+    holding_torque: typing.Optional[list[float]] = None
+    """[N m] the torque an engaged brake holds before it slips (per joint). ideal 1000 (a perfect lock);
+    realistic 1.5 x the motor's peak torque [7.5, 7.5, 3.75] (assumption: sized so the motor cannot
+    back-drive it)."""
+
+    delay: typing.Optional[float] = None
+    """[s] from the command to the brake gripping (and releasing), rounded to the plant step; must be
+    below control.period. ideal 0; realistic 0.03 (pneumatic brakes engage in tens of ms: an order of
+    magnitude, REALISM.md). An LJF grips at its onset (the fault is the grip itself)."""
+
+
+@dataclass
+class ActuatorConfig:
+    """The direct-drive motor and its amplifier between the commanded and the applied torque."""
+
+    bias: typing.Optional[list[float]] = None
+    """[N m] largest constant torque offset per joint, drawn per run in +-bias (amplifier offset).
+    ideal 0; realistic [0.02, 0.02, 0.01] (0.4 % of peak: assumption)."""
+
+    gain_error: typing.Optional[float] = None
+    """Largest relative error of the torque constant, drawn per joint and run in +-gain_error. ideal 0;
+    realistic 0.05 (typical motor-constant tolerance)."""
+
+    ripple: typing.Optional[list[float]] = None
+    """[N m] amplitude of the cogging torque A sin(cycles q + phase) per joint (phase drawn per run).
+    ideal 0; realistic [0.025, 0.025, 0.0125] (0.5 % of peak: direct-drive motors cog at about 1 %)."""
+
+    ripple_cycles: typing.Optional[int] = None
+    """Cogging periods per revolution (the motor's pole-slot pattern): 16 (assumption)."""
+
+    noise: typing.Optional[list[float]] = None
+    """[N m] std of the amplifier's current noise, a new sample every control period. ideal 0;
+    realistic [0.005, 0.005, 0.0025] (0.1 % of peak: assumption)."""
+
+    latency: typing.Optional[float] = None
+    """[s] from the sample to the torque reaching the joint (computation and output), a multiple of the
+    plant step, below control.period. ideal 0; realistic 0.005 (assumption: the paper's loop ran Matlab
+    with mex drivers on a PC, some ms below one period; 10 ms already costs the shipped model 3/15 false
+    alarms, REALISM.md)."""
+
+
+@dataclass
+class PlantSpreadConfig:
+    """Per-run plant randomization: each value is the largest relative deviation, drawn uniformly per
+    link or joint and per run from the run seed, so the plant differs from the model the controller and
+    the FDIs assume."""
+
+    mass: typing.Optional[float] = None
+    """Link masses. ideal 0; realistic 0.05 (machined parts and motor tolerance)."""
+
+    inertia: typing.Optional[float] = None
+    """Link rotational inertias about their centres of mass. ideal 0; realistic 0.1 (the published values
+    are themselves estimates)."""
+
+    damping: typing.Optional[float] = None
+    """Joint viscous friction. ideal 0; realistic 0.3 (bearings differ)."""
+
+    friction: typing.Optional[float] = None
+    """Coulomb and static friction (both by one factor per joint). ideal 0; realistic 0.3."""
+
+
+@dataclass
+class LinkInertiaConfig:
+    """Nominal link inertial parameters (what the plant is built from before the spread, and what the
+    controller and the FDIs assume). null = the profile's."""
+
+    inertia: typing.Optional[list[float]] = None
+    """[kg m^2] izz of links 1-3 about their centres of mass. ideal: the SDF's uniform bars (0.0031,
+    0.0031, 0.0022); realistic: the published UARM II values [0.0075, 0.0075, 0.0060] (REALISM.md:
+    Siqueira et al. 2009, read as about the centre of mass)."""
+
+    com: typing.Optional[list[float]] = None
+    """[m] centre of mass of links 1-3 from their proximal joint. ideal: the SDF's 0.1015 (mid-length);
+    realistic: the published [0.096, 0.096, 0.077]."""
+
+
 @dataclass
 class PlantConfig:
     """The physical system (paper §2, §6)."""
@@ -85,6 +242,27 @@ class PlantConfig:
     elbows: list[float] = field(default_factory=list)
     """Inverse-kinematics branch per arm (+1 or -1, the sign of q_2); empty = +1 for all."""
 
+    friction: FrictionConfig = field(default_factory=FrictionConfig)
+    """Joint friction (null fields: the profile's)."""
+
+    brakes: BrakeConfig = field(default_factory=BrakeConfig)
+    """The joints' pneumatic brakes (null fields: the profile's)."""
+
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    """Motor and amplifier (null fields: the profile's)."""
+
+    spread: PlantSpreadConfig = field(default_factory=PlantSpreadConfig)
+    """Per-run randomization of the plant (null fields: the profile's)."""
+
+    links: LinkInertiaConfig = field(default_factory=LinkInertiaConfig)
+    """Nominal link inertias (null fields: the profile's)."""
+
+    start_spread: typing.Optional[list[float]] = None
+    """[dx m, dy m, dtheta rad] campaign and training runs draw their start load pose uniformly within
+    +-start_spread around ``load_initial_pose`` (the arm bases stay where the nominal pose puts them), so
+    runs start from different configurations over the reachable workspace. ideal [0, 0, 0]; realistic
+    [0.03, 0.03, 0.15]. A single scenario run starts at ``load_initial_pose`` as given."""
+
 
 @dataclass
 class SensorConfig:
@@ -101,6 +279,15 @@ class SensorConfig:
 
     wrench_noise_std: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.005])
     """Additive Gaussian noise on the wrist wrench [fx N, fy N, mz N m] (a small 6-axis F/T sensor)."""
+
+    wrench_bias: typing.Optional[list[float]] = None
+    """Largest constant offset of each wrist wrench component [fx N, fy N, mz N m], drawn per arm and run
+    (strain gauges after taring). null = the plant profile's: ideal 0; realistic [0.2, 0.2, 0.02] (4 % of
+    the 5 N squeeze: assumption)."""
+
+    wrench_drift: typing.Optional[list[float]] = None
+    """Largest slow drift rate of each component [N/s, N/s, N m/s], drawn per arm and run (thermal drift
+    of the bridge). null = the profile's: ideal 0; realistic [0.02, 0.02, 0.002] (assumption)."""
 
 
 @dataclass
@@ -148,28 +335,40 @@ class ControlConfig:
 
 @dataclass
 class FdiConfig:
-    """Fault detection and isolation (paper §4). See coopft_drake/fdi/kinematic.py for the tests."""
+    """Fault detection and isolation (paper §4). See coopft_drake/fdi/kinematic.py for the tests.
+
+    ``method`` is a preset: it fills every field below that the scenario leaves at its default (null, or
+    ``detector: auto``) with the method's value (FDI_METHOD_PRESETS); a value the scenario sets wins. A run
+    uses :func:`resolve_fdi` of this config."""
 
     method: str = "default"
-    """default (this project's detectors) or paper (the paper's §4 method as published: raw residual,
-    per-class criterion, d = 4, the paper's gamma thresholds for JPF/JVF)."""
+    """default (this project's detectors) or paper (the paper's §4 method as published, §6 parameters).
+    paper fills in: detector mlp_rbfn (for auto), criterion paper (one class wins d samples), d = 4,
+    delta = 4e-3, gamma_p1 = gamma_p2 = 0.05 and gamma_v1 = gamma_v2 = 1.5 (the Euclidean JPF/JVF tests),
+    and it classifies the raw residual: it needs a model trained with residual_leak 0 (`coopft train
+    --method paper`; the model used when ``model`` is null is the shipped paper_m{arms}.npz) and refuses
+    any other. default fills in criterion joint and keeps the noise-based kinematic tests; it takes any
+    model, with the leak the model was trained with. The scenario's method decides, never the model's."""
 
     detector: str = "auto"
     """FSJF/LJF detector: mlp_rbfn (the paper's per-arm MLPs + RBFN), momentum (the model-based baseline:
-    generalised-momentum residuals into an RBFN), none, or auto (mlp_rbfn when a model is given or one is
-    shipped for the arm count, which is the case for 2 arms; else none, with a warning)."""
+    generalised-momentum residuals into an RBFN), none, or auto (method paper: mlp_rbfn; default: mlp_rbfn
+    when a model is given or one is shipped for the arm count, which is the case for 2 and 3 arms; else
+    none, with a warning)."""
 
     model: typing.Optional[str] = None
-    """Neural FDI model file (made by `coopft train`); null = the model shipped with the package."""
+    """Neural FDI model file (made by `coopft train`); null = the model shipped with the package for the
+    arm count and method."""
 
     consecutive: int = 4
-    """d of the fault criterion: a fault is declared when d consecutive samples agree (paper: d = 4)."""
+    """d of the fault criterion: a fault is declared when d consecutive samples agree (paper: d = 4; both
+    methods)."""
 
-    criterion: str = "joint"
-    """What the d samples must agree on. joint: one joint's FSJF or LJF output wins d samples in a row,
-    and the kind is LJF if the joint was at rest (zeta) in most of them, else FSJF (beyond the paper: the
-    RBFN often alternates between the two kinds of the right joint); paper: one class wins d samples in
-    a row. Measured side by side in docs/results.md."""
+    criterion: typing.Optional[str] = None
+    """What the d samples must agree on; null = the method's (default: joint; paper: paper). joint: one
+    joint's FSJF or LJF output wins d samples in a row, and the kind is LJF if the joint was at rest (zeta)
+    in most of them, else FSJF (beyond the paper: the RBFN often alternates between the two kinds of the
+    right joint); paper: one class wins d samples in a row. Measured side by side in docs/results.md."""
 
     max_joint_faults: int = 1
     """How many FSJF/LJF the neural FDI declares in a run, at most one per arm (paper: one fault at a time;
@@ -179,28 +378,63 @@ class FdiConfig:
     first switch (docs/results.md), so this stays opt-in."""
 
     zeta_threshold: float = 4.0e-3
-    """delta_i [rad/s] of the RBFN's joint-at-rest indicators zeta_i = |q̇_i| < delta_i (paper: 4e-3)."""
+    """delta_i [rad/s] of the RBFN's joint-at-rest indicators zeta_i = |q̇_i| < delta_i (paper: 4e-3; both
+    methods)."""
 
     k_detect: float = 6.0
     """Kinematic FDI detection threshold: Mahalanobis distance of the arms' disagreement under the
-    reading noise (6: below 1e-7 false alarms per test for Gaussian noise)."""
+    reading noise (6: below 1e-7 false alarms per test for Gaussian noise). Used by a test whose gamma is
+    null."""
 
     k_isolate: float = 3.0
     """Kinematic FDI isolation threshold: Mahalanobis distance of the residual's position part after the
     re-estimate (eq 8, 9). A fault is isolated when exactly one joint passes; 3 keeps the right joint
-    (1 % chance per sample to wait one more) while telling apart joints whose effects differ by little."""
+    (1 % chance per sample to wait one more) while telling apart joints whose effects differ by little.
+    Used by a test whose gamma is null."""
 
     gamma_p1: typing.Optional[float] = None
-    """The paper's Euclidean JPF detection threshold (eq 6); null = the noise-based test (k_detect)."""
+    """The paper's Euclidean JPF detection threshold (eq 6); null = the method's (default: the noise-based
+    test, k_detect; paper: 0.05)."""
 
     gamma_p2: typing.Optional[float] = None
-    """The paper's JPF isolation threshold (eq 8); null = noise-based (k_isolate)."""
+    """The paper's JPF isolation threshold (eq 8); null = the method's (default: noise-based, k_isolate;
+    paper: 0.05)."""
 
     gamma_v1: typing.Optional[float] = None
-    """The paper's JVF detection threshold (eq 9); null = noise-based (k_detect)."""
+    """The paper's JVF detection threshold (eq 9); null = the method's (default: noise-based, k_detect;
+    paper: 1.5)."""
 
     gamma_v2: typing.Optional[float] = None
-    """The paper's JVF isolation threshold (eq 9); null = noise-based (k_isolate)."""
+    """The paper's JVF isolation threshold (eq 9); null = the method's (default: noise-based, k_isolate;
+    paper: 1.5)."""
+
+
+FDI_METHOD_PRESETS = {
+    "default": {"criterion": "joint"},
+    "paper": {
+        "detector": "mlp_rbfn",
+        "criterion": "paper",
+        "consecutive": 4,
+        "zeta_threshold": 4.0e-3,
+        "gamma_p1": 0.05,
+        "gamma_p2": 0.05,
+        "gamma_v1": 1.5,
+        "gamma_v2": 1.5,
+    },
+}
+"""What each ``fdi.method`` fills into the FdiConfig fields a scenario leaves at their defaults (paper:
+§4.2 criterion, §6 parameters d = 4, gamma_p1 = gamma_p2 = 0.05, gamma_v1 = gamma_v2 = 1.5, delta =
+4e-3). The paper method's raw residual is a property of the model (residual_leak 0), checked when the
+model is loaded (coopft_drake.fdi.neural.check_model_method)."""
+
+
+def resolve_fdi(config: FdiConfig) -> FdiConfig:
+    """The FDI settings a run uses: a copy of ``config`` with its method's preset
+    (FDI_METHOD_PRESETS) in every field left at its default; fields the scenario set are kept.
+    Idempotent. The one place the method is applied (the diagram's FDI systems are built from it)."""
+    defaults = FdiConfig()
+    preset = FDI_METHOD_PRESETS[config.method]
+    return dataclasses.replace(config, **{k: v for k, v in preset.items() if getattr(config, k) == getattr(defaults, k)})
 
 
 @dataclass
@@ -547,14 +781,15 @@ def validate(s: Scenario) -> None:
         raise ScenarioError("sensors.wrench_noise_std", "values must be >= 0")
     if p.profile not in PLANT_PROFILES:
         raise ScenarioError("plant.profile", f"unknown profile {p.profile!r}", ", ".join(PLANT_PROFILES))
+    validate_realism(s)
     if s.fdi.method not in FDI_METHODS:
         raise ScenarioError("fdi.method", f"unknown method {s.fdi.method!r}", ", ".join(FDI_METHODS))
     if s.fdi.detector not in DETECTORS:
         raise ScenarioError("fdi.detector", f"unknown detector {s.fdi.detector!r}", ", ".join(DETECTORS))
     if isinstance(s.fdi.consecutive, bool) or not isinstance(s.fdi.consecutive, int) or s.fdi.consecutive < 1:
         raise ScenarioError("fdi.consecutive", f"got {s.fdi.consecutive!r}", "an integer >= 1")
-    if s.fdi.criterion not in ("joint", "paper"):
-        raise ScenarioError("fdi.criterion", f"unknown value {s.fdi.criterion!r}", "joint, paper")
+    if s.fdi.criterion is not None and s.fdi.criterion not in ("joint", "paper"):
+        raise ScenarioError("fdi.criterion", f"unknown value {s.fdi.criterion!r}", "joint, paper, or null (the method's)")
     mj = s.fdi.max_joint_faults
     if isinstance(mj, bool) or not isinstance(mj, int) or not 1 <= mj <= s.plant.arms:
         raise ScenarioError("fdi.max_joint_faults", f"got {mj!r}", f"an integer from 1 to plant.arms ({s.plant.arms})")
@@ -592,6 +827,75 @@ def validate(s: Scenario) -> None:
             raise ScenarioError(f"{path}.mode", f"unknown mode {f.mode!r}", ", ".join(SENSOR_FAULT_MODES))
         _finite(f"{path}.magnitude", f.magnitude)
     validate_link(s)
+
+
+def _nonnegative_vector(path: str, values, length: int) -> None:
+    _vector(path, values, length)
+    for i, v in enumerate(values):
+        if v < 0:
+            raise ScenarioError(f"{path}[{i}]", f"must be >= 0, got {v!r}", ">= 0")
+
+
+def validate_realism(s: Scenario) -> None:
+    """The plant-profile keys: finite, non-negative, the right lengths, delays below one period."""
+    p, c = s.plant, s.control
+    per_joint = {
+        "plant.friction.viscous": p.friction.viscous,
+        "plant.friction.coulomb": p.friction.coulomb,
+        "plant.friction.static": p.friction.static,
+        "plant.brakes.holding_torque": p.brakes.holding_torque,
+        "plant.actuator.bias": p.actuator.bias,
+        "plant.actuator.ripple": p.actuator.ripple,
+        "plant.actuator.noise": p.actuator.noise,
+        "plant.links.inertia": p.links.inertia,
+        "plant.links.com": p.links.com,
+        "plant.start_spread": p.start_spread,
+        "sensors.wrench_bias": s.sensors.wrench_bias,
+        "sensors.wrench_drift": s.sensors.wrench_drift,
+    }
+    for path, values in per_joint.items():
+        if values is not None:
+            _nonnegative_vector(path, values, JOINTS_PER_ARM)
+    scalars = {
+        "plant.friction.stribeck_velocity": p.friction.stribeck_velocity,
+        "plant.brakes.delay": p.brakes.delay,
+        "plant.actuator.gain_error": p.actuator.gain_error,
+        "plant.actuator.latency": p.actuator.latency,
+        "plant.spread.mass": p.spread.mass,
+        "plant.spread.inertia": p.spread.inertia,
+        "plant.spread.damping": p.spread.damping,
+        "plant.spread.friction": p.spread.friction,
+    }
+    for path, value in scalars.items():
+        if value is not None:
+            _finite(path, value, nonnegative=True)
+    if p.friction.stribeck_velocity is not None and p.friction.stribeck_velocity <= 0:
+        raise ScenarioError("plant.friction.stribeck_velocity", f"must be > 0, got {p.friction.stribeck_velocity!r}", "> 0")
+    for path, value in (("plant.brakes.delay", p.brakes.delay), ("plant.actuator.latency", p.actuator.latency)):
+        if value is not None and value >= c.period - 1e-12:
+            raise ScenarioError(path, f"{value} s is not below control.period ({c.period} s)", f"0 <= value < {c.period}")
+    for path, value in (("plant.spread.mass", p.spread.mass), ("plant.spread.inertia", p.spread.inertia)):
+        if value is not None and value >= 0.9:
+            raise ScenarioError(path, f"got {value}", "0 <= spread < 0.9 (a relative deviation)")
+    for path, value in (("plant.spread.damping", p.spread.damping), ("plant.spread.friction", p.spread.friction)):
+        if value is not None and value > 1.0:
+            raise ScenarioError(path, f"got {value}", "0 <= spread <= 1 (a relative deviation)")
+    if p.actuator.gain_error is not None and p.actuator.gain_error >= 0.5:
+        raise ScenarioError("plant.actuator.gain_error", f"got {p.actuator.gain_error}", "0 <= gain_error < 0.5")
+    rc = p.actuator.ripple_cycles
+    if rc is not None and (isinstance(rc, bool) or not isinstance(rc, int) or rc < 1):
+        raise ScenarioError("plant.actuator.ripple_cycles", f"got {rc!r}", "an integer >= 1")
+    if p.links.inertia is not None and min(p.links.inertia) <= 0:
+        raise ScenarioError("plant.links.inertia", "every value must be > 0", "> 0")
+    if p.links.com is not None and not all(0 < v < 0.203 for v in p.links.com):
+        raise ScenarioError("plant.links.com", f"got {p.links.com}", "0 < com < 0.203 (on the link)")
+    coulomb = p.friction.coulomb if p.friction.coulomb is not None else PROFILE_VALUES[p.profile]["friction.coulomb"]
+    static = p.friction.static if p.friction.static is not None else PROFILE_VALUES[p.profile]["friction.static"]
+    for k, (fc, fs) in enumerate(zip(coulomb, static, strict=True)):
+        if fs < fc:
+            raise ScenarioError(
+                f"plant.friction.static[{k}]", f"{fs} is below the Coulomb friction {fc}", ">= plant.friction.coulomb"
+            )
 
 
 def check_lcm_url(url) -> None:

@@ -1,6 +1,7 @@
 """`coopft evaluate` end to end on a small campaign: outputs, determinism across workers, a real kill and
 resume, corrupt run files, a real Dask cluster, bad input (SPEC §4, issue 7)."""
 
+import hashlib
 import json
 import os
 import shutil
@@ -193,20 +194,56 @@ def _closed_port() -> int:
         (["--workers", "0"], ("--workers", ">= 1")),
         (["--duration", "1.0"], ("--duration", "> 1.5")),
         (["--duration", "nan"], ("--duration", "> 1.5")),
-        (["--seed", "-3000"], ("--seed", "[0, 100)")),
-        (["--seed", "100"], ("--seed", "[0, 100)")),
+        (["--seed", "-3000"], ("--seed", ">= 0")),
+        (["--seed", "1.5"], ("--seed", ">= 0")),
+        (["--seed", "ten"], ("--seed", ">= 0")),
+        (["--profile", "real"], ("--profile", "ideal, realistic")),
+        (["--method", "ours"], ("--method", "default, paper")),
+        (["--split", "train"], ("--split", "validation, test")),
+        (["--model", "/nonexistent/m.npz"], ("--model", "/nonexistent/m.npz")),
+        (["--model", "{tmp}"], ("--model", "cannot read")),
+        (["--model", "{file}"], ("--model", "not a readable neural FDI model")),
+        (["--set", "plant: {armz: 2}"], ("plant.armz", "allowed")),
+        (["--set", "[1, 2"], ("override", "not valid YAML")),
         (["--runs-per-class", "900"], ("--runs-per-class", "< 10000")),
         (["--scheduler", "tcp://127.0.0.1:{port}"], ("--scheduler", "cannot connect", "allowed")),
         (["--scheduler", "http://x"], ("--scheduler", "allowed")),
     ],
 )
 def test_bad_options_exit_2_with_one_line(bad, words, tmp_path):
-    bad = [a.format(port=_closed_port()) for a in bad]
+    (tmp_path / "junk.npz").write_text("not a model")
+    fill = {"{port}": str(_closed_port()), "{tmp}": str(tmp_path), "{file}": str(tmp_path / "junk.npz")}
+    for mark, value in fill.items():
+        bad = [a.replace(mark, value) for a in bad]
     t0 = time.monotonic()
     r = run_coopft(["evaluate", *bad, "--out", str(tmp_path / "bad")], timeout=60)
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and all(w in r.stderr for w in words), r.stderr
     assert time.monotonic() - t0 < 20 and not (tmp_path / "bad").exists()
+
+
+def test_protocol_options_end_to_end(tmp_path):
+    """--split, a large --seed, --model and --set: in table.json and campaign.json, run seeds in the split's range."""
+    from coopft_drake.evaluation.table1 import SPLIT_SEED_RANGES
+    from coopft_drake.fdi.neural import default_model_path
+
+    model = default_model_path(2)
+    out = tmp_path / "v"
+    opts = ["--sets", "1", "--runs-per-class", "1", "--fault-free", "1", "--duration", "2.0", "--split", "validation"]
+    opts += ["--seed", "123456789012345678901234567890", "--model", str(model), "--set", "fdi: {consecutive: 4}"]
+    r = run_coopft(["evaluate", *opts, "--workers", "2", "--no-progress", "--out", str(out)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    t = json.loads((out / "table.json").read_text())
+    assert (t["profile"], t["method"], t["split"]) == ("ideal", "default", "validation")
+    p = t["parameters"]
+    assert p["seed"] == 123456789012345678901234567890 and p["overrides"] == ["fdi: {consecutive: 4}"]
+    assert p["neural_fdi_model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    assert t["sets"][0]["failed_runs"] == 0 and t["sets"][0]["false_alarm_rate"] == 0.0
+    low, high = SPLIT_SEED_RANGES["validation"]
+    seeds = [row["seed"] for row in read_parquet(out / "records.parquet")]
+    assert len(seeds) == 13 and all(low <= x < high for x in seeds)
+    r = run_coopft(["evaluate", *opts[:-2], "--no-progress", "--out", str(out)], timeout=60)  # without the --set
+    assert r.returncode == 2 and "overrides" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_an_address_where_no_dask_scheduler_answers_exits_2_quickly(tmp_path):

@@ -50,6 +50,13 @@ def test_a_run_whose_process_dies_becomes_a_failed_record():
         run_records(_die, ["crash"], workers=2)
 
 
+def test_two_dying_runs_among_good_ones_fail_alone():
+    jobs = ["a", "crash", "b", "c", "crash", "d", "e"]
+    records, _ = run_records(_die, jobs, workers=3, failed=lambda job, msg: {"job": job, "error": msg})
+    assert [r["job"] for r in records] == jobs
+    assert [bool(r.get("error")) for r in records] == [job == "crash" for job in jobs]
+
+
 def test_actuator_campaign_end_to_end(tmp_path, capsys):
     out = tmp_path / "act"
     A.main(

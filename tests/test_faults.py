@@ -27,15 +27,14 @@ def test_injector_removes_the_torque_of_a_free_swinging_joint_from_onset_to_clea
     inj = FaultInjector([ScheduledFault("FSJF", 1, onset=0.12, clear=0.3), ScheduledFault("LJF", 5, onset=0.2)], 6)
     ctx = inj.CreateDefaultContext()
     inj.GetInputPort("joint_torque_commanded").FixValue(ctx, np.arange(1.0, 7.0))
-    out, locked = inj.GetOutputPort("joint_torque_applied"), inj.GetOutputPort("joint_locked")
+    out = inj.GetOutputPort("joint_torque_applied")
     sim = Simulator(inj, ctx)
     sim.AdvanceTo(0.11)
     np.testing.assert_array_equal(out.Eval(ctx), np.arange(1.0, 7.0))
     sim.AdvanceTo(0.125)  # the onset event at 0.12 has fired
     np.testing.assert_array_equal(out.Eval(ctx), [1, 0, 3, 4, 5, 6])
-    assert locked.Eval(ctx)[5] == 0.0
-    sim.AdvanceTo(0.25)
-    assert locked.Eval(ctx)[5] == 1.0
+    sim.AdvanceTo(0.25)  # the LJF's torque passes (its brake absorbs it: tests/test_realism.py)
+    np.testing.assert_array_equal(out.Eval(ctx), [1, 0, 3, 4, 5, 6])
     sim.AdvanceTo(0.31)  # cleared
     np.testing.assert_array_equal(out.Eval(ctx), np.arange(1.0, 7.0))
 
@@ -73,12 +72,16 @@ def _scenario(fault: FaultConfig, duration=2.0):
     return s
 
 
-def test_locked_joint_is_held_exactly_still_from_the_onset():
-    r = simulate(_scenario(FaultConfig(kind="LJF", arm=2, joint=3, onset=0.8)), progress=False)
+def test_locked_joint_is_held_still_from_the_plant_step_after_the_onset():
+    # The brake grips in the event at the onset; the plant's step at that same instant still ran with the
+    # brake open, so the joint stops within the next step (near-rigid SAP: a 2e-5 rad/s residue there)
+    # and then creeps by torque / BRAKE_KD, far below an encoder count.
+    s = _scenario(FaultConfig(kind="LJF", arm=2, joint=3, onset=0.8))
+    r = simulate(s, progress=False)
     t, q, v = r.log["true_time"], r.log["q_true"][:, 5], r.log["v_true"][:, 5]
-    after = t >= 0.8 + 1e-9
-    assert np.abs(v[after]).max() < 1e-9
-    assert np.ptp(q[after]) < 1e-9
+    after = t >= 0.8 + 2 * s.plant.time_step + 1e-9
+    assert np.abs(v[after]).max() < 1e-5
+    assert np.ptp(q[after]) < 1e-5
     assert np.ptp(q[t < 0.8]) > 1e-4  # it was moving before
     assert r.summary["completed"]
 

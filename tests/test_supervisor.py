@@ -204,7 +204,8 @@ def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog, tmp_path):
     assert s["safe_stop"] is not None and s["safe_stop"]["reason"] == S.STOP_REASONS[4]
     assert "safe stop" in caplog.text
     t, v = r.log["true_time"], r.log["v_true"]
-    assert np.abs(v[t > s["safe_stop"]["time"] + 0.1]).max() < 1e-9  # every joint held by its brake
+    # every joint held by its brake (a near-rigid SAP actuator: it creeps by torque / BRAKE_KD)
+    assert np.abs(v[t > s["safe_stop"]["time"] + 0.1]).max() < 2e-5
 
 
 def test_active_test_decision_finds_the_joint_whose_torque_does_not_reach_the_sensor():

@@ -5,9 +5,29 @@ their trajectories (the same seeds), with 0.025 kg and 0.45 kg. Protocol ``paper
 the 6 joints, ``runs_per_class`` runs each, plus ``fault_free`` runs; protocol ``all``: the four kinds.
 Every run is a full simulation of the default diagram (neural and kinematic FDI, supervisor) with
 onsets in [0.5, 1.5] s, model error +-10 %, noise on; sensor faults cycle bias, frozen, drift, noise with
-magnitudes log-uniform in [0.05, 0.5] and a random sign. Seeds are disjoint from the training seeds
-(base 20 000 000 + 1 000 000 x trajectory group + 10 000 x ``seed``). A run's record depends on its spec
-only, so the table is the same whatever the engine, the number of workers or the interruptions.
+magnitudes log-uniform in [0.05, 0.5] and a random sign. A run's record depends on its spec only, so the
+table is the same whatever the engine, the number of workers or the interruptions.
+
+Protocol options, the same for every run of a campaign (scenario overrides applied after the run's own
+keys, in this order): ``profile`` (``plant: {profile: ...}``, ideal or realistic), ``method``
+(``fdi: {method: ...}``, default or paper), ``model`` (``fdi: {model: FILE}``, the neural FDI model to
+evaluate; None = the shipped one), then the ``overrides`` YAML texts (``coopft evaluate --set``). They are
+campaign parameters: table.json reports them, and a directory made with other values is refused.
+
+Run seeds (SPEC §5 splits). The runs of one trajectory group of a campaign have consecutive seeds from a
+first seed drawn with numpy's ``SeedSequence`` from (split, ``seed``, trajectory group); the same
+sequence (another spawn key) draws the onsets and sensor-fault magnitudes. Sets 2 and 3 (one group) thus
+share their run seeds, plans and onsets and differ only in the load; two campaign seeds, or two groups,
+draw independent 51-bit block starts (blocks of at most MAX_RUNS_PER_SET runs: an overlap has a
+probability of about 1e-11). Seed ranges (``SPLIT_SEED_RANGES``), all exact as float64 (the sensors keep
+the seed in a float parameter) and valid scenario seeds:
+
+- ``test`` (the default; the only split results are reported from): [2**52, 2**53).
+- ``validation`` (every design choice is tuned on it): [2**51, 2**52); the held-out runs of
+  coopft_drake.evaluation.actuator_campaign (seeds 9 000 000 + k) belong to it too.
+- training (coopft_drake.fdi.training, ``coopft train --seed N``): 1 000 000 + 10 000 N + k and
+  1 500 000 + 10 000 N + k, below 2**40 for any N < 10**8; the other held-out scripts (8 000 000 + k,
+  sensor_campaign) stay below 2**40 as well.
 
 Execution (coopft_drake.evaluation.engines): a local pool of ``workers`` processes, or a running Dask
 cluster (``scheduler``). Resumable (coopft_drake.evaluation.store): each finished run is saved as it
@@ -31,6 +51,7 @@ import numpy as np
 from coopft_drake.evaluation import counting
 from coopft_drake.evaluation.store import CampaignStore, write_atomic
 from coopft_drake.fdi import dataset as DS
+from coopft_drake.scenario import FDI_METHODS, PLANT_PROFILES
 
 log = logging.getLogger("coopft_drake")
 
@@ -65,22 +86,51 @@ class CampaignRun:
         return f"set{self.set_id}-run{self.run:04d}"
 
 
-MAX_CAMPAIGN_SEED = 100
-"""``seed`` picks a block of 10 000 run seeds inside its trajectory group's 1 000 000: seeds from 100 on
-would reuse the next group's."""
 MAX_RUNS_PER_SET = 10_000
-"""Runs of one set must fit in their seed's block."""
+"""Runs of one set must fit in their block of consecutive run seeds."""
+SPLITS = ("validation", "test")
+PROFILES = PLANT_PROFILES
+METHODS = FDI_METHODS
+SPLIT_SEED_RANGES = {"validation": (2**51, 2**52), "test": (2**52, 2**53)}
+"""split -> [low, high) of its run seeds (disjoint, above every training seed, exact as float64)."""
+SEED_TAG = 0x7AB1E1
+"""First entropy word of the campaign's SeedSequences (no other seed stream of the package uses it)."""
+
+
+def _seed_sequence(split: str, seed: int, group: int, stream: int) -> np.random.SeedSequence:
+    if split not in SPLITS:
+        raise ValueError(f"split {split!r} (allowed: {', '.join(SPLITS)})")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return np.random.SeedSequence([SEED_TAG, SPLITS.index(split), int(seed), int(group)], spawn_key=(stream,))
+
+
+def first_run_seed(split: str, seed: int, group: int) -> int:
+    """The seed of run 0 of trajectory group ``group``; its runs have the following MAX_RUNS_PER_SET - 1."""
+    draw = int(_seed_sequence(split, seed, group, 0).generate_state(1, np.uint64)[0])
+    low, high = SPLIT_SEED_RANGES[split]
+    return low + draw % (high - low - MAX_RUNS_PER_SET)
 
 
 def set_specs(
-    set_id: int, protocol: str, runs_per_class: int, fault_free: int, seed: int, duration: float = DEFAULT_DURATION
+    set_id: int,
+    protocol: str,
+    runs_per_class: int,
+    fault_free: int,
+    seed: int,
+    duration: float = DEFAULT_DURATION,
+    *,
+    split: str = "test",
+    overrides: tuple = (),
 ) -> list:
+    """The runs of one set (a pure function of its arguments); ``overrides`` go into every RunSpec."""
     group, load = SETS[set_id]
-    if not 0 <= seed < MAX_CAMPAIGN_SEED:
-        raise ValueError(f"seed must be in [0, {MAX_CAMPAIGN_SEED}), got {seed}")
-    base = 20_000_000 + 1_000_000 * group + 10_000 * seed
+    base = first_run_seed(split, seed, group)
     kinds = PROTOCOLS[protocol]
-    rng = np.random.default_rng([base, 7])
+    if runs_per_class * 6 * len(kinds) + fault_free >= MAX_RUNS_PER_SET:
+        raise ValueError(f"{runs_per_class} runs per class and {fault_free} fault-free: not < {MAX_RUNS_PER_SET} runs per set")
+    overrides = tuple(overrides)
+    rng = np.random.default_rng(_seed_sequence(split, seed, group, 1))
     specs, k = [], 0
     for rnd in range(runs_per_class):
         for kind in kinds:
@@ -98,11 +148,12 @@ def set_specs(
                         (kind, idx, onset),
                         fault_mode=mode,
                         fault_magnitude=mag,
+                        overrides=overrides,
                     )
                 )
                 k += 1
     for _ in range(fault_free):
-        specs.append(DS.RunSpec(base + k, duration, load, (-0.1, 0.1)[k % 2], 2, None))
+        specs.append(DS.RunSpec(base + k, duration, load, (-0.1, 0.1)[k % 2], 2, None, overrides=overrides))
         k += 1
     return specs
 
@@ -156,12 +207,56 @@ def run_one(job: CampaignRun) -> dict:
     return {**base, **{k: s.get(k) for k in SUMMARY_KEEP}, "error": s.get("error")}
 
 
-def model_fingerprint() -> str:
-    """SHA-256 of the shipped neural FDI model the runs use (a campaign is not continued with another)."""
+def model_fingerprint(path=None) -> str:
+    """SHA-256 of the neural FDI model file the runs use, by default the shipped one (a campaign is not
+    continued with another); "none" when there is no such file."""
     from coopft_drake.fdi.neural import default_model_path
 
-    p = default_model_path(2)
+    p = Path(path) if path is not None else default_model_path(2)
     return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "none"
+
+
+def run_overrides(profile: str = "ideal", method: str = "default", model=None, overrides=()) -> tuple:
+    """The scenario overrides every run of the campaign gets after its own keys: profile and method,
+    the model file (absolute path), then ``overrides`` (``--set`` texts) in their order."""
+    if profile not in PROFILES:
+        raise ValueError(f"profile {profile!r} (allowed: {', '.join(PROFILES)})")
+    if method not in METHODS:
+        raise ValueError(f"method {method!r} (allowed: {', '.join(METHODS)})")
+    texts = [json.dumps({"plant": {"profile": profile}, "fdi": {"method": method}})]
+    if model is not None:
+        texts.append(json.dumps({"fdi": {"model": str(Path(model).resolve())}}))
+    return (*texts, *(str(t) for t in overrides))
+
+
+def check_runs(runs: list) -> str:
+    """Loads the first run's scenario (bad overrides raise ScenarioError naming the field) and the model
+    file its FSJF/LJF detector would load, with the checks the diagram makes (ModelError); returns that
+    model's SHA-256 ("none" without a neural detector). Every run gets the same overrides, so this is what
+    a bad campaign would fail on, found before any run starts."""
+    from coopft_drake.fdi import neural
+    from coopft_drake.simulation.diagram import check_model_period, neural_detector
+
+    if not runs:
+        return model_fingerprint()
+    scenario = runs[0].spec.scenario(detector="auto")
+    detector = neural_detector(scenario)
+    if detector not in ("mlp_rbfn", "momentum"):
+        return "none"
+    residual = "momentum" if detector == "momentum" else "mlp"
+    arms = scenario.plant.arms
+    model_path = getattr(neural, "fdi_model_path", None)  # the method-aware resolution, where there is one
+    path = (
+        model_path(scenario.fdi, arms, residual)
+        if model_path
+        else scenario.fdi.model or neural.default_model_path(arms, residual)
+    )
+    model = neural.load_model(path, arms)
+    check_model_period(path, model, scenario.control.period)
+    check_method = getattr(neural, "check_model_method", None)
+    if check_method is not None:
+        check_method(path, model, scenario.fdi.method)
+    return model_fingerprint(path)
 
 
 def sources_fingerprint() -> str:
@@ -175,7 +270,21 @@ def sources_fingerprint() -> str:
     return h.hexdigest()
 
 
-def campaign_params(sets, protocol, runs_per_class, fault_free, seed, duration) -> dict:
+def campaign_params(
+    sets,
+    protocol,
+    runs_per_class,
+    fault_free,
+    seed,
+    duration,
+    *,
+    profile="ideal",
+    method="default",
+    split="test",
+    overrides=(),
+    model_sha256=None,
+) -> dict:
+    """What a campaign directory is made with (campaign.json); ``model_sha256`` None = the shipped model's."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -189,17 +298,23 @@ def campaign_params(sets, protocol, runs_per_class, fault_free, seed, duration) 
         "fault_free": int(fault_free),
         "seed": int(seed),
         "duration": float(duration),
-        "neural_fdi_model_sha256": model_fingerprint(),
+        "profile": profile,
+        "method": method,
+        "split": split,
+        "overrides": [str(t) for t in overrides],
+        "neural_fdi_model_sha256": model_sha256 if model_sha256 is not None else model_fingerprint(),
         "coopft_drake_version": pkg,
         "coopft_drake_sources_sha256": sources_fingerprint(),
     }
 
 
-def campaign_runs(sets, protocol, runs_per_class, fault_free, seed, duration) -> list:
+def campaign_runs(sets, protocol, runs_per_class, fault_free, seed, duration, *, split="test", overrides=()) -> list:
     return [
         CampaignRun(set_id, k, spec)
         for set_id in sets
-        for k, spec in enumerate(set_specs(set_id, protocol, runs_per_class, fault_free, seed, duration))
+        for k, spec in enumerate(
+            set_specs(set_id, protocol, runs_per_class, fault_free, seed, duration, split=split, overrides=overrides)
+        )
     ]
 
 
@@ -212,13 +327,22 @@ def evaluate(
     fault_free=15,
     seed=0,
     duration=DEFAULT_DURATION,
+    profile="ideal",
+    method="default",
+    split="test",
+    model=None,
+    overrides=(),
     workers=None,
     scheduler=None,
     progress=False,
 ) -> dict:
     """Runs (or continues) the campaign in ``out_dir`` and writes its outputs; returns table.json's content.
 
-    Raises store.CampaignParamsError when ``out_dir`` holds a campaign with other parameters and
+    ``profile``, ``method``, ``model`` (a model file, None = the shipped one) and ``overrides`` (scenario
+    YAML texts) apply to every run (module docstring); ``split`` picks the run seeds.
+
+    Raises ScenarioError (bad overrides) or ModelError (the model file) before anything is written,
+    store.CampaignParamsError when ``out_dir`` holds a campaign with other parameters and
     CampaignIncomplete when runs could not be run (the finished ones are saved)."""
     from tqdm import tqdm
 
@@ -228,9 +352,25 @@ def evaluate(
     if protocol not in PROTOCOLS:
         raise ValueError(f"protocol {protocol!r} (allowed: {', '.join(PROTOCOLS)})")
     sets = [int(s) for s in sets]
-    store = CampaignStore(out_dir, campaign_params(sets, protocol, runs_per_class, fault_free, seed, duration))
+    overrides = tuple(overrides)
+    per_run = run_overrides(profile, method, model, overrides)
+    runs = campaign_runs(sets, protocol, runs_per_class, fault_free, seed, duration, split=split, overrides=per_run)
+    model_sha = check_runs(runs)
+    params = campaign_params(
+        sets,
+        protocol,
+        runs_per_class,
+        fault_free,
+        seed,
+        duration,
+        profile=profile,
+        method=method,
+        split=split,
+        overrides=overrides,
+        model_sha256=model_sha,
+    )
+    store = CampaignStore(out_dir, params)
     store.open()
-    runs = campaign_runs(sets, protocol, runs_per_class, fault_free, seed, duration)
     records = {}
     for job in runs:
         r = store.load(job.set_id, job.run, spec_fields(job.spec))
@@ -282,7 +422,14 @@ def evaluate(
 def make_table(records: list, protocol: str, params: dict) -> dict:
     """table.json's content (without the wall times) from the records of every set (a pure function)."""
     sets = sorted({r["set"] for r in records})
-    out = {"protocol": protocol, "parameters": params, "sets": []}
+    out = {
+        "protocol": protocol,
+        "profile": params.get("profile", "ideal"),
+        "method": params.get("method", "default"),
+        "split": params.get("split", "test"),
+        "parameters": params,
+        "sets": [],
+    }
     for set_id in sets:
         t = counting.set_table([r for r in records if r["set"] == set_id])
         out["sets"].append(
@@ -326,7 +473,11 @@ def table_md(result: dict) -> str:
         "| set | load | runs | detected (ours / paper) | isolated (ours / paper) | false alarms (ours / paper) "
         "| MTD (ours / paper) |"
     )
-    lines = [f"# Table 1, protocol `{result['protocol']}` (ours / the paper's)", "", head, "|---|---|---|---|---|---|---|"]
+    title = (
+        f"# Table 1, protocol `{result['protocol']}`, profile `{result.get('profile', 'ideal')}`, "
+        f"method `{result.get('method', 'default')}`, split `{result.get('split', 'test')}` (ours / the paper's)"
+    )
+    lines = [title, "", head, "|---|---|---|---|---|---|---|"]
     for s in result["sets"]:
         p = s["paper"]
         runs = f"{s['faulty_runs']} + {s['fault_free_runs']}"

@@ -19,17 +19,14 @@ class FaultInjector(LeafSystem):
         - joint_torque_commanded
         output_ports:
         - joint_torque_applied
-        - joint_locked
 
     FSJF: the faulty joint's actuator produces no torque from the onset (until ``clear``), so the joint
-    swings freely with the chain. LJF: ``joint_locked`` flags the joint (1.0) from the onset; the run
-    loop applies Drake's ``Joint.Lock`` to the plant context for flagged joints (a lock is a context
-    parameter and cannot be set from a system event). The locked joint's motor torque passes through
-    and is absorbed by the lock.
+    swings freely with the chain. LJF: the joint's brake grips from the onset (the station's
+    ``brakes``, coopft_drake/plant/brakes.py); the locked joint's motor torque passes through here and
+    is absorbed by the brake up to its holding torque.
 
     The FSJF mask is discrete state, changed only by events at the onset and clear times, so the
     applied torque is recomputed only when the command or the mask changes (not every plant step).
-    ``joint_locked`` is a function of time read by the run loop at its step boundaries.
     """
 
     def __init__(self, schedule, num_joints: int):
@@ -44,7 +41,6 @@ class FaultInjector(LeafSystem):
             self._calc_torque,
             prerequisites_of_calc={self.input_port_ticket(self._tau_in.get_index()), self.xd_ticket()},
         )
-        self.DeclareVectorOutputPort("joint_locked", self._n, self._calc_locked, prerequisites_of_calc={self.time_ticket()})
         for t in event_times([f for f in self._schedule if f.kind == "FSJF"]):
             self.DeclarePeriodicDiscreteUpdateEvent(ONE_SHOT_PERIOD, t, self._update_mask)
 
@@ -57,6 +53,3 @@ class FaultInjector(LeafSystem):
 
     def _calc_torque(self, context, output):
         output.SetFromVector(self._tau_in.Eval(context) * context.get_discrete_state(self._mask).value())
-
-    def _calc_locked(self, context, output):
-        output.SetFromVector(active_mask(self._schedule, ("LJF",), context.get_time(), self._n).astype(float))

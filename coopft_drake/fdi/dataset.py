@@ -69,30 +69,57 @@ class RunSpec:
     """Scenario YAML overrides applied after the run's own keys (e.g. ``plant: {profile: realistic}``)."""
 
     def scenario(self, detector: str = "none") -> Scenario:
+        """The run's scenario: a seeded random plan and, when the plant profile spreads start poses
+        (``plant.start_spread``), a seeded random start pose with the arm bases where the nominal start
+        puts them; then ``overrides``."""
         from pydrake.systems.framework import DiagramBuilder
 
         from coopft_drake.control.trajectory import random_plan
-        from coopft_drake.plant.cooperative import add_cooperative_plant
-        from coopft_drake.scenario import PlantConfig
+        from coopft_drake.kinematics.planar import UnreachablePoseError, cooperative_inverse_kinematics
+        from coopft_drake.plant.cooperative import add_cooperative_plant, default_geometry
+        from coopft_drake.plant.realism import profile_value
 
+        base = {
+            "seed": self.seed,
+            "duration": self.duration,
+            "plant": {"arms": self.arms, "load_mass": self.load_mass},
+            "control": {"model_error": self.model_error, "period": self.period},
+            "fdi": {"detector": detector},
+        }
+        probe = load_scenario(overrides=[json.dumps(base), *self.overrides])
+        spread = np.asarray(profile_value(probe, "start_spread"), dtype=float)
         rng = np.random.default_rng([self.seed, 5])
-        cp = add_cooperative_plant(DiagramBuilder(), PlantConfig(arms=self.arms))
+        cp = add_cooperative_plant(DiagramBuilder(), probe.plant)
+        x_nominal = np.asarray(probe.plant.load_initial_pose, dtype=float)
+        x0 = x_nominal
+        if np.any(spread > 0):
+            start_rng = np.random.default_rng([self.seed, 6])
+            geometry = default_geometry(probe.plant)
+            for _ in range(200):
+                x0 = x_nominal + start_rng.uniform(-spread, spread)
+                try:
+                    q = cooperative_inverse_kinematics(x0, geometry, probe.plant.elbows or None)
+                except UnreachablePoseError:
+                    continue
+                if np.all(q > cp.joint_lower + 0.2) and np.all(q < cp.joint_upper - 0.2):
+                    break
+            else:
+                raise RuntimeError(f"run seed {self.seed}: no reachable start pose within +-{spread.tolist()}")
+            base["plant"]["load_initial_pose"] = [float(v) for v in x0]
+            base["plant"]["base_poses"] = [[float(v) for v in b] for b in geometry.bases]
         plan = random_plan(
             rng,
-            np.zeros(3),
+            x0,
             cp.geometry,
             cp.joint_lower,
             cp.joint_upper,
             max_displacement=tuple(self.spread * np.array([0.04, 0.04, 0.2])),
             duration_range=(2.0 / self.spread, 3.5),
         )
-        spec = {
-            "seed": self.seed,
-            "duration": self.duration,
-            "plant": {"arms": self.arms, "load_mass": self.load_mass},
-            "control": {"model_error": self.model_error, "period": self.period},
-            "trajectory": {"goal": [float(x) for x in plan.goal], "duration": float(plan.duration)},
-            "fdi": {"detector": detector},
+        spec = dict(base)
+        spec["trajectory"] = {
+            "goal": [float(g - s) for g, s in zip(plan.goal, x0, strict=True)],
+            "duration": float(plan.duration),
         }
         if self.fault is not None:
             kind, idx, onset = self.fault
@@ -192,7 +219,8 @@ def residual_features(run: RunData, mlps, zeta_threshold: float, leak: float = 0
 
 
 def save_runs(path, runs) -> None:
-    """All runs in one npz (training can be repeated without re-simulating)."""
+    """All runs in one npz (training can be repeated without re-simulating), with each run's spec
+    (overrides included; files from before they were recorded load with none)."""
     arrays = {}
     meta = []
     for k, r in enumerate(runs):
@@ -208,6 +236,8 @@ def save_runs(path, runs) -> None:
                 "arms": s.arms,
                 "fault": list(s.fault) if s.fault else None,
                 "period": s.period,
+                "spread": s.spread,
+                "overrides": list(s.overrides),
                 "diverged": r.diverged,
             }
         )
@@ -229,6 +259,7 @@ def load_runs(path) -> list:
                 (fault[0], int(fault[1]), float(fault[2])) if fault else None,
                 spread=mt.get("spread", 1.0),
                 period=mt.get("period", 0.05),
+                overrides=tuple(mt.get("overrides", ())),
             )
             runs.append(
                 RunData(spec, *(d[f"r{k}_{n}"] for n in ("time", "q", "qd", "h", "tau", "labels")), diverged=mt["diverged"])

@@ -79,6 +79,57 @@ def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
     return sq, float(np.sqrt(2.0) * sq / period)
 
 
+CALIBRATION_TAIL = 0.75
+"""A calibration keeps the largest fault-free statistic it saw below this fraction of ``k_detect``: the
+readings are not exactly Gaussian (quantization, the velocity filter's lag under acceleration, plant
+effects), so the chi-square fit alone could leave the tail above the threshold."""
+
+
+def calibrate_reading_noise(positions, velocities, geometry: CooperativeGeometry, k_detect: float) -> dict:
+    """The kinematic FDI's noise model (sigma_q, sigma_v) from fault-free readings, never from the
+    simulator's settings (eq 6 and eq 9 statistics under unit noise).
+
+    For every tick and arm pair (a, b) the unit-noise statistic s^2 = d^T (D_a D_a^T + D_b D_b^T)^-1 d
+    of the pose (twist) disagreement d is sigma^2 chi^2_3 under the model, so sigma^2 = mean(s^2) / 3;
+    then sigma is raised where needed so that the largest fault-free statistic stays below
+    CALIBRATION_TAIL * k_detect.
+
+    Args:
+        positions, velocities: (N, 3m) measured joint angles and velocity estimates of fault-free runs.
+
+    Returns:
+        {"sigma_q", "sigma_v", "samples", "chi2_sigma_q", "chi2_sigma_v", "tail_q", "tail_v"}: the
+        chosen values, the chi-square fits and the largest unit-noise statistic of each.
+    """
+    P = np.asarray(positions, dtype=float)
+    V = np.asarray(velocities, dtype=float)
+    m = geometry.num_arms
+    sq, sv = [], []
+    for q, qd in zip(P, V, strict=True):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            continue
+        ck = chain_kinematics(q, geometry)
+        tw = np.einsum("aij,aj->ai", ck.D, qd.reshape(m, 3))
+        for a in range(m):
+            for b in range(a + 1, m):
+                C = ck.D[a] @ ck.D[a].T + ck.D[b] @ ck.D[b].T
+                dp = ck.phi[a] - ck.phi[b]
+                dp[2] = wrap_float(dp[2])
+                sq.append(float(dp @ np.linalg.solve(C, dp)))
+                dv = tw[a] - tw[b]
+                sv.append(float(dv @ np.linalg.solve(C, dv)))
+    if not sq:
+        raise ValueError("no finite fault-free readings to calibrate the kinematic FDI on")
+    out = {"samples": len(sq)}
+    for name, s2 in (("q", np.array(sq)), ("v", np.array(sv))):
+        chi2 = float(np.sqrt(s2.mean() / 3.0))
+        tail = float(np.sqrt(s2.max()))
+        out[f"chi2_sigma_{name}"] = chi2
+        out[f"tail_{name}"] = tail
+        out[f"sigma_{name}"] = max(chi2, tail / (CALIBRATION_TAIL * k_detect))
+    return out
+
+
 def pose_difference_wrapped(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     d[..., 2] = wrap_angle(d[..., 2])

@@ -44,6 +44,11 @@ class NeuralFdiModel:
         """ "mlp" (eq 10-12) or "momentum" (the model-based baseline: no MLPs in the file)."""
         return self.meta.get("residual", "mlp")
 
+    @property
+    def method(self) -> str:
+        """The ``coopft train --method`` the model was made with ("default" in files that do not record it)."""
+        return str(self.meta.get("method", "default"))
+
 
 def save_model(path, model: NeuralFdiModel) -> None:
     arrays = {}
@@ -61,6 +66,13 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
     """Loads a model file; raises ModelError naming the file and what was expected."""
     path = Path(path)
     if not path.is_file():
+        if path.name.startswith("paper_m") and path.parent == default_model_path(2).parent:
+            m = path.stem[len("paper_m") :]
+            raise ModelError(
+                f"fdi.method paper needs a model trained on the raw residual and none is shipped ({path} not found): "
+                f"train one with `coopft train --method paper --budget paper --arms {m} --out DIR` and set fdi.model: "
+                f"DIR/model_m{m}.npz"
+            )
         raise ModelError(f"neural FDI model {path} not found (make one with `coopft train --out DIR`)")
     try:
         with np.load(path, allow_pickle=False) as d:
@@ -90,12 +102,40 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
     return NeuralFdiModel(mlps, rbfn, meta)
 
 
-def default_model_path(num_arms: int, residual: str = "mlp") -> Path:
-    """The model shipped with the package for ``num_arms`` arms (``residual`` "mlp" or "momentum")."""
+def default_model_path(num_arms: int, residual: str = "mlp", method: str = "default") -> Path:
+    """The model shipped with the package for ``num_arms`` arms (``residual`` "mlp" or "momentum"):
+    default_m{m}.npz, momentum_m{m}.npz; with ``method`` "paper" the MLP + RBFN model trained the
+    paper's way, paper_m{m}.npz (``coopft train --method paper``: raw residual), if one is shipped."""
     from coopft_drake.plant.models import models_root
 
-    name = f"default_m{num_arms}.npz" if residual == "mlp" else f"momentum_m{num_arms}.npz"
+    if residual == "momentum":
+        name = f"momentum_m{num_arms}.npz"
+    else:
+        name = f"paper_m{num_arms}.npz" if method == "paper" else f"default_m{num_arms}.npz"
     return models_root() / "neural_fdi" / name
+
+
+def fdi_model_path(fdi, num_arms: int, residual: str = "mlp") -> Path:
+    """The model file the FSJF/LJF detector of a scenario's FDI settings loads: ``fdi.model``, else the
+    one shipped for the arm count, residual and method (:func:`default_model_path`). ``fdi`` is a
+    ``coopft_drake.scenario.FdiConfig`` (resolved or not: the method is read as it is)."""
+    return Path(fdi.model) if fdi.model else default_model_path(num_arms, residual, fdi.method)
+
+
+def check_model_method(path, model: "NeuralFdiModel", method: str) -> None:
+    """Raises ModelError unless ``model`` can serve ``fdi.method`` ``method``.
+
+    The paper's method classifies the raw residual of eq 12, so it needs a model whose RBFN learned the
+    raw residual: residual_leak 0 (``coopft train --method paper``, or any model trained with
+    ``--residual-leak 0``). The default method takes any model: the detector always accumulates the
+    residual with the leak the model records, so the RBFN sees online what it learned; a paper-trained
+    model under the default method is the raw-residual detector with the joint criterion."""
+    if method == "paper" and model.residual_leak != 0.0:
+        raise ModelError(
+            f"{path} was trained on the accumulated residual (residual_leak {model.residual_leak:g}); fdi.method paper "
+            "classifies the raw residual (residual_leak 0): train a model with `coopft train --method paper --out DIR` "
+            f"and set fdi.model: DIR/model_m{model.num_arms}.npz, or use fdi.method default"
+        )
 
 
 def accumulate_residual(r: np.ndarray, previous: np.ndarray, leak: float) -> np.ndarray:
@@ -208,11 +248,12 @@ class ActuatorFdiSystem(LeafSystem):
         consecutive: int,
         zeta_threshold: float,
         max_faults: int = 1,
-        criterion: str = "joint",
+        criterion: str | None = "joint",
         residual_leak: float = 0.0,
     ):
         super().__init__()
         n = int(num_joints)
+        criterion = "joint" if criterion is None else criterion  # None: the default method's (see resolve_fdi)
         if criterion not in CRITERIA:
             raise ValueError(f"criterion {criterion!r}: expected one of {CRITERIA}")
         self._max_faults, self._criterion, self._leak = int(max_faults), criterion, float(residual_leak)
@@ -231,6 +272,26 @@ class ActuatorFdiSystem(LeafSystem):
         self.DeclareStateOutputPort("joint_faults", self._faults)
         self.DeclareStateOutputPort("residual", self._resid)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
+
+    @property
+    def criterion(self) -> str:
+        """The fault criterion: "joint" or "paper" (the per-class one)."""
+        return self._criterion
+
+    @property
+    def residual_leak(self) -> float:
+        """lambda of :func:`accumulate_residual` applied before the RBFN (0 = the raw residual)."""
+        return self._leak
+
+    @property
+    def consecutive(self) -> int:
+        """d of the criterion."""
+        return self._d
+
+    @property
+    def zeta_threshold(self) -> float:
+        """delta [rad/s] of the at-rest indicators."""
+        return self._delta
 
     def _tick(self, context, state):
         raise NotImplementedError
@@ -300,7 +361,7 @@ class NeuralFDI(ActuatorFdiSystem):
         consecutive: int = 4,
         zeta_threshold: float = 4e-3,
         max_faults: int = 1,
-        criterion: str = "joint",
+        criterion: str | None = "joint",
     ):
         n = 3 * model.num_arms
         super().__init__(n, model.rbfn, period, consecutive, zeta_threshold, max_faults, criterion, model.residual_leak)

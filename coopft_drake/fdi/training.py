@@ -1,10 +1,25 @@
 """`coopft train`: generate data, train the per-arm MLPs and the RBFN, write the model and a report.
 
-Defaults follow the paper's §6 recipe, with more data where it is cheap: 250 fault-free runs for the MLPs
-(paper: 50 runs, 3250 patterns), their plans spread 1.3 times wider than the test recipe; FSJF and LJF at
-each joint, 30 runs each, plus 20 fault-free runs for the RBFN (paper: 240 + 20). All runs are seeded
-from ``seed``; the model error alternates -10 % / +10 % and the load is 0.45 kg. The data is saved next
-to the model so training can be repeated without re-simulating (``--data DIR``).
+The data budget (``budget``, :data:`BUDGETS`):
+
+- ``default`` (this project's recipe, more data where it is cheap): 250 fault-free 4 s runs for the MLPs;
+  FSJF and LJF at each joint, 30 runs each, plus 20 fault-free runs for the RBFN (380 runs of 3 s).
+- ``paper`` (§6): 50 fault-free runs for the MLPs, 3.325 s each so that each gives 65 patterns, 3 250 in
+  all as in the paper; 240 faulty runs (FSJF and LJF at 6 joints x 20) + 20 fault-free for the RBFN (the
+  paper's 2 506 RBFN patterns are not reproduced: our labelling keeps every sample up to RBFN_WINDOW after
+  the onset, about 10 500 patterns from these 260 runs, reported in report.json).
+
+Explicit run counts (``mlp_runs``, ``per_class``, ``fault_free``) win over the budget's. The MLP runs'
+random plans are spread MLP_SPREAD times wider than the test recipe (both budgets). All runs are seeded
+from ``seed``; the model error alternates -10 % / +10 % and the load is 0.45 kg; ``overrides`` (scenario
+YAML texts, e.g. ``plant: {profile: realistic}``) are applied to every run after its own keys, except the
+keys each run sets (:data:`RUN_KEYS`, refused).
+
+The method (``method``, as ``fdi.method``): ``default`` trains the RBFN on the accumulated residual
+(RESIDUAL_LEAK); ``paper`` on the raw residual of eq 12 (residual_leak 0) and runs the data with the paper's
+FDI settings (``fdi: {method: paper}``: the Euclidean kinematic tests, the detector off as in every data
+run). The model file records method, budget, profile and residual_leak. The data is saved next to the
+model so training can be repeated without re-simulating (``--data DIR``).
 """
 
 import dataclasses
@@ -12,6 +27,7 @@ import json
 import platform
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +35,7 @@ import numpy as np
 from coopft_drake.fdi import dataset as DS
 from coopft_drake.fdi import networks as NN
 from coopft_drake.fdi.neural import NeuralFdiModel, save_model
+from coopft_drake.scenario import FDI_METHODS, ScenarioError
 
 MLP_SPREAD = 1.3
 """The MLP data's random plans reach 1.3 times farther and faster than the test recipe (a held-out
@@ -28,11 +45,135 @@ RBFN_WINDOW = 1.0
 """[s] after the onset: faulty runs contribute their samples up to this long after the fault (later the
 fault-free controller may have driven the chain far from anything the network will see online)."""
 RESIDUAL_LEAK = 0.5
-"""lambda of coopft_drake.fdi.neural.accumulate_residual for the RBFN's residual inputs (0 = the paper's
-raw residual; 0.5 measured best of 0, 0.3, 0.5, 0.7 on the held-out runs: docs/results.md)."""
+"""lambda of coopft_drake.fdi.neural.accumulate_residual for the RBFN's residual inputs with the default
+method (0 = the paper's raw residual, ``method="paper"``; 0.5 measured best of 0, 0.3, 0.5, 0.7 on the
+held-out runs: docs/results.md)."""
 QUIET_RELABEL = 3.0
 """Samples after the onset whose residuals are all within this many std look normal and are labelled
 normal (the fault has no visible effect yet)."""
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much data a model is trained on."""
+
+    mlp_runs: int
+    """Fault-free runs for the MLPs."""
+    mlp_duration: float
+    """[s] per MLP run. A run of duration D logs the ticks 0, T, ... that end before D (about D / T - 1 at
+    period T; see simulation.diagram.CONTROL_LOG_DELAY) and gives one pattern fewer (tick k -> k + 1)."""
+    per_class: int
+    """Runs per FSJF/LJF class (each joint, each kind) for the RBFN."""
+    fault_free: int
+    """Fault-free runs for the RBFN."""
+    rbfn_duration: float = 3.0
+    """[s] per RBFN run (onsets in [0.5, 1.5] s: coopft_drake.fdi.dataset.fault_specs)."""
+
+
+BUDGETS = {
+    "default": Budget(mlp_runs=250, mlp_duration=4.0, per_class=30, fault_free=20),
+    "paper": Budget(mlp_runs=50, mlp_duration=3.325, per_class=20, fault_free=20),
+}
+"""The data budgets of ``coopft train --budget``. paper (§6): 50 MLP runs x 65 patterns = 3 250 (3.325 s:
+66 ticks at 0.05 s, t = 0 ... 3.25 s; midway between tick counts, so rounding cannot change it), and
+6 joints x 2 kinds x 20 = 240 faulty + 20 fault-free RBFN runs."""
+
+RUN_KEYS = {
+    "seed": "--seed",
+    "duration": "--budget",
+    "trajectory": "the random plan of each run",
+    "faults": "the budget's fault classes",
+    "plant.arms": "--arms",
+    "control.period": "--period",
+    "control.model_error": "the recipe's -10 % / +10 %",
+    "fdi.detector": "off in every data run",
+    "fdi.method": "--method",
+}
+"""Scenario keys each training run sets itself (key -> what sets it): an override of one is refused."""
+
+
+def method_residual_leak(method: str, residual_leak: float | None = None) -> float:
+    """The leak a method trains with: ``residual_leak`` if given, else RESIDUAL_LEAK (default) or 0
+    (paper). Raises ValueError for an unknown method or a non-zero leak with the paper's method."""
+    if method not in FDI_METHODS:
+        raise ValueError(f"method {method!r} (allowed: {', '.join(FDI_METHODS)})")
+    if method == "paper":
+        if residual_leak not in (None, 0.0):
+            raise ValueError(f"residual_leak {residual_leak} with method paper (the paper classifies the raw residual: 0)")
+        return 0.0
+    return RESIDUAL_LEAK if residual_leak is None else float(residual_leak)
+
+
+def run_overrides(method: str = "default", overrides=()) -> tuple:
+    """The overrides every training run gets after its own keys: the method's (paper: ``fdi: {method:
+    paper}``), then ``overrides`` in their order."""
+    return (*((json.dumps({"fdi": {"method": "paper"}}),) if method == "paper" else ()), *(str(t) for t in overrides))
+
+
+def training_specs(
+    seed: int = 0,
+    *,
+    arms: int = 2,
+    period: float = 0.05,
+    budget: str = "default",
+    method: str = "default",
+    overrides=(),
+    mlp_runs: int | None = None,
+    per_class: int | None = None,
+    fault_free: int | None = None,
+) -> tuple:
+    """(MLP run specs, RBFN run specs) of a training: the budget's counts unless given explicitly."""
+    if budget not in BUDGETS:
+        raise ValueError(f"budget {budget!r} (allowed: {', '.join(BUDGETS)})")
+    b = BUDGETS[budget]
+    mlp_runs = b.mlp_runs if mlp_runs is None else mlp_runs
+    per_class = b.per_class if per_class is None else per_class
+    fault_free = b.fault_free if fault_free is None else fault_free
+    texts = run_overrides(method, overrides)
+    base = 1_000_000 + 10_000 * seed
+    mlp = [
+        DS.RunSpec(
+            base + k, b.mlp_duration, 0.45, (-0.1, 0.1)[k % 2], arms, None, spread=MLP_SPREAD, period=period, overrides=texts
+        )
+        for k in range(mlp_runs)
+    ]
+    rbfn = [
+        dataclasses.replace(sp, period=period, overrides=texts)
+        for sp in DS.fault_specs(base + 500_000, per_class, fault_free, arms=arms, duration=b.rbfn_duration)
+    ]
+    return mlp, rbfn
+
+
+def _yaml_keys(raw, prefix: str = ""):
+    if isinstance(raw, dict):
+        for k, v in raw.items():
+            path = f"{prefix}{k}"
+            yield path
+            yield from _yaml_keys(v, f"{path}.")
+
+
+def check_training_overrides(overrides, *, arms: int = 2, period: float = 0.05, method: str = "default") -> str:
+    """Checks ``overrides`` before any run: each text alone and all of them on a run of each kind
+    (load_scenario: syntax, unknown keys, types, ranges), and none may set a key a run sets itself
+    (RUN_KEYS). Raises ScenarioError naming the field; returns the runs' plant profile."""
+    import yaml
+
+    from coopft_drake.scenario import load_scenario
+
+    for text in overrides:
+        load_scenario(overrides=[str(text)])
+        try:
+            raw = yaml.safe_load(str(text))
+        except yaml.YAMLError:  # load_scenario has named it already
+            raw = None
+        for key in _yaml_keys(raw):
+            if key in RUN_KEYS:
+                raise ScenarioError(
+                    key, f"is set by each training run ({RUN_KEYS[key]})", "any key but " + ", ".join(RUN_KEYS)
+                )
+    mlp, rbfn = training_specs(0, arms=arms, period=period, method=method, overrides=overrides, mlp_runs=1, per_class=1)
+    mlp[0].scenario()
+    return rbfn[0].scenario().plant.profile
 
 
 def train(
@@ -41,34 +182,54 @@ def train(
     seed: int = 0,
     workers: int | None = None,
     arms: int = 2,
-    mlp_runs: int = 250,
-    per_class: int = 30,
-    fault_free: int = 20,
+    budget: str = "default",
+    method: str = "default",
+    overrides=(),
+    mlp_runs: int | None = None,
+    per_class: int | None = None,
+    fault_free: int | None = None,
     hidden: int = 37,
     epochs: int = 8000,
     grid=(15, 15),
     zeta_threshold: float = 4e-3,
-    residual_leak: float = RESIDUAL_LEAK,
+    residual_leak: float | None = None,
     period: float = 0.05,
     data_dir=None,
     progress: bool = True,
     log=print,
 ) -> dict:
-    """Runs the whole pipeline; returns the metrics report (also written as report.json / report.md)."""
+    """Runs the whole pipeline; returns the metrics report (also written as report.json / report.md).
+
+    ``budget`` "default" | "paper" (:data:`BUDGETS`; explicit ``mlp_runs``, ``per_class``, ``fault_free``
+    win), ``method`` "default" | "paper" (the residual leak: :func:`method_residual_leak`), ``overrides``
+    scenario YAML texts applied to every run (checked first: :func:`check_training_overrides`). With
+    ``data_dir`` the runs saved there are reused as they are (their own overrides)."""
+    leak = method_residual_leak(method, residual_leak)
+    overrides = tuple(str(t) for t in overrides)
+    data = Path(data_dir) if data_dir else None
+    mlp_path = data / "mlp_runs.npz" if data else None
+    rbfn_path = data / "rbfn_runs.npz" if data else None
+    if data and overrides:
+        raise ScenarioError("--set", "overrides do not apply to reused runs (--data): simulate new ones without --data")
+    profile = check_training_overrides(overrides, arms=arms, period=period, method=method)
+    specs_mlp, specs_rbfn = training_specs(
+        seed,
+        arms=arms,
+        period=period,
+        budget=budget,
+        method=method,
+        overrides=overrides,
+        mlp_runs=mlp_runs,
+        per_class=per_class,
+        fault_free=fault_free,
+    )
     t0 = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    data = Path(data_dir) if data_dir else out
-    mlp_path, rbfn_path = data / "mlp_runs.npz", data / "rbfn_runs.npz"
-    base = 1_000_000 + 10_000 * seed
-    if data_dir and mlp_path.is_file():
+    if data and mlp_path.is_file():
         runs_mlp = DS.load_runs(mlp_path)
     else:
-        specs = [
-            DS.RunSpec(base + k, 4.0, 0.45, (-0.1, 0.1)[k % 2], arms, None, spread=MLP_SPREAD, period=period)
-            for k in range(mlp_runs)
-        ]
-        runs_mlp = DS.generate(specs, workers, progress, desc="MLP data (fault-free runs)")
+        runs_mlp = DS.generate(specs_mlp, workers, progress, desc="MLP data (fault-free runs)")
         DS.save_runs(out / "mlp_runs.npz", runs_mlp)
     t_data_mlp = time.perf_counter() - t0
     mlps, mlp_metrics = [], []
@@ -78,18 +239,19 @@ def train(
         mlps.append(w)
         mlp_metrics.append(m)
         log(f"MLP arm {arm + 1}: {m['patterns']} patterns, residual std {np.round(m['residual_std'], 4).tolist()} rad/s")
-    r_ff = np.vstack([DS.residual_features(r, mlps, zeta_threshold, residual_leak)[0] for r in runs_mlp])
+    noise = kinematic_calibration(runs_mlp)
+    log(f"kinematic FDI noise (fault-free runs): sigma_q {noise['sigma_q']:.3g} rad, sigma_v {noise['sigma_v']:.3g} rad/s")
+    r_ff = np.vstack([DS.residual_features(r, mlps, zeta_threshold, leak)[0] for r in runs_mlp])
     r_std = r_ff.std(axis=0)
     t_mlp = time.perf_counter() - t0
-    if data_dir and rbfn_path.is_file():
+    if data and rbfn_path.is_file():
         runs_rbfn = DS.load_runs(rbfn_path)
     else:
-        specs = [
-            dataclasses.replace(sp, period=period) for sp in DS.fault_specs(base + 500_000, per_class, fault_free, arms=arms)
-        ]
-        runs_rbfn = DS.generate(specs, workers, progress, desc="RBFN data (faulty + fault-free runs)")
+        runs_rbfn = DS.generate(specs_rbfn, workers, progress, desc="RBFN data (faulty + fault-free runs)")
         DS.save_runs(out / "rbfn_runs.npz", runs_rbfn)
-    R, Z, L = rbfn_patterns(runs_rbfn, mlps, r_std, zeta_threshold, arms, residual_leak)
+    if data:  # the reused runs' own profile (their recorded overrides)
+        profile = (runs_mlp or runs_rbfn)[0].spec.scenario().plant.profile
+    R, Z, L = rbfn_patterns(runs_rbfn, mlps, r_std, zeta_threshold, arms, leak)
     rbfn, rbfn_metrics = NN.train_rbfn(R, Z, L, DS.num_classes(arms), r_std, grid=grid, seed=seed)
     log(
         f"RBFN: {rbfn_metrics['patterns']} patterns, {rbfn_metrics['centres']} centres, "
@@ -99,43 +261,85 @@ def train(
     command = (
         "coopft train " + " ".join(sys.argv[2:])
         if sys.argv[1:2] == ["train"]
-        else f"coopft_drake.fdi.training.train(seed={seed})"
+        else f"coopft_drake.fdi.training.train(seed={seed}, budget={budget!r}, method={method!r})"
     )
+    faulty = [r for r in runs_rbfn if r.spec.fault is not None]
+    normal = DS.class_index(None, 0, arms)
     report = {
         "command": command,
         "seed": seed,
         "arms": arms,
+        "budget": budget,
+        "method": method,
+        "profile": profile,
+        "overrides": list(overrides),
         "machine": f"{platform.machine()} python {platform.python_version()}",
         "wall_time": wall,
         "wall_time_data_mlp": t_data_mlp,
         "wall_time_mlp": t_mlp,
         "mlp": mlp_metrics,
         "residual_std_fault_free": r_std.tolist(),
+        "kinematic_noise": noise,
         "rbfn": rbfn_metrics,
+        "patterns": {
+            "mlp": [m["patterns"] for m in mlp_metrics],
+            "rbfn": int(len(L)),
+            "rbfn_normal": int(np.sum(L == normal)),
+            "rbfn_faulty_class": int(np.sum(L != normal)),
+        },
         "data": {
             "mlp_runs": len(runs_mlp),
             "rbfn_runs": len(runs_rbfn),
+            "rbfn_faulty_runs": len(faulty),
+            "rbfn_fault_free_runs": len(runs_rbfn) - len(faulty),
             "rbfn_class_counts": np.bincount(L, minlength=DS.num_classes(arms)).tolist(),
+            "reused_from": str(data) if data else None,
+            "run_overrides": list(runs_rbfn[0].spec.overrides) if runs_rbfn else [],
         },
         "settings": {
             "hidden": hidden,
             "epochs": epochs,
             "grid": list(grid),
             "zeta_threshold": zeta_threshold,
-            "residual_leak": residual_leak,
+            "residual_leak": leak,
             "control_period": period,
+            "mlp_duration": runs_mlp[0].spec.duration if runs_mlp else None,
+            "mlp_spread": MLP_SPREAD,
             "rbfn_window": RBFN_WINDOW,
             "quiet_relabel": QUIET_RELABEL,
         },
     }
-    save_model(
-        out / f"model_m{arms}.npz",
-        NeuralFdiModel(mlps, rbfn, {"training": report, "residual_leak": residual_leak, "control_period": period}),
-    )
+    meta = {
+        "training": report,
+        "kinematic_noise": noise,
+        "residual_leak": leak,
+        "control_period": period,
+        "method": method,
+        "budget": budget,
+        "profile": profile,
+    }
+    save_model(out / f"model_m{arms}.npz", NeuralFdiModel(mlps, rbfn, meta))
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(_report_md(report))
     log(f"wrote {out / f'model_m{arms}.npz'} in {wall:.0f} s")
     return report
+
+
+def kinematic_calibration(runs) -> dict:
+    """The kinematic FDI's noise model calibrated on the readings of fault-free runs
+    (:func:`coopft_drake.fdi.kinematic.calibrate_reading_noise`), stored in the model file so a run's
+    kinematic FDI never takes it from the simulator's settings."""
+    from coopft_drake.fdi.kinematic import calibrate_reading_noise
+    from coopft_drake.plant.cooperative import default_geometry
+    from coopft_drake.scenario import FdiConfig
+
+    free = [r for r in runs if r.spec.fault is None and not r.diverged]
+    if not free:
+        raise ValueError("no fault-free runs to calibrate the kinematic FDI on")
+    geometry = default_geometry(free[0].spec.scenario().plant)
+    return calibrate_reading_noise(
+        np.vstack([r.q for r in free]), np.vstack([r.qd for r in free]), geometry, FdiConfig().k_detect
+    )
 
 
 def rbfn_patterns(runs, mlps, r_std, zeta_threshold: float, arms: int, residual_leak: float = 0.0):
@@ -168,7 +372,10 @@ def _report_md(r: dict) -> str:
         f"- command: `{r['command']}` (seed {r['seed']}, {r['arms']} arms, {r['machine']})",
         f"- wall time: {r['wall_time']:.0f} s (MLP data {r['wall_time_data_mlp']:.0f} s, "
         f"MLPs done at {r['wall_time_mlp']:.0f} s)",
-        f"- data: {r['data']['mlp_runs']} fault-free runs for the MLPs, {r['data']['rbfn_runs']} runs for the RBFN",
+        f"- budget {r['budget']}, method {r['method']} (residual_leak {r['settings']['residual_leak']:g}), "
+        f"profile {r['profile']}, overrides {r['overrides'] or 'none'}",
+        f"- data: {r['data']['mlp_runs']} fault-free runs for the MLPs, {r['data']['rbfn_runs']} runs for the RBFN "
+        f"({r['data']['rbfn_faulty_runs']} faulty); patterns: MLP {r['patterns']['mlp']}, RBFN {r['patterns']['rbfn']}",
     ]
     for i, m in enumerate(r["mlp"]):
         lines.append(
@@ -225,3 +432,15 @@ def train_momentum_classifier(
     )
     log(f"momentum baseline RBFN: {metrics['patterns']} patterns, per-sample accuracy {metrics['per_sample_accuracy']:.3f}")
     return report
+
+
+def calibrate_model(model_path, runs) -> dict:
+    """Adds (or replaces) the kinematic FDI noise calibration of a model file from fault-free runs
+    (:func:`kinematic_calibration`), for models trained before the calibration was stored."""
+    from coopft_drake.fdi.neural import load_model
+
+    model = load_model(model_path)
+    noise = kinematic_calibration(runs)
+    model.meta["kinematic_noise"] = noise
+    save_model(model_path, model)
+    return noise

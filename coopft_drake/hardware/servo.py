@@ -10,8 +10,7 @@ controller side never sees them). Its diagram, named ``servo_board``:
 and :class:`ServoBoard` runs it. At every control tick t_k it publishes the station's readings at t_k
 (what the in-process controller reads at its tick), and applies the command of tick k from the plant step
 after t_k on (the step at t_k still uses the command of tick k-1, as in the in-process diagram); brakes
-and locked-joint faults are applied with ``Joint.Lock`` between steps, like
-:func:`coopft_drake.simulation.run.apply_joint_locks`. Modes (``link.mode``):
+and locked-joint faults act inside the station (coopft_drake/plant/brakes.py). Modes (``link.mode``):
 
 - ``lockstep``: the board waits for the command of tick k before it simulates the period after t_k, so
   the result equals the in-process simulation (tests/test_hardware_lockstep.py);
@@ -46,7 +45,7 @@ from coopft_drake.plant.station import make_station
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import nominal_plan
-from coopft_drake.simulation.run import _divergence, _step_boundaries, apply_joint_locks
+from coopft_drake.simulation.run import _divergence, _step_boundaries
 
 log = logging.getLogger("coopft_drake")
 
@@ -179,9 +178,8 @@ that instant on: the plant's next step at t_k + h uses it, as in the in-process 
 
 def step_boundaries(scenario: Scenario) -> tuple:
     """(Where the board stops, the subset where it publishes a status). Stops: the in-process run loop's
-    boundaries (:func:`coopft_drake.simulation.run._step_boundaries`: rounded control ticks, fault onsets
-    and clears, where locks are applied as :func:`coopft_drake.simulation.run.apply_joint_locks` does, and
-    the end), plus t_k + delta for each tick, delta = SAMPLE_DELAY_FRACTION * plant step (the publish
+    boundaries (:func:`coopft_drake.simulation.run._step_boundaries`: rounded control ticks and the end),
+    plus t_k + delta for each tick, delta = SAMPLE_DELAY_FRACTION * plant step (the publish
     points); none after the end (a rounded tick may lie a hair past it)."""
     d, period = scenario.duration, scenario.control.period
     k_max = int(np.floor(d / period + 1e-9))
@@ -272,7 +270,6 @@ class ServoBoard:
         """Initializes the simulation and publishes the status of tick 0."""
         self._wall0 = time.perf_counter()
         self.simulator.Initialize()
-        apply_joint_locks(self, self.context)
         self._record_sample()
         self._advance_to(self._publish_points[0])  # the events of t = 0: the plant's first step, the sample
         self._publish_status()
@@ -305,11 +302,10 @@ class ServoBoard:
         self._last_sent_seq = max(self._last_sent_seq, int(out.seq))
 
     def _advance_to(self, t_next: float) -> str | None:
-        """Simulates to t_next through the fault-event boundaries, applying locks; a divergence reason or None."""
+        """Simulates to t_next through the boundaries; a divergence reason or None."""
         for b in self._boundaries:
             if self.context.get_time() + 1e-12 < b <= t_next + 1e-12:
                 self.simulator.AdvanceTo(b)
-                apply_joint_locks(self, self.context)
         return _divergence(self, self.context)
 
     def trip_watchdog(self, reason: str) -> None:
@@ -318,7 +314,6 @@ class ServoBoard:
             return
         self._decoder.trip(self._decoder.GetMyMutableContextFromRoot(self.context))
         self._watchdog = _Watchdog(self.context.get_time(), reason)
-        apply_joint_locks(self, self.context)
         log.warning("servo board: every brake engaged at t = %.3f s: %s", self.context.get_time(), reason)
 
     def _stop_if_undecodable(self) -> bool:
@@ -395,7 +390,6 @@ class ServoBoard:
             if self._stop_if_undecodable():
                 return
             self.simulator.AdvanceTo(t_next)
-            apply_joint_locks(self, self.context)
             if t_next not in publish:
                 continue
             self._k += 1

@@ -18,26 +18,31 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import RigidBody, WeldJoint
+from pydrake.multibody.tree import PdControllerGains, RigidBody, WeldJoint
 from pydrake.systems.framework import DiagramBuilder
 
+from coopft_drake.kinematics.arm_dynamics import ArmInertia
 from coopft_drake.kinematics.planar import (
     UARM2_LINK_LENGTHS,
     CooperativeGeometry,
     UnreachablePoseError,
     cooperative_inverse_kinematics,
 )
+from coopft_drake.plant.brakes import BRAKE_KD
 from coopft_drake.plant.models import (
     ARM_URL,
     LOAD_URL,
     WRIST_SENSOR_URL,
     ModelFileError,
     add_package_paths,
+    arm_link_inertials,
+    arm_sdf_with_inertials,
     load_sdf_with_mass,
     model_text,
     resolve_model_url,
 )
-from coopft_drake.scenario import PlantConfig, ScenarioError
+from coopft_drake.plant.realism import PlantRealism, resolve_realism
+from coopft_drake.scenario import PlantConfig, Scenario, ScenarioError
 
 JOINT_NAMES = ("joint1", "joint2", "joint3")
 
@@ -87,6 +92,15 @@ class CooperativePlant:
         position_indices: (3m,) index of each stacked joint angle in the plant's q (arm-major order).
         q0: (3m,) initial joint angles closing the loop.
         joint_lower, joint_upper, effort_limit: (3m,) limits from the SDF.
+        motor_actuators: per stacked joint, its motor (the SDF's actuator; fed ``actuation``).
+        brake_actuators: per stacked joint, its brake: a pair of PD-controlled actuators with half the
+            holding torque each (coopft_drake/plant/brakes.py).
+        friction_actuators: per stacked joint, its stiction actuator (PD-controlled, effort limit = the
+            static friction), or None where the joint has no dry friction.
+        velocity_indices: (3m,) index of each stacked joint's velocity in the plant's v.
+        realism: the run's resolved plant profile (plant truth).
+        nominal_arms: per arm, the inertial parameters the plant was built from before the per-run
+            spread: what a controller or an FDI may assume (:func:`arm_inertias`).
     """
 
     plant: MultibodyPlant
@@ -102,6 +116,12 @@ class CooperativePlant:
     joint_lower: np.ndarray
     joint_upper: np.ndarray
     effort_limit: np.ndarray
+    motor_actuators: list
+    brake_actuators: list
+    friction_actuators: list
+    velocity_indices: np.ndarray
+    realism: PlantRealism
+    nominal_arms: list
 
     @property
     def num_arms(self) -> int:
@@ -112,8 +132,15 @@ class CooperativePlant:
         return np.asarray(plant_q)[self.position_indices]
 
 
-def add_cooperative_plant(builder: DiagramBuilder, config: PlantConfig) -> CooperativePlant:
+def add_cooperative_plant(
+    builder: DiagramBuilder, config: PlantConfig, realism: PlantRealism | None = None
+) -> CooperativePlant:
     """Adds the cooperative plant (and its SceneGraph) to ``builder``.
+
+    ``realism`` is the run's resolved plant profile (:func:`coopft_drake.plant.realism.resolve_realism`);
+    None = ``config``'s profile with seed 0. The arms' links get the profile's nominal inertias times the
+    per-run spread, the joints its viscous friction, and every joint a pair of brake actuators and (with
+    dry friction) a stiction actuator (coopft_drake/plant/brakes.py); the station drives both.
 
     Raises:
         ScenarioError: fewer than 2 arms, or a load pose an arm cannot reach.
@@ -121,6 +148,8 @@ def add_cooperative_plant(builder: DiagramBuilder, config: PlantConfig) -> Coope
     """
     if config.arms < 2:
         raise ScenarioError("plant.arms", f"must be >= 2, got {config.arms}", "2, 3, 4, ...")
+    if realism is None:
+        realism = resolve_realism(Scenario(plant=config))
     geometry = default_geometry(config)
     x0 = np.asarray(config.load_initial_pose, dtype=float)
     try:
@@ -134,11 +163,17 @@ def add_cooperative_plant(builder: DiagramBuilder, config: PlantConfig) -> Coope
     plant.set_name("plant")
     scene_graph.set_name("scene_graph")
 
-    arms, sensors, ft_joints, joints = [], [], [], []
+    arms, sensors, ft_joints, joints, nominal_links = [], [], [], [], None
     for i in range(config.arms):
         parser = Parser(plant, model_name_prefix=f"arm{i + 1}")
         add_package_paths(parser.package_map())
-        (arm,) = _parse(parser, ARM_URL)
+        text = model_text(parser.package_map(), ARM_URL)
+        nominal_links = _nominal_links(text, realism)
+        true_links = [
+            (mass * realism.mass_scale[i, k], com, izz * realism.inertia_scale[i, k])
+            for k, (mass, com, izz) in enumerate(nominal_links)
+        ]
+        (arm,) = _parse_text(parser, ARM_URL, arm_sdf_with_inertials(text, true_links))
         (sensor_instance,) = _parse(parser, WRIST_SENSOR_URL)
         bx, by, byaw = geometry.bases[i]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", arm), planar_transform(bx, by, byaw))
@@ -158,13 +193,32 @@ def add_cooperative_plant(builder: DiagramBuilder, config: PlantConfig) -> Coope
     plant.AddJoint(WeldJoint("grasp_weld", sensors[0].body_frame(), load_body.body_frame(), grasp_frames[0].inverse()))
     for i in range(1, config.arms):
         plant.AddWeldConstraint(sensors[i], RigidTransform(), load_body, grasp_frames[i])
+
+    flat = [j for arm_joints in joints for j in arm_joints]
+    motors = [plant.get_joint_actuator(_actuator_of(plant, j)) for j in flat]
+    gains = PdControllerGains(p=0.0, d=BRAKE_KD)
+    brakes, friction = [], []
+    for k, j in enumerate(flat):
+        pair = []
+        for side in ("a", "b"):  # released, the two pull against each other at their limits: net zero
+            brake = plant.AddJointActuator(f"{j.name()}_brake_{side}", j, 0.5 * float(realism.holding_torque[k]))
+            brake.set_controller_gains(gains)
+            pair.append(brake)
+        brakes.append(tuple(pair))
+        if realism.static[k] > 0.0:
+            stiction = plant.AddJointActuator(f"{j.name()}_friction", j, float(realism.static[k]))
+            stiction.set_controller_gains(gains)
+            friction.append(stiction)
+        else:
+            friction.append(None)
+    if realism.viscous is not None:
+        for j, b in zip(flat, realism.viscous, strict=True):
+            j.set_default_damping(float(b))
     plant.Finalize()
 
-    position_indices = np.array([j.position_start() for arm_joints in joints for j in arm_joints])
-    for j, q in zip((j for arm_joints in joints for j in arm_joints), q0, strict=True):
+    position_indices = np.array([j.position_start() for j in flat])
+    for j, q in zip(flat, q0, strict=True):
         j.set_default_angle(q)
-    flat = [j for arm_joints in joints for j in arm_joints]
-    effort = np.array([plant.get_joint_actuator(_actuator_of(plant, j)).effort_limit() for j in flat])
     return CooperativePlant(
         plant=plant,
         scene_graph=scene_graph,
@@ -178,13 +232,51 @@ def add_cooperative_plant(builder: DiagramBuilder, config: PlantConfig) -> Coope
         q0=q0,
         joint_lower=np.array([j.position_lower_limit() for j in flat]),
         joint_upper=np.array([j.position_upper_limit() for j in flat]),
-        effort_limit=effort,
+        effort_limit=np.array([a.effort_limit() for a in motors]),
+        motor_actuators=motors,
+        brake_actuators=brakes,
+        friction_actuators=friction,
+        velocity_indices=np.array([j.velocity_start() for j in flat]),
+        realism=realism,
+        nominal_arms=[_arm_inertia(nominal_links, s, geometry.link_lengths) for s in sensors],
     )
+
+
+def _nominal_links(text: str, realism: PlantRealism) -> list:
+    """[(mass, com, izz about the centre)] of links 1-3: the SDF's, with the profile's nominal inertias and
+    centres where it gives them."""
+    links = arm_link_inertials(text)
+    if realism.link_inertia is not None:
+        links = [(m, c, float(i)) for (m, c, _), i in zip(links, realism.link_inertia, strict=True)]
+    if realism.link_com is not None:
+        links = [(m, float(c), i) for (m, _, i), c in zip(links, realism.link_com, strict=True)]
+    return links
+
+
+def _arm_inertia(links, sensor: RigidBody, link_lengths) -> ArmInertia:
+    """The closed-form arm model of links [(mass, com, izz about the centre)] with the wrist sensor body
+    (welded at the tip of link 3) lumped into link 3."""
+    masses = [m for m, _, _ in links]
+    coms = [c for _, c, _ in links]
+    izz = [i for _, _, i in links]
+    ms = sensor.default_mass()
+    L3 = float(link_lengths[2])
+    c3 = (masses[2] * coms[2] + ms * L3) / (masses[2] + ms)
+    izz[2] = (
+        izz[2] + masses[2] * (coms[2] - c3) ** 2 + sensor.default_rotational_inertia().get_moments()[2] + ms * (L3 - c3) ** 2
+    )
+    masses[2] += ms
+    coms[2] = c3
+    return ArmInertia(np.array(masses), np.array(coms), np.array(izz), np.array(link_lengths, dtype=float).copy())
 
 
 def _parse(parser: Parser, url: str) -> list:
     """Adds the models of ``url`` from its text (see :func:`model_text`), naming the file on a parse error."""
-    text = model_text(parser.package_map(), url)
+    return _parse_text(parser, url, model_text(parser.package_map(), url))
+
+
+def _parse_text(parser: Parser, url: str, text: str) -> list:
+    """Adds the models of ``text`` (read from ``url``), naming the file on a parse error."""
     try:
         return parser.AddModelsFromString(text, "sdf")
     except RuntimeError as e:
@@ -199,41 +291,11 @@ def _actuator_of(plant: MultibodyPlant, joint):
 
 
 def actuation_order(cp: CooperativePlant) -> np.ndarray:
-    """(3m,) for each stacked joint, its index in the plant's actuation input vector."""
-    plant = cp.plant
-    order = []
-    actuators = [plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices()]
-    for arm_joints in cp.joints:
-        for j in arm_joints:
-            order.append(next(a.input_start() for a in actuators if a.joint().index() == j.index()))
-    return np.array(order)
+    """(3m,) for each stacked joint, the index of its motor in the plant's actuation input vector."""
+    return np.array([a.input_start() for a in cp.motor_actuators])
 
 
 def arm_inertias(cp: CooperativePlant) -> list:
-    """The nominal inertial parameters of each arm, read from the plant's SDF-defined bodies.
-
-    The wrist sensor body (welded at the tip of link 3) is lumped into link 3.
-    """
-    from coopft_drake.kinematics.arm_dynamics import ArmInertia
-
-    plant = cp.plant
-    out = []
-    for i, arm in enumerate(cp.arm_instances):
-        masses, coms, izz = [], [], []
-        for k in (1, 2, 3):
-            body = plant.GetBodyByName(f"link{k}", arm)
-            m, c = body.default_mass(), np.asarray(body.default_com())
-            masses.append(m)
-            coms.append(c[0])
-            izz.append(body.default_rotational_inertia().get_moments()[2] - m * (c[0] ** 2 + c[1] ** 2))
-        s = cp.sensor_bodies[i]
-        ms = s.default_mass()
-        L3 = cp.geometry.link_lengths[2]
-        c3 = (masses[2] * coms[2] + ms * L3) / (masses[2] + ms)
-        izz[2] = (
-            izz[2] + masses[2] * (coms[2] - c3) ** 2 + s.default_rotational_inertia().get_moments()[2] + ms * (L3 - c3) ** 2
-        )
-        masses[2] += ms
-        coms[2] = c3
-        out.append(ArmInertia(np.array(masses), np.array(coms), np.array(izz), cp.geometry.link_lengths.copy()))
-    return out
+    """The nominal inertial parameters of each arm (before the per-run spread): what a controller or an
+    FDI may assume. The wrist sensor body is lumped into link 3."""
+    return [ArmInertia(a.masses.copy(), a.com.copy(), a.izz.copy(), a.link_lengths.copy()) for a in cp.nominal_arms]

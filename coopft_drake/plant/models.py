@@ -80,3 +80,37 @@ def load_sdf_with_mass(path: Path, mass: float) -> str:
     for el in inertial.find("inertia"):
         el.text = repr(float(el.text) * scale)
     return ET.tostring(tree.getroot(), encoding="unicode")
+
+
+def arm_link_inertials(text: str) -> list:
+    """[(mass, com_x, izz about the centre of mass)] of links 1-3 in an arm SDF text."""
+    root = ET.fromstring(text)
+    out = []
+    for k in (1, 2, 3):
+        inertial = root.find(f"./model/link[@name='link{k}']/inertial")
+        if inertial is None:
+            raise ModelFileError(f"arm model has no <inertial> for link{k}")
+        pose = (inertial.findtext("pose") or "0 0 0 0 0 0").split()
+        out.append((float(inertial.findtext("mass")), float(pose[0]), float(inertial.find("inertia").findtext("izz"))))
+    return out
+
+
+def arm_sdf_with_inertials(text: str, inertials) -> str:
+    """The arm SDF text with links 1-3 given [(mass, com_x, izz about the centre)] each. The in-plane
+    inertia izz is what matters on the air table; iyy follows izz and ixx keeps its ratio to the mass
+    (a valid inertia for a slender bar)."""
+    root = ET.fromstring(text)
+    for k, (mass, com, izz) in zip((1, 2, 3), inertials, strict=True):
+        mass, com, izz = float(mass), float(com), float(izz)
+        inertial = root.find(f"./model/link[@name='link{k}']/inertial")
+        old_mass = float(inertial.findtext("mass"))
+        inertial.find("mass").text = repr(float(mass))
+        pose = inertial.find("pose")
+        if pose is None:
+            pose = ET.SubElement(inertial, "pose")
+        pose.text = f"{float(com)!r} 0 0 0 0 0"
+        inertia = inertial.find("inertia")
+        inertia.find("ixx").text = repr(float(inertia.findtext("ixx")) * mass / old_mass)
+        inertia.find("iyy").text = repr(float(izz))
+        inertia.find("izz").text = repr(float(izz))
+    return ET.tostring(root, encoding="unicode")

@@ -24,26 +24,32 @@ tick t_k the plant's own step is applied first, so the sample is the state at t_
 (tests/test_timing.py pins this down).
 
 All vectors are stacked arm-major (arm 1 joints 1-3, arm 2 joints 1-3, ...). ``joint_torque_commanded``
-passes the actuator fault injector (FSJF; LJF locks are applied by the run loop from its
-``joint_locked`` output) and is clamped to the SDF effort limits (``torque_limits``) before it reaches
-the plant. ``joint_brake_commanded`` (1.0 = brake on, per joint) holds joints still: the run loop
-applies it with ``Joint.Lock`` at its step boundaries, like an LJF. The sensor fault channels sit after
+passes the actuator model (``actuators``: gain error, bias, cogging, current noise, latency; realistic
+profile only), the actuator fault injector (FSJF) and the SDF effort limits (``torque_limits``) before
+it reaches the plant. ``joint_brake_commanded`` (1.0 = brake on, per joint) drives the joints' brakes
+(``brakes``, coopft_drake/plant/brakes.py), which also grip at an LJF's onset: everything the plant does
+happens inside this diagram, so a plain Simulator around the station gets it. Joint friction (stiction,
+Stribeck drop, viscous) is part of the plant (``plant.friction``). The sensor fault channels sit after
 the encoders (JPF, so a position fault also corrupts the derived velocity, as on the real board) and
 after the velocity filter (JVF). The fault schedule comes from the scenario and is known only to this side.
 ``plant_state`` (true [q; v]) and ``query_object`` exist for logging and visualization only: nothing on
 the controller side may read them (tests/test_wiring.py checks it).
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import MatrixGain, PassThrough, Saturation
+from pydrake.systems.primitives import AffineSystem, MatrixGain, PassThrough, Saturation
 
 from coopft_drake.faults.channels import SensorFaultChannel
 from coopft_drake.faults.injector import FaultInjector
 from coopft_drake.faults.schedule import schedule_from_scenario
+from coopft_drake.plant.actuator import ActuatorModel
+from coopft_drake.plant.brakes import RELEASED_VELOCITY, JointBrakes
 from coopft_drake.plant.cooperative import CooperativePlant, actuation_order, add_cooperative_plant
+from coopft_drake.plant.realism import resolve_realism
 from coopft_drake.scenario import Scenario
 from coopft_drake.sensors.encoders import JointEncoders
 from coopft_drake.sensors.velocity_filter import AdaptiveVelocityFilter, default_band
@@ -74,15 +80,35 @@ def encoder_resolution(counts_per_rev: int) -> float:
 def make_station(scenario: Scenario) -> Station:
     """Builds the simulated station diagram (named ``station``) from the scenario."""
     builder = DiagramBuilder()
-    cp = add_cooperative_plant(builder, scenario.plant)
+    realism = resolve_realism(scenario)
+    cp = add_cooperative_plant(builder, scenario.plant, realism)
     plant = cp.plant
     n = 3 * cp.num_arms
     period = scenario.control.period
+    h = scenario.plant.time_step
     se = scenario.sensors
     res = encoder_resolution(se.encoder_counts_per_rev)
 
     schedule = schedule_from_scenario(scenario.faults)
+    command = builder.AddNamedSystem("command_input", PassThrough(n))
+    builder.ExportInput(command.get_input_port(), "joint_torque_commanded")
+    torque = command.get_output_port()
+    if realism.has_actuator_model:
+        actuator = builder.AddNamedSystem(
+            "actuators",
+            ActuatorModel(
+                dataclasses.replace(realism, latency=_on_step(realism.latency, h)),
+                cp.position_indices,
+                plant.num_multibody_states(),
+                period,
+                scenario.seed,
+            ),
+        )
+        builder.Connect(torque, actuator.GetInputPort("joint_torque_commanded"))
+        builder.Connect(plant.get_state_output_port(), actuator.GetInputPort("plant_state"))
+        torque = actuator.GetOutputPort("joint_torque_actuated")
     injector = builder.AddNamedSystem("fault_injector", FaultInjector(schedule, n))
+    builder.Connect(torque, injector.GetInputPort("joint_torque_commanded"))
     limits = builder.AddNamedSystem("torque_limits", Saturation(-cp.effort_limit, cp.effort_limit))
     builder.Connect(injector.GetOutputPort("joint_torque_applied"), limits.get_input_port())
     order = actuation_order(cp)
@@ -91,9 +117,7 @@ def make_station(scenario: Scenario) -> Station:
     to_actuation = builder.AddNamedSystem("actuation_order", MatrixGain(permutation))
     builder.Connect(limits.get_output_port(), to_actuation.get_input_port())
     builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port())
-    builder.ExportInput(injector.GetInputPort("joint_torque_commanded"), "joint_torque_commanded")
-    brakes = builder.AddNamedSystem("brakes", PassThrough(n))
-    builder.ExportInput(brakes.get_input_port(), "joint_brake_commanded")
+    _add_brakes_and_friction(builder, cp, schedule, period, _on_step(realism.brake_delay, h))
 
     encoders = builder.AddNamedSystem(
         "encoders",
@@ -118,7 +142,14 @@ def make_station(scenario: Scenario) -> Station:
 
     ft = builder.AddNamedSystem(
         "wrist_ft_sensors",
-        WristForceTorqueSensors([j.index() for j in cp.ft_joints], se.wrench_noise_std, period, scenario.seed),
+        WristForceTorqueSensors(
+            [j.index() for j in cp.ft_joints],
+            se.wrench_noise_std,
+            period,
+            scenario.seed,
+            bias=realism.wrench_bias,
+            drift=realism.wrench_drift,
+        ),
     )
     builder.Connect(plant.get_reaction_forces_output_port(), ft.GetInputPort("reaction_forces"))
 
@@ -130,3 +161,61 @@ def make_station(scenario: Scenario) -> Station:
     diagram = builder.Build()
     diagram.set_name("station")
     return Station(diagram=diagram, cooperative=cp)
+
+
+def _on_step(duration: float, time_step: float) -> float:
+    """``duration`` rounded to a whole number of plant steps (what a discrete plant can resolve)."""
+    return round(duration / time_step) * time_step
+
+
+def _add_brakes_and_friction(builder: DiagramBuilder, cp: CooperativePlant, schedule, period: float, delay: float) -> None:
+    """The brakes (coopft_drake/plant/brakes.py) and the sliding part of the Stribeck friction.
+
+    Brakes: ``JointBrakes`` -> per arm, an affine map to the desired state of the arm's PD actuators
+    (each brake pair: desired velocity 0 engaged, +-RELEASED_VELOCITY released; stiction actuators: 0).
+    Friction: the stiction actuator (effort limit = static friction) holds a joint at rest and slides
+    with the static friction; the Stribeck drop (static - coulomb) * clamp(v / v_s, -1, 1) is added
+    back explicitly (bounded, so it cannot destabilise the step), leaving coulomb once |v| > v_s.
+    """
+    plant, r = cp.plant, cp.realism
+    n = 3 * cp.num_arms
+    brakes = builder.AddNamedSystem(
+        "brakes",
+        JointBrakes([(f.index, f.onset, f.clear) for f in schedule if f.kind == "LJF"], n, period, delay),
+    )
+    builder.ExportInput(brakes.GetInputPort("joint_brake_commanded"), "joint_brake_commanded")
+    engaged = brakes.GetOutputPort("brake_engaged")
+    brake_of = {
+        a.index(): (k, side) for k, pair in enumerate(cp.brake_actuators) for side, a in zip((1.0, -1.0), pair, strict=True)
+    }
+    for i, arm in enumerate(cp.arm_instances):
+        indices = sorted(plant.GetJointActuatorIndices(arm))
+        na = len(indices)
+        D, y0 = np.zeros((2 * na, n)), np.zeros(2 * na)
+        for slot, index in enumerate(indices):
+            if index in brake_of:
+                k, side = brake_of[index]
+                D[na + slot, k] = -side * RELEASED_VELOCITY
+                y0[na + slot] = side * RELEASED_VELOCITY
+        desired = builder.AddNamedSystem(f"arm{i + 1}_brake_desired_state", _affine(D, y0))
+        builder.Connect(engaged, desired.get_input_port())
+        builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(arm))
+    nv, vi = plant.num_velocities(), cp.velocity_indices
+    drop = r.static - r.coulomb
+    if not np.any(drop > 0):
+        return
+    gain = np.zeros((nv, plant.num_multibody_states()))
+    gain[vi, plant.num_positions() + vi] = drop / r.stribeck_velocity
+    slope = builder.AddNamedSystem("stribeck_slope", MatrixGain(gain))
+    builder.Connect(plant.get_state_output_port(), slope.get_input_port())
+    limit = np.zeros(nv)
+    limit[vi] = drop
+    clamp = builder.AddNamedSystem("stribeck_drop", Saturation(-limit, limit))
+    builder.Connect(slope.get_output_port(), clamp.get_input_port())
+    builder.Connect(clamp.get_output_port(), plant.get_applied_generalized_force_input_port())
+
+
+def _affine(D: np.ndarray, y0: np.ndarray):
+    """A stateless y = D u + y0 (drake's AffineSystem)."""
+    ny, nu = D.shape
+    return AffineSystem(np.zeros((0, 0)), np.zeros((0, nu)), np.zeros(0), np.zeros((ny, 0)), D, y0)

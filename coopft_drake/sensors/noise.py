@@ -16,6 +16,7 @@ _MASK = (1 << 64) - 1
 
 STREAM_ENCODERS = 1
 STREAM_WRENCH = 2
+STREAM_ACTUATOR = 3
 
 
 def _splitmix64(z: int) -> int:

@@ -32,13 +32,18 @@ class WristForceTorqueSensors(LeafSystem):
     [fx, fy, mz] per arm in each sensor's frame, plus Gaussian noise scaled per component (a new sample
     every ``period``, counter-based, seeded by the context's numeric parameter ``seed``). The plant's
     reaction forces are those of its last step (its output ports are sampled), so they read zero before
-    the first step.
+    the first step. With the realistic plant profile each component also carries a constant bias and a
+    slow linear drift (strain gauges after taring).
     """
 
-    def __init__(self, ft_joint_indices, noise_std, period: float, seed: int = 0):
+    def __init__(self, ft_joint_indices, noise_std, period: float, seed: int = 0, bias=None, drift=None):
+        """``bias`` (m, 3) constant offsets and ``drift`` (m, 3) drift rates [per s] of each arm's
+        [fx, fy, mz] (the plant profile's per-run draws); None = none."""
         super().__init__()
         self._joints = [int(i) for i in ft_joint_indices]
         m = len(self._joints)
+        self._bias = None if bias is None or not np.any(bias) else np.asarray(bias, dtype=float).reshape(-1).tolist()
+        self._drift = None if drift is None or not np.any(drift) else np.asarray(drift, dtype=float).reshape(-1).tolist()
         std = np.tile(np.asarray(noise_std, dtype=float), m)
         self._std_list, self._any_noise = std.tolist(), bool(np.any(std > 0))
         self._T = float(period)
@@ -64,6 +69,11 @@ class WristForceTorqueSensors(LeafSystem):
             seed = int(context.get_numeric_parameter(self._seed).value()[0])
             noise = gaussian_list(seed, STREAM_WRENCH, tick_index(context.get_time(), self._T), len(h))
             h = [v + s * w for v, s, w in zip(h, self._std_list, noise, strict=True)]
+        if self._bias is not None:
+            h = [v + b for v, b in zip(h, self._bias, strict=True)]
+        if self._drift is not None:
+            t = context.get_time()
+            h = [v + d * t for v, d in zip(h, self._drift, strict=True)]
         output.SetFromVector(h)
 
 

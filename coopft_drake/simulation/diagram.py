@@ -13,12 +13,19 @@ from coopft_drake.control.joint_hold import JointHoldController
 from coopft_drake.control.trajectory import LoadPlan, LoadTrajectorySource, quintic_plan
 from coopft_drake.fdi.kinematic import KinematicFDI, KinematicFdiConfig, reading_noise
 from coopft_drake.fdi.momentum import MomentumFDI
-from coopft_drake.fdi.neural import ModelError, NeuralFDI, default_model_path, load_model
+from coopft_drake.fdi.neural import (
+    ModelError,
+    NeuralFDI,
+    check_model_method,
+    default_model_path,
+    fdi_model_path,
+    load_model,
+)
 from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import arm_inertias
 from coopft_drake.plant.station import STATION_OUTPUTS, Station, encoder_resolution, make_station
-from coopft_drake.scenario import Scenario
+from coopft_drake.scenario import Scenario, resolve_fdi
 from coopft_drake.supervisor.supervisor import Supervisor
 
 CONTROL_LOG_DELAY = 1
@@ -27,8 +34,8 @@ trajectory state); :func:`coopft_drake.simulation.run.collect_log` shifts their 
 
 
 def neural_detector(scenario: Scenario) -> str:
-    """The FSJF/LJF detector the scenario gets ("auto" resolved)."""
-    d = scenario.fdi.detector
+    """The FSJF/LJF detector the scenario gets ("auto" resolved; fdi.method paper: mlp_rbfn)."""
+    d = resolve_fdi(scenario.fdi).detector
     if d != "auto":
         return d
     if scenario.fdi.model or default_model_path(scenario.plant.arms).is_file():
@@ -65,27 +72,47 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
         scenario.fdi.consecutive,
         scenario.fdi.zeta_threshold,
         max_faults=scenario.fdi.max_joint_faults,
-        criterion=scenario.fdi.criterion,
+        criterion=resolve_fdi(scenario.fdi).criterion,
         residual_leak=model.residual_leak,
     )
 
 
 def make_neural_fdi(scenario: Scenario, cp=None) -> NeuralFDI:
-    """The neural FDI with the scenario's model file (or the one shipped for its arm count)."""
-    path = scenario.fdi.model or default_model_path(scenario.plant.arms)
-    model = load_model(path, scenario.plant.arms)
+    """The neural FDI with the scenario's model file (or the one shipped for its arm count and method),
+    criterion, d and delta after the method's preset (:func:`coopft_drake.scenario.resolve_fdi`); the model
+    must suit the method (:func:`coopft_drake.fdi.neural.check_model_method`)."""
+    f = resolve_fdi(scenario.fdi)
+    m = scenario.plant.arms
+    path = fdi_model_path(f, m)
+    model = load_model(path, m)
     check_model_period(path, model, scenario.control.period)
-    f = scenario.fdi
+    check_model_method(path, model, f.method)
     return NeuralFDI(model, scenario.control.period, f.consecutive, f.zeta_threshold, f.max_joint_faults, f.criterion)
 
 
-def make_kinematic_fdi(scenario: Scenario, cp) -> KinematicFDI:
-    """The kinematic FDI with its noise model from the scenario's sensor settings."""
+def kinematic_noise(scenario: Scenario) -> tuple:
+    """(sigma_q, sigma_v, source) of the kinematic FDI's noise model: the calibration on fault-free data
+    stored in the neural FDI model the run uses (``coopft train`` makes it); without a model, the
+    encoder's datasheet values (resolution and ``sensors.position_noise_std``: a bring-up default, logged
+    as such, which a calibrated deployment never uses)."""
+    if neural_detector(scenario) == "mlp_rbfn":
+        f = resolve_fdi(scenario.fdi)
+        path = fdi_model_path(f, scenario.plant.arms)
+        noise = load_model(path, scenario.plant.arms).meta.get("kinematic_noise")
+        if noise is None:
+            raise ModelError(f"{path} holds no kinematic FDI noise calibration (retrain it with `coopft train`)")
+        return float(noise["sigma_q"]), float(noise["sigma_v"]), f"calibrated ({path})"
     se = scenario.sensors
     sigma_q, sigma_v = reading_noise(
         encoder_resolution(se.encoder_counts_per_rev), se.position_noise_std, scenario.control.period
     )
-    f = scenario.fdi
+    return sigma_q, sigma_v, "datasheet"
+
+
+def make_kinematic_fdi(scenario: Scenario, cp) -> KinematicFDI:
+    """The kinematic FDI with its noise model from :func:`kinematic_noise`."""
+    sigma_q, sigma_v, _ = kinematic_noise(scenario)
+    f = resolve_fdi(scenario.fdi)  # fdi.method paper: the paper's Euclidean gammas unless the scenario sets them
     cfg = KinematicFdiConfig(sigma_q, sigma_v, f.k_detect, f.k_isolate, f.gamma_p1, f.gamma_p2, f.gamma_v1, f.gamma_v2)
     return KinematicFDI(cp.geometry, cfg, scenario.control.period)
 

@@ -10,7 +10,6 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from coopft_drake.control.trajectory import evaluate_plan
-from coopft_drake.faults.schedule import event_times, schedule_from_scenario
 from coopft_drake.kinematics.planar import chain_kinematics, loop_closure_errors
 from coopft_drake.scenario import Scenario, dump_scenario
 from coopft_drake.simulation import metrics
@@ -87,44 +86,23 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
 
 
 def _step_boundaries(scenario: Scenario) -> list:
-    """Where the run loop stops: every control tick, and every fault onset/clear (locks apply exactly)."""
+    """Where the run loop stops to check for divergence: every control tick, and the end. (Brakes, locks
+    and faults act inside the diagram: nothing is applied between these steps.)"""
     period, duration = scenario.control.period, scenario.duration
     ticks = {round(k * period, 12) for k in range(1, int(np.floor(duration / period + 1e-9)) + 1)}
-    events = {t for t in event_times(schedule_from_scenario(scenario.faults)) if 0.0 < t < duration}
-    return sorted(ticks | events | {duration})
-
-
-def apply_joint_locks(built: CoopftDiagram, root_context) -> None:
-    """Locks (Joint.Lock) the joints the fault injector flags (LJF) or the brake command holds, and
-    unlocks the others (plant side only)."""
-    station = built.station.diagram
-    injector = station.GetSubsystemByName("fault_injector")
-    flags = injector.GetOutputPort("joint_locked").Eval(injector.GetMyContextFromRoot(root_context)).copy()
-    brake_port = station.GetInputPort("joint_brake_commanded")
-    station_ctx = station.GetMyContextFromRoot(root_context)
-    if brake_port.HasValue(station_ctx):
-        flags = np.maximum(flags, brake_port.Eval(station_ctx))
-    plant = built.cooperative.plant
-    plant_ctx = plant.GetMyMutableContextFromRoot(root_context)
-    for joint, flag in zip((j for arm in built.cooperative.joints for j in arm), flags, strict=True):
-        if flag > 0.5 and not joint.is_locked(plant_ctx):
-            joint.Lock(plant_ctx)
-        elif flag <= 0.5 and joint.is_locked(plant_ctx):
-            joint.Unlock(plant_ctx)
+    return sorted({t for t in ticks if t < duration} | {duration})
 
 
 def _advance_with_progress(simulator: Simulator, built: CoopftDiagram, duration: float, progress: bool, reason: list) -> None:
-    """Advances from boundary to boundary (control ticks and fault events), applying joint locks and
-    checking for divergence at each (a per-step monitor would cost a Python call every plant step)."""
+    """Advances from control tick to control tick, checking for divergence at each (a per-step monitor
+    would cost a Python call every plant step)."""
     from tqdm import tqdm
 
     context = simulator.get_mutable_context()
     boundaries = _step_boundaries(built.scenario)
     with tqdm(total=duration, unit="s", desc="simulating", delay=3.0, disable=not progress, leave=False) as bar:
-        apply_joint_locks(built, context)
         for k, t in enumerate(boundaries):
             simulator.AdvanceTo(t)
-            apply_joint_locks(built, context)
             if k % 10 == 0 or t >= duration:
                 bar.update(context.get_time() - bar.n)
             why = _divergence(built, context)
