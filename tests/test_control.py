@@ -174,9 +174,11 @@ def test_brake_strategy_holds_every_joint_then_replans_from_rest():
     t_switch = s["reconfigurations"][0]["time"]
     assert s["reconfigurations"][0]["strategy"] == "brake" and not s["diverged"]
     t, v = r.log["true_time"], r.log["v_true"]
-    # The brake command set at the switch tick is applied by the run loop at the next boundary (one period).
-    held = (t > t_switch + 0.05 + 1e-6) & (t < t_switch + BRAKE_HOLD + 0.05 - 1e-6)
-    assert held.any() and np.abs(v[held]).max() < 1e-9
+    # The brakes (ideal: no engagement delay) grip from the plant step after the switch tick and release
+    # from the step after the tick BRAKE_HOLD later; held, a near-rigid SAP actuator creeps by torque / Kd.
+    h = sc.plant.time_step
+    held = (t > t_switch + 2 * h + 1e-6) & (t < t_switch + BRAKE_HOLD - 1e-6)
+    assert held.any() and np.abs(v[held]).max() < 2e-5
     assert np.abs(v[t > t_switch + BRAKE_HOLD + 0.15]).max() > 1e-3  # released and moving again
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
 

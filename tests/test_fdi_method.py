@@ -21,6 +21,9 @@ from coopft_drake.scenario import (
     resolve_fdi,
 )
 
+NOISE = {"sigma_q": 1.0e-4, "sigma_v": 4.0e-3}
+"""A kinematic FDI noise calibration for the test-made models (coopft train stores a measured one)."""
+
 PAPER = {"detector": "mlp_rbfn", "criterion": "paper", "consecutive": 4, "zeta_threshold": 4e-3}
 PAPER_GAMMAS = {"gamma_p1": 0.05, "gamma_p2": 0.05, "gamma_v1": 1.5, "gamma_v2": 1.5}
 
@@ -43,7 +46,12 @@ def _model_file(path, leak: float, method: str, arms: int = 2):
         for _ in range(arms)
     ]
     rbfn = NN.RbfnWeights(rng.normal(size=(7, 2 * n)), np.ones(7), rng.normal(size=(8, 6 * arms + 1)), np.ones(n))
-    save_model(path, NeuralFdiModel(mlps, rbfn, {"residual_leak": leak, "control_period": 0.05, "method": method}))
+    save_model(
+        path,
+        NeuralFdiModel(
+            mlps, rbfn, {"residual_leak": leak, "control_period": 0.05, "method": method, "kinematic_noise": NOISE}
+        ),
+    )
     return path
 
 

@@ -79,7 +79,7 @@ def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
     return sq, float(np.sqrt(2.0) * sq / period)
 
 
-CALIBRATION_TAIL = 0.75
+CALIBRATION_TAIL = 0.9
 """A calibration keeps the largest fault-free statistic it saw below this fraction of ``k_detect``: the
 readings are not exactly Gaussian (quantization, the velocity filter's lag under acceleration, plant
 effects), so the chi-square fit alone could leave the tail above the threshold."""

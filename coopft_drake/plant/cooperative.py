@@ -168,7 +168,7 @@ def add_cooperative_plant(
         parser = Parser(plant, model_name_prefix=f"arm{i + 1}")
         add_package_paths(parser.package_map())
         text = model_text(parser.package_map(), ARM_URL)
-        nominal_links = _nominal_links(text, realism)
+        nominal_links = _nominal_links(text, realism, str(resolve_model_url(parser.package_map(), ARM_URL)))
         true_links = [
             (mass * realism.mass_scale[i, k], com, izz * realism.inertia_scale[i, k])
             for k, (mass, com, izz) in enumerate(nominal_links)
@@ -242,10 +242,10 @@ def add_cooperative_plant(
     )
 
 
-def _nominal_links(text: str, realism: PlantRealism) -> list:
+def _nominal_links(text: str, realism: PlantRealism, source: str) -> list:
     """[(mass, com, izz about the centre)] of links 1-3: the SDF's, with the profile's nominal inertias and
     centres where it gives them."""
-    links = arm_link_inertials(text)
+    links = arm_link_inertials(text, source)
     if realism.link_inertia is not None:
         links = [(m, c, float(i)) for (m, c, _), i in zip(links, realism.link_inertia, strict=True)]
     if realism.link_com is not None:

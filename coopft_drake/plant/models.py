@@ -82,16 +82,20 @@ def load_sdf_with_mass(path: Path, mass: float) -> str:
     return ET.tostring(tree.getroot(), encoding="unicode")
 
 
-def arm_link_inertials(text: str) -> list:
-    """[(mass, com_x, izz about the centre of mass)] of links 1-3 in an arm SDF text."""
-    root = ET.fromstring(text)
-    out = []
-    for k in (1, 2, 3):
-        inertial = root.find(f"./model/link[@name='link{k}']/inertial")
-        if inertial is None:
-            raise ModelFileError(f"arm model has no <inertial> for link{k}")
-        pose = (inertial.findtext("pose") or "0 0 0 0 0 0").split()
-        out.append((float(inertial.findtext("mass")), float(pose[0]), float(inertial.find("inertia").findtext("izz"))))
+def arm_link_inertials(text: str, source: str = "the arm model") -> list:
+    """[(mass, com_x, izz about the centre of mass)] of links 1-3 in an arm SDF text (``source`` names
+    the file in errors)."""
+    try:
+        root = ET.fromstring(text)
+        out = []
+        for k in (1, 2, 3):
+            inertial = root.find(f"./model/link[@name='link{k}']/inertial")
+            if inertial is None:
+                raise ModelFileError(f"{source} has no <inertial> for link{k}")
+            pose = (inertial.findtext("pose") or "0 0 0 0 0 0").split()
+            out.append((float(inertial.findtext("mass")), float(pose[0]), float(inertial.find("inertia").findtext("izz"))))
+    except (ET.ParseError, TypeError, ValueError, AttributeError, IndexError) as e:
+        raise ModelFileError(f"cannot read the link inertias of {source}: {e}") from None
     return out
 
 

@@ -98,7 +98,9 @@ def kinematic_noise(scenario: Scenario) -> tuple:
     if neural_detector(scenario) == "mlp_rbfn":
         f = resolve_fdi(scenario.fdi)
         path = fdi_model_path(f, scenario.plant.arms)
-        noise = load_model(path, scenario.plant.arms).meta.get("kinematic_noise")
+        model = load_model(path, scenario.plant.arms)
+        check_model_method(path, model, f.method)
+        noise = model.meta.get("kinematic_noise")
         if noise is None:
             raise ModelError(f"{path} holds no kinematic FDI noise calibration (retrain it with `coopft train`)")
         return float(noise["sigma_q"]), float(noise["sigma_v"]), f"calibrated ({path})"
