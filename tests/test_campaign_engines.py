@@ -14,6 +14,7 @@ from coopft_drake.evaluation import table1 as T
 from coopft_drake.evaluation.store import CampaignParamsError
 from coopft_drake.evaluation.table1 import CampaignIncomplete, CampaignRun, evaluate, run_one, spec_fields
 from coopft_drake.fdi.dataset import RunSpec
+from coopft_drake.fdi.neural import default_model_path
 from coopft_drake.scenario import ScenarioError, load_scenario
 
 
@@ -135,7 +136,8 @@ def test_protocol_options_reach_every_run_and_the_table(tmp_path, monkeypatch):
     assert (t["profile"], t["method"], t["split"]) == ("realistic", "default", "validation")
     p = json.loads((tmp_path / "campaign.json").read_text())
     assert (p["profile"], p["method"], p["split"], p["seed"]) == ("realistic", "default", "validation", 12345)
-    assert p["overrides"] == ["fdi: {consecutive: 3}"] and p["neural_fdi_model_sha256"] == T.model_fingerprint()
+    realistic_model = default_model_path(2, profile="realistic")  # the shipped model of the realistic plant
+    assert p["overrides"] == ["fdi: {consecutive: 3}"] and p["neural_fdi_model_sha256"] == T.model_fingerprint(realistic_model)
     assert len(seen) == 13 and all(job.spec.overrides == seen[0].spec.overrides for job in seen)
     scenario = seen[0].spec.scenario(detector="auto")
     assert (scenario.plant.profile, scenario.fdi.method, scenario.fdi.consecutive) == ("realistic", "default", 3)

@@ -245,12 +245,7 @@ def check_runs(runs: list) -> str:
         return "none"
     residual = "momentum" if detector == "momentum" else "mlp"
     arms = scenario.plant.arms
-    model_path = getattr(neural, "fdi_model_path", None)  # the method-aware resolution, where there is one
-    path = (
-        model_path(scenario.fdi, arms, residual)
-        if model_path
-        else scenario.fdi.model or neural.default_model_path(arms, residual)
-    )
+    path = neural.fdi_model_path(scenario.fdi, arms, residual, profile=scenario.plant.profile)
     model = neural.load_model(path, arms)
     check_model_period(path, model, scenario.control.period)
     check_method = getattr(neural, "check_model_method", None)

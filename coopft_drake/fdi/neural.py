@@ -66,12 +66,17 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
     """Loads a model file; raises ModelError naming the file and what was expected."""
     path = Path(path)
     if not path.is_file():
-        if path.name.startswith("paper_m") and path.parent == default_model_path(2).parent:
-            m = path.stem[len("paper_m") :]
+        if path.parent == default_model_path(2).parent and path.name.startswith(("paper_", "default_realistic_")):
+            m = path.stem.rsplit("_m", 1)[-1]
+            paper, realistic = path.name.startswith("paper_"), "_realistic_" in path.name
+            if paper:
+                what = "fdi.method paper needs a model trained on the raw residual"
+            else:
+                what = "plant.profile realistic needs a model trained on the realistic plant"
+            options = (" --method paper --budget paper" if paper else "") + (" --profile realistic" if realistic else "")
             raise ModelError(
-                f"fdi.method paper needs a model trained on the raw residual and none is shipped ({path} not found): "
-                f"train one with `coopft train --method paper --budget paper --arms {m} --out DIR` and set fdi.model: "
-                f"DIR/model_m{m}.npz"
+                f"{what} and none is shipped ({path} not found): train one with `coopft train{options} --arms {m} "
+                f"--out DIR` and set fdi.model: DIR/model_m{m}.npz"
             )
         raise ModelError(f"neural FDI model {path} not found (make one with `coopft train --out DIR`)")
     try:
@@ -102,24 +107,28 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
     return NeuralFdiModel(mlps, rbfn, meta)
 
 
-def default_model_path(num_arms: int, residual: str = "mlp", method: str = "default") -> Path:
+def default_model_path(num_arms: int, residual: str = "mlp", method: str = "default", profile: str = "ideal") -> Path:
     """The model shipped with the package for ``num_arms`` arms (``residual`` "mlp" or "momentum"):
     default_m{m}.npz, momentum_m{m}.npz; with ``method`` "paper" the MLP + RBFN model trained the
-    paper's way, paper_m{m}.npz (``coopft train --method paper``: raw residual), if one is shipped."""
+    paper's way, paper_m{m}.npz (``coopft train --method paper``: raw residual). With ``profile``
+    "realistic" the model trained on the realistic plant, default_realistic_m{m}.npz or
+    paper_realistic_m{m}.npz (a detector trained on the ideal plant raises false alarms on it:
+    docs/results.md), where one is shipped."""
     from coopft_drake.plant.models import models_root
 
     if residual == "momentum":
         name = f"momentum_m{num_arms}.npz"
     else:
-        name = f"paper_m{num_arms}.npz" if method == "paper" else f"default_m{num_arms}.npz"
+        kind = "paper" if method == "paper" else "default"
+        name = f"{kind}_realistic_m{num_arms}.npz" if profile == "realistic" else f"{kind}_m{num_arms}.npz"
     return models_root() / "neural_fdi" / name
 
 
-def fdi_model_path(fdi, num_arms: int, residual: str = "mlp") -> Path:
+def fdi_model_path(fdi, num_arms: int, residual: str = "mlp", profile: str = "ideal") -> Path:
     """The model file the FSJF/LJF detector of a scenario's FDI settings loads: ``fdi.model``, else the
-    one shipped for the arm count, residual and method (:func:`default_model_path`). ``fdi`` is a
-    ``coopft_drake.scenario.FdiConfig`` (resolved or not: the method is read as it is)."""
-    return Path(fdi.model) if fdi.model else default_model_path(num_arms, residual, fdi.method)
+    one shipped for the arm count, residual, method and plant profile (:func:`default_model_path`).
+    ``fdi`` is a ``coopft_drake.scenario.FdiConfig`` (resolved or not: the method is read as it is)."""
+    return Path(fdi.model) if fdi.model else default_model_path(num_arms, residual, fdi.method, profile)
 
 
 def check_model_method(path, model: "NeuralFdiModel", method: str) -> None:

@@ -38,12 +38,16 @@ def neural_detector(scenario: Scenario) -> str:
     d = resolve_fdi(scenario.fdi).detector
     if d != "auto":
         return d
-    if scenario.fdi.model or default_model_path(scenario.plant.arms).is_file():
+    if scenario.fdi.model or fdi_model_path(scenario.fdi, scenario.plant.arms, profile=scenario.plant.profile).is_file():
         return "mlp_rbfn"
+    profile = scenario.plant.profile
     logging.getLogger("coopft_drake").warning(
-        "no neural FDI model shipped for %d arms: FSJF/LJF are not detected (train one with `coopft train --arms %d`)",
+        "no neural FDI model shipped for %d arms and the %s plant: FSJF/LJF are not detected (train one with "
+        "`coopft train --arms %d%s`)",
         scenario.plant.arms,
+        profile,
         scenario.plant.arms,
+        " --profile realistic" if profile == "realistic" else "",
     )
     return "none"
 
@@ -83,7 +87,7 @@ def make_neural_fdi(scenario: Scenario, cp=None) -> NeuralFDI:
     must suit the method (:func:`coopft_drake.fdi.neural.check_model_method`)."""
     f = resolve_fdi(scenario.fdi)
     m = scenario.plant.arms
-    path = fdi_model_path(f, m)
+    path = fdi_model_path(f, m, profile=scenario.plant.profile)
     model = load_model(path, m)
     check_model_period(path, model, scenario.control.period)
     check_model_method(path, model, f.method)
@@ -97,7 +101,7 @@ def kinematic_noise(scenario: Scenario) -> tuple:
     as such, which a calibrated deployment never uses)."""
     if neural_detector(scenario) == "mlp_rbfn":
         f = resolve_fdi(scenario.fdi)
-        path = fdi_model_path(f, scenario.plant.arms)
+        path = fdi_model_path(f, scenario.plant.arms, profile=scenario.plant.profile)
         model = load_model(path, scenario.plant.arms)
         check_model_method(path, model, f.method)
         noise = model.meta.get("kinematic_noise")
