@@ -88,3 +88,14 @@ def test_run_recipes_do_not_tie_model_error_or_mode_to_a_joint():
             assert Counter(sp.model_error for sp in runs) == {-0.1: 2, 0.1: 2}
             if kind in ("JPF", "JVF"):
                 assert sorted(sp.fault_mode for sp in runs) == sorted(SENSOR_MODES)
+
+
+def test_at_goal_needs_the_final_error_within_tolerance_and_no_safe_stop():
+    from coopft_drake.evaluation.counting import at_goal
+
+    ok = {"final_load_error": {"position": 0.004, "orientation": 0.01}, "reconfigurations": [], "diverged": False}
+    assert at_goal(ok)
+    assert not at_goal(ok | {"final_load_error": {"position": 0.006, "orientation": 0.01}})
+    assert not at_goal(ok | {"final_load_error": {"position": 0.001, "orientation": 0.03}})
+    assert not at_goal(ok | {"reconfigurations": [{"controller": "stopped"}]})
+    assert not at_goal(ok | {"final_load_error": None}) and not at_goal(ok | {"diverged": True})

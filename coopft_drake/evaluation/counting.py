@@ -9,7 +9,10 @@ detected, and the counts do not depend on the order of the records.
 - isolated: the first declaration at or after the onset names the injected kind, arm and joint;
 - false alarm: a declaration in a fault-free run (rate over the fault-free runs); declarations before
   the onset in faulty runs are counted separately (``declarations_before_onset``);
-- MTD: mean of (first declaration at or after the onset - onset) over the detected runs.
+- MTD: mean of (first declaration at or after the onset - onset) over the detected runs;
+- at goal: the load ends within GOAL_TOLERANCE of the pose it was finally sent to (the goal, or after an
+  LJF the nearest goal reachable with the joint locked), not safe-stopped. Meaningful only when runs last
+  long enough for the (replanned) motion to end (``coopft evaluate --duration``).
 """
 
 import math
@@ -18,6 +21,18 @@ KINDS = ("FSJF", "LJF", "JPF", "JVF")
 NOT_DETECTED = "none"
 ONSET_TOLERANCE = 1e-9
 """[s] a declaration this close before the onset counts as at the onset (float round-off of tick times)."""
+GOAL_TOLERANCE = (5e-3, 0.02)
+"""[m, rad] the load counts as at the goal within this final position and orientation error."""
+
+
+def at_goal(record: dict) -> bool:
+    """The run ended with the load at the pose it was finally sent to (module docstring)."""
+    e = record.get("final_load_error") or {}
+    pos, ori = e.get("position"), e.get("orientation")
+    stopped = any(r.get("controller") == "stopped" for r in record.get("reconfigurations") or [])
+    if pos is None or ori is None or stopped or record.get("diverged"):
+        return False
+    return bool(pos <= GOAL_TOLERANCE[0] and ori <= GOAL_TOLERANCE[1])
 
 
 def first_after_onset(record: dict) -> dict | None:
@@ -65,7 +80,9 @@ def rates(faulty: list, fault_free: list) -> dict:
 
 def _group_rates(records: list) -> dict:
     r = rates(records, [])
-    return {k: r[k] for k in ("faulty_runs", "detected", "isolated", "detection_rate", "isolation_rate", "mtd")}
+    out = {k: r[k] for k in ("faulty_runs", "detected", "isolated", "detection_rate", "isolation_rate", "mtd")}
+    n = sum(at_goal(x) for x in records)
+    return out | {"at_goal": n, "at_goal_rate": n / len(records) if records else None}
 
 
 def by_kind(records: list) -> dict:

@@ -487,12 +487,18 @@ def table_md(result: dict) -> str:
         for s in result["sets"]
     ]
     lines += [f"- {n}" for n in notes]
-    lines += ["", "## Per kind", "", "| set | kind | runs | detected | isolated | MTD |", "|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Per kind",
+        "",
+        "| set | kind | runs | detected | isolated | MTD | load at goal |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for s in result["sets"]:
         for kind, k in s["by_kind"].items():
             lines.append(
                 f"| {s['set']} | {kind} | {k['faulty_runs']} | {_pct(k['detection_rate'])} | {_pct(k['isolation_rate'])} | "
-                f"{_sec(k['mtd'])} |"
+                f"{_sec(k['mtd'])} | {_pct(k.get('at_goal_rate'))} |"
             )
     lines += ["", "## Per joint", "", "| set | fault | runs | detected | isolated | MTD |", "|---|---|---|---|---|---|"]
     for s in result["sets"]:
