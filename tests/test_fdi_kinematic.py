@@ -186,3 +186,24 @@ def test_scalar_covariance_and_twists_match_the_vectorized_forms():
         ref = float(np.sqrt(max(d @ np.linalg.solve(DD[0] + DD[1], d), 0.0)))
         assert KF.independent_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-14)
         assert KF._cofactor_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-12)
+
+
+def test_noise_calibration_recovers_the_reading_noise_of_fault_free_data():
+    from coopft_drake.fdi.kinematic import CALIBRATION_TAIL, calibrate_reading_noise
+    from coopft_drake.kinematics.planar import cooperative_inverse_kinematics
+    from coopft_drake.plant.cooperative import default_geometry
+    from coopft_drake.scenario import PlantConfig
+
+    g = default_geometry(PlantConfig())
+    q0 = cooperative_inverse_kinematics(np.zeros(3), g)
+    rng = np.random.default_rng(1)
+    sq, sv = 2.0e-4, 5.0e-3
+    P = q0 + sq * rng.standard_normal((3000, 6))
+    V = sv * rng.standard_normal((3000, 6))
+    cal = calibrate_reading_noise(P, V, g, k_detect=6.0)
+    assert cal["chi2_sigma_q"] == pytest.approx(sq, rel=0.05) and cal["chi2_sigma_v"] == pytest.approx(sv, rel=0.05)
+    # the tail rule: the largest fault-free statistic ends below CALIBRATION_TAIL * k_detect
+    assert cal["tail_q"] / cal["sigma_q"] <= CALIBRATION_TAIL * 6.0 + 1e-12
+    assert cal["sigma_q"] >= cal["chi2_sigma_q"] and cal["samples"] == 3000
+    with pytest.raises(ValueError, match="no finite"):
+        calibrate_reading_noise(np.full((2, 6), np.nan), np.zeros((2, 6)), g, 6.0)

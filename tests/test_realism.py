@@ -171,3 +171,17 @@ def test_bad_realism_values_name_their_field(override, field):
     with pytest.raises(ScenarioError) as e:
         load_scenario(overrides=[override])
     assert e.value.field == field
+
+
+def test_the_kinematic_fdi_noise_model_is_the_models_calibration_not_the_simulator_settings():
+    from coopft_drake.fdi.neural import default_model_path, load_model
+    from coopft_drake.simulation.diagram import build_diagram, kinematic_noise
+
+    for profile in ("ideal", "realistic"):
+        s = load_scenario(overrides=[f"plant: {{profile: {profile}}}", "sensors: {position_noise_std: 0.01}"])
+        noise = load_model(default_model_path(2, profile=profile)).meta["kinematic_noise"]
+        sigma_q, sigma_v, source = kinematic_noise(s)
+        assert (sigma_q, sigma_v) == (noise["sigma_q"], noise["sigma_v"]) and source.startswith("calibrated")
+        cfg = build_diagram(s).diagram.GetSubsystemByName("kinematic_fdi")._cfg
+        assert (cfg.sigma_q, cfg.sigma_v) == (noise["sigma_q"], noise["sigma_v"])  # not 0.01 from the sensors
+    assert kinematic_noise(load_scenario(overrides=["fdi: {detector: none}"]))[2] == "datasheet"
