@@ -28,6 +28,22 @@ LINK_MODES = ("lockstep", "realtime")
 LINK_FAULT_KINDS = ("missing", "late", "out_of_order", "nonfinite")
 LCM_URL_FORMS = "udpm://GROUP:PORT?ttl=0 with a multicast GROUP (224.0.0.0-239.255.255.255), memq://"
 JOINTS_PER_ARM = 3
+MAX_DURATION = 3600.0
+"""[s] the longest run a scenario may ask for (one hour simulated, about 2.5 min of wall time at the full
+diagram's 25x realtime); longer runs are split by the user."""
+MAX_ARMS = 8
+"""The most arms a scenario may have (the closed-form kinematics and the FDIs scale with m; 8 already
+takes minutes per simulated second)."""
+MAX_SEED = 2**53
+"""Seeds must stay below this: the sensors keep their seed as a double, which holds every integer up to
+2^53 exactly (larger seeds would round onto each other and two runs would share their noise)."""
+MAX_YAML_BYTES = 1_000_000
+"""Largest scenario file or override text [bytes] (a scenario is a few kB)."""
+MAX_YAML_NODES = 200_000
+"""Most nodes a scenario document may expand to once YAML aliases are followed (a billion-laughs alias
+bomb of under 1 kB expands to millions)."""
+MAX_MESSAGE_VALUE = 80
+"""Characters of an offending value an error message shows (the rest is cut)."""
 
 
 class ScenarioError(ValueError):
@@ -632,24 +648,113 @@ def load_scenario(filename: typing.Union[str, Path, None] = None, overrides: typ
     return scenario
 
 
-def _load_checked(defaults: Scenario, *, source: str, filename=None, data=None) -> Scenario:
+def _short(value) -> str:
+    """repr(value) cut to MAX_MESSAGE_VALUE characters (error messages stay one readable line)."""
+    text = repr(value)
+    return text if len(text) <= MAX_MESSAGE_VALUE else text[: MAX_MESSAGE_VALUE - 3] + "..."
+
+
+def _yaml_loader():
+    """pyyaml's SafeLoader with numbers as a user means them (YAML 1.2): ``1e-3`` is a float (YAML 1.1
+    reads it as a string), and sexagesimal ``1:30`` is not the integer 90 but a string, so a number field
+    rejects it by name."""
+    import re
+
     import yaml as pyyaml
 
+    class Loader(pyyaml.SafeLoader):
+        pass
+
+    Loader.yaml_implicit_resolvers = {k: list(v) for k, v in pyyaml.SafeLoader.yaml_implicit_resolvers.items()}
+    for first, resolvers in Loader.yaml_implicit_resolvers.items():
+        Loader.yaml_implicit_resolvers[first] = [
+            (tag, regexp) for tag, regexp in resolvers if tag not in ("tag:yaml.org,2002:float", "tag:yaml.org,2002:int")
+        ]
+    float_re = re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    )
+    int_re = re.compile(r"^(?:[-+]?0b[0-1_]+|[-+]?0o?[0-7_]+|[-+]?(?:0|[1-9][0-9_]*)|[-+]?0x[0-9a-fA-F_]+)$")
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", float_re, list("-+0123456789."))
+    Loader.add_implicit_resolver("tag:yaml.org,2002:int", int_re, list("-+0123456789"))
+    return Loader
+
+
+def _expanded_size(node, memo: dict, budget: int) -> int:
+    """Nodes of a composed YAML document with aliases followed (memoized, so a shared node costs one
+    visit here however often it is referenced); stops counting past ``budget``."""
+    key = id(node)
+    if key in memo:
+        return memo[key]
+    memo[key] = 1  # a recursive alias counts once
+    if isinstance(node.value, list):
+        total = 1
+        for item in node.value:
+            for sub in item if isinstance(item, tuple) else (item,):
+                total += _expanded_size(sub, memo, budget)
+                if total > budget:
+                    break
+    else:
+        total = 1
+    memo[key] = total
+    return total
+
+
+def _parse_yaml(text: str, source: str):
+    """The document of ``text`` (size- and alias-bounded), or ScenarioError naming ``source``."""
+    import yaml as pyyaml
+
+    if len(text.encode("utf-8", "replace")) > MAX_YAML_BYTES:
+        raise ScenarioError(source, f"is larger than {MAX_YAML_BYTES} bytes", "a scenario of a few kB")
+    loader = _yaml_loader()(text)
     try:
-        raw = pyyaml.safe_load(open(filename).read() if filename else data)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        if _expanded_size(node, {}, MAX_YAML_NODES) > MAX_YAML_NODES:
+            raise ScenarioError(source, f"expands to more than {MAX_YAML_NODES} YAML nodes (aliases)", "a plain scenario")
+        return loader.construct_document(node)
     except pyyaml.YAMLError as e:
         raise ScenarioError(source, f"not valid YAML: {str(e).splitlines()[0]}") from None
+    except RecursionError:
+        raise ScenarioError(source, "nests too deeply", "a plain scenario") from None
+    finally:
+        loader.dispose()
+
+
+def _read_text(filename: str) -> str:
+    """A scenario file's text, or ScenarioError naming ``--scenario``."""
+    path = Path(filename)
+    try:
+        if path.stat().st_size > MAX_YAML_BYTES:
+            raise ScenarioError("--scenario", f"{str(path)!r} is larger than {MAX_YAML_BYTES} bytes", "a scenario of a few kB")
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ScenarioError("--scenario", f"{str(path)!r} is not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise ScenarioError(
+            "--scenario", f"cannot read file {str(path)!r} ({e.strerror or e})", "a readable YAML file"
+        ) from None
+
+
+def _load_checked(defaults: Scenario, *, source: str, filename=None, data=None) -> Scenario:
+    text = _read_text(filename) if filename else data
+    raw = _parse_yaml(text, source)
     if raw is None:
         return defaults
     if not isinstance(raw, dict):
         raise ScenarioError(source, "the document must be a mapping of scenario keys", _schema_keys(Scenario))
     _check_keys(raw, Scenario, "")
-    try:
-        if filename:
-            return yaml_load_typed(filename=filename, defaults=defaults)
-        return yaml_load_typed(data=data, defaults=defaults)
+    import yaml as pyyaml
+
+    try:  # the checked document, re-emitted by pyyaml (unambiguous numbers): drake reads what was checked
+        return yaml_load_typed(data=pyyaml.safe_dump(raw, sort_keys=False), defaults=defaults)
     except Exception as e:  # yaml_load_typed raises RuntimeError/TypeError/ValueError with C++-style text
-        raise ScenarioError(source, str(e).splitlines()[0]) from None
+        raise ScenarioError(source, str(e).splitlines()[0][: 2 * MAX_MESSAGE_VALUE]) from None
 
 
 def _check_keys(raw, schema, prefix: str) -> None:
@@ -663,15 +768,17 @@ def _check_keys(raw, schema, prefix: str) -> None:
         if sub is None:
             _check_type(path, value, fields[key].type)
             continue
-        if typing.get_origin(fields[key].type) is list and isinstance(value, list):
+        if typing.get_origin(fields[key].type) is list:
+            if not isinstance(value, list):
+                raise ScenarioError(path, f"must be a list of mappings ([] for none), got {_short(value)}", _schema_keys(sub))
             for i, item in enumerate(value):
                 if not isinstance(item, dict):
-                    raise ScenarioError(f"{path}[{i}]", "must be a mapping", _schema_keys(sub))
+                    raise ScenarioError(f"{path}[{i}]", f"must be a mapping, got {_short(item)}", _schema_keys(sub))
                 _check_keys(item, sub, f"{path}[{i}].")
         elif isinstance(value, dict):
             _check_keys(value, sub, f"{path}.")
-        elif value is not None:
-            raise ScenarioError(path, f"must be a mapping, got {value!r}", _schema_keys(sub))
+        else:
+            raise ScenarioError(path, f"must be a mapping ({{}} for the defaults), got {_short(value)}", _schema_keys(sub))
 
 
 def _type_name(tp) -> str:
@@ -686,7 +793,7 @@ def _check_type(path: str, value, tp) -> None:
         tp = [a for a in typing.get_args(tp) if a is not type(None)][0]
     if typing.get_origin(tp) is list:
         if not isinstance(value, list):
-            raise ScenarioError(path, f"must be a list, got {value!r}")
+            raise ScenarioError(path, f"must be a list, got {_short(value)}")
         for i, item in enumerate(value):
             _check_type(f"{path}[{i}]", item, typing.get_args(tp)[0])
         return
@@ -697,7 +804,7 @@ def _check_type(path: str, value, tp) -> None:
         bool: lambda v: isinstance(v, bool),
     }.get(tp)
     if ok is not None and not ok(value):
-        raise ScenarioError(path, f"must be {_type_name(tp)}, got {value!r}")
+        raise ScenarioError(path, f"must be {_type_name(tp)}, got {_short(value)}")
 
 
 def _dataclass_of(tp) -> typing.Optional[type]:
@@ -726,16 +833,28 @@ def _vector(path: str, values, length: typing.Optional[int]) -> None:
 def validate(s: Scenario) -> None:
     """Checks ranges and consistency; raises ScenarioError naming the first bad field."""
     _finite("duration", s.duration, positive=True)
-    if isinstance(s.seed, bool) or not isinstance(s.seed, int) or s.seed < 0:
-        raise ScenarioError("seed", f"must be a non-negative integer, got {s.seed!r}")
+    if s.duration > MAX_DURATION:
+        raise ScenarioError(
+            "duration", f"{s.duration:g} s is longer than {MAX_DURATION:g} s", f"0 < duration <= {MAX_DURATION:g}"
+        )
+    if isinstance(s.seed, bool) or not isinstance(s.seed, int) or not 0 <= s.seed < MAX_SEED:
+        raise ScenarioError("seed", f"got {_short(s.seed)}", "an integer 0 <= seed < 2**53 (seeds stay distinct as doubles)")
     p = s.plant
-    if not isinstance(p.arms, int) or p.arms < 2:
-        raise ScenarioError("plant.arms", f"must be an integer >= 2, got {p.arms!r}", "2, 3, 4, ...")
+    if isinstance(p.arms, bool) or not isinstance(p.arms, int) or not 2 <= p.arms <= MAX_ARMS:
+        raise ScenarioError("plant.arms", f"got {_short(p.arms)}", f"an integer from 2 to {MAX_ARMS}")
     _finite("plant.load_mass", p.load_mass, positive=True)
     _finite("plant.time_step", p.time_step, positive=True)
     _vector("plant.load_initial_pose", p.load_initial_pose, 3)
     _finite("plant.grasp_radius", p.grasp_radius, positive=True)
     _finite("plant.base_radius", p.base_radius, positive=True)
+    reach = 3 * 0.203  # three UARM II links
+    if not p.base_poses and not 0.0 < p.base_radius - p.grasp_radius < reach:
+        raise ScenarioError(
+            "plant.grasp_radius" if p.grasp_radius >= p.base_radius else "plant.base_radius",
+            f"plant.grasp_radius {p.grasp_radius:g} m and plant.base_radius {p.base_radius:g} m put the grasps "
+            f"{p.base_radius - p.grasp_radius:g} m from the bases",
+            f"0 < base_radius - grasp_radius < {reach:.3f} m (an arm's reach)",
+        )
     if p.base_poses:
         if len(p.base_poses) != p.arms:
             raise ScenarioError("plant.base_poses", f"needs one [x, y, yaw] per arm ({p.arms}), got {len(p.base_poses)}")
@@ -826,7 +945,34 @@ def validate(s: Scenario) -> None:
         if f.mode not in SENSOR_FAULT_MODES:
             raise ScenarioError(f"{path}.mode", f"unknown mode {f.mode!r}", ", ".join(SENSOR_FAULT_MODES))
         _finite(f"{path}.magnitude", f.magnitude)
+    _check_fault_overlaps(s.faults)
     validate_link(s)
+
+
+def _check_fault_overlaps(faults) -> None:
+    """Refuses two faults of one kind on one joint, and a free-swinging and a locked fault of one joint
+    that overlap in time (a joint cannot be both)."""
+
+    def interval(f):
+        return f.onset, float("inf") if f.clear is None else f.clear
+
+    for j, b in enumerate(faults):
+        for i, a in enumerate(faults[:j]):
+            if (a.arm, a.joint) != (b.arm, b.joint):
+                continue
+            if a.kind == b.kind:
+                raise ScenarioError(
+                    f"faults[{j}]",
+                    f"a second {b.kind} on arm {b.arm} joint {b.joint} (faults[{i}] is one)",
+                    "one fault of a kind per joint",
+                )
+            (a0, a1), (b0, b1) = interval(a), interval(b)
+            if {a.kind, b.kind} == {"FSJF", "LJF"} and a0 < b1 and b0 < a1:
+                raise ScenarioError(
+                    f"faults[{j}]",
+                    f"{b.kind} on arm {b.arm} joint {b.joint} overlaps the {a.kind} of faults[{i}] in time",
+                    "a joint is either free-swinging or locked at a time",
+                )
 
 
 def _nonnegative_vector(path: str, values, length: int) -> None:

@@ -62,7 +62,8 @@ def test_override_text_applies_after_the_file(tmp_path):
         ("plant: {load_mass: heavy}\n", "plant.load_mass"),
         ("trajectory: {goal: [0.1, 0.2]}\n", "trajectory.goal"),
         ("reconfiguration: maybe\n", "reconfiguration"),
-        ("plant: {base_radius: 2.0}\n", "plant.load_initial_pose"),
+        ("plant: {base_radius: 2.0}\n", "plant.base_radius"),
+        ("plant: {base_poses: [[-2, 0, 0], [2, 0, 3.14]]}\n", "plant.load_initial_pose"),
         ("[1, 2\n", "s.yaml"),
     ],
 )

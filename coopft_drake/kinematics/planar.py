@@ -270,7 +270,7 @@ def cooperative_inverse_kinematics(x_o: np.ndarray, geometry: CooperativeGeometr
         try:
             q.append(arm_inverse_kinematics(ee, geometry.bases[i], elbows[i], geometry.link_lengths))
         except UnreachablePoseError as e:
-            raise UnreachablePoseError(f"arm {i + 1} cannot reach load pose {list(np.round(x_o, 4))}: {e}") from None
+            raise UnreachablePoseError(f"arm {i + 1} cannot reach load pose {np.round(x_o, 4).tolist()}: {e}") from None
     return np.concatenate(q)
 
 
