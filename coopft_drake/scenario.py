@@ -7,6 +7,12 @@ us). Load a file, then apply override text on top (as drake's ``hardware_sim`` d
 
 Bad input raises :class:`ScenarioError`, which names the offending field and the allowed values; the
 CLI turns it into exit code 2 and one line on stderr.
+
+YAML is read with YAML 1.2 number rules: ``1e-3`` and ``5E-1`` are numbers (YAML 1.1 would read them as
+strings), ``0x10`` is 16, and sexagesimal forms such as ``1:30`` are strings, so a number field refuses
+them by name instead of reading 90. Limits (each refused with the field named): a text of at most
+MAX_YAML_BYTES, at most MAX_YAML_NODES nodes once aliases are expanded, ``duration`` up to MAX_DURATION,
+``plant.arms`` up to MAX_ARMS, ``seed`` below MAX_SEED.
 """
 
 import dataclasses
