@@ -70,7 +70,7 @@ def test_controller_side_is_wired_identically_and_sees_no_truth(built_pair):
 def test_servo_board_diagram_is_named():
     board = ServoBoard(default_scenario(), DrakeLcm("memq://"))
     names = [s.get_name() for s in board.diagram.GetSystems()]
-    assert names == ["station", "command_subscriber", "command_decoder", "status_sampler"]
+    assert names == ["station", "command_decoder", "status_sampler"]  # commands reach the decoder only once admitted
     assert board.diagram.get_name() == "servo_board"
 
 
@@ -79,9 +79,12 @@ def _decoder_context(n=6):
     return dec, dec.CreateDefaultContext()
 
 
-def _status(k, q0=0.0, n=6, **kw):
+NONCE = 0x1234_5678_9ABC_DEF0
+
+
+def _status(k, q0=0.0, n=6, nonce=NONCE, **kw):
     q = np.full(n, q0)
-    return make_status(k * T, k, k - 1, q, 0.5 * q, 2.0 * q, np.zeros(n), **kw)
+    return make_status(k * T, k, k - 1, q, 0.5 * q, 2.0 * q, np.zeros(n), nonce, **kw)
 
 
 def test_status_decoder_accepts_holds_and_latches():

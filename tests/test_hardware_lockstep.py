@@ -164,7 +164,8 @@ def test_undecodable_command_trips_the_board(tmp_path):
     assert b["link_fault"]["kind"] == "malformed" and "decode" in b["link_fault"]["detail"]
     assert b["watchdog"]["reason"].startswith("link fault (malformed)") and b["completed"] is False
     assert b["undecodable_commands"] == 1 and b["sim_time"] < 0.5
-    assert ctrl["link_fault"]["kind"] == "missing"  # the board stopped publishing: the controller brakes too
+    assert ctrl["link_fault"]["kind"] == "refused_by_board"  # the board said so in its last status
+    assert ctrl["link"]["board_commands_refused"]["undecodable"] == 1
 
 
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])

@@ -83,3 +83,40 @@ def test_two_processes_in_real_time(tmp_path):
     assert ctrl["link_fault"] is None and board["watchdog"] is None
     assert 1.0 < ctrl["wall_time"] and board["wall_time"] >= 1.5 - 1e-3  # the board kept the wall clock
     assert ctrl["final_load_error"]["position"] < 5e-3
+
+
+def test_the_issue_14_attack_on_a_real_board_is_refused(tmp_path):
+    """Issue 14: one servo_command_t with seq = 10**15 and 1 N m on joint 1, from another process, used to
+    run the whole scenario (completed: true, commands_received: 1). Now the board refuses it (no nonce)."""
+    import time
+
+    from pydrake.lcm import DrakeLcm
+
+    from coopft_drake.hardware.messages import make_command
+
+    url = _url()
+    board = subprocess.Popen(
+        [*COOPFT, "servo", "--lcm-url", url, "--set", "link: {connect_timeout: 30}", "--out", str(tmp_path / "board")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert "waiting for the controller" in board.stderr.readline()
+        attacker = DrakeLcm(url)
+        attack = make_command(0.0, 10**15, [1.0, 0, 0, 0, 0, 0], [0] * 6).encode()
+        for _ in range(50):  # until the board has gone (UDP: the first may arrive before it listens)
+            attacker.Publish("COOPFT_SERVO_COMMAND", attack)
+            if board.poll() is not None:
+                break
+            time.sleep(0.1)
+        _, err = board.communicate(timeout=30)
+    finally:
+        if board.poll() is None:
+            board.kill()
+            board.wait(timeout=10)
+    assert board.returncode == 0, err
+    summary = json.loads((tmp_path / "board" / "summary.json").read_text())
+    assert summary["completed"] is False and summary["commands_received"] == 0 and summary["ticks"] == 0
+    assert summary["link_fault"]["reason"] == "foreign" and summary["commands_refused"]["foreign"] >= 1
+    assert summary["watchdog"]["reason"].startswith("link fault (foreign)")

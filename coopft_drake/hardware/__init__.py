@@ -2,7 +2,8 @@
 
 - ``lcmtypes/`` (generated from the repository's ``lcmtypes/*.lcm``): the command and status messages.
 - :mod:`.messages`: message <-> vector conversions (pure).
-- :mod:`.link`: the link checks (missing, late, out-of-order, non-finite statuses; pure).
+- :mod:`.link`: the link checks (missing, late, out-of-order, non-finite, foreign statuses; the board's
+  admission of commands: pairing nonce, sequence, size, finite values; pure). docs/lcm_link.md.
 - :mod:`.interface`: the controller side's hardware station (same port names as the simulated one).
 - :mod:`.servo`: ``coopft servo``, the servo-board stand-in (the simulated station behind LCM).
 - :mod:`.run`: the controller side's run loop for ``hardware: true`` scenarios.

@@ -43,6 +43,22 @@ from coopft_drake.hardware.messages import decode_status, make_command, tick_ind
 from coopft_drake.plant.station import STATION_INPUTS, STATION_OUTPUTS, Station
 from coopft_drake.scenario import Scenario, ScenarioError
 
+PAIRING_SIZE = 2
+"""``pairing`` vector of the status decoder (to the command encoder): the paired board's nonce as
+[high 32 bits, low 32 bits] (exact in doubles; [0, 0] before the first accepted status)."""
+
+
+def split_nonce(nonce: int) -> list:
+    """A nonce (0 <= nonce < 2**64) -> [high 32 bits, low 32 bits] as floats (exact)."""
+    nonce = int(nonce)
+    return [float(nonce >> 32), float(nonce & 0xFFFFFFFF)]
+
+
+def join_nonce(pair) -> int:
+    """The inverse of :func:`split_nonce`."""
+    return (int(pair[0]) << 32) | int(pair[1])
+
+
 HARDWARE_OUTPUTS = (*STATION_OUTPUTS, "link_status")
 """Output ports of the hardware station: the simulated station's controller-side outputs, plus the link's
 health (the simulated station's ``plant_state`` and ``query_object`` are truth that hardware lacks)."""
@@ -100,13 +116,17 @@ class ServoStatusDecoder(LeafSystem):
         - joint_velocity_estimated
         - wrist_wrench_measured
         - link_status
+        - pairing
 
     At a tick, before this system's own update, the outputs are computed from the newest message and the
     state of the previous tick (so systems updating at the same tick read this tick's status); the
     periodic update stores the same result, which the outputs return until the next tick. When a status
     is not accepted (no new one, or a link fault) the readings of the last accepted status are held; after
     a fault everything stays latched. ``link_status``: see :data:`coopft_drake.hardware.link.LINK_STATUS_SIZE`.
-    Discrete state: [link_status (6), time of the last update]; [held q, v, h].
+    Pairing: the first accepted status fixes the board's nonce (``pairing``, see :data:`PAIRING_SIZE`; the
+    command encoder copies it into every command); a later status with another nonce, or with nonce 0, is a
+    ``foreign`` link fault.
+    Discrete state: [link_status (6), time of the last update]; [held q, v, h]; [pairing (2)].
     """
 
     def __init__(self, num_joints: int, period: float, limits: LinkLimits):
@@ -116,9 +136,11 @@ class ServoStatusDecoder(LeafSystem):
         self._status = self.DeclareAbstractInputPort("servo_status", AbstractValue.Make(servo_status_t()))
         self._link = self.DeclareDiscreteState(BasicVector([LINK_OK, np.nan, 0.0, 0.0, -1.0, -1.0, -np.inf]))
         self._held = self.DeclareDiscreteState(3 * n)
+        self._pair = self.DeclareDiscreteState(PAIRING_SIZE)
+        size = LINK_STATUS_SIZE + 3 * n + PAIRING_SIZE
         self._tick = self.DeclareCacheEntry(
             "status decoder tick",
-            ValueProducer(allocate=AbstractValue.Make(np.zeros(LINK_STATUS_SIZE + 3 * n)).Clone, calc=self._calc_tick),
+            ValueProducer(allocate=AbstractValue.Make(np.zeros(size)).Clone, calc=self._calc_tick),
             prerequisites_of_calc={self.all_input_ports_ticket(), self.xd_ticket(), self.time_ticket()},
         )
         deps = {self._tick.ticket()}
@@ -126,6 +148,9 @@ class ServoStatusDecoder(LeafSystem):
             self.DeclareVectorOutputPort(name, n, self._slice_output(LINK_STATUS_SIZE + k * n, n), prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort(
             "link_status", LINK_STATUS_SIZE, self._slice_output(0, LINK_STATUS_SIZE), prerequisites_of_calc=deps
+        )
+        self.DeclareVectorOutputPort(
+            "pairing", PAIRING_SIZE, self._slice_output(LINK_STATUS_SIZE + 3 * n, PAIRING_SIZE), prerequisites_of_calc=deps
         )
         self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._update)
 
@@ -138,12 +163,15 @@ class ServoStatusDecoder(LeafSystem):
     def _calc_tick(self, context, value):
         link = context.get_discrete_state(self._link).value()
         held = context.get_discrete_state(self._held).value()
+        pair = context.get_discrete_state(self._pair).value()
         t = context.get_time()
         stored = link[:LINK_STATUS_SIZE]
         if t < link[-1] + self._T - 1e-9 or int(link[0]) != LINK_OK:  # already updated at this tick, or latched
-            value.set_value(np.concatenate([stored, held]))
+            value.set_value(np.concatenate([stored, held, pair]))
             return
         s = decode_status(self._status.Eval(context), self._n)
+        paired = join_nonce(pair)
+        nonce_ok = s.nonce != 0 and (paired == 0 or s.nonce == paired)
         c = check_status(
             int(link[4]),
             int(link[2]),
@@ -155,17 +183,22 @@ class ServoStatusDecoder(LeafSystem):
             finite=s.finite,
             limits=self._limits,
             decodable=s.decodable,
+            nonce_ok=nonce_ok,
         )
         readings = np.concatenate([s.position, s.velocity, s.wrench]) if c.accept else held
+        if c.accept and paired == 0:
+            pair = split_nonce(s.nonce)
         fault_time = t if c.code != LINK_OK else np.nan
         bad_seq = s.seq if c.code != LINK_OK and s.received else -1
         status = [c.code, fault_time, c.missed, c.age, c.last_seq, bad_seq]
-        value.set_value(np.concatenate([status, readings]))
+        value.set_value(np.concatenate([status, readings, pair]))
 
     def _update(self, context, discrete_state):
         tick = self._tick.Eval(context)
+        n3 = 3 * self._n
         discrete_state.get_mutable_vector(self._link).SetFromVector(np.append(tick[:LINK_STATUS_SIZE], context.get_time()))
-        discrete_state.get_mutable_vector(self._held).SetFromVector(tick[LINK_STATUS_SIZE:])
+        discrete_state.get_mutable_vector(self._held).SetFromVector(tick[LINK_STATUS_SIZE : LINK_STATUS_SIZE + n3])
+        discrete_state.get_mutable_vector(self._pair).SetFromVector(tick[LINK_STATUS_SIZE + n3 :])
 
 
 class ServoCommandEncoder(LeafSystem):
@@ -178,10 +211,12 @@ class ServoCommandEncoder(LeafSystem):
         - joint_torque_commanded
         - joint_brake_commanded (optional)
         - link_status (optional)
+        - pairing (optional)
         output_ports:
         - servo_command
 
-    The message is stamped with the latest control tick t_k (``utime``) and its index k (``seq``). An
+    The message is stamped with the latest control tick t_k (``utime``), its index k (``seq``) and the
+    paired board's nonce (``pairing``, from the status decoder; 0 when unconnected or not paired yet). An
     unconnected brake input means brakes released. Fail-safe: after a link fault (``link_status[0]`` > 0)
     the command is zero torque with every brake engaged, whatever the controller asks (the supervisor
     brakes too; this also covers diagrams without a supervisor). Stateless.
@@ -194,6 +229,7 @@ class ServoCommandEncoder(LeafSystem):
         self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
         self._brake = self.DeclareVectorInputPort("joint_brake_commanded", n)
         self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE)
+        self._pair = self.DeclareVectorInputPort("pairing", PAIRING_SIZE)
         self.DeclareAbstractOutputPort(
             "servo_command",
             lambda: AbstractValue.Make(servo_command_t()),
@@ -207,7 +243,8 @@ class ServoCommandEncoder(LeafSystem):
         brake = self._brake.Eval(context) if self._brake.HasValue(context) else np.zeros(self._n)
         if self._link.HasValue(context) and int(self._link.Eval(context)[0]) != LINK_OK:
             tau, brake = np.zeros(self._n), np.ones(self._n)
-        output.set_value(make_command(k * self._T, k, tau, brake))
+        nonce = join_nonce(self._pair.Eval(context)) if self._pair.HasValue(context) else 0
+        output.set_value(make_command(k * self._T, k, tau, brake, nonce))
 
 
 def open_lcm(url: str):
@@ -241,6 +278,7 @@ def make_hardware_station(scenario: Scenario, lcm, cooperative) -> Station:
     builder.Connect(sub.get_output_port(), decoder.GetInputPort("servo_status"))
     encoder = builder.AddNamedSystem("command_encoder", ServoCommandEncoder(n, period))
     builder.Connect(decoder.GetOutputPort("link_status"), encoder.GetInputPort("link_status"))
+    builder.Connect(decoder.GetOutputPort("pairing"), encoder.GetInputPort("pairing"))
     pub = builder.AddNamedSystem(
         "command_publisher",
         LcmPublisherSystem.Make(

@@ -49,22 +49,24 @@ def undecodable_command() -> servo_command_t:
     return msg
 
 
-def make_command(t: float, seq: int, torque, brake) -> servo_command_t:
-    """A command message: torque [N m] and brake flags (> 0.5 = engage) per joint."""
+def make_command(t: float, seq: int, torque, brake, nonce: int = 0) -> servo_command_t:
+    """A command message: torque [N m] and brake flags (> 0.5 = engage) per joint, with the run's pairing
+    ``nonce`` (the board's, from its statuses; the board refuses any other)."""
     torque = np.asarray(torque, dtype=float)
     brake = np.asarray(brake, dtype=float)
     msg = servo_command_t()
     msg.utime = to_utime(t)
     msg.seq = int(seq)
+    msg.nonce = int(nonce)
     msg.num_joints = len(torque)
     msg.joint_torque = torque.tolist()
     msg.joint_brake = [1 if b > 0.5 else 0 for b in brake]
     return msg
 
 
-def safe_command(t: float, seq: int, num_joints: int) -> servo_command_t:
+def safe_command(t: float, seq: int, num_joints: int, nonce: int = 0) -> servo_command_t:
     """Zero torque, every brake engaged: what the controller side sends when it stops on a fault."""
-    return make_command(t, seq, np.zeros(num_joints), np.ones(num_joints))
+    return make_command(t, seq, np.zeros(num_joints), np.ones(num_joints), nonce)
 
 
 @dataclass(frozen=True)
@@ -81,8 +83,10 @@ class DecodedCommand:
 
 def decode_command(msg: servo_command_t, num_joints: int) -> DecodedCommand:
     """The torques and brakes of ``msg`` for a board with ``num_joints`` joints. A message with no joints
-    (the subscriber's value before the first command) is zero torque, brakes released, seq -1; the
-    :func:`undecodable_command` stand-in is invalid (zero torque, every brake), like a wrong-sized one."""
+    (the board's value before the first command) is zero torque, brakes released, seq -1 -- the board
+    admits only commands that pass :func:`coopft_drake.hardware.link.check_command`, so a received
+    ``num_joints: 0`` never gets here; the :func:`undecodable_command` stand-in is invalid (zero torque,
+    every brake), like a wrong-sized one."""
     n = int(num_joints)
     if msg.num_joints == 0:
         return DecodedCommand(np.zeros(n), np.zeros(n), -1, from_utime(msg.utime), True)
@@ -93,7 +97,7 @@ def decode_command(msg: servo_command_t, num_joints: int) -> DecodedCommand:
     return DecodedCommand(torque, (brake > 0.5).astype(float), int(msg.seq), from_utime(msg.utime), True)
 
 
-def make_status(t: float, seq: int, command_seq: int, position, velocity, wrench, brake) -> servo_status_t:
+def make_status(t: float, seq: int, command_seq: int, position, velocity, wrench, brake, nonce: int = 0) -> servo_status_t:
     """A status message. ``velocity`` None or empty gives ``num_velocities`` 0 (a board without velocity
     estimates): :func:`decode_status` reports such a status as not well formed (a ``malformed`` link
     fault), since this controller side needs the board's estimates."""
@@ -104,6 +108,7 @@ def make_status(t: float, seq: int, command_seq: int, position, velocity, wrench
     msg.utime = to_utime(t)
     msg.seq = int(seq)
     msg.command_seq = int(command_seq)
+    msg.nonce = int(nonce)
     msg.num_joints = len(position)
     msg.joint_position = position.tolist()
     msg.num_velocities = len(velocity)
@@ -119,7 +124,8 @@ class DecodedStatus:
     """A status as vectors. ``received`` is False for the subscriber's value before the first message;
     ``well_formed`` is False when the sizes do not match the controller's arm count (or the message is the
     :func:`undecodable_status` stand-in); ``finite`` is False when any reading is NaN or infinite;
-    ``decodable`` is False for the stand-in (its seq and time mean nothing)."""
+    ``decodable`` is False for the stand-in (its seq and time mean nothing); ``nonce`` is the board's
+    pairing nonce."""
 
     time: float
     seq: int
@@ -131,6 +137,7 @@ class DecodedStatus:
     well_formed: bool
     finite: bool
     decodable: bool = True
+    nonce: int = 0
 
 
 def decode_status(msg: servo_status_t, num_joints: int) -> DecodedStatus:
@@ -154,4 +161,5 @@ def decode_status(msg: servo_status_t, num_joints: int) -> DecodedStatus:
         received and well_formed,
         finite,
         decodable,
+        int(msg.nonce),
     )

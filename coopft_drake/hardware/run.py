@@ -12,6 +12,12 @@ Lock-step (``link.mode: lockstep``), per control tick t_k:
    every brake in that command) or the measured chain diverged: log why, send the safe command (zero
    torque, every brake) and stop.
 
+Pairing (docs/lcm_link.md): the status decoder pairs with the nonce of the first status it accepts and
+the command encoder copies it into every command; a status with another nonce is a ``foreign`` link
+fault. When the paired board reports that it refused a command (``servo_status_t.command_fault``, seen on
+any status, a re-send included) the run stops the same way with ``link_fault.kind: refused_by_board``;
+``link.board_commands_refused`` has the board's counts per reason.
+
 Real time (``link.mode: realtime``): the same, but the wait for tick k ends at the wall-clock deadline
 t0 + t_k + period / 2 (t0: when the first status arrived) whether or not a new status came.
 
@@ -35,9 +41,9 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from coopft_drake.hardware.interface import COMMAND_OFFSET_FRACTION, limits_from_scenario
+from coopft_drake.hardware.interface import COMMAND_OFFSET_FRACTION, join_nonce, limits_from_scenario
 from coopft_drake.hardware.lcmtypes import servo_status_t
-from coopft_drake.hardware.link import LINK_FAULT_NAMES, LINK_MISSING, LINK_OK, describe_link_fault
+from coopft_drake.hardware.link import COMMAND_REFUSALS, LINK_FAULT_NAMES, LINK_MISSING, LINK_OK, describe_link_fault
 from coopft_drake.hardware.messages import safe_command
 from coopft_drake.kinematics.planar import chain_kinematics, loop_closure_errors
 from coopft_drake.scenario import Scenario
@@ -58,7 +64,10 @@ log = logging.getLogger("coopft_drake")
 
 class StatusMonitor:
     """What the run loop knows of the status stream: newest sequence number, message count, duplicates,
-    undecodable messages. (The diagram's subscriber holds the message itself.)"""
+    undecodable messages, and what the board says of our commands: ``board_fault`` (None, or the reason
+    of the first command it refused, from a status carrying the nonce of the first status seen) and
+    ``board_refused`` (its counts per reason). (The diagram's subscriber holds the message itself; its
+    decoder does the pairing checks.)"""
 
     UNDECODABLE_SEQ = -(2**62)
     """``latest_seq`` after bytes that do not decode: differs from any seen, so the wait ends and the next
@@ -69,14 +78,25 @@ class StatusMonitor:
         self.latest_seq = None
         self.duplicates = 0
         self.undecodable = 0
+        self.nonce = None
+        self.board_fault = None
+        self.board_refused = dict.fromkeys(COMMAND_REFUSALS, 0)
         lcm.Subscribe(channel, self._on_message)
 
     def _on_message(self, data: bytes) -> None:
         try:
-            seq = int(servo_status_t.decode(data).seq)
+            msg = servo_status_t.decode(data)
+            seq = int(msg.seq)
         except Exception:  # a handler must not throw; the subscriber's TolerantSerializer makes it a stand-in
             seq = self.UNDECODABLE_SEQ
             self.undecodable += 1
+        else:
+            if self.nonce is None and msg.nonce != 0:
+                self.nonce = int(msg.nonce)
+            if msg.nonce == self.nonce:
+                self.board_refused = {r: int(c) for r, c in zip(COMMAND_REFUSALS, msg.commands_refused, strict=True)}
+                if 0 < msg.command_fault <= len(COMMAND_REFUSALS) and self.board_fault is None:
+                    self.board_fault = COMMAND_REFUSALS[msg.command_fault - 1]
         if seq == self.latest_seq:
             self.duplicates += 1
         self.count += 1
@@ -89,7 +109,7 @@ def wait_for_status(lcm, monitor: StatusMonitor, seen_seq, deadline: float, idle
     board there); ``on_duplicate`` when the newest status is a re-send of ``seen_seq``."""
     duplicates = monitor.duplicates
     while True:
-        if monitor.count > 0 and monitor.latest_seq != seen_seq:
+        if (monitor.count > 0 and monitor.latest_seq != seen_seq) or monitor.board_fault is not None:
             return True
         if monitor.duplicates != duplicates:
             duplicates = monitor.duplicates
@@ -133,6 +153,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
     encoder = built.station.diagram.GetSubsystemByName("command_encoder")
+    status_decoder = built.station.diagram.GetSubsystemByName("status_decoder")
     ticks = int(np.floor(s.duration / period + 1e-9))
     after_tick = 2.0 * COMMAND_OFFSET_FRACTION * period
     stop = {"link_fault": None, "divergence": None}
@@ -144,9 +165,15 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
         lcm.Publish(link.command_channel, msg.encode())
         resent[0] += 1
 
+    def paired_nonce() -> int:
+        """The nonce the status decoder paired with (that of the first status seen before its first tick)."""
+        pair = status_decoder.GetOutputPort("pairing").Eval(status_decoder.GetMyContextFromRoot(context))
+        return join_nonce(pair) or (monitor.nonce or 0)
+
     def stop_safely(k: int):
+        nonce = paired_nonce()
         for _ in range(3):  # UDP may drop one
-            lcm.Publish(link.command_channel, safe_command(k * period, k, n).encode())
+            lcm.Publish(link.command_channel, safe_command(k * period, k, n, nonce).encode())
 
     seen = None
     k = -1
@@ -168,6 +195,15 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
                         deadline = t0_wall + t_k + 0.5 * period
                     wait_for_status(lcm, monitor, seen, deadline, idle, resend_command)
                 seen = monitor.latest_seq
+                if monitor.board_fault is not None:
+                    detail = (
+                        f"the servo board refused a command ({monitor.board_fault}) and braked for good; "
+                        f"refused per reason: {monitor.board_refused}"
+                    )
+                    stop["link_fault"] = {"time": t_k, "kind": "refused_by_board", "detail": detail}
+                    log.warning("link fault at t = %.3f s (refused_by_board): %s; run stopped", t_k, detail)
+                    stop_safely(k)
+                    break
                 simulator.AdvanceTo(t_k + after_tick)
                 status = _state_output(built, "station", "link_status", context)
                 if int(status[0]) != LINK_OK:
@@ -204,6 +240,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
         "statuses_received": monitor.count,
         "duplicate_statuses": monitor.duplicates,
         "undecodable_statuses": monitor.undecodable,
+        "board_commands_refused": dict(monitor.board_refused),
         "commands_resent": resent[0],
         "ticks": k + 1,
         "loop_wall_time": None if loop_end is None else loop_end - t0_wall,  # first status to the end

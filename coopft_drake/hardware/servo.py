@@ -3,31 +3,43 @@
 The board's process owns the plant, the sensor models and the fault schedule (its own scenario; the
 controller side never sees them). Its diagram, named ``servo_board``:
 
-    command_subscriber (LcmSubscriberSystem on link.command_channel, through a TolerantSerializer) -> command_decoder
-    (:class:`ServoCommandDecoder`) -> station (:func:`coopft_drake.plant.station.make_station`: plant,
-    encoders, velocity filter, wrist F/T, fault injection) -> status_sampler (:class:`ServoStatusSampler`)
+    command_decoder (:class:`ServoCommandDecoder`) -> station (:func:`coopft_drake.plant.station.make_station`:
+    plant, encoders, velocity filter, wrist F/T, fault injection) -> status_sampler (:class:`ServoStatusSampler`)
 
-and :class:`ServoBoard` runs it. At every control tick t_k it publishes the station's readings at t_k
-(what the in-process controller reads at its tick), and applies the command of tick k from the plant step
-after t_k on (the step at t_k still uses the command of tick k-1, as in the in-process diagram); brakes
-and locked-joint faults act inside the station (coopft_drake/plant/brakes.py). Modes (``link.mode``):
+and :class:`ServoBoard` runs it. There is no LCM subscriber in the diagram: the board's run loop checks
+every message of ``link.command_channel`` (:func:`coopft_drake.hardware.link.check_command`) and only an
+admitted command reaches the decoder's input (fixed there by the loop).
+
+At every control tick t_k it publishes the station's readings at t_k (what the in-process controller reads
+at its tick), and applies the command of tick k from the plant step after t_k on (the step at t_k still uses
+the command of tick k-1, as in the in-process diagram); brakes and locked-joint faults act inside the
+station (coopft_drake/plant/brakes.py). Modes (``link.mode``):
 
 - ``lockstep``: the board waits for the command of tick k before it simulates the period after t_k, so
   the result equals the in-process simulation (tests/test_hardware_lockstep.py);
 - ``realtime``: the board advances plant step by plant step on the wall clock and applies a command from
-  the step after it arrives; its watchdog engages every brake (zero torque) when no new command came for
-  more than ``link.max_missed_periods`` periods.
+  the step after it arrives; its watchdog engages every brake (zero torque) and ends the run when no new
+  command came for more than ``link.max_missed_periods`` periods.
+
+Pairing (docs/lcm_link.md): the board draws a random 63-bit nonce at start and publishes it in every
+status; the controller side copies it into every command. A command with another nonce, out of sequence
+(lock-step: exactly the current tick's seq; an exact re-send of the last one is ignored), of the wrong
+size, non-finite, or bytes that do not decode is a link fault: the board engages every brake with zero
+torque for good, never applies it, counts it per reason (``commands_refused`` in the summary and in every
+later status, ``command_fault`` says which came first), publishes that status and ends the run
+(``link_fault``, ``completed: false``).
 
 Both stop at the scenario's ``duration``, when no command came for ``link.command_timeout`` s of wall
-time, or on bytes on the command channel that do not decode as ``servo_command_t`` (a ``malformed`` link
-fault in the summary's ``link_fault``) -- every brake engaged first -- and write ``summary.json`` /
-``log.npz`` with the true plant motion.
+time (the watchdog of either mode), or on a refused command (above) -- every brake engaged first -- and
+write ``summary.json`` / ``log.npz`` with the true plant motion. A tripped watchdog always means
+``completed: false`` and a ``stop_reason``.
 For tests, ``link.faults`` makes the board itself break the link (:func:`injected_status`).
 """
 
 import copy
 import json
 import logging
+import secrets
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,9 +49,17 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
-from coopft_drake.hardware.interface import make_tolerant_subscriber, open_lcm
+from coopft_drake.hardware.interface import open_lcm
 from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
-from coopft_drake.hardware.messages import decode_command, make_status, tick_index, undecodable_command
+from coopft_drake.hardware.link import (
+    CMD_ACCEPT,
+    CMD_DUPLICATE,
+    COMMAND_REFUSALS,
+    LinkLimits,
+    check_command,
+    realtime_lead,
+)
+from coopft_drake.hardware.messages import decode_command, make_status, tick_index
 from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.plant.station import make_station
 from coopft_drake.scenario import Scenario
@@ -194,30 +214,33 @@ class _Watchdog:
     reason: str
 
 
+def draw_nonce() -> int:
+    """A fresh pairing nonce: uniform in [1, 2**63) (an int64 > 0; 0 means "no nonce")."""
+    return secrets.randbits(63) or 1
+
+
 class ServoBoard:
     """The servo-board stand-in on the bus ``lcm`` (a DrakeLcm; None = open ``scenario.lcm_url``).
 
     Blocking use: :meth:`run`. In one process with the controller side (tests over ``memq://``):
     :meth:`start`, then :meth:`poll` whenever the controller waits (lock-step only), then :meth:`finish`.
     The state here is the run loop's (messages seen, wall clocks), not a System's: the diagram's state is
-    all in its Context.
+    all in its Context. ``nonce``: the pairing nonce (default: :func:`draw_nonce`; tests fix it).
     """
 
-    def __init__(self, scenario: Scenario, lcm=None):
+    def __init__(self, scenario: Scenario, lcm=None, nonce: int | None = None):
         self.scenario = scenario
         self.lcm = open_lcm(scenario.lcm_url) if lcm is None else lcm
         n = 3 * scenario.plant.arms
         self._n, self._T = n, scenario.control.period
+        self.nonce = draw_nonce() if nonce is None else int(nonce)
+        if not 0 < self.nonce < 2**63:
+            raise ValueError(f"a pairing nonce is an int64 > 0, not {self.nonce}")
         builder = DiagramBuilder()
         self.station = make_station(scenario)
         station = builder.AddNamedSystem("station", self.station.diagram)
-        sub = builder.AddNamedSystem(
-            "command_subscriber",
-            make_tolerant_subscriber(scenario.link.command_channel, servo_command_t, self.lcm, undecodable_command),
-        )
         self._decoder = builder.AddNamedSystem("command_decoder", ServoCommandDecoder(n))
         self._encoder = builder.AddNamedSystem("status_sampler", ServoStatusSampler(n, self._T))
-        builder.Connect(sub.get_output_port(), self._decoder.GetInputPort("servo_command"))
         for name in ("joint_torque_commanded", "joint_brake_commanded"):
             builder.Connect(self._decoder.GetOutputPort(name), station.GetInputPort(name))
         for name in ("joint_position_measured", "joint_velocity_estimated", "wrist_wrench_measured"):
@@ -230,10 +253,17 @@ class ServoBoard:
         self.diagram.set_name("servo_board")
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
+        self._dec_ctx = self._decoder.GetMyMutableContextFromRoot(self.context)
+        self._decoder.GetInputPort("servo_command").FixValue(self._dec_ctx, servo_command_t())  # none yet
         self._boundaries, self._publish_points = step_boundaries(scenario)
-        self._command_seq = -1  # newest command seq seen on the bus
-        self._commands = 0
-        self._undecodable = 0  # messages on the command channel that are not a servo_command_t
+        self._command_seq = -1  # seq of the last command admitted
+        self._command_data = None  # its bytes (an exact re-send is no fault)
+        self._commands = 0  # commands admitted
+        self._duplicates = 0  # exact re-sends of the last one, ignored
+        self._refused = dict.fromkeys(COMMAND_REFUSALS, 0)  # refused commands per reason
+        self._refusal = None  # the first refusal: (board time, reason, detail)
+        limits = LinkLimits(scenario.link.max_missed_periods, scenario.link.max_status_age)
+        self._ahead = realtime_lead(limits, self._T)  # real time: how far a command's seq may lead the board
         self._command_wall = None
         self.lcm.Subscribe(scenario.link.command_channel, self._on_command)
         self._sent = {}  # tick -> status message
@@ -256,14 +286,44 @@ class ServoBoard:
 
     # -- the run loop's view of the bus ---------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
-        try:
-            seq = servo_command_t.decode(data).seq
-        except Exception:  # a handler must not throw; the run loop stops on it (_stop_if_undecodable)
-            self._undecodable += 1
+        """Admits or refuses one message of the command channel (an LCM handler: never raises). Only an
+        admitted command reaches the decoder; the run loop stops on a refusal (:meth:`_stop_if_refused`)."""
+        if self._done:
             return
+        c = check_command(
+            bytes(data),
+            nonce=self.nonce,
+            num_joints=self._n,
+            tick=self._k,
+            last_seq=self._command_seq,
+            last_data=self._command_data,
+            lockstep=self.scenario.link.mode != "realtime",
+            ahead=self._ahead,
+        )
+        if c.verdict == CMD_DUPLICATE:
+            self._duplicates += 1
+            return
+        if c.verdict != CMD_ACCEPT:
+            self._refused[c.reason] += 1
+            if self._refusal is None:
+                self._refusal = (float(self.context.get_time()), c.reason, c.detail)
+                # brakes on at once (real time: before the plant's next step), whatever comes next
+                self._decoder.trip(self._dec_ctx)
+            return
+        if self._refusal is not None or self._watchdog is not None:
+            return  # braked for good: nothing is applied any more
+        self._decoder.GetInputPort("servo_command").FixValue(self._dec_ctx, c.message)
         self._commands += 1
-        self._command_seq = max(self._command_seq, int(seq))
+        self._command_seq = int(c.message.seq)
+        self._command_data = bytes(data)
         self._command_wall = time.perf_counter()
+
+    def _stamp(self, msg: servo_status_t) -> servo_status_t:
+        """``msg`` with the board's nonce and its command-side fault fields (in place)."""
+        msg.nonce = self.nonce
+        msg.command_fault = 0 if self._refusal is None else 1 + COMMAND_REFUSALS.index(self._refusal[1])
+        msg.commands_refused = [int(self._refused[r]) for r in COMMAND_REFUSALS]
+        return msg
 
     # -- shared steps -----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -294,7 +354,7 @@ class ServoBoard:
         if j is None or j not in self._sent:
             self._last_sent = None
             return
-        out = copy.deepcopy(self._sent[j])
+        out = self._stamp(copy.deepcopy(self._sent[j]))
         if corrupt:
             out.joint_position = [float("nan"), *list(out.joint_position)[1:]]
         self.lcm.Publish(self.scenario.link.status_channel, out.encode())
@@ -316,16 +376,25 @@ class ServoBoard:
         self._watchdog = _Watchdog(self.context.get_time(), reason)
         log.warning("servo board: every brake engaged at t = %.3f s: %s", self.context.get_time(), reason)
 
-    def _stop_if_undecodable(self) -> bool:
-        """After bytes on the command channel that do not decode as servo_command_t: a ``malformed`` link
-        fault (every brake engaged, zero torque, the run ends; the subscriber's stand-in command is already
-        applied as zero torque with every brake). True when it stopped the run."""
-        if self._undecodable == 0:
+    def _resend_status(self) -> None:
+        if self._last_sent is not None:
+            self.lcm.Publish(self.scenario.link.status_channel, self._stamp(self._last_sent).encode())
+
+    def _stop_if_refused(self) -> bool:
+        """After a refused command (see :func:`coopft_drake.hardware.link.check_command`): a link fault.
+        Every brake is engaged with zero torque (already since the handler), the last status goes out again
+        with the fault (``command_fault``, ``commands_refused``: the controller side records it), the run
+        ends. ``link_fault.kind`` is ``malformed`` for undecodable bytes, else the refusal reason
+        (``reason`` always). True when it stopped the run."""
+        if self._refusal is None:
             return False
-        detail = "a command message that does not decode as servo_command_t (LCM decode error)"
-        self._link_fault = {"time": float(self.context.get_time()), "kind": "malformed", "detail": detail}
-        self.trip_watchdog(f"link fault (malformed): {detail}")
-        self.finish(f"link fault (malformed): {detail}")
+        t, reason, detail = self._refusal
+        kind = "malformed" if reason == "undecodable" else reason
+        self._link_fault = {"time": t, "kind": kind, "reason": reason, "detail": detail}
+        self.trip_watchdog(f"link fault ({kind}): {detail}")
+        for _ in range(3):  # UDP may drop one
+            self._resend_status()
+        self.finish(f"link fault ({kind}): {detail}")
         return True
 
     # -- lock-step ------------------------------------------------------------------------------------
@@ -334,11 +403,11 @@ class ServoBoard:
         period and publish the next status; else re-send the status or time out. True when finished."""
         if self._done:
             return True
-        if self._stop_if_undecodable():
+        if self._stop_if_refused():
             return True
         now = time.perf_counter()
         link = self.scenario.link
-        if self._command_seq >= self._k:
+        if self._command_seq == self._k:  # the command of this tick was admitted (check_command)
             last = self._k + 1 >= len(self._publish_points)
             t_next = self.scenario.duration if last else self._publish_points[self._k + 1]
             why = self._advance_to(t_next)
@@ -360,7 +429,7 @@ class ServoBoard:
             self.finish(f"no command for {limit:g} s")
             return True
         if self._last_sent is not None and now - self._resend_at > link.resend_interval:
-            self.lcm.Publish(link.status_channel, self._last_sent.encode())
+            self._resend_status()
             self._resend_at = now
         return False
 
@@ -369,15 +438,15 @@ class ServoBoard:
         link = self.scenario.link
         h = self.scenario.plant.time_step
         while self._commands == 0:  # publish status 0 until the controller answers
-            if self._stop_if_undecodable():
+            if self._stop_if_refused():
                 return
             if time.perf_counter() - self._wait_start > link.connect_timeout:
                 self.trip_watchdog(f"no command for {link.connect_timeout:g} s of wall time")
                 self.finish(f"no command for {link.connect_timeout:g} s")
                 return
             self.lcm.HandleSubscriptions(int(1000 * link.resend_interval))
-            if self._commands == 0 and self._last_sent is not None:
-                self.lcm.Publish(link.status_channel, self._last_sent.encode())
+            if self._commands == 0 and self._refusal is None:
+                self._resend_status()
         wall0 = time.perf_counter() - self.context.get_time()  # board time now = the first command's arrival
         d = self.scenario.duration
         plant_steps = {j * h for j in range(1, int(np.floor(d / h + 1e-9)) + 1)}
@@ -387,7 +456,7 @@ class ServoBoard:
         for t_next in steps:
             while (wait := wall0 + t_next - time.perf_counter()) > 0:
                 self.lcm.HandleSubscriptions(max(1, int(1000 * wait)))
-            if self._stop_if_undecodable():
+            if self._stop_if_refused():
                 return
             self.simulator.AdvanceTo(t_next)
             if t_next not in publish:
@@ -406,7 +475,10 @@ class ServoBoard:
             missed = missed + 1 if self._command_seq == seq_at_tick else 0
             seq_at_tick = self._command_seq
             if missed > link.max_missed_periods:
-                self.trip_watchdog(f"no new command for {missed} control periods")
+                reason = f"no new command for {missed} control periods (limit {link.max_missed_periods})"
+                self.trip_watchdog(reason)
+                self.finish(reason)
+                return
             self._publish_status()
         self._record_sample()
         self.finish(None)
@@ -478,7 +550,7 @@ class ServoBoard:
         wall = time.perf_counter() - self._wall0 if self._started else 0.0
         return {
             "role": "servo_board",
-            "completed": self._stop_reason is None and sim_time >= s.duration - 1e-9,
+            "completed": self._stop_reason is None and self._watchdog is None and sim_time >= s.duration - 1e-9,
             "stop_reason": self._stop_reason,
             "mode": s.link.mode,
             "lcm_url": s.lcm_url,
@@ -487,9 +559,12 @@ class ServoBoard:
             "realtime_rate": float(sim_time / wall) if wall > 0 else None,
             "ticks": int(self._k),
             "commands_received": int(self._commands),
+            "duplicate_commands": int(self._duplicates),
+            "commands_refused": {r: int(c) for r, c in self._refused.items()},
+            "nonce": int(self.nonce),
             "watchdog": None if self._watchdog is None else {"time": self._watchdog.time, "reason": self._watchdog.reason},
             "link_fault": self._link_fault,
-            "undecodable_commands": int(self._undecodable),
+            "undecodable_commands": int(self._refused["undecodable"]),
             "faults_injected": [
                 {"kind": f.kind, "arm": f.arm, "joint": f.joint, "onset": f.onset, "clear": f.clear} for f in s.faults
             ],

@@ -14,11 +14,11 @@ class servo_command_t(object):
     arm 1 joints 1-3, arm 2 joints 1-3, ...
     """
 
-    __slots__ = ["utime", "seq", "num_joints", "joint_torque", "joint_brake"]
+    __slots__ = ["utime", "seq", "nonce", "num_joints", "joint_torque", "joint_brake"]
 
-    __typenames__ = ["int64_t", "int64_t", "int32_t", "double", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int32_t", "double", "int8_t"]
 
-    __dimensions__ = [None, None, None, ["num_joints"], ["num_joints"]]
+    __dimensions__ = [None, None, None, None, ["num_joints"], ["num_joints"]]
 
     def __init__(self):
         self.utime = 0
@@ -32,6 +32,14 @@ class servo_command_t(object):
         """
         Tick index k of the command (0, 1, 2, ...). In lock-step the board answers the status of tick k only
         with the command of the same k.
+        LCM Type: int64_t
+        """
+
+        self.nonce = 0
+        """
+        Pairing nonce of the run: the value the board publishes in every servo_status_t (a random 63-bit
+        number > 0 it draws at start), copied into every command. The board refuses any other value
+        (a foreign or stale sender; docs/lcm_link.md).
         LCM Type: int64_t
         """
 
@@ -61,7 +69,7 @@ class servo_command_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqi", self.utime, self.seq, self.num_joints))
+        buf.write(struct.pack(">qqqi", self.utime, self.seq, self.nonce, self.num_joints))
         buf.write(struct.pack('>%dd' % self.num_joints, *self.joint_torque[:self.num_joints]))
         buf.write(struct.pack('>%db' % self.num_joints, *self.joint_brake[:self.num_joints]))
 
@@ -78,7 +86,7 @@ class servo_command_t(object):
     @staticmethod
     def _decode_one(buf):
         self = servo_command_t()
-        self.utime, self.seq, self.num_joints = struct.unpack(">qqi", buf.read(20))
+        self.utime, self.seq, self.nonce, self.num_joints = struct.unpack(">qqqi", buf.read(28))
         self.joint_torque = struct.unpack('>%dd' % self.num_joints, buf.read(self.num_joints * 8))
         self.joint_brake = struct.unpack('>%db' % self.num_joints, buf.read(self.num_joints))
         return self
@@ -86,7 +94,7 @@ class servo_command_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if servo_command_t in parents: return 0
-        tmphash = (0x8851a27185fe528c) & 0xffffffffffffffff
+        tmphash = (0x9a1070adac3910a9) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

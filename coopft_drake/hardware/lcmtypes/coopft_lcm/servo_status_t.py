@@ -14,11 +14,11 @@ class servo_status_t(object):
     arm 1 joints 1-3, arm 2 joints 1-3, ...
     """
 
-    __slots__ = ["utime", "seq", "command_seq", "num_joints", "joint_position", "num_velocities", "joint_velocity", "num_wrenches", "wrist_wrench", "joint_brake"]
+    __slots__ = ["utime", "seq", "command_seq", "nonce", "command_fault", "commands_refused", "num_joints", "joint_position", "num_velocities", "joint_velocity", "num_wrenches", "wrist_wrench", "joint_brake"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int32_t", "double", "int32_t", "double", "int32_t", "double", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int32_t", "int32_t", "int32_t", "double", "int32_t", "double", "int32_t", "double", "int8_t"]
 
-    __dimensions__ = [None, None, None, None, ["num_joints"], None, ["num_velocities"], None, ["num_wrenches"], ["num_joints"]]
+    __dimensions__ = [None, None, None, None, None, [5], None, ["num_joints"], None, ["num_velocities"], None, ["num_wrenches"], ["num_joints"]]
 
     def __init__(self):
         self.utime = 0
@@ -38,6 +38,28 @@ class servo_status_t(object):
         """
         seq of the last command the board applied (-1 before the first).
         LCM Type: int64_t
+        """
+
+        self.nonce = 0
+        """
+        Pairing nonce of the run (> 0): drawn at random by the board at start, the same in every status. The
+        controller side pairs with the nonce of the first status it accepts and copies it into every command;
+        a status with another nonce is a ``foreign`` link fault (docs/lcm_link.md).
+        LCM Type: int64_t
+        """
+
+        self.command_fault = 0
+        """
+        The board's command-side link fault: 0 = none, else 1 + the index in
+        coopft_drake.hardware.link.COMMAND_REFUSALS of the first command it refused (it then braked for good).
+        LCM Type: int32_t
+        """
+
+        self.commands_refused = [ 0 for dim0 in range(5) ]
+        """
+        Commands the board refused so far, per reason (index as in COMMAND_REFUSALS: undecodable, foreign,
+        sequence, malformed, nonfinite).
+        LCM Type: int32_t[5]
         """
 
         self.num_joints = 0
@@ -87,7 +109,9 @@ class servo_status_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqqi", self.utime, self.seq, self.command_seq, self.num_joints))
+        buf.write(struct.pack(">qqqqi", self.utime, self.seq, self.command_seq, self.nonce, self.command_fault))
+        buf.write(struct.pack('>5i', *self.commands_refused[:5]))
+        buf.write(struct.pack(">i", self.num_joints))
         buf.write(struct.pack('>%dd' % self.num_joints, *self.joint_position[:self.num_joints]))
         buf.write(struct.pack(">i", self.num_velocities))
         buf.write(struct.pack('>%dd' % self.num_velocities, *self.joint_velocity[:self.num_velocities]))
@@ -108,7 +132,9 @@ class servo_status_t(object):
     @staticmethod
     def _decode_one(buf):
         self = servo_status_t()
-        self.utime, self.seq, self.command_seq, self.num_joints = struct.unpack(">qqqi", buf.read(28))
+        self.utime, self.seq, self.command_seq, self.nonce, self.command_fault = struct.unpack(">qqqqi", buf.read(36))
+        self.commands_refused = struct.unpack('>5i', buf.read(20))
+        self.num_joints = struct.unpack(">i", buf.read(4))[0]
         self.joint_position = struct.unpack('>%dd' % self.num_joints, buf.read(self.num_joints * 8))
         self.num_velocities = struct.unpack(">i", buf.read(4))[0]
         self.joint_velocity = struct.unpack('>%dd' % self.num_velocities, buf.read(self.num_velocities * 8))
@@ -120,7 +146,7 @@ class servo_status_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if servo_status_t in parents: return 0
-        tmphash = (0x1d25d60ec410a6e6) & 0xffffffffffffffff
+        tmphash = (0xedbe25a1f1af3db6) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
