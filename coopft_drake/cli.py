@@ -1,8 +1,11 @@
 """The ``coopft`` command line (SPEC §4).
 
 Exit codes: 0 a run that completed (whatever faults it had, diverged included), 1 an internal failure
-(reported on stderr, outputs still written), 2 bad input (one line on stderr naming the field);
-``coopft servo`` stopped by Ctrl-C or SIGTERM: 128 + the signal number (outputs still written).
+(reported on stderr, outputs still written), 2 bad input (one line on stderr naming the field: a bad
+``--out``, a file or an unwritable directory, is refused before any work); ``coopft simulate``,
+``coopft evaluate`` and ``coopft servo`` stopped by Ctrl-C or SIGTERM: 128 + the signal number (130,
+143) with one line on stderr (simulate: its outputs written as one set, or the directory left as it was;
+evaluate: the finished runs are saved, the same command continues).
 """
 
 import argparse
@@ -10,10 +13,12 @@ import contextlib
 import json
 import logging
 import math
+import os
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -169,6 +174,32 @@ def _bad_input(msg: str) -> int:
     return EXIT_BAD_INPUT
 
 
+def _check_out(out) -> str | None:
+    """None when ``out`` is a writable directory or can be created as one, else the one-line reason naming
+    --out. Nothing is created here (a command that then refuses another option leaves no directory
+    behind): the nearest existing ancestor must be a directory in which a temporary file can be created
+    and removed."""
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        return f"--out {str(out)!r} exists and is not a directory (allowed: a directory, or a path to create)"
+    probe = p
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"--out {str(out)!r}: {str(probe)!r} is not a directory (allowed: a directory, or a path to create)"
+    try:
+        fd, name = tempfile.mkstemp(prefix=".coopft-write-check-", dir=probe)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as e:
+        return f"--out {str(out)!r} is not writable ({e.strerror or e})"
+    return None
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
+
+
 def _scenario(filename, overrides):
     """The scenario file plus overrides; without a file, the embedded default (the paper's Fig 3 case)."""
     if filename is None:
@@ -180,6 +211,10 @@ def cmd_simulate(args) -> int:
     from coopft_drake.simulation.run import simulate
 
     scenario = _scenario(args.scenario, args.set)
+    bad_out = _check_out(args.out)
+    if bad_out is not None:
+        return _bad_input(bad_out)
+    before = _summary_run_id(args.out)
     with _sigterm_as_interrupt() as received:
         try:
             result = simulate(
@@ -188,12 +223,16 @@ def cmd_simulate(args) -> int:
         except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
             raise
         except KeyboardInterrupt as e:
-            where = f", partial outputs in {args.out}" if args.out and (Path(args.out) / "summary.json").is_file() else ""
-            print(f"coopft: simulation interrupted ({str(e) or 'KeyboardInterrupt'}){where}", file=sys.stderr)
+            print(
+                f"coopft: simulation interrupted ({str(e) or 'KeyboardInterrupt'}){_outputs_note(e, args.out, before)}",
+                file=sys.stderr,
+            )
             return 128 + (received[0] if received else signal.SIGINT)
         except Exception as e:
-            where = f" (partial outputs in {args.out})" if args.out and (Path(args.out) / "summary.json").is_file() else ""
-            print(f"coopft: simulation failed: {type(e).__name__}: {e}{where}", file=sys.stderr)
+            print(
+                f"coopft: simulation failed: {type(e).__name__}: {_one_line(e)}{_outputs_note(e, args.out, before)}",
+                file=sys.stderr,
+            )
             return EXIT_FAILURE
     s = result.summary
     print(
@@ -204,10 +243,32 @@ def cmd_simulate(args) -> int:
     return EXIT_OK
 
 
+def _summary_run_id(out):
+    """The run_id of ``out``/summary.json (None: none there, or unreadable)."""
+    try:
+        return json.loads((Path(out) / "summary.json").read_text()).get("run_id")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _outputs_note(e: BaseException, out, before) -> str:
+    """Where the outputs of an interrupted or failed simulation are: ``simulate`` tags the exception with
+    the directory it wrote them to, else a new run_id in summary.json tells (``before``: the one there
+    before the run); an interrupt while writing leaves the directory as it was."""
+    if not out:
+        return ""
+    if getattr(e, "coopft_outputs", None) is not None or _summary_run_id(out) not in (before, None):
+        return f"; partial outputs in {out}"
+    return f"; no outputs written ({out} holds what it held before)"
+
+
 def cmd_diagram(args) -> int:
     from coopft_drake.simulation.diagram import build_diagram
 
     scenario = _scenario(args.scenario, [])
+    bad_out = _check_out(args.out)
+    if bad_out is not None:
+        return _bad_input(bad_out)
     built = build_diagram(scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -250,6 +311,10 @@ def cmd_train(args) -> int:
         return _bad_input(f"--residual-leak {args.residual_leak} with --method paper (allowed: 0, the paper's raw residual)")
     if args.data is not None and not Path(args.data).is_dir():
         return _bad_input(f"--data: {args.data!r} is not a directory (allowed: a directory written by coopft train)")
+    if args.data is not None:
+        bad_data = _check_run_data(Path(args.data))
+        if bad_data is not None:
+            return _bad_input(bad_data)
     overrides = ([json.dumps({"plant": {"profile": args.profile}})] if args.profile else []) + list(args.set)
     if args.data is not None and overrides:
         return _bad_input("--set/--profile with --data: the reused runs keep their own scenario (allowed: one or the other)")
@@ -257,6 +322,9 @@ def cmd_train(args) -> int:
         check_training_overrides(overrides, arms=args.arms, period=args.period, method=args.method)
     except ScenarioError as e:
         return _bad_input(f"{'--set' if args.set else '--profile'}: {e}")
+    bad_out = _check_out(args.out)
+    if bad_out is not None:
+        return _bad_input(bad_out)
     try:
         train(
             args.out,
@@ -279,6 +347,24 @@ def cmd_train(args) -> int:
         print(f"coopft: training stopped: {e}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
+
+
+def _check_run_data(data: Path) -> str | None:
+    """None when the run data files in ``data`` (``coopft train --data``) read, else the reason naming
+    the file: a corrupt, foreign or directory-shaped mlp_runs.npz / rbfn_runs.npz."""
+    from coopft_drake.fdi import dataset as DS
+
+    for name in ("mlp_runs.npz", "rbfn_runs.npz"):
+        f = data / name
+        if not f.exists():
+            continue
+        try:
+            if not f.is_file():
+                raise IsADirectoryError("not a regular file")
+            DS.load_runs(f)
+        except Exception as e:  # zip/npz/json/key errors: a corrupt or foreign file
+            return f"--data: {str(f)!r} is not readable run data ({type(e).__name__}: {_one_line(e)})"
+    return None
 
 
 def cmd_evaluate(args) -> int:
@@ -341,35 +427,44 @@ def cmd_evaluate(args) -> int:
             scheduler = check_scheduler(args.scheduler)
         except SchedulerError as e:
             return _bad_input(str(e))
-    try:
-        r = evaluate(
-            args.out,
-            sets=sets,
-            protocol=args.faults,
-            runs_per_class=args.runs_per_class,
-            fault_free=args.fault_free,
-            seed=seed,
-            duration=args.duration,
-            profile=args.profile,
-            method=args.method,
-            split=args.split,
-            model=args.model,
-            overrides=args.set,
-            workers=args.workers,
-            scheduler=scheduler,
-            progress=not args.no_progress,
-        )
-    except (CampaignParamsError, SchedulerError) as e:
-        return _bad_input(str(e))
-    except CampaignIncomplete as e:
-        print(f"coopft: campaign incomplete: {e}", file=sys.stderr)
-        return EXIT_FAILURE
-    except KeyboardInterrupt:
-        print(
-            f"coopft: interrupted; the finished runs are saved in {args.out}: run the same command again to continue",
-            file=sys.stderr,
-        )
-        return 130
+    bad_out = _check_out(args.out)
+    if bad_out is not None:
+        return _bad_input(bad_out)
+    with _sigterm_as_interrupt() as received:
+        try:
+            return _run_evaluate(args, evaluate, sets, seed, scheduler)
+        except (CampaignParamsError, SchedulerError) as e:
+            return _bad_input(str(e))
+        except CampaignIncomplete as e:
+            print(f"coopft: campaign incomplete: {e}", file=sys.stderr)
+            return EXIT_FAILURE
+        except KeyboardInterrupt as e:
+            print(
+                f"coopft: campaign stopped ({str(e) or 'KeyboardInterrupt'}); the finished runs are saved in {args.out}: "
+                "run the same command again to continue",
+                file=sys.stderr,
+            )
+            return 128 + (received[0] if received else signal.SIGINT)
+
+
+def _run_evaluate(args, evaluate, sets, seed, scheduler) -> int:
+    r = evaluate(
+        args.out,
+        sets=sets,
+        protocol=args.faults,
+        runs_per_class=args.runs_per_class,
+        fault_free=args.fault_free,
+        seed=seed,
+        duration=args.duration,
+        profile=args.profile,
+        method=args.method,
+        split=args.split,
+        model=args.model,
+        overrides=args.set,
+        workers=args.workers,
+        scheduler=scheduler,
+        progress=not args.no_progress,
+    )
     print((Path(args.out) / "table.md").read_text(), end="")
     ex = r["execution"]
     done = f"{ex['runs_run']} runs run, {ex['runs_reused']} reused"
@@ -409,6 +504,10 @@ def cmd_servo(args) -> int:
     if args.mode is not None:
         overrides.append(yaml.safe_dump({"link": {"mode": args.mode}}))
     scenario = _scenario(args.scenario, overrides)
+    if args.out is not None:
+        bad_out = _check_out(args.out)
+        if bad_out is not None:
+            return _bad_input(bad_out)
     board = None
     with _sigterm_as_interrupt() as received:
         try:
@@ -440,13 +539,16 @@ def main(argv=None) -> int:
         }
         return commands[args.command](args)
     except ScenarioError as e:
-        return _bad_input(str(e))
+        return _bad_input(_one_line(e))
     except ModelError as e:
-        print(f"coopft: model error: {e}", file=sys.stderr)
+        print(f"coopft: model error: {_one_line(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except ModelFileError as e:
-        print(f"coopft: model error: {e}", file=sys.stderr)
+        print(f"coopft: model error: {_one_line(e)}", file=sys.stderr)
         return EXIT_FAILURE
+    except KeyboardInterrupt as e:  # outside a command's own handling (its imports, its scenario): nothing written
+        print(f"coopft: {args.command} interrupted ({str(e) or 'KeyboardInterrupt'})", file=sys.stderr)
+        return 128 + signal.SIGINT
 
 
 if __name__ == "__main__":

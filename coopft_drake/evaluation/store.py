@@ -6,7 +6,11 @@
 A run file is written to a temporary file in the same folder, flushed to disk and moved into place with
 ``os.replace``, so a killed campaign leaves either the whole file or none. On reading, a file that does
 not parse, whose checksum (SHA-256 of the record's canonical JSON) does not match, or whose record is not
-the run expected at that place (set, run number, seed, fault) is reported and the run is done again.
+the run expected at that place (set, run number, seed, fault) is reported and the run is done again; so
+is an unreadable file (permissions, I/O error). Something other than a regular file in a run file's place
+(a directory, a FIFO, a dangling link) is moved aside to ``runNNNN.json.aside-K`` (kept, never read again;
+logged) and the run is done again; if it cannot be moved, the campaign is refused (CampaignParamsError:
+one line naming it) before any run starts.
 """
 
 import hashlib
@@ -86,7 +90,7 @@ class CampaignStore:
         if manifest.exists():
             try:
                 there = json.loads(manifest.read_text())
-            except ValueError:
+            except (ValueError, OSError):  # not JSON, a directory, unreadable
                 raise CampaignParamsError(f"{manifest} is unreadable; use another --out or remove the directory") from None
             if there != self.params:
                 keys = sorted(set(there) | set(self.params))
@@ -104,7 +108,8 @@ class CampaignStore:
         else:
             write_atomic(manifest, json.dumps(self.params, indent=2) + "\n")
         for tmp in self.runs_dir.rglob(".*.tmp") if self.runs_dir.exists() else ():
-            tmp.unlink(missing_ok=True)  # left by a killed campaign: never renamed, so never counted
+            if tmp.is_file() or tmp.is_symlink():
+                tmp.unlink(missing_ok=True)  # left by a killed campaign: never renamed, so never counted
 
     def _lock(self) -> None:
         """An exclusive lock on DIR/.lock for as long as this process lives: two campaigns writing one
@@ -133,10 +138,20 @@ class CampaignStore:
         """The finished record of (set, run), or None when there is none or it cannot be trusted (logged).
         ``expected`` holds fields the record must have (e.g. seed and fault of the run's spec)."""
         p = self.path(set_id, run)
-        if not p.exists():
+        if not os.path.lexists(p):
+            return None
+        if not p.is_file():
+            aside = self._move_aside(p)
+            log.warning(
+                "%s is not a run file (a directory or another non-regular file): moved to %s; the run is done again", p, aside
+            )
             return None
         try:
-            record = decode_record(p.read_text(encoding="utf-8", errors="replace"))
+            try:
+                text = p.read_text(encoding="utf-8", errors="replace")
+            except OSError as e:
+                raise CorruptRecord(f"unreadable ({e.strerror or e})") from None
+            record = decode_record(text)
             want = {"set": set_id, "run": run, **expected}
             wrong = [k for k, v in want.items() if canonical_json(record.get(k)) != canonical_json(v)]
             if wrong:
@@ -145,3 +160,19 @@ class CampaignStore:
             log.warning("%s: %s; the run is done again", p, e)
             return None
         return record
+
+    def _move_aside(self, p: Path) -> Path:
+        """Renames the non-file at a run file's place to the first free ``NAME.aside-K``; raises
+        CampaignParamsError (one line) when it cannot."""
+        k = 1
+        while os.path.lexists(p.with_name(f"{p.name}.aside-{k}")):
+            k += 1
+        aside = p.with_name(f"{p.name}.aside-{k}")
+        try:
+            os.rename(p, aside)
+        except OSError as e:
+            raise CampaignParamsError(
+                f"{p} is not a run file (a directory or another non-regular file) and cannot be moved aside "
+                f"({e.strerror or e}): remove it and run the same command again"
+            ) from None
+        return aside

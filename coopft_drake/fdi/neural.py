@@ -1,6 +1,7 @@
 """Neural FDI of free-swinging (FSJF) and locked (LJF) joints (paper §4.2) and its model files."""
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -8,6 +9,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from coopft_drake.fdi.networks import MLP_INPUTS, MlpInference, MlpWeights, RbfnWeights
+from coopft_drake.scenario import FDI_METHODS
 
 MODEL_FORMAT = "coopft_drake.neural_fdi/1"
 _MLP_KEYS = ("W1", "b1", "W2", "b2", "x_mean", "x_std", "y_mean", "y_std")
@@ -63,7 +65,16 @@ def save_model(path, model: NeuralFdiModel) -> None:
 
 
 def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
-    """Loads a model file; raises ModelError naming the file and what was expected."""
+    """Loads a model file; raises ModelError naming the file and what was expected.
+
+    Checked completely here, so a bad file never reaches a run (NaN weights used to declare a false LJF
+    at 0.2 s, inconsistent hidden sizes to crash at the first tick): every array present, numeric, of
+    the shape the layout gives (per MLP: W1 (H, 12), b1 (H,), W2 (3, H), b2 (3,), x_mean / x_std (12,),
+    y_mean / y_std (3,); RBFN: centres (K, 6m), widths (K,), W (K + 1, 6m + 1), r_std (3m,), zeta_scale a
+    scalar), every value finite, the divisors (x_std, y_std, widths, r_std) > 0; and the metadata the
+    detector reads: num_arms an integer >= 1, residual mlp or momentum, control_period a positive finite
+    number, residual_leak in [0, 1), method a known one, kinematic_noise (if present) an object with
+    positive finite sigma_q and sigma_v. The message names the array or the key."""
     path = Path(path)
     if not path.is_file():
         if path.parent == default_model_path(2).parent and path.name.startswith(("paper_", "default_realistic_")):
@@ -82,15 +93,15 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
     try:
         with np.load(path, allow_pickle=False) as d:
             meta = json.loads(str(d["meta"]))
+            if not isinstance(meta, dict):
+                raise ModelError(f"{path}: metadata 'meta' is not a JSON object")
             if meta.get("format") != MODEL_FORMAT:
                 raise ModelError(f"{path}: format {meta.get('format')!r}, expected {MODEL_FORMAT!r}")
-            m = int(meta["num_arms"])
+            _check_meta(path, meta)
+            m = meta["num_arms"]
             n_mlps = 0 if meta.get("residual", "mlp") == "momentum" else m
-            mlps = [MlpWeights(*(np.array(d[f"mlp{i}_{k}"], dtype=float) for k in _MLP_KEYS)) for i in range(n_mlps)]
-            rbfn = RbfnWeights(
-                *(np.array(d[f"rbfn_{k}"], dtype=float) for k in ("centres", "widths", "W", "r_std")),
-                float(d["rbfn_zeta_scale"]),
-            )
+            names = [f"mlp{i}_{k}" for i in range(n_mlps) for k in _MLP_KEYS] + [f"rbfn_{k}" for k in _RBFN_KEYS]
+            arrays = {name: _numeric_array(path, d, name) for name in names}
     except ModelError:
         raise
     except Exception as e:  # zip/npz/json/key errors: a corrupt or foreign file
@@ -99,12 +110,96 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
         raise ModelError(
             f"{path} was trained for {m} arms, the scenario has {num_arms} (train one with `coopft train --arms {num_arms}`)"
         )
-    for i, w in enumerate(mlps):
-        if w.W1.shape[1] != MLP_INPUTS or w.W2.shape[0] != 3:
-            raise ModelError(f"{path}: MLP {i + 1} has shape {w.W1.shape[1]}->{w.W2.shape[0]}, expected 12->3")
-    if rbfn.centres.shape[1] != 6 * m or rbfn.W.shape[1] != 6 * m + 1:
-        raise ModelError(f"{path}: RBFN sizes do not match {m} arms")
+    _check_layout(path, arrays, n_mlps, m)
+    mlps = [MlpWeights(*(arrays[f"mlp{i}_{k}"] for k in _MLP_KEYS)) for i in range(n_mlps)]
+    rbfn = RbfnWeights(
+        *(arrays[f"rbfn_{k}"] for k in ("centres", "widths", "W", "r_std")), float(arrays["rbfn_zeta_scale"].reshape(()))
+    )
     return NeuralFdiModel(mlps, rbfn, meta)
+
+
+_RBFN_KEYS = ("centres", "widths", "W", "r_std", "zeta_scale")
+_RESIDUALS = ("mlp", "momentum")
+_POSITIVE = ("x_std", "y_std", "rbfn_widths", "rbfn_r_std")
+"""Arrays that divide (or scale a width): every entry must be > 0."""
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_meta(path, meta: dict) -> None:
+    """The metadata keys the detector reads, checked for type and range (ModelError naming the key)."""
+
+    def bad(key, want):
+        raise ModelError(f"{path}: metadata {key!r} is {meta[key]!r}, expected {want}")
+
+    if "num_arms" not in meta:
+        raise ModelError(f"{path}: metadata 'num_arms' is missing")
+    if not (isinstance(meta["num_arms"], int) and not isinstance(meta["num_arms"], bool) and meta["num_arms"] >= 1):
+        bad("num_arms", "an integer >= 1")
+    if "residual" in meta and meta["residual"] not in _RESIDUALS:
+        bad("residual", f"one of {', '.join(_RESIDUALS)}")
+    if "control_period" in meta and not (_is_number(meta["control_period"]) and meta["control_period"] > 0):
+        bad("control_period", "a positive finite number of seconds")
+    if "residual_leak" in meta and not (_is_number(meta["residual_leak"]) and 0.0 <= meta["residual_leak"] < 1.0):
+        bad("residual_leak", "a number in [0, 1)")
+    if "method" in meta and meta["method"] not in FDI_METHODS:
+        bad("method", f"one of {', '.join(FDI_METHODS)}")
+    noise = meta.get("kinematic_noise")
+    if "kinematic_noise" in meta and not isinstance(noise, dict):
+        bad("kinematic_noise", "an object with sigma_q and sigma_v")
+    for k in ("sigma_q", "sigma_v") if noise is not None else ():
+        if not (_is_number(noise.get(k)) and noise[k] > 0):
+            raise ModelError(f"{path}: metadata 'kinematic_noise.{k}' is {noise.get(k)!r}, expected a positive finite number")
+
+
+def _numeric_array(path, d, name: str) -> np.ndarray:
+    if name not in d.files:
+        raise ModelError(f"{path}: array {name!r} is missing")
+    a = d[name]
+    if a.dtype.kind not in "biuf":
+        raise ModelError(f"{path}: array {name!r} has dtype {a.dtype}, expected numbers")
+    return np.array(a, dtype=float)
+
+
+def _check_layout(path, arrays: dict, n_mlps: int, arms: int) -> None:
+    """Every array's shape against the network layout (H hidden units per MLP, K RBFN centres, n = 3 m
+    joints), every value finite, the divisors positive: ModelError naming the array."""
+    n = 3 * arms
+    hidden = arrays["mlp0_W1"].shape[0] if n_mlps and arrays["mlp0_W1"].ndim == 2 else None
+    k = arrays["rbfn_centres"].shape[0] if arrays["rbfn_centres"].ndim == 2 else None
+    want = {}
+    for i in range(n_mlps):
+        h = arrays[f"mlp{i}_W1"].shape[0] if arrays[f"mlp{i}_W1"].ndim == 2 else hidden
+        want |= {
+            f"mlp{i}_W1": ((h, MLP_INPUTS), f"(H, {MLP_INPUTS})"),
+            f"mlp{i}_b1": ((h,), "(H,) with H the rows of W1"),
+            f"mlp{i}_W2": ((3, h), "(3, H) with H the rows of W1"),
+            f"mlp{i}_b2": ((3,), "(3,)"),
+            f"mlp{i}_x_mean": ((MLP_INPUTS,), f"({MLP_INPUTS},)"),
+            f"mlp{i}_x_std": ((MLP_INPUTS,), f"({MLP_INPUTS},)"),
+            f"mlp{i}_y_mean": ((3,), "(3,)"),
+            f"mlp{i}_y_std": ((3,), "(3,)"),
+        }
+    want |= {
+        "rbfn_centres": ((k, 2 * n), f"(K, {2 * n}) for {arms} arms"),
+        "rbfn_widths": ((k,), "(K,) with K the rows of rbfn_centres"),
+        "rbfn_W": (((k or 0) + 1, 2 * n + 1), f"(K + 1, {2 * n + 1}) for {arms} arms"),
+        "rbfn_r_std": ((n,), f"({n},) for {arms} arms"),
+    }
+    for name, (shape, text) in want.items():
+        a = arrays[name]
+        if a.shape != shape or 0 in a.shape:
+            raise ModelError(f"{path}: array {name!r} has shape {a.shape}, expected {text}")
+    if arrays["rbfn_zeta_scale"].size != 1:
+        raise ModelError(f"{path}: array 'rbfn_zeta_scale' has shape {arrays['rbfn_zeta_scale'].shape}, expected a scalar")
+    for name, a in arrays.items():
+        if not np.all(np.isfinite(a)):
+            bad = int(np.sum(~np.isfinite(a)))
+            raise ModelError(f"{path}: array {name!r} holds {bad} non-finite values (NaN or inf)")
+        if name.endswith(_POSITIVE) and not np.all(a > 0):
+            raise ModelError(f"{path}: array {name!r} holds values <= 0 (it divides: expected > 0)")
 
 
 def default_model_path(num_arms: int, residual: str = "mlp", method: str = "default", profile: str = "ideal") -> Path:

@@ -15,8 +15,9 @@ def _mark_events(ax, onsets, detections, label=False):
 
 def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
     """Writes ``load_pose.png`` (load pose vs desired, Figs 3 and 6), ``squeeze.png`` (Fig 4),
-    ``residuals.png`` when the neural FDI ran (Fig 5) and, when a sensor fault was injected,
-    ``sensor_fault.png`` (the faulty joint's reading, its correction, truth)."""
+        ``residuals.png`` when the neural FDI ran (Fig 5) and, when a sensor fault was injected,
+        ``sensor_fault.png`` (the faulty joint's reading, its correction, truth). A ``run_id`` in ``summary`` is
+    written into each PNG's metadata (text key ``coopft_run_id``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -24,6 +25,8 @@ def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     written = []
+    run_id = (summary or {}).get("run_id")
+    png_meta = {"coopft_run_id": str(run_id)} if run_id else None  # which run of a directory the PNGs are
     t = data["true_time"]
     pose, want = data["load_pose_true"], data["load_pose_desired"]
     onsets = sorted({f.onset for f in scenario.faults})
@@ -39,7 +42,7 @@ def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"Load pose ({scenario.plant.arms} arms, load {scenario.plant.load_mass} kg)")
     fig.tight_layout()
-    fig.savefig(fig_dir / "load_pose.png", dpi=110)
+    fig.savefig(fig_dir / "load_pose.png", dpi=110, metadata=png_meta)
     plt.close(fig)
     written.append(fig_dir / "load_pose.png")
 
@@ -57,7 +60,7 @@ def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
     axes[-1].set_xlabel("t [s]")
     fig.suptitle("Squeeze components of the wrist wrenches (world axes)")
     fig.tight_layout()
-    fig.savefig(fig_dir / "squeeze.png", dpi=110)
+    fig.savefig(fig_dir / "squeeze.png", dpi=110, metadata=png_meta)
     plt.close(fig)
     written.append(fig_dir / "squeeze.png")
 
@@ -76,7 +79,7 @@ def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=7, ncol=2)
         fig.tight_layout()
-        fig.savefig(fig_dir / "residuals.png", dpi=110)
+        fig.savefig(fig_dir / "residuals.png", dpi=110, metadata=png_meta)
         plt.close(fig)
         written.append(fig_dir / "residuals.png")
 
@@ -101,7 +104,7 @@ def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
         fig.tight_layout()
-        fig.savefig(fig_dir / "sensor_fault.png", dpi=110)
+        fig.savefig(fig_dir / "sensor_fault.png", dpi=110, metadata=png_meta)
         plt.close(fig)
         written.append(fig_dir / "sensor_fault.png")
     return written

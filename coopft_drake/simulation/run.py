@@ -1,7 +1,11 @@
 """Running a scenario: simulate, detect divergence, write summary.json, log.npz and figures."""
 
+import contextlib
 import json
 import logging
+import os
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -79,18 +83,24 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
     if summary.get("safe_stop"):
         log.warning("safe stop at t = %.3f s: %s (brakes on for the rest of the run)", *summary["safe_stop"].values())
     if out_dir is not None:
-        write_outputs(Path(out_dir), built, summary, data)
+        write_outputs(Path(out_dir), built, summary, data)  # an interrupt in there leaves out_dir as it was
     if error is not None:
+        if out_dir is not None:
+            _tag_outputs(error, out_dir)
         raise error
     return RunResult(summary=summary, log=data)
 
 
-def _step_boundaries(scenario: Scenario) -> list:
-    """Where the run loop stops to check for divergence: every control tick, and the end. (Brakes, locks
-    and faults act inside the diagram: nothing is applied between these steps.)"""
+def _step_boundaries(scenario: Scenario):
+    """Where the run loop stops to check for divergence, in order, generated as they are reached (no list
+    of every tick in memory): every control tick before the end, then the end. (Brakes, locks and faults
+    act inside the diagram: nothing is applied between these steps.)"""
     period, duration = scenario.control.period, scenario.duration
-    ticks = {round(k * period, 12) for k in range(1, int(np.floor(duration / period + 1e-9)) + 1)}
-    return sorted({t for t in ticks if t < duration} | {duration})
+    for k in range(1, int(np.floor(duration / period + 1e-9)) + 1):
+        t = round(k * period, 12)
+        if t < duration:
+            yield t
+    yield duration
 
 
 def _advance_with_progress(simulator: Simulator, built: CoopftDiagram, duration: float, progress: bool, reason: list) -> None:
@@ -330,16 +340,120 @@ def fault_fields(s: Scenario, data: dict) -> dict:
     return out
 
 
+OUTPUT_NAMES = ("summary.json", "log.npz", "scenario.yaml", "figures")
+"""What :func:`write_outputs` puts in a directory: one set, replaced as a whole (summary.json first out,
+last in)."""
+STAGING_PREFIX = ".coopft-tmp-"
+"""Hidden folder in the output directory where a set is written before it is moved into place."""
+
+
 def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict) -> None:
-    """summary.json, log.npz, scenario.yaml and figures/ in ``out_dir``."""
+    """summary.json, log.npz, scenario.yaml and figures/ in ``out_dir``, as one set.
+
+    Everything is written first into ``out_dir/.coopft-tmp-XXXX/new/``; then, with SIGINT and SIGTERM
+    held back (handed to their handlers once it is over), the old set is moved aside (summary.json
+    first), the new one moved in (summary.json last) with ``os.replace``, and the temporary folder
+    removed. An interrupt while writing removes the temporary folder and leaves the directory as it was;
+    any error while swapping moves the old set back. So the directory holds either the complete old set
+    or the complete new one, never a mix (a SIGKILL or power loss inside the swap itself, a few renames,
+    can leave a set without its summary.json: summary.json present means the set is complete). Each set carries a
+    ``run_id`` (summary.json, log.npz, a comment at the top of scenario.yaml, the PNGs' metadata).
+    Leftover temporary folders (a killed process) are removed by the next call."""
+    import shutil
+    import tempfile
+    import uuid
+
     from coopft_drake.simulation.figures import write_figures
 
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "scenario.yaml").write_text(dump_scenario(built.scenario))
-    np.savez_compressed(out_dir / "log.npz", **data)
+    for stale in out_dir.glob(f"{STAGING_PREFIX}*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    run_id = uuid.uuid4().hex
+    summary["run_id"] = run_id
+    staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out_dir))
+    new, old = staging / "new", staging / "old"
+    committed = False
     try:
-        write_figures(out_dir / "figures", data, built.scenario, summary)
-    except Exception as e:  # a plotting problem must not lose the summary
-        log.error("figures failed: %s", e)
-        summary["figures_error"] = str(e)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+        new.mkdir()
+        old.mkdir()
+        (new / "scenario.yaml").write_text(f"# coopft simulate run_id: {run_id}\n" + dump_scenario(built.scenario))
+        np.savez_compressed(new / "log.npz", **data, run_id=np.array(run_id))
+        (new / "figures").mkdir()
+        try:
+            write_figures(new / "figures", data, built.scenario, summary)
+        except Exception as e:  # a plotting problem must not lose the summary
+            log.error("figures failed: %s", e)
+            summary["figures_error"] = str(e)
+        (new / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+        with _signals_deferred():
+            _swap_in(out_dir, new, old)
+            committed = True
+            shutil.rmtree(staging, ignore_errors=True)
+    except BaseException as e:
+        if committed:  # a signal held back during the swap, raised once it was over: the new set is in place
+            _tag_outputs(e, out_dir)
+        else:
+            with _signals_deferred():
+                shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def _rename(src: Path, dst: Path) -> None:
+    os.replace(src, dst)
+
+
+def _swap_in(out_dir: Path, new: Path, old: Path) -> None:
+    """Moves the old set (whatever of OUTPUT_NAMES is there) into ``old`` and the new one from ``new``
+    into ``out_dir``; on any error moves everything back where it was and re-raises."""
+    moved_out, moved_in = [], []
+    try:
+        for name in OUTPUT_NAMES:  # summary.json first: the old summary never sits beside new files
+            if os.path.lexists(out_dir / name):
+                _rename(out_dir / name, old / name)
+                moved_out.append(name)
+        for name in reversed(OUTPUT_NAMES):  # summary.json last: it marks the set complete
+            _rename(new / name, out_dir / name)
+            moved_in.append(name)
+    except BaseException:
+        try:
+            for name in reversed(moved_in):
+                _rename(out_dir / name, new / name)
+            for name in reversed(moved_out):
+                _rename(old / name, out_dir / name)
+        except OSError as e:
+            log.error("could not restore the previous outputs in %s: %s", out_dir, e)
+        raise
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Holds SIGINT and SIGTERM back within the block (main thread): their handlers are swapped for one
+    that only notes the signal; when the block ends the previous handlers are back and a noted signal is
+    passed to its own (Ctrl-C: KeyboardInterrupt, raised there). (Blocking the signal with
+    pthread_sigmask is not enough: another thread of the process, drake's or BLAS's, would take it.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    noted, previous = [], {}
+    try:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda n, frame: noted.append(n))
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for signum in dict.fromkeys(noted):
+            handler = previous[signum]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)
+
+
+def _tag_outputs(e: BaseException, out_dir) -> None:
+    """Records on an exception that the outputs were written to ``out_dir`` (read by the CLI's message)."""
+    try:
+        e.coopft_outputs = str(out_dir)
+    except (AttributeError, TypeError):
+        pass
