@@ -192,9 +192,7 @@ def test_two_ctrl_c_at_random_times_never_leave_a_mix(short_run, tmp_path):
     (The wrapper prints 'ready' once the CLI is imported: a signal before is Python's start-up, not ours.)"""
     rng = random.Random(14)
     outcomes = []
-    t_end = time.monotonic() + 45.0
-    trials = 0
-    while trials < 16 and time.monotonic() < t_end:
+    for trials in range(20):  # the issue's quality bar: 20 double-interrupt trials, none lost or mixed
         d, old = _old_set(short_run, tmp_path / f"t{trials}")
         args = ["simulate", "--no-progress", "--out", str(d), "--set", "duration: 0.6", "--set", "faults: []"]
         p = subprocess.Popen(
@@ -218,8 +216,7 @@ def test_two_ctrl_c_at_random_times_never_leave_a_mix(short_run, tmp_path):
             assert now != old, err
         elif "no outputs written" in err:
             assert now == old, err
-        trials += 1
-    assert trials >= 10, outcomes
+    assert len(outcomes) == 20, outcomes
 
 
 # --- item 6: model files are checked completely when they load -------------------------------------------
