@@ -616,18 +616,17 @@ def _schema_keys(schema) -> str:
     return ", ".join(f.name for f in dataclasses.fields(schema))
 
 
-DEFAULT_SCENARIO_YAML = """\
-# The embedded default of `coopft simulate` and `coopft diagram` (SPEC §4): the paper's Figs 3-5 case, a
-# free-swinging joint fault at joint 1 of arm 1 from t = 1 s with the 0.45 kg load. Same as
-# scenarios/fig3_fsjf.yaml.
-duration: 5.0
-seed: 0
-plant: {arms: 2, load_mass: 0.45}
-trajectory: {goal: [0.03, 0.02, 0.1], duration: 3.0}
-faults:
-  - {kind: FSJF, arm: 1, joint: 1, onset: 1.0}
-reconfiguration: current_velocity
-"""
+def shipped_scenario_text(name: str) -> str:
+    """The text of the scenario shipped with the package as ``scenarios/NAME.yaml``."""
+    import importlib.resources
+
+    return (importlib.resources.files("coopft_drake.scenarios") / f"{name}.yaml").read_text()
+
+
+DEFAULT_SCENARIO_YAML = shipped_scenario_text("fig3_fsjf")
+"""The embedded default of `coopft simulate` and `coopft diagram` (SPEC §4): the paper's Figs 3-5 case, a
+free-swinging joint fault at joint 1 of arm 1 from t = 1 s with the 0.45 kg load (scenarios/fig3_fsjf.yaml,
+read from the package: one copy)."""
 
 
 def default_scenario() -> Scenario:

@@ -76,3 +76,12 @@ def test_scenario_error_survives_pickling():
 
     e = pickle.loads(pickle.dumps(ScenarioError("plant.arms", "must be >= 2", "2, 3, ...")))
     assert (e.field, e.problem, e.allowed) == ("plant.arms", "must be >= 2", "2, 3, ...") and "plant.arms" in str(e)
+
+
+def test_the_embedded_default_is_the_shipped_fig3_file():
+    from pathlib import Path
+
+    from coopft_drake.scenario import DEFAULT_SCENARIO_YAML, shipped_scenario_text
+
+    repo = Path(__file__).resolve().parents[1]
+    assert DEFAULT_SCENARIO_YAML == (repo / "scenarios" / "fig3_fsjf.yaml").read_text() == shipped_scenario_text("fig3_fsjf")
