@@ -68,7 +68,7 @@ def test_three_arms_vote_finds_the_arm():
     ck = K.chain_kinematics(q, g)
     E = KF.estimate_jacobians(ck.D, {}, [0, 1, 2])
     S = [
-        [KF.disagreement(KF.pose_difference_wrapped(ck.phi[a], ck.phi[b]), E[a] - E[b], SIGMA_Q, None) for b in range(3)]
+        [KF.disagreement(KF.pose_difference(ck.phi[a], ck.phi[b]), E[a] - E[b], SIGMA_Q, None) for b in range(3)]
         for a in range(3)
     ]
     assert S[1][0] > 6 and S[1][2] > 6 and S[0][2] < 1e-6

@@ -39,6 +39,7 @@ from coopft_drake.kinematics.planar import (
     arm_load_twist,
     chain_kinematics,
     load_jacobian_rows,
+    pose_difference,
     wrap_angle,
     wrap_float,
 )
@@ -128,12 +129,6 @@ def calibrate_reading_noise(positions, velocities, geometry: CooperativeGeometry
         out[f"tail_{name}"] = tail
         out[f"sigma_{name}"] = max(chi2, tail / (CALIBRATION_TAIL * k_detect))
     return out
-
-
-def pose_difference_wrapped(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    d[..., 2] = wrap_angle(d[..., 2])
-    return d
 
 
 def disagreement(d: np.ndarray, J_d: np.ndarray, sigma: float, gamma: float | None) -> float:
@@ -367,7 +362,7 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
         if f in subs:
             continue  # an arm already carrying a replaced joint: one fault per arm
         refs = [i for i in usable if i != f and i not in subs] or [i for i in usable if i != f]
-        reference = _mean_pose(est[refs]) if diff is pose_difference_wrapped else est[refs].mean(axis=0)
+        reference = _mean_pose(est[refs]) if diff is pose_difference else est[refs].mean(axis=0)
         for jj in range(3):
             idx = 3 * f + jj
             if declared[idx]:
@@ -465,7 +460,7 @@ def kinematic_fdi_step(
         cfg.gamma_p1,
         cfg.gamma_p2,
         cfg,
-        pose_difference_wrapped,
+        pose_difference,
         pos_estimate,
         pos_arm,
         evidence[:n],
