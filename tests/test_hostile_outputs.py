@@ -23,6 +23,7 @@ from coopft_drake.evaluation.table1 import evaluate, spec_fields
 from coopft_drake.fdi.neural import ModelError, default_model_path, load_model
 from coopft_drake.scenario import load_scenario
 from coopft_drake.simulation import figures
+from coopft_drake.simulation import outputs as simulation_outputs
 from coopft_drake.simulation import run as simulation_run
 
 SHORT = ["duration: 0.3", "faults: []"]
@@ -99,10 +100,10 @@ def _old_set(short_run, tmp_path) -> tuple:
 
 
 STEPS = [
-    ("scenario", lambda mp: mp.setattr(simulation_run, "dump_scenario", _raise)),
-    ("log", lambda mp: mp.setattr(simulation_run.np, "savez_compressed", _raise)),
+    ("scenario", lambda mp: mp.setattr(simulation_outputs, "dump_scenario", _raise)),
+    ("log", lambda mp: mp.setattr(simulation_outputs.np, "savez_compressed", _raise)),
     ("figures", lambda mp: mp.setattr(figures, "write_figures", _raise)),
-    ("summary", lambda mp: mp.setattr(simulation_run.json, "dumps", _raise)),
+    ("summary", lambda mp: mp.setattr(simulation_outputs.json, "dumps", _raise)),
 ] + [(f"rename{k}", k) for k in range(8)]
 
 
@@ -118,7 +119,7 @@ def test_an_interrupt_while_writing_leaves_the_old_set(short_run, tmp_path, monk
     d, old = _old_set(short_run, tmp_path)
     if isinstance(how, int):
         calls = []
-        real = simulation_run._rename
+        real = simulation_outputs._rename
 
         def rename(src, dst):
             calls.append(src)
@@ -126,24 +127,24 @@ def test_an_interrupt_while_writing_leaves_the_old_set(short_run, tmp_path, monk
                 raise KeyboardInterrupt
             real(src, dst)
 
-        monkeypatch.setattr(simulation_run, "_rename", rename)
+        monkeypatch.setattr(simulation_outputs, "_rename", rename)
     else:
         how(monkeypatch)
     with pytest.raises(KeyboardInterrupt) as e:
-        simulation_run.write_outputs(d, built, dict(summary), data)
+        simulation_outputs.write_outputs(d, built, dict(summary), data)
     monkeypatch.undo()
     assert not hasattr(e.value, "coopft_outputs")
     assert _one_set(d) == old
     assert (d / "notes.txt").read_text() == "the user's own file"
     assert not list(d.glob(".coopft-tmp-*"))  # the temporary folder went with the interrupt
-    simulation_run.write_outputs(d, built, dict(summary), data)  # the next write is whole again
+    simulation_outputs.write_outputs(d, built, dict(summary), data)  # the next write is whole again
     assert _one_set(d) not in (old, None)
 
 
 def test_a_signal_during_the_swap_is_held_back_until_the_new_set_is_in(short_run, tmp_path, monkeypatch):
     built, summary, data, _ = short_run
     d, old = _old_set(short_run, tmp_path)
-    real = simulation_run._rename
+    real = simulation_outputs._rename
     sent = []
 
     def rename(src, dst):
@@ -151,10 +152,10 @@ def test_a_signal_during_the_swap_is_held_back_until_the_new_set_is_in(short_run
             sent.append(os.kill(os.getpid(), signal.SIGINT))
         real(src, dst)
 
-    monkeypatch.setattr(simulation_run, "_rename", rename)
+    monkeypatch.setattr(simulation_outputs, "_rename", rename)
     s = dict(summary)
     with pytest.raises(KeyboardInterrupt) as e:
-        simulation_run.write_outputs(d, built, s, data)
+        simulation_outputs.write_outputs(d, built, s, data)
     assert e.value.coopft_outputs == str(d)  # raised after the swap: the CLI says the outputs are written
     assert _one_set(d) == s["run_id"] != old
     assert not list(d.glob(".coopft-tmp-*"))
@@ -167,11 +168,11 @@ def test_an_interrupt_in_the_cleanup_keeps_the_new_set(short_run, tmp_path, monk
     monkeypatch.setattr(shutil, "rmtree", _raise)
     s = dict(summary)
     with pytest.raises(KeyboardInterrupt) as e:
-        simulation_run.write_outputs(d, built, s, data)
+        simulation_outputs.write_outputs(d, built, s, data)
     monkeypatch.setattr(shutil, "rmtree", real_rmtree)
     assert e.value.coopft_outputs == str(d)
     assert _one_set(d) == s["run_id"] != old
-    simulation_run.write_outputs(d, built, dict(summary), data)  # removes the leftover temporary folder
+    simulation_outputs.write_outputs(d, built, dict(summary), data)  # removes the leftover temporary folder
     assert not list(d.glob(".coopft-tmp-*"))
 
 

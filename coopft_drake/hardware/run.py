@@ -45,18 +45,17 @@ from coopft_drake.hardware.interface import COMMAND_OFFSET_FRACTION, join_nonce,
 from coopft_drake.hardware.lcmtypes import servo_status_t
 from coopft_drake.hardware.link import COMMAND_REFUSALS, LINK_FAULT_NAMES, LINK_MISSING, LINK_OK, describe_link_fault
 from coopft_drake.hardware.messages import safe_command
-from coopft_drake.kinematics.planar import chain_kinematics, loop_closure_errors
+from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.scenario import Scenario
-from coopft_drake.simulation import metrics
-from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, build_diagram, nominal_plan
-from coopft_drake.simulation.run import (
-    DIVERGENCE_LOOP_ERROR,
-    SQUEEZE_TRANSIENT,
+from coopft_drake.simulation.diagram import CoopftDiagram, build_diagram
+from coopft_drake.simulation.outputs import write_outputs
+from coopft_drake.simulation.stepping import DIVERGENCE_LOOP_ERROR
+from coopft_drake.simulation.summary import (
     RunResult,
-    _state_output,
+    collect_log,
     controller_side_final_state,
-    fault_fields,
-    write_outputs,
+    make_summary,
+    state_output,
 )
 
 log = logging.getLogger("coopft_drake")
@@ -129,7 +128,7 @@ def _measured_divergence(built: CoopftDiagram, context) -> str | None:
     """Why the joint readings say the chain is tearing apart, or None (the run loop's stop test). The
     readings are the kinematic FDI's ``joint_position_corrected`` (what the controller uses): a raw
     encoder reading with a JPF breaks the loop closure by itself although the chain is intact."""
-    q = _state_output(built, "kinematic_fdi", "joint_position_corrected", context)
+    q = state_output(built, "kinematic_fdi", "joint_position_corrected", context)
     if loop_closure_errors(q, built.cooperative.geometry).max() > DIVERGENCE_LOOP_ERROR:
         return f"measured loop-closure error above {DIVERGENCE_LOOP_ERROR} m (FDI-corrected joint readings)"
     return None
@@ -139,7 +138,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
     """Runs the controller side of ``scenario`` against a servo board on ``lcm`` (None = ``scenario.lcm_url``).
 
     ``idle``: called while waiting for a status (in-process tests pass the board's ``poll``). Returns a
-    :class:`coopft_drake.simulation.run.RunResult`; writes summary.json, log.npz, figures/ like
+    :class:`coopft_drake.simulation.summary.RunResult`; writes summary.json, log.npz, figures/ like
     :func:`coopft_drake.simulation.run.simulate`.
     """
     wall0 = time.perf_counter()
@@ -205,7 +204,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
                     stop_safely(k)
                     break
                 simulator.AdvanceTo(t_k + after_tick)
-                status = _state_output(built, "station", "link_status", context)
+                status = state_output(built, "station", "link_status", context)
                 if int(status[0]) != LINK_OK:
                     detail = describe_link_fault(status, limits_from_scenario(s))
                     kind = LINK_FAULT_NAMES[int(status[0])]
@@ -233,9 +232,11 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
         except Exception as e2:
             log.error("the safe command could not be sent: %s", e2)
     wall = time.perf_counter() - wall0
-    data = collect_hardware_log(built, context)
+    data = collect_log(built, context, truth=False)
     data.update(controller_side_final_state(built, context))
-    summary = make_hardware_summary(built, data, context.get_time(), wall, stop, error)
+    summary = make_summary(
+        built, data, context.get_time(), wall, error, divergence=stop["divergence"], truth=False, link_fault=stop["link_fault"]
+    )
     summary["link"] = {
         "statuses_received": monitor.count,
         "duplicate_statuses": monitor.duplicates,
@@ -250,89 +251,6 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
     if error is not None:
         raise error
     return RunResult(summary=summary, log=data)
-
-
-def collect_hardware_log(built: CoopftDiagram, context) -> dict:
-    """The logged control-rate signals (time along axis 0), with the load pose and the squeeze from the
-    encoder and wrist readings. No true plant signals exist on this side."""
-    cp = built.cooperative
-    period = built.scenario.control.period
-    out = {}
-    for name, sink in built.loggers.items():  # name -> LoggedSignal
-        t, data = sink.read(context)
-        t, data = t.copy(), data.T.copy()
-        t = t - CONTROL_LOG_DELAY * period  # the value of tick k is published at tick k + 1
-        keep = t > -1e-9
-        out[f"{name}_time"], out[name] = np.maximum(t[keep], 0.0), data[keep]
-    q_at = out["joint_position_measured"]
-    out["time"] = out["joint_position_measured_time"]
-    out["load_pose_measured"] = np.array([chain_kinematics(q, cp.geometry).load_pose() for q in q_at]).reshape(-1, 3)
-    if built.scenario.control.controller == "hybrid":
-        out["load_pose_desired"] = out["load_desired"][:, :3]
-    else:
-        pose0 = np.asarray(built.scenario.plant.load_initial_pose, dtype=float)
-        out["load_pose_desired"] = np.tile(pose0, (len(q_at), 1))
-    out["loop_closure_error_measured"] = metrics.loop_closure_series(q_at, cp.geometry)
-    h_world = metrics.world_wrenches(q_at, out["wrist_wrench_measured"], cp.geometry)
-    out["wrist_wrench_world"] = h_world
-    out["squeeze_wrench"] = metrics.squeeze_series(q_at, h_world, cp.geometry)
-    out["squeeze_force"] = metrics.squeeze_force_magnitude(out["squeeze_wrench"], cp.num_arms)
-    # The figures plot "true" against desired: on hardware the encoders' view stands in for the truth.
-    out["true_time"] = out["time"]
-    out["q_true"] = q_at
-    out["load_pose_true"] = out["load_pose_measured"]
-    out["loop_closure_error"] = out["loop_closure_error_measured"]
-    return out
-
-
-def make_hardware_summary(built: CoopftDiagram, data: dict, sim_time: float, wall: float, stop: dict, error) -> dict:
-    """The controller side's summary of a hardware run (see the module docstring)."""
-    s = built.scenario
-    faults = fault_fields(dataclasses.replace(s, faults=[]), data)
-    # SPEC §4 types (a list, a bool), with the marker that the schedule is the board's: nothing is judged here
-    faults.update(faults_injected=[], first_detection_delay=None, isolated_correctly=None, false_alarm=False, max_stray=None)
-    pose, want = data["load_pose_measured"], data["load_pose_desired"]
-    final_err = metrics.final_pose_error(pose[-1], want[-1]) if len(pose) else {"position": None, "orientation": None}
-    hybrid = s.control.controller == "hybrid"
-    mode = data.get("controller_mode")
-    remaining = None
-    if mode is not None and int(mode[0]) != 0 and len(want):
-        remaining = metrics.final_pose_error(want[-1], nominal_plan(s).goal)
-    stopped = stop["link_fault"] is not None or stop["divergence"] is not None
-    summary = {
-        "completed": error is None and not stopped and sim_time >= s.duration - 1e-9,
-        "diverged": stop["divergence"] is not None,
-        "divergence_reason": stop["divergence"],
-        "sim_time": float(sim_time),
-        "wall_time": float(wall),
-        "realtime_rate": float(sim_time / wall) if wall > 0 else None,
-        "hardware": True,
-        "lcm_url": s.lcm_url,
-        "link_mode": s.link.mode,
-        "link_fault": stop["link_fault"],
-        "fault_schedule": "servo_board",
-        **faults,
-        "final_load_error": final_err,
-        "final_load_error_source": "encoders",
-        "max_squeeze_force": float(np.max(data["squeeze_force"])) if len(data["squeeze_force"]) else 0.0,
-        "max_loop_closure_error": float(np.max(data["loop_closure_error"])) if len(data["loop_closure_error"]) else 0.0,
-        "controller": s.control.controller,
-        "tracking_rms": metrics.tracking_rms(pose, want),
-        "squeeze_force_desired": s.control.squeeze_force if hybrid else None,
-        "remaining_goal_error": remaining,
-        "squeeze_force_final": float(np.mean(data["squeeze_force"][-10:])) if len(data["squeeze_force"]) else None,
-        "squeeze_error_after_transient": metrics.squeeze_relative_error(
-            data["time"], data["squeeze_wrench"], s.plant.arms, s.control.squeeze_force, SQUEEZE_TRANSIENT
-        )
-        if hybrid
-        else None,
-        "arms": s.plant.arms,
-        "load_mass": s.plant.load_mass,
-        "seed": s.seed,
-    }
-    if error is not None:
-        summary["error"] = f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
-    return summary
 
 
 def simulate_in_process(scenario: Scenario, board_scenario: Scenario | None = None, out_dir=None):

@@ -65,7 +65,7 @@ from coopft_drake.plant.station import make_station
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import nominal_plan
-from coopft_drake.simulation.run import _divergence, _step_boundaries
+from coopft_drake.simulation.stepping import control_tick_boundaries, plant_divergence
 
 log = logging.getLogger("coopft_drake")
 
@@ -198,14 +198,14 @@ that instant on: the plant's next step at t_k + h uses it, as in the in-process 
 
 def step_boundaries(scenario: Scenario) -> tuple:
     """(Where the board stops, the subset where it publishes a status). Stops: the in-process run loop's
-    boundaries (:func:`coopft_drake.simulation.run._step_boundaries`: rounded control ticks and the end),
+    boundaries (:func:`coopft_drake.simulation.stepping.control_tick_boundaries`: rounded control ticks and the end),
     plus t_k + delta for each tick, delta = SAMPLE_DELAY_FRACTION * plant step (the publish
     points); none after the end (a rounded tick may lie a hair past it)."""
     d, period = scenario.duration, scenario.control.period
     k_max = int(np.floor(d / period + 1e-9))
     delta = SAMPLE_DELAY_FRACTION * scenario.plant.time_step
     publish = {k * period + delta for k in range(k_max) if k * period + delta < d}
-    return sorted(t for t in set(_step_boundaries(scenario)) | publish if t <= d), sorted(publish)
+    return sorted(t for t in set(control_tick_boundaries(scenario)) | publish if t <= d), sorted(publish)
 
 
 @dataclass
@@ -366,7 +366,7 @@ class ServoBoard:
         for b in self._boundaries:
             if self.context.get_time() + 1e-12 < b <= t_next + 1e-12:
                 self.simulator.AdvanceTo(b)
-        return _divergence(self, self.context)
+        return plant_divergence(self, self.context)
 
     def trip_watchdog(self, reason: str) -> None:
         """Engages every brake with zero torque for good, and records why."""
@@ -463,7 +463,7 @@ class ServoBoard:
                 continue
             self._k += 1
             self._record_sample()
-            why = _divergence(self, self.context)
+            why = plant_divergence(self, self.context)
             if why is not None:
                 self.trip_watchdog(f"plant diverged: {why}")
                 self.finish(f"plant diverged: {why}")
