@@ -18,6 +18,7 @@ import time
 from pydrake.systems.analysis import Simulator
 
 import coopft_drake.control.hybrid as hybrid
+from coopft_drake.control.controller import HybridController
 from coopft_drake.control.trajectory import LoadTrajectorySource
 from coopft_drake.faults.channels import SensorFaultChannel
 from coopft_drake.faults.injector import FaultInjector
@@ -31,7 +32,7 @@ from coopft_drake.simulation.diagram import build_diagram
 from coopft_drake.supervisor.supervisor import Supervisor
 
 CALLBACKS = [
-    (hybrid.HybridController, ["_tick"]),
+    (HybridController, ["_tick"]),
     (LoadTrajectorySource, ["_calc"]),
     (KinematicFDI, ["_calc_step", "_out_q", "_out_v", "_latch"]),
     (neural.NeuralFDI, ["_tick"]),

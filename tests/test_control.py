@@ -17,6 +17,24 @@ def geometry(request):
     return default_geometry(PlantConfig(arms=request.param))
 
 
+def hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze):
+    """H.hybrid_control as the plain numpy composition of the law's functions: the reference the per-tick
+    float form is checked against."""
+    g = geometry
+    x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
+    ck = K.chain_kinematics(theta, g)
+    x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
+    tau_m = H.motion_torques(ck.D, H.motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load))
+    h_load = K.rotate_wrenches(h_sensor, ck.ee[:, 2] - x_o[2])
+    e = K.rotate_wrenches(squeeze.desired_load_frame - squeeze.projector @ h_load, x_o[2])
+    integral = np.clip(z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)
+    J_pred = K.arm_jacobians(theta + 0.5 * period * theta_dot, g)
+    theta_pred = x_o[2] + 0.5 * period * v_o[2]
+    h_sd = K.rotate_wrenches(squeeze.desired_load_frame, x_o[2])
+    h_c = K.project_squeeze_fixed(h_sd + integral, theta_pred, squeeze.projector)
+    return tau_m + H.squeeze_torques(J_pred, h_c), e, x_o, integral
+
+
 def _static_wrenches(q, tau, g):
     """End-effector wrenches that balance joint torques: h_i = J_i^-T tau_i (world axes)."""
     ck = K.chain_kinematics(q, g)
@@ -58,7 +76,7 @@ def test_law_at_rest_on_target_with_the_desired_squeeze_is_pure_squeeze(geometry
     h_sd = H.desired_squeeze_wrench(x0, g, 5.0)
     ck = K.chain_kinematics(q, g)
     h_sensor = K.rotate_wrenches(h_sd, -ck.ee[:, 2])  # what the wrist sensors read in their own axes
-    tau, e, x_est = H.hybrid_control(
+    tau, e, x_est, z_next = H.hybrid_control(
         q,
         np.zeros_like(q),
         h_sensor,
@@ -73,13 +91,19 @@ def test_law_at_rest_on_target_with_the_desired_squeeze_is_pure_squeeze(geometry
     np.testing.assert_allclose(e, 0, atol=1e-12)
     np.testing.assert_allclose(x_est, x0, atol=1e-12)
     np.testing.assert_allclose(tau, H.squeeze_torques(ck.J, h_sd), atol=1e-12)
+    np.testing.assert_allclose(z_next, 0, atol=1e-12)
+
+
+def test_squeeze_integral_is_clamped():
+    gains = H.design_gains(np.diag([1.0, 1.0, 0.01]), 10.0, 0.7, 10.0, 5.0)  # limit 15, K_f T = 0.5
+    assert H.squeeze_integral([14.0, -14.0, 1.0], [10.0, -10.0, 2.0], gains, 0.05) == [15.0, -15.0, 2.0]
 
 
 @pytest.mark.parametrize("arms", [2, 3])
 def test_per_tick_law_equals_the_composition_of_its_functions(arms):
-    """hybrid_control is written out on floats for speed; it must give the torques, squeeze error and load
-    pose of the numpy composition of motion_wrench, motion_torques, squeeze_torques, ... It sums in the
-    order numpy's kernels do on AVX2 / AVX-512 CPUs, so there they agree bit for bit (what
+    """hybrid_control is written out on floats for speed; it must give the torques, squeeze error, load
+    pose and next squeeze integral of the numpy composition of motion_wrench, motion_torques,
+    squeeze_torques, ... It sums in the order numpy's kernels do on AVX2 / AVX-512 CPUs, so there they agree bit for bit (what
     benchmarks/compare_logs.py checks on whole runs); numpy may sum otherwise on other CPUs, hence a
     rounding-level tolerance here."""
     s = Scenario()
@@ -92,7 +116,7 @@ def test_per_tick_law_equals_the_composition_of_its_functions(arms):
     for _ in range(300):
         q = cp.q0 + rng.normal(0, 0.1, n)
         inputs = (q, rng.normal(0, 0.5, n), rng.normal(0, 5, n), rng.normal(0, 0.1, 9), rng.normal(0, 3, n))
-        fast, ref = H.hybrid_control(*inputs, *args), H.hybrid_control_reference(*inputs, *args)
+        fast, ref = H.hybrid_control(*inputs, *args), hybrid_control_reference(*inputs, *args)
         for a, b in zip(fast, ref, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-12)
 
@@ -198,7 +222,11 @@ def test_locked_joint_is_reconfigured_to_the_nearest_reachable_goal(joint):
     assert s["remaining_goal_error"]["position"] > 1e-3  # the original goal was not reachable any more
 
 
-def test_per_tick_law_on_infinite_readings_gives_the_numpy_forms_nans():
+def test_per_tick_law_on_infinite_readings_gives_nans_and_the_controller_zero_torque():
+    """An infinite reading makes the numpy form's torque non-finite; the float form returns NaN throughout,
+    and the controller commands zero torque and keeps its squeeze integral."""
+    from pydrake.systems.analysis import Simulator
+
     s = Scenario()
     cp = add_cooperative_plant(DiagramBuilder(), s.plant)
     ctrl = make_hybrid_controller(s, cp)
@@ -206,8 +234,14 @@ def test_per_tick_law_on_infinite_readings_gives_the_numpy_forms_nans():
     qd = np.zeros(6)
     qd[2] = np.inf
     with np.errstate(invalid="ignore"):
-        fast = H.hybrid_control(cp.q0, qd, np.zeros(6), np.zeros(9), np.zeros(6), *args)
-        ref = H.hybrid_control_reference(cp.q0, qd, np.zeros(6), np.zeros(9), np.zeros(6), *args)
-    for a, b in zip(fast, ref, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert not np.isfinite(fast[0]).all()
+        ref = hybrid_control_reference(cp.q0, qd, np.zeros(6), np.zeros(9), np.zeros(6), *args)
+    assert not np.isfinite(ref[0]).all()
+    for a in H.hybrid_control(cp.q0, qd, np.zeros(6), np.zeros(9), np.zeros(6), *args):
+        assert np.isnan(a).all()
+    ctx = ctrl.CreateDefaultContext()
+    for port, value in [("joint_position", cp.q0), ("joint_velocity", qd), ("wrist_wrench", np.zeros(6))]:
+        ctrl.GetInputPort(port).FixValue(ctx, value)
+    ctrl.GetInputPort("load_desired").FixValue(ctx, np.zeros(9))
+    Simulator(ctrl, ctx).AdvanceTo(0.01)
+    np.testing.assert_array_equal(ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx), 0.0)
+    np.testing.assert_array_equal(ctx.get_discrete_state(1).value(), 0.0)

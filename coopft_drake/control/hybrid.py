@@ -13,6 +13,9 @@ tau = tau_m + tau_s, computed from measured signals only:
   J evaluated half a tick ahead (q + q̇ T/2): over a held tick that keeps the squeeze torques from leaking
   into the motion (SPEC §3b).
 
+The law is :func:`hybrid_control`; :class:`HybridController` (the LeafSystem at the end) applies it, or the
+§5.2/§5.3 laws of control/reconfigured.py once the supervisor reconfigures.
+
 Gains are designed on the controller's model: K_p = w^2 diag(M_eff), K_v = 2 zeta w diag(M_eff), with
 M_eff the load-space inertia of the whole chain at the start configuration.
 """
@@ -21,22 +24,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
 
-from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING, mode_size
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
-    arm_jacobians,
     arm_kinematics_terms,
-    chain_kinematics,
     load_bias,
     load_jacobian_rows,
     load_mass_matrix,
     mean_load_twist,
     project_squeeze,
-    project_squeeze_fixed,
     rot2,
-    rotate_wrenches,
     squeeze_projector,
     wrap_float,
 )
@@ -132,6 +129,15 @@ class SqueezeReference:
         return SqueezeReference(squeeze_projector(np.zeros(3), geometry), desired_squeeze_wrench(np.zeros(3), geometry, force))
 
 
+def squeeze_integral(z, e, gains: HybridGains, period: float) -> list:
+    """The squeeze integral after one tick: z + K_f T e, each component clamped to
+    +-``gains.integral_limit`` (anti-windup), on Python floats (lists in, a list out).
+
+    Every law (fault-free, §5.2, §5.3) accumulates its squeeze error through this one function."""
+    kT, lim = gains.kf * period, gains.integral_limit
+    return [min(max(zk + kT * ek, -lim), lim) for zk, ek in zip(z, e, strict=True)]
+
+
 def hybrid_control(
     theta,
     theta_dot,
@@ -144,14 +150,14 @@ def hybrid_control(
     period: float,
     squeeze: SqueezeReference,
 ):
-    """One tick of the fault-free hybrid law.
+    """One tick of the fault-free hybrid law (§2; eq 23-24 and eq 28 with Q = D/m).
 
     tau = :func:`motion_torques` (D, :func:`motion_wrench`) + :func:`squeeze_torques` (J at q + q̇ T/2,
     h_c), with h_c = P_s (h_sd + z + K_f T e) (:func:`project_squeeze_fixed`) and e the squeeze error of the
     measured wrenches in load axes, rotated to world axes. The arithmetic is written out on Python floats
     (this runs every tick; numpy's per-call overhead on 3-vectors dominated it), in the same order as the
-    composition of those functions, so both give bit-identical torques (tests/test_control.py); the two
-    6x6 products with P_s stay numpy calls (BLAS) for that reason.
+    composition of those functions, so both give the same torques (the numpy composition is the reference
+    in tests/test_control.py); the two 6x6 products with P_s stay numpy calls (BLAS) for that reason.
 
     Args:
         desired: [x_d, v_d, a_d] (9,).
@@ -159,63 +165,58 @@ def hybrid_control(
         squeeze: SqueezeReference.make(geometry, gains.squeeze_force).
 
     Returns:
-        (tau (3m,), squeeze error e (3m,), load pose estimate (3,)). The integral used in tau includes the
-        current error: h_c = P_s (h_sd + z + K_f T e), and the caller stores z + K_f T e for the next tick.
+        (tau (3m,), squeeze error e (3m,), load pose estimate (3,), next squeeze integral (3m,)). The
+        integral used in tau includes the current error: h_c = P_s (h_sd + z'), z' = :func:`squeeze_integral`
+        (z, e), which is also the next integral. An infinite reading (math.cos/sin of it) gives NaN
+        everywhere: the caller must not apply it.
     """
     try:
-        return _hybrid_control_floats(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze)
-    except ValueError:  # math.cos/sin of an infinite reading: the numpy form, which gives NaNs
-        with np.errstate(invalid="ignore"):
-            return hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze)
-
-
-def _hybrid_control_floats(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze):
-    terms = arm_kinematics_terms(theta, geometry)
-    m = len(terms)
-    n = 3 * m
-    th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
-    thd = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
-    hs = h_sensor.tolist() if isinstance(h_sensor, np.ndarray) else [float(v) for v in h_sensor]
-    zl = z.tolist() if isinstance(z, np.ndarray) else [float(v) for v in z]
-    xd = desired.tolist() if isinstance(desired, np.ndarray) else [float(v) for v in desired]
-    one = (1.0, 1.0, 1.0)
-    D = [(*load_jacobian_rows(t), one) for t in terms]
-    # Load pose: mean of the arms' estimates (eq 4), the angle averaged about arm 1's (ChainKinematics.load_pose).
-    phi = [t[1] for t in terms]
-    sx, sy, sa = phi[0][0], phi[0][1], 0.0
-    for p in phi[1:]:
-        sx, sy = sx + p[0], sy + p[1]
-    for p in phi:
-        sa = sa + wrap_float(p[2] - phi[0][2])
-    x_o = (sx / m, sy / m, phi[0][2] + sa / m)
-    v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
-    # motion_wrench: F = M_o a_d + b_o + K_p dx + K_v dv (M_o and b_o of a load frame at its centre of mass).
-    mass, izz = load.mass, load.inertia_zz
-    c, s = math.cos(x_o[2]), math.sin(x_o[2])
-    cx, cy = c * 0.0 - s * 0.0, s * 0.0 + c * 0.0  # the centre of mass (0, 0) in world axes, as load_bias
-    w2 = float(v_o[2]) ** 2
-    Ma = (mass * xd[6], mass * xd[7], (izz + mass * (cx * cx + cy * cy)) * xd[8])
-    b_o = (-mass * w2 * cx, -mass * w2 * cy, 0.0)
-    dx = (xd[0] - x_o[0], xd[1] - x_o[1], math.remainder(xd[2] - x_o[2], 2.0 * math.pi))
-    kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
-    F = [Ma[i] + b_o[i] + kp[i] * dx[i] + kv[i] * (xd[3 + i] - v_o[i]) for i in range(3)]
-    # motion_torques: tau_m = D^T F / m.
-    tau_m = [(D[a][0][i] * F[0] + D[a][1][i] * F[1] + D[a][2][i] * F[2]) / m for a in range(m) for i in range(3)]
-    # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
-    h_load = _rotate_each(hs, [terms[a][0][2] - x_o[2] for a in range(m)])
-    Ph = (squeeze.projector @ np.array(h_load)).tolist()
-    hd = squeeze.desired_load_frame.tolist()
-    e = _rotate_each([hd[k] - Ph[k] for k in range(n)], [x_o[2]] * m)
-    kT, lim = gains.kf * period, gains.integral_limit
-    integral = [min(max(zl[k] + kT * e[k], -lim), lim) for k in range(n)]
-    hT = 0.5 * period
-    J_pred = arm_kinematics_terms([th[k] + hT * thd[k] for k in range(n)], geometry)
-    theta_pred = x_o[2] + hT * v_o[2]
-    h_world = _rotate_each(hd, [x_o[2]] * m)
-    h_c = _rotate_each(
-        (squeeze.projector @ np.array(_rotate_each([h_world[k] + integral[k] for k in range(n)], [-theta_pred] * m))).tolist(),
-        [theta_pred] * m,
-    )
+        terms = arm_kinematics_terms(theta, geometry)
+        m = len(terms)
+        n = 3 * m
+        th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
+        thd = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
+        hs = h_sensor.tolist() if isinstance(h_sensor, np.ndarray) else [float(v) for v in h_sensor]
+        zl = z.tolist() if isinstance(z, np.ndarray) else [float(v) for v in z]
+        xd = desired.tolist() if isinstance(desired, np.ndarray) else [float(v) for v in desired]
+        one = (1.0, 1.0, 1.0)
+        D = [(*load_jacobian_rows(t), one) for t in terms]
+        # Load pose: mean of the arms' estimates (eq 4), the angle averaged about arm 1's (ChainKinematics.load_pose).
+        phi = [t[1] for t in terms]
+        sx, sy, sa = phi[0][0], phi[0][1], 0.0
+        for p in phi[1:]:
+            sx, sy = sx + p[0], sy + p[1]
+        for p in phi:
+            sa = sa + wrap_float(p[2] - phi[0][2])
+        x_o = (sx / m, sy / m, phi[0][2] + sa / m)
+        v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
+        # motion_wrench: F = M_o a_d + b_o + K_p dx + K_v dv (M_o and b_o of a load frame at its centre of mass).
+        mass, izz = load.mass, load.inertia_zz
+        c, s = math.cos(x_o[2]), math.sin(x_o[2])
+        cx, cy = c * 0.0 - s * 0.0, s * 0.0 + c * 0.0  # the centre of mass (0, 0) in world axes, as load_bias
+        w2 = float(v_o[2]) ** 2
+        Ma = (mass * xd[6], mass * xd[7], (izz + mass * (cx * cx + cy * cy)) * xd[8])
+        b_o = (-mass * w2 * cx, -mass * w2 * cy, 0.0)
+        dx = (xd[0] - x_o[0], xd[1] - x_o[1], math.remainder(xd[2] - x_o[2], 2.0 * math.pi))
+        kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
+        F = [Ma[i] + b_o[i] + kp[i] * dx[i] + kv[i] * (xd[3 + i] - v_o[i]) for i in range(3)]
+        # motion_torques: tau_m = D^T F / m.
+        tau_m = [(D[a][0][i] * F[0] + D[a][1][i] * F[1] + D[a][2][i] * F[2]) / m for a in range(m) for i in range(3)]
+        # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
+        h_load = _rotate_each(hs, [terms[a][0][2] - x_o[2] for a in range(m)])
+        Ph = (squeeze.projector @ np.array(h_load)).tolist()
+        hd = squeeze.desired_load_frame.tolist()
+        e = _rotate_each([hd[k] - Ph[k] for k in range(n)], [x_o[2]] * m)
+        integral = squeeze_integral(zl, e, gains, period)
+        hT = 0.5 * period
+        J_pred = arm_kinematics_terms([th[k] + hT * thd[k] for k in range(n)], geometry)
+        theta_pred = x_o[2] + hT * v_o[2]
+        h_world = _rotate_each(hd, [x_o[2]] * m)
+        h_load_c = _rotate_each([h_world[k] + integral[k] for k in range(n)], [-theta_pred] * m)
+        h_c = _rotate_each((squeeze.projector @ np.array(h_load_c)).tolist(), [theta_pred] * m)
+    except ValueError:  # math.cos/sin/remainder of an infinite reading
+        n = 3 * geometry.num_arms
+        return np.full(n, np.nan), np.full(n, np.nan), np.full(3, np.nan), np.full(n, np.nan)
     # squeeze_torques: tau_s = J^T h_c (row 2 of J is [1, 1, 1]).
     tau = []
     for a in range(m):
@@ -223,7 +224,7 @@ def _hybrid_control_floats(theta, theta_dot, h_sensor, desired, z, gains, load, 
         h0, h1, h2 = h_c[3 * a], h_c[3 * a + 1], h_c[3 * a + 2]
         for i in range(3):
             tau.append(tau_m[3 * a + i] + (j0[i] * h0 + j1[i] * h1 + 1.0 * h2))
-    return np.array(tau), np.array(e), np.array(x_o)
+    return np.array(tau), np.array(e), np.array(x_o), np.array(integral)
 
 
 def _rotate_each(h: list, angles: list) -> list:
@@ -234,203 +235,3 @@ def _rotate_each(h: list, angles: list) -> list:
         f0, f1 = h[3 * a], h[3 * a + 1]
         out[3 * a], out[3 * a + 1] = c * f0 - s * f1, s * f0 + c * f1
     return out
-
-
-def hybrid_control_reference(
-    theta,
-    theta_dot,
-    h_sensor,
-    desired,
-    z,
-    gains: HybridGains,
-    load: LoadModel,
-    geometry: CooperativeGeometry,
-    period: float,
-    squeeze: SqueezeReference,
-):
-    """:func:`hybrid_control` as the plain composition of the law's functions (numpy): the reference the
-    per-tick form is tested bit-identical against."""
-    g = geometry
-    x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
-    ck = chain_kinematics(theta, g)
-    x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
-    tau_m = motion_torques(ck.D, motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load))
-    h_load = rotate_wrenches(h_sensor, ck.ee[:, 2] - x_o[2])
-    e = rotate_wrenches(squeeze.desired_load_frame - squeeze.projector @ h_load, x_o[2])
-    integral = np.clip(z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)
-    J_pred = arm_jacobians(theta + 0.5 * period * theta_dot, g)
-    theta_pred = x_o[2] + 0.5 * period * v_o[2]
-    h_c = project_squeeze_fixed(rotate_wrenches(squeeze.desired_load_frame, x_o[2]) + integral, theta_pred, squeeze.projector)
-    tau_s = squeeze_torques(J_pred, h_c)
-    return tau_m + tau_s, e, x_o
-
-
-def reachable_squeeze_projector(x_o, J: np.ndarray, geometry: CooperativeGeometry, passive) -> np.ndarray:
-    """Orthogonal projector on the squeeze wrenches the actuated joints can still apply (§5.2, eq 28).
-
-    A squeeze wrench h (3m, world axes) adds to zero on the load (G h = 0, eq 3) and, with a passive joint p
-    of arm f, also needs no torque there: J_f[:, p]^T h_f = 0. With one passive joint of two arms the
-    squeeze subspace shrinks from 3 to 2 dimensions: pure compression along the bar is no longer reachable
-    in general, so the desired squeeze is projected here (the "components that are not directly
-    controlled" of eq 28 follow from the controlled ones through this projector)."""
-    from coopft_drake.kinematics.planar import grasp_matrix
-
-    rows = [grasp_matrix(x_o, geometry)]
-    n = 3 * geometry.num_arms
-    for idx in passive:
-        f, j = divmod(int(idx), 3)
-        r = np.zeros(n)
-        r[3 * f : 3 * f + 3] = J[f][:, j]
-        rows.append(r[None, :])
-    A = np.vstack(rows)
-    _, sv, Vt = np.linalg.svd(A)
-    rank = int(np.sum(sv > 1e-9 * sv[0]))
-    N = Vt[rank:].T
-    return N @ N.T
-
-
-def passive_hybrid_control(
-    theta,
-    theta_dot,
-    h_sensor,
-    desired,
-    z,
-    gains: HybridGains,
-    load: LoadModel,
-    geometry: CooperativeGeometry,
-    period: float,
-    squeeze: "SqueezeReference",
-    passive: list,
-    locked=(),
-):
-    """One tick of the reconfigured law for free-swinging joints ``passive`` (paper §5.2, eq 13), with
-    joints ``locked`` (LJF or a later fault) held still: their columns drop out of Q (eq 30) and their
-    motor torque is zero (the lock holds them).
-
-    Motion: tau_amg = Q^T F with Q(q) from eq 21/22 and F the same desired load wrench as the fault-free
-    law (eq 23-26: PD on the load error, M_o a_d + b_o compensation; with g = 0 on the table eq 25/26
-    reduce to the Q^T b_o inside Q^T F). Squeeze (eq 28):
-    the desired squeeze, the measured squeeze error and its integral projected on the reachable squeeze
-    subspace (:func:`reachable_squeeze_projector`), applied through J^T (no torque at a passive joint).
-    The passive joints get zero torque. Returns (tau, squeeze error, load pose estimate) like
-    :func:`hybrid_control`.
-
-    Raises:
-        np.linalg.LinAlgError: Q(q) is undefined (rank-deficient R_p).
-    """
-    from coopft_drake.control.reconfigured import actuated_indices, reconfigured_jacobian
-
-    g = geometry
-    n = 3 * g.num_arms
-    x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
-    ck = chain_kinematics(theta, g)
-    x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
-    Q = reconfigured_jacobian(ck.D, passive, locked)
-    tau = np.zeros(n)
-    tau[actuated_indices(n, passive)] = Q.T @ motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load)  # eq 23-24
-    P_r = reachable_squeeze_projector(x_o, ck.J, g, passive)
-    h_sd = P_r @ rotate_wrenches(squeeze.desired_load_frame, x_o[2])
-    e = h_sd - P_r @ rotate_wrenches(h_sensor, ck.ee[:, 2])
-    integral = np.clip(P_r @ z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)
-    J_pred = arm_jacobians(theta + 0.5 * period * theta_dot, g)
-    tau_s = squeeze_torques(J_pred, P_r @ (h_sd + integral))  # eq 28
-    tau_s[list(passive)] = 0.0
-    tau = tau + tau_s
-    tau[list(locked)] = 0.0
-    return tau, e, x_o
-
-
-class HybridController(LeafSystem):
-    """The fault-free hybrid motion/squeeze controller (paper §2).
-
-    .. pydrake_system::
-
-        name: HybridController
-        input_ports:
-        - joint_position
-        - joint_velocity
-        - wrist_wrench
-        - load_desired
-        - controller_mode (optional)
-        output_ports:
-        - joint_torque_commanded
-        - squeeze_error
-
-    The joint inputs are the readings after the kinematic FDI's §5.1 substitution (measured values, or
-    estimates for joints declared faulty); the wrench input is the wrist sensors' reading.
-    Every ``period`` the law reads the current inputs (the servo board's sample) and stores the torque it
-    commands, the squeeze integral z (3m) and the squeeze error in discrete state; the torque output holds
-    that value for the period (zero before the first tick).
-
-    ``controller_mode`` (the supervisor's; fault-free law when unconnected) = [phase, status of each
-    joint, test torque of each joint] (coopft_drake.control.modes PHASE_* and JOINT_*): with passive
-    joints the §5.2 law (:func:`passive_hybrid_control`), with locked joints only the §5.3 law (the
-    fault-free law without the locked joints' columns and torques); while the brakes hold (braking or safe
-    stop) zero torque, during an active isolation test the test torques, the squeeze integral frozen in
-    both. A torque that is not finite (Q undefined) is replaced by zero.
-    """
-
-    def __init__(self, geometry: CooperativeGeometry, gains: HybridGains, load: LoadModel, period: float):
-        super().__init__()
-        self._g, self._gains, self._load, self._T = geometry, gains, load, float(period)
-        self._squeeze = SqueezeReference.make(geometry, gains.squeeze_force)
-        n = 3 * geometry.num_arms
-        self._q = self.DeclareVectorInputPort("joint_position", n)
-        self._v = self.DeclareVectorInputPort("joint_velocity", n)
-        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
-        self._d = self.DeclareVectorInputPort("load_desired", 9)
-        self._mode = self.DeclareVectorInputPort("controller_mode", mode_size(n))
-        self._tau = self.DeclareDiscreteState(n)
-        self._z = self.DeclareDiscreteState(n)
-        self._e = self.DeclareDiscreteState(n)
-        self.DeclareStateOutputPort("joint_torque_commanded", self._tau)
-        self.DeclareStateOutputPort("squeeze_error", self._e)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
-
-    def _tick(self, context, discrete_state):
-        z = context.get_discrete_state(self._z).value()
-        args = (
-            self._q.Eval(context),
-            self._v.Eval(context),
-            self._h.Eval(context),
-            self._d.Eval(context),
-            z,
-            self._gains,
-            self._load,
-            self._g,
-            self._T,
-            self._squeeze,
-        )
-        n = len(z)
-        if self._mode.HasValue(context):
-            mode = self._mode.Eval(context)
-            phase, status = int(mode[0]), mode[1 : n + 1].tolist()
-        else:
-            mode, phase, status = None, 0, [0.0] * n
-        if phase in (PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING):
-            # brakes hold (some) joints: no torque but the active test's, integrator frozen
-            test = mode[n + 1 :] if phase == PHASE_TESTING else np.zeros(n)
-            discrete_state.get_mutable_vector(self._tau).SetFromVector(np.nan_to_num(test))
-            discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
-            return
-        passive = [i for i, st in enumerate(status) if st == JOINT_PASSIVE]
-        locked = [i for i, st in enumerate(status) if st == JOINT_LOCKED]
-        try:
-            if passive:
-                tau, e, _ = passive_hybrid_control(*args, passive, locked)
-            else:
-                tau, e, _ = hybrid_control(*args)
-                # §5.3, eq 31-32: with the locked joints still, tau_a = Q_l^T F, Q_l = D_a / m, is the fault-free
-                # D^T F / m without the locked joints' columns; their motor torque is dropped.
-                tau[locked] = 0.0
-        except np.linalg.LinAlgError:  # Q(q) undefined (the supervisor stops the run there)
-            tau, e = np.zeros(n), np.zeros(n)
-        tl, el = tau.tolist(), e.tolist()
-        if not all(math.isfinite(v) for v in tl + el):
-            tau, e, el = np.zeros(n), np.zeros(n), [0.0] * n
-        g = self._gains
-        kT, lim = g.kf * self._T, g.integral_limit
-        zl = z.tolist()
-        discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
-        discrete_state.get_mutable_vector(self._z).SetFromVector([min(max(zl[k] + kT * el[k], -lim), lim) for k in range(n)])
-        discrete_state.get_mutable_vector(self._e).SetFromVector(e)

@@ -1,16 +1,26 @@
-"""Control laws for a chain with a passive (FSJF, §5.2) or locked (LJF, §5.3) joint: the pure math.
+"""Control laws for a chain with a passive (FSJF, §5.2) or locked (LJF, §5.3) joint.
 
 Notation (paper §5.2): the stacked joint vector q of all arms splits into the actuated joints q_a and the
 passive (or locked) joints q_p, given as stacked indices. D_i is arm i's load Jacobian (eq 5) and
 v_o the load twist. Every function takes the arms' D_i as an (m, 3, 3) array (``ChainKinematics.D``).
 The supervisor (coopft_drake/supervisor) switches to these laws; the controller (control/hybrid.py
-``passive_hybrid_control``) applies them through :func:`reconfigured_jacobian`. ``motion_torques_passive``
-and ``squeeze_torques_passive`` are the paper's literal eq 24 and eq 28 forms, kept as tested references:
-the controller uses Q^T F (eq 24 with the eq 25/26 compensation folded into F) and eq 28 as J^T of the
-squeeze wrench projected on the reachable subspace.
+``HybridController``) applies :func:`passive_joint_control` (§5.2) or :func:`locked_joint_control` (§5.3).
+Both build on the fault-free pieces of control/hybrid.py (the desired load wrench F, J^T h, the squeeze
+integral) and return, like :func:`~coopft_drake.control.hybrid.hybrid_control`, the next squeeze integral.
 """
 
 import numpy as np
+
+from coopft_drake.control.hybrid import (
+    HybridGains,
+    LoadModel,
+    SqueezeReference,
+    hybrid_control,
+    motion_wrench,
+    squeeze_integral,
+    squeeze_torques,
+)
+from coopft_drake.kinematics.planar import CooperativeGeometry, arm_jacobians, chain_kinematics, grasp_matrix, rotate_wrenches
 
 
 def _columns(D: np.ndarray, indices) -> np.ndarray:
@@ -54,35 +64,6 @@ def passive_joint_jacobian(D: np.ndarray, passive) -> np.ndarray:
     return np.linalg.solve(m * np.eye(3) - D_p @ R_p_pinv, D_a - D_p @ R_p_pinv @ R_a)  # eq 22
 
 
-def passive_joint_velocities(D: np.ndarray, passive, qdot_a: np.ndarray, v_o: np.ndarray | None = None) -> np.ndarray:
-    """q̇_p from the actuated joint velocities: eq 17 (m even) or eq 19 (m odd, needs v_o)."""
-    R_a, R_p = alternating_partition(D, passive)
-    rhs = -R_a @ qdot_a if D.shape[0] % 2 == 0 else v_o - R_a @ qdot_a
-    return np.linalg.pinv(R_p) @ rhs
-
-
-def motion_torques_passive(Q: np.ndarray, dx: np.ndarray, dv: np.ndarray, kp: np.ndarray, kv: np.ndarray) -> np.ndarray:
-    """tau_am = Q^T (T^-1 K_p dx_o + K_v dv_o), eq 24 (T = I in the plane)."""
-    return Q.T @ (kp * dx + kv * dv)
-
-
-def squeeze_torques_passive(D: np.ndarray, passive, beta_s: np.ndarray) -> np.ndarray:
-    """tau_as = -D_sa^T beta_s, eq 28: D_sa = blockdiag(D_a1, ..., D_am), each D_ai arm i's actuated
-    columns; beta_s (3m) the squeeze forces each arm should apply (sign as in the paper).
-
-    Returns the torques of the actuated joints, in stacked order."""
-    out = []
-    for i in range(D.shape[0]):
-        cols = [k for k in range(3) if 3 * i + k not in set(passive)]
-        out.append(-D[i][:, cols].T @ beta_s[3 * i : 3 * i + 3])
-    return np.concatenate(out)
-
-
-def locked_joint_jacobian(D: np.ndarray, locked) -> np.ndarray:
-    """Q_l = D_a / m, eq 30: with the locked joints still, ẋ_o = Q_l q̇_a (eq 29)."""
-    return partition_load_jacobian(D, locked)[0] / D.shape[0]
-
-
 def reconfigured_jacobian(D: np.ndarray, passive, locked=()) -> np.ndarray:
     """Q(q) for passive joints ``passive`` when joints ``locked`` are also held still: eq 21/22 on the
     chain without the locked joints (their columns of D are zero since q̇_l = 0; Q keeps a zero column
@@ -99,3 +80,103 @@ def reconfigured_jacobian(D: np.ndarray, passive, locked=()) -> np.ndarray:
     if not list(passive):
         return np.hstack(list(D)) / D.shape[0]
     return passive_joint_jacobian(D, passive)
+
+
+def reachable_squeeze_projector(x_o, J: np.ndarray, geometry: CooperativeGeometry, passive) -> np.ndarray:
+    """Orthogonal projector on the squeeze wrenches the actuated joints can still apply (§5.2, eq 28).
+
+    A squeeze wrench h (3m, world axes) adds to zero on the load (G h = 0, eq 3) and, with a passive joint p
+    of arm f, also needs no torque there: J_f[:, p]^T h_f = 0. With one passive joint of two arms the
+    squeeze subspace shrinks from 3 to 2 dimensions: pure compression along the bar is no longer reachable
+    in general, so the desired squeeze is projected here (the "components that are not directly
+    controlled" of eq 28 follow from the controlled ones through this projector)."""
+    rows = [grasp_matrix(x_o, geometry)]
+    n = 3 * geometry.num_arms
+    for idx in passive:
+        f, j = divmod(int(idx), 3)
+        r = np.zeros(n)
+        r[3 * f : 3 * f + 3] = J[f][:, j]
+        rows.append(r[None, :])
+    A = np.vstack(rows)
+    _, sv, Vt = np.linalg.svd(A)
+    rank = int(np.sum(sv > 1e-9 * sv[0]))
+    N = Vt[rank:].T
+    return N @ N.T
+
+
+def passive_joint_control(
+    theta,
+    theta_dot,
+    h_sensor,
+    desired,
+    z,
+    gains: HybridGains,
+    load: LoadModel,
+    geometry: CooperativeGeometry,
+    period: float,
+    squeeze: SqueezeReference,
+    passive: list,
+    locked=(),
+):
+    """One tick of the §5.2 law for free-swinging joints ``passive`` (eq 13), with joints ``locked`` (LJF or
+    a later fault) held still: their columns drop out of Q (eq 30) and their motor torque is zero.
+
+    Motion (eq 23-24): tau_am = Q^T F, Q(q) by eq 21 (m even) / eq 22 (m odd) (:func:`reconfigured_jacobian`)
+    and F the fault-free law's desired load wrench (PD on the load error plus the M_o a_d + b_o
+    compensation; with g = 0 on the table the compensation of eq 25/26 reduces to the Q^T b_o inside
+    Q^T F). Squeeze (eq 28): the desired squeeze, the measured squeeze error and its integral projected on
+    the reachable squeeze subspace (:func:`reachable_squeeze_projector`), applied through J^T at
+    q + q̇ T/2; the passive joints get zero torque.
+
+    Returns:
+        (tau (3m,), squeeze error e (3m,), load pose estimate (3,), next squeeze integral (3m,)) like
+        :func:`~coopft_drake.control.hybrid.hybrid_control`. tau uses the integral of the projected P_r z;
+        the next integral accumulates e on z itself.
+
+    Raises:
+        np.linalg.LinAlgError: Q(q) is undefined (rank-deficient R_p).
+    """
+    g = geometry
+    n = 3 * g.num_arms
+    x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
+    ck = chain_kinematics(theta, g)
+    x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
+    Q = reconfigured_jacobian(ck.D, passive, locked)
+    tau = np.zeros(n)
+    tau[actuated_indices(n, passive)] = Q.T @ motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load)  # eq 23-24
+    P_r = reachable_squeeze_projector(x_o, ck.J, g, passive)
+    h_sd = P_r @ rotate_wrenches(squeeze.desired_load_frame, x_o[2])
+    e = h_sd - P_r @ rotate_wrenches(h_sensor, ck.ee[:, 2])
+    z, el = np.asarray(z, dtype=float), e.tolist()
+    integral = np.array(squeeze_integral((P_r @ z).tolist(), el, gains, period))
+    J_pred = arm_jacobians(theta + 0.5 * period * theta_dot, g)
+    tau_s = squeeze_torques(J_pred, P_r @ (h_sd + integral))  # eq 28
+    tau_s[list(passive)] = 0.0
+    tau = tau + tau_s
+    tau[list(locked)] = 0.0
+    return tau, e, x_o, np.array(squeeze_integral(z.tolist(), el, gains, period))
+
+
+def locked_joint_control(
+    theta,
+    theta_dot,
+    h_sensor,
+    desired,
+    z,
+    gains: HybridGains,
+    load: LoadModel,
+    geometry: CooperativeGeometry,
+    period: float,
+    squeeze: SqueezeReference,
+    locked: list,
+):
+    """One tick of the §5.3 law for locked joints ``locked`` (no passive joint).
+
+    With the locked joints still, ẋ_o = Q_l q̇_a with Q_l = D_a / m (eq 29-30), and the motion torques
+    tau_a = Q_l^T F (eq 31-32) are the fault-free D^T F / m without the locked joints' columns: this is
+    :func:`~coopft_drake.control.hybrid.hybrid_control` with the locked joints' motor torque dropped (the
+    lock holds them). Returns what hybrid_control returns.
+    """
+    tau, e, x_o, z_next = hybrid_control(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze)
+    tau[list(locked)] = 0.0
+    return tau, e, x_o, z_next

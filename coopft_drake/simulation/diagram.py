@@ -8,7 +8,8 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink, ZeroOrderHold
 
-from coopft_drake.control.hybrid import HybridController, LoadModel, design_gains
+from coopft_drake.control.controller import HybridController
+from coopft_drake.control.hybrid import LoadModel, design_gains
 from coopft_drake.control.joint_hold import JointHoldController
 from coopft_drake.control.trajectory import LoadPlan, LoadTrajectorySource, quintic_plan
 from coopft_drake.fdi.kinematic import KinematicFDI, KinematicFdiConfig, reading_noise

@@ -1,0 +1,106 @@
+"""The hybrid controller as a Drake system: the fault-free law (control/hybrid.py) or, once the
+supervisor reconfigures, the §5.2 / §5.3 laws (control/reconfigured.py), sampled every control period.
+
+The laws are called through their modules (``hybrid.hybrid_control``), so a benchmark can time them by
+replacing the module attribute."""
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from coopft_drake.control import hybrid, reconfigured
+from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING, mode_size
+from coopft_drake.kinematics.planar import CooperativeGeometry
+
+
+class HybridController(LeafSystem):
+    """The fault-free hybrid motion/squeeze controller (paper §2).
+
+    .. pydrake_system::
+
+        name: HybridController
+        input_ports:
+        - joint_position
+        - joint_velocity
+        - wrist_wrench
+        - load_desired
+        - controller_mode (optional)
+        output_ports:
+        - joint_torque_commanded
+        - squeeze_error
+
+    The joint inputs are the readings after the kinematic FDI's §5.1 substitution (measured values, or
+    estimates for joints declared faulty); the wrench input is the wrist sensors' reading.
+    Every ``period`` the law reads the current inputs (the servo board's sample) and stores the torque it
+    commands, the squeeze integral z (3m) and the squeeze error in discrete state; the torque output holds
+    that value for the period (zero before the first tick).
+
+    ``controller_mode`` (the supervisor's; fault-free law when unconnected) = [phase, status of each
+    joint, test torque of each joint] (coopft_drake.control.modes PHASE_* and JOINT_*): with passive
+    joints the §5.2 law (:func:`~coopft_drake.control.reconfigured.passive_joint_control`), with locked
+    joints only the §5.3 law (:func:`~coopft_drake.control.reconfigured.locked_joint_control`), else
+    :func:`~coopft_drake.control.hybrid.hybrid_control`; while the brakes hold (braking or safe stop)
+    zero torque, during an active isolation test the test torques, the squeeze integral frozen in both.
+    A torque that is not finite (Q undefined) is replaced by zero.
+    """
+
+    def __init__(self, geometry: CooperativeGeometry, gains: hybrid.HybridGains, load: hybrid.LoadModel, period: float):
+        super().__init__()
+        self._g, self._gains, self._load, self._T = geometry, gains, load, float(period)
+        self._squeeze = hybrid.SqueezeReference.make(geometry, gains.squeeze_force)
+        n = 3 * geometry.num_arms
+        self._q = self.DeclareVectorInputPort("joint_position", n)
+        self._v = self.DeclareVectorInputPort("joint_velocity", n)
+        self._h = self.DeclareVectorInputPort("wrist_wrench", n)
+        self._d = self.DeclareVectorInputPort("load_desired", 9)
+        self._mode = self.DeclareVectorInputPort("controller_mode", mode_size(n))
+        self._tau = self.DeclareDiscreteState(n)
+        self._z = self.DeclareDiscreteState(n)
+        self._e = self.DeclareDiscreteState(n)
+        self.DeclareStateOutputPort("joint_torque_commanded", self._tau)
+        self.DeclareStateOutputPort("squeeze_error", self._e)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
+
+    def _tick(self, context, discrete_state):
+        z = context.get_discrete_state(self._z).value()
+        args = (
+            self._q.Eval(context),
+            self._v.Eval(context),
+            self._h.Eval(context),
+            self._d.Eval(context),
+            z,
+            self._gains,
+            self._load,
+            self._g,
+            self._T,
+            self._squeeze,
+        )
+        n = len(z)
+        if self._mode.HasValue(context):
+            mode = self._mode.Eval(context)
+            phase, status = int(mode[0]), mode[1 : n + 1].tolist()
+        else:
+            mode, phase, status = None, 0, [0.0] * n
+        if phase in (PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING):
+            # brakes hold (some) joints: no torque but the active test's, integrator frozen
+            test = mode[n + 1 :] if phase == PHASE_TESTING else np.zeros(n)
+            discrete_state.get_mutable_vector(self._tau).SetFromVector(np.nan_to_num(test))
+            discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
+            return
+        passive = [i for i, st in enumerate(status) if st == JOINT_PASSIVE]
+        locked = [i for i, st in enumerate(status) if st == JOINT_LOCKED]
+        try:
+            if passive:
+                tau, e, _, z_next = reconfigured.passive_joint_control(*args, passive, locked)
+            elif locked:
+                tau, e, _, z_next = reconfigured.locked_joint_control(*args, locked)
+            else:
+                tau, e, _, z_next = hybrid.hybrid_control(*args)
+        except np.linalg.LinAlgError:  # Q(q) undefined (the supervisor stops the run there)
+            tau, e, z_next = np.zeros(n), np.zeros(n), z
+        if not all(math.isfinite(v) for v in tau.tolist() + e.tolist()):
+            tau, e, z_next = np.zeros(n), np.zeros(n), z
+        discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
+        discrete_state.get_mutable_vector(self._z).SetFromVector(z_next)
+        discrete_state.get_mutable_vector(self._e).SetFromVector(e)
