@@ -85,7 +85,7 @@ def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel) 
     """Desired load wrench F = M_o a_d + b_o + K_p (x_d - x_o) + K_v (v_d - v_o) (§2; T = I in the plane)."""
     Mo = load_mass_matrix(x_o, load.mass, load.inertia_zz)
     dx = x_d - x_o
-    dx[2] = math.remainder(dx[2], 2.0 * math.pi)  # the orientation error wrapped to [-pi, pi]
+    dx[2] = wrap_float(float(dx[2]))  # the orientation error wrapped to (-pi, pi]
     return Mo @ a_d + load_bias(x_o, v_o, load.mass) + gains.kp * dx + gains.kv * (v_d - v_o)
 
 
@@ -167,56 +167,54 @@ def hybrid_control(
     Returns:
         (tau (3m,), squeeze error e (3m,), load pose estimate (3,), next squeeze integral (3m,)). The
         integral used in tau includes the current error: h_c = P_s (h_sd + z'), z' = :func:`squeeze_integral`
-        (z, e), which is also the next integral. An infinite reading (math.cos/sin of it) gives NaN
-        everywhere: the caller must not apply it.
+        (z, e), which is also the next integral. A non-finite input (checked first) gives NaN everywhere:
+        the caller must not apply it.
     """
-    try:
-        terms = arm_kinematics_terms(theta, geometry)
-        m = len(terms)
-        n = 3 * m
-        th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
-        thd = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
-        hs = h_sensor.tolist() if isinstance(h_sensor, np.ndarray) else [float(v) for v in h_sensor]
-        zl = z.tolist() if isinstance(z, np.ndarray) else [float(v) for v in z]
-        xd = desired.tolist() if isinstance(desired, np.ndarray) else [float(v) for v in desired]
-        one = (1.0, 1.0, 1.0)
-        D = [(*load_jacobian_rows(t), one) for t in terms]
-        # Load pose: mean of the arms' estimates (eq 4), the angle averaged about arm 1's (ChainKinematics.load_pose).
-        phi = [t[1] for t in terms]
-        sx, sy, sa = phi[0][0], phi[0][1], 0.0
-        for p in phi[1:]:
-            sx, sy = sx + p[0], sy + p[1]
-        for p in phi:
-            sa = sa + wrap_float(p[2] - phi[0][2])
-        x_o = (sx / m, sy / m, phi[0][2] + sa / m)
-        v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
-        # motion_wrench: F = M_o a_d + b_o + K_p dx + K_v dv (M_o and b_o of a load frame at its centre of mass).
-        mass, izz = load.mass, load.inertia_zz
-        c, s = math.cos(x_o[2]), math.sin(x_o[2])
-        cx, cy = c * 0.0 - s * 0.0, s * 0.0 + c * 0.0  # the centre of mass (0, 0) in world axes, as load_bias
-        w2 = float(v_o[2]) ** 2
-        Ma = (mass * xd[6], mass * xd[7], (izz + mass * (cx * cx + cy * cy)) * xd[8])
-        b_o = (-mass * w2 * cx, -mass * w2 * cy, 0.0)
-        dx = (xd[0] - x_o[0], xd[1] - x_o[1], math.remainder(xd[2] - x_o[2], 2.0 * math.pi))
-        kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
-        F = [Ma[i] + b_o[i] + kp[i] * dx[i] + kv[i] * (xd[3 + i] - v_o[i]) for i in range(3)]
-        # motion_torques: tau_m = D^T F / m.
-        tau_m = [(D[a][0][i] * F[0] + D[a][1][i] * F[1] + D[a][2][i] * F[2]) / m for a in range(m) for i in range(3)]
-        # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
-        h_load = _rotate_each(hs, [terms[a][0][2] - x_o[2] for a in range(m)])
-        Ph = (squeeze.projector @ np.array(h_load)).tolist()
-        hd = squeeze.desired_load_frame.tolist()
-        e = _rotate_each([hd[k] - Ph[k] for k in range(n)], [x_o[2]] * m)
-        integral = squeeze_integral(zl, e, gains, period)
-        hT = 0.5 * period
-        J_pred = arm_kinematics_terms([th[k] + hT * thd[k] for k in range(n)], geometry)
-        theta_pred = x_o[2] + hT * v_o[2]
-        h_world = _rotate_each(hd, [x_o[2]] * m)
-        h_load_c = _rotate_each([h_world[k] + integral[k] for k in range(n)], [-theta_pred] * m)
-        h_c = _rotate_each((squeeze.projector @ np.array(h_load_c)).tolist(), [theta_pred] * m)
-    except ValueError:  # math.cos/sin/remainder of an infinite reading
-        n = 3 * geometry.num_arms
+    inputs = (theta, theta_dot, h_sensor, z, desired)
+    if not all(math.isfinite(v) for x in inputs for v in (x.tolist() if isinstance(x, np.ndarray) else x)):
+        n = 3 * geometry.num_arms  # a non-finite reading: NaN everywhere, the caller must not apply it
         return np.full(n, np.nan), np.full(n, np.nan), np.full(3, np.nan), np.full(n, np.nan)
+    terms = arm_kinematics_terms(theta, geometry)
+    m = len(terms)
+    n = 3 * m
+    th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
+    thd = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
+    hs = h_sensor.tolist() if isinstance(h_sensor, np.ndarray) else [float(v) for v in h_sensor]
+    zl = z.tolist() if isinstance(z, np.ndarray) else [float(v) for v in z]
+    xd = desired.tolist() if isinstance(desired, np.ndarray) else [float(v) for v in desired]
+    one = (1.0, 1.0, 1.0)
+    D = [(*load_jacobian_rows(t), one) for t in terms]
+    # Load pose: mean of the arms' estimates (eq 4), the angle averaged about arm 1's (ChainKinematics.load_pose).
+    phi = [t[1] for t in terms]
+    sx, sy, sa = phi[0][0], phi[0][1], 0.0
+    for p in phi[1:]:
+        sx, sy = sx + p[0], sy + p[1]
+    for p in phi:
+        sa = sa + wrap_float(p[2] - phi[0][2])
+    x_o = (sx / m, sy / m, phi[0][2] + sa / m)
+    v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
+    # motion_wrench: F = M_o a_d + b_o + K_p dx + K_v dv. The load frame sits at its centre of mass, so
+    # M_o = diag(m, m, izz) and the centripetal bias b_o is zero.
+    mass, izz = load.mass, load.inertia_zz
+    Ma = (mass * xd[6], mass * xd[7], izz * xd[8])
+    b_o = (0.0, 0.0, 0.0)
+    dx = (xd[0] - x_o[0], xd[1] - x_o[1], wrap_float(xd[2] - x_o[2]))
+    kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
+    F = [Ma[i] + b_o[i] + kp[i] * dx[i] + kv[i] * (xd[3 + i] - v_o[i]) for i in range(3)]
+    # motion_torques: tau_m = D^T F / m.
+    tau_m = [(D[a][0][i] * F[0] + D[a][1][i] * F[1] + D[a][2][i] * F[2]) / m for a in range(m) for i in range(3)]
+    # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
+    h_load = _rotate_each(hs, [terms[a][0][2] - x_o[2] for a in range(m)])
+    Ph = (squeeze.projector @ np.array(h_load)).tolist()
+    hd = squeeze.desired_load_frame.tolist()
+    e = _rotate_each([hd[k] - Ph[k] for k in range(n)], [x_o[2]] * m)
+    integral = squeeze_integral(zl, e, gains, period)
+    hT = 0.5 * period
+    J_pred = arm_kinematics_terms([th[k] + hT * thd[k] for k in range(n)], geometry)
+    theta_pred = x_o[2] + hT * v_o[2]
+    h_world = _rotate_each(hd, [x_o[2]] * m)
+    h_load_c = _rotate_each([h_world[k] + integral[k] for k in range(n)], [-theta_pred] * m)
+    h_c = _rotate_each((squeeze.projector @ np.array(h_load_c)).tolist(), [theta_pred] * m)
     # squeeze_torques: tau_s = J^T h_c (row 2 of J is [1, 1, 1]).
     tau = []
     for a in range(m):

@@ -361,11 +361,10 @@ def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
     ql = q.tolist() if isinstance(q, np.ndarray) else list(q)
     if len(ql) != 3 * geometry.num_arms:
         raise ValueError(f"{len(ql)} joint angles for {geometry.num_arms} arms (expected {3 * geometry.num_arms})")
-    try:
+    if all(math.isfinite(v) for v in ql):
         return _arm_terms(ql, geometry, math.cos, math.sin)
-    except ValueError:  # math.cos/sin of an infinite angle: the NaNs numpy gives
-        with np.errstate(invalid="ignore"):
-            return _arm_terms(ql, geometry, np.cos, np.sin)
+    with np.errstate(invalid="ignore"):  # a non-finite angle: numpy's cos/sin give the NaNs math's refuse
+        return _arm_terms(ql, geometry, np.cos, np.sin)
 
 
 def _arm_terms(ql: list, geometry: CooperativeGeometry, cos, sin) -> list:

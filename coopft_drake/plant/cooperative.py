@@ -27,6 +27,7 @@ from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     UnreachablePoseError,
     cooperative_inverse_kinematics,
+    wrap_angle,
 )
 from coopft_drake.plant.brakes import BRAKE_KD
 from coopft_drake.plant.models import (
@@ -63,7 +64,7 @@ def default_geometry(config: PlantConfig) -> CooperativeGeometry:
     x0, y0, th0 = config.load_initial_pose
     alphas = np.pi + 2.0 * np.pi * np.arange(m) / m
     grasps = np.array([[config.grasp_radius * np.cos(a), config.grasp_radius * np.sin(a), a + np.pi] for a in alphas])
-    grasps[:, 2] = np.mod(grasps[:, 2] + np.pi, 2 * np.pi) - np.pi
+    grasps[:, 2] = wrap_angle(grasps[:, 2])
     if config.base_poses:
         bases = np.array(config.base_poses, dtype=float)
     else:
@@ -73,7 +74,7 @@ def default_geometry(config: PlantConfig) -> CooperativeGeometry:
                 for a in alphas
             ]
         )
-        bases[:, 2] = np.mod(bases[:, 2] + np.pi, 2 * np.pi) - np.pi
+        bases[:, 2] = wrap_angle(bases[:, 2])
     return CooperativeGeometry(bases=bases, grasps=grasps, link_lengths=np.array(UARM2_LINK_LENGTHS))
 
 
