@@ -25,6 +25,8 @@ paired controller, in order; anything else is refused (see COMMAND_REFUSALS and 
 import math
 from dataclasses import dataclass
 
+from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus  # noqa: F401 (re-exported: the record lives with its reader)
+
 LINK_OK, LINK_MISSING, LINK_LATE, LINK_OUT_OF_ORDER, LINK_NONFINITE, LINK_MALFORMED, LINK_FOREIGN = range(7)
 LINK_FAULT_NAMES = {
     LINK_OK: "ok",
@@ -35,10 +37,6 @@ LINK_FAULT_NAMES = {
     LINK_MALFORMED: "malformed",
     LINK_FOREIGN: "foreign",
 }
-LINK_STATUS_SIZE = 6
-"""``link_status`` vector: [fault code (LINK_*), fault time (NaN if none), consecutive missed ticks, age of
-the newest accepted status [s], last accepted sequence number (-1 before any), sequence number of the
-status that caused the fault (-1 if none)]."""
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,8 @@ from coopft_drake.control.modes import (
     mode_size,
 )
 from coopft_drake.control.trajectory import cubic_plan_from_state, decode_plan, encode_plan
-from coopft_drake.hardware.link import LINK_STATUS_SIZE
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
+from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus
 
 EVENT_PASSIVE, EVENT_LOCKED, EVENT_BRAKE, EVENT_RELEASE, EVENT_STOP, EVENT_TEST = 1, 2, 3, 4, 5, 6
 EVENT_NAMES = {
@@ -216,7 +216,7 @@ class Supervisor(LeafSystem):
     it finds, and the load is replanned from rest.
 
     With ``link_input=True`` (hardware runs, coopft_drake/hardware) a link fault on ``link_status``
-    (``link_status[0]`` > 0, see :mod:`coopft_drake.hardware.link`) is a safe stop (every brake on for
+    (``LinkStatus.code`` > 0, see :mod:`coopft_drake.supervisor.link_status`) is a safe stop (every brake on for
     good, reason 5) at the tick it is reported, whatever the phase; the run loop then logs why and ends.
     """
 
@@ -353,7 +353,7 @@ class Supervisor(LeafSystem):
         goal = aux[2:5].copy()
         if phase == PHASE_STOPPED:
             return
-        if self._link is not None and self._link.HasValue(context) and self._link.Eval(context)[0] > 0.5:
+        if self._link is not None and self._link.HasValue(context) and LinkStatus(self._link.Eval(context)).code > 0.5:
             self._stop(context, state, status, 5)  # the board's readings are no longer trustworthy
             return
         if self._strategy == "none":
