@@ -10,17 +10,21 @@ import argparse
 import os
 import platform
 import statistics
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from coopft_drake.plant.cooperative import add_cooperative_plant
-from coopft_drake.plant.realism import resolve_realism
-from coopft_drake.plant.station import make_station
-from coopft_drake.scenario import load_scenario
-from coopft_drake.simulation.diagram import build_diagram
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_plant import timed_advance  # noqa: E402
+
+from coopft_drake.plant.cooperative import add_cooperative_plant  # noqa: E402
+from coopft_drake.plant.realism import resolve_realism  # noqa: E402
+from coopft_drake.plant.station import make_station  # noqa: E402
+from coopft_drake.scenario import load_scenario  # noqa: E402
+from coopft_drake.simulation.diagram import build_diagram  # noqa: E402
 
 
 def _scenario(profile: str, seconds: float):
@@ -28,11 +32,7 @@ def _scenario(profile: str, seconds: float):
 
 
 def full_rate(profile: str, seconds: float) -> float:
-    sim = Simulator(build_diagram(_scenario(profile, seconds)).diagram)
-    sim.Initialize()
-    t0 = time.perf_counter()
-    sim.AdvanceTo(seconds)
-    return seconds / (time.perf_counter() - t0)
+    return seconds / timed_advance(Simulator(build_diagram(_scenario(profile, seconds)).diagram), seconds)
 
 
 def station_rate(profile: str, seconds: float) -> float:
@@ -41,10 +41,7 @@ def station_rate(profile: str, seconds: float) -> float:
     sim = Simulator(st.diagram)
     ctx = sim.get_mutable_context()
     st.diagram.GetInputPort("joint_torque_commanded").FixValue(ctx, np.zeros(3 * st.cooperative.num_arms))
-    sim.Initialize()
-    t0 = time.perf_counter()
-    sim.AdvanceTo(seconds)
-    return seconds / (time.perf_counter() - t0)
+    return seconds / timed_advance(sim, seconds)
 
 
 def bare_rate(profile: str, seconds: float) -> float:
@@ -59,10 +56,7 @@ def bare_rate(profile: str, seconds: float) -> float:
     for arm in cp.arm_instances:
         port = cp.plant.get_desired_state_input_port(arm)
         port.FixValue(pc, np.zeros(port.size()))
-    sim.Initialize()
-    t0 = time.perf_counter()
-    sim.AdvanceTo(seconds)
-    return seconds / (time.perf_counter() - t0)
+    return seconds / timed_advance(sim, seconds)
 
 
 def main():

@@ -980,6 +980,19 @@ def _check_fault_overlaps(faults) -> None:
                 )
 
 
+def profile_value(scenario: Scenario, key: str):
+    """The value of realism key ``key`` (dotted, e.g. ``friction.coulomb`` under ``plant``, or
+    ``sensors.wrench_bias``): the scenario's own when set, else the plant profile's."""
+    section, _, name = key.rpartition(".")
+    if section == "sensors":
+        own = getattr(scenario.sensors, name)
+    elif section:
+        own = getattr(getattr(scenario.plant, section), name)
+    else:
+        own = getattr(scenario.plant, name)
+    return own if own is not None else PROFILE_VALUES[scenario.plant.profile][key]
+
+
 def _nonnegative_vector(path: str, values, length: int) -> None:
     _vector(path, values, length)
     for i, v in enumerate(values):
@@ -1040,8 +1053,7 @@ def validate_realism(s: Scenario) -> None:
         raise ScenarioError("plant.links.inertia", "every value must be > 0", "> 0")
     if p.links.com is not None and not all(0 < v < 0.203 for v in p.links.com):
         raise ScenarioError("plant.links.com", f"got {p.links.com}", "0 < com < 0.203 (on the link)")
-    coulomb = p.friction.coulomb if p.friction.coulomb is not None else PROFILE_VALUES[p.profile]["friction.coulomb"]
-    static = p.friction.static if p.friction.static is not None else PROFILE_VALUES[p.profile]["friction.static"]
+    coulomb, static = profile_value(s, "friction.coulomb"), profile_value(s, "friction.static")
     for k, (fc, fs) in enumerate(zip(coulomb, static, strict=True)):
         if fs < fc:
             raise ScenarioError(

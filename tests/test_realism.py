@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from coopft_drake.faults.schedule import ScheduledFault
 from coopft_drake.fdi.dataset import RunSpec
 from coopft_drake.plant.actuator import ActuatorModel, actuator_torque
 from coopft_drake.plant.brakes import JointBrakes
@@ -72,7 +73,7 @@ def test_stiction_holds_the_chain_at_rest_without_chatter_and_breaks_away_above_
 
 
 def test_brakes_latch_the_command_after_their_delay_and_grip_an_ljf_at_its_onset():
-    brakes = JointBrakes([(2, 0.12, 0.3)], 3, 0.05, 0.03)
+    brakes = JointBrakes([ScheduledFault("LJF", 2, onset=0.12, clear=0.3)], 3, 0.05, 0.03)
     ctx = brakes.CreateDefaultContext()
     brakes.GetInputPort("joint_brake_commanded").FixValue(ctx, [1.0, 0.0, 0.0])
     out = brakes.GetOutputPort("brake_engaged")

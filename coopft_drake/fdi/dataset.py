@@ -77,7 +77,7 @@ class RunSpec:
         from coopft_drake.control.trajectory import random_plan
         from coopft_drake.kinematics.planar import UnreachablePoseError, cooperative_inverse_kinematics
         from coopft_drake.plant.cooperative import add_cooperative_plant, default_geometry
-        from coopft_drake.plant.realism import profile_value
+        from coopft_drake.scenario import profile_value
 
         base = {
             "seed": self.seed,

@@ -49,10 +49,11 @@ class JointBrakes(LeafSystem):
     """
 
     def __init__(self, locks, num_joints: int, period: float, delay: float):
-        """``locks``: the LJFs as (stacked joint index, onset, clear or None)."""
+        """``locks``: the LJFs of the fault schedule (coopft_drake.faults.schedule.ScheduledFault: ``index``,
+        ``onset``, ``clear`` and ``active(t)``)."""
         super().__init__()
         self._n = int(num_joints)
-        self._ljf = tuple((int(i), float(on), None if off is None else float(off)) for i, on, off in locks)
+        self._ljf = tuple(locks)
         self._delay = float(delay)
         self._cmd = self.DeclareVectorInputPort("joint_brake_commanded", self._n)
         self._latched = self.DeclareDiscreteState(np.zeros(self._n))
@@ -63,16 +64,16 @@ class JointBrakes(LeafSystem):
         else:
             self.DeclarePeriodicDiscreteUpdateEvent(float(period), self._delay, self._latch)
         self.DeclareVectorOutputPort("brake_engaged", self._n, self._calc, prerequisites_of_calc=prereq)
-        for t in sorted({on for _, on, _ in self._ljf} | {off for _, _, off in self._ljf if off is not None}):
+        for t in sorted({f.onset for f in self._ljf} | {f.clear for f in self._ljf if f.clear is not None}):
             if t > 0.0:
                 self.DeclarePeriodicDiscreteUpdateEvent(ONE_SHOT_PERIOD, t, self._update_ljf)
 
     def ljf_mask(self, t: float) -> np.ndarray:
-        """1.0 where an LJF grips at time t (onset <= t < clear)."""
+        """1.0 where an LJF grips at time t."""
         mask = np.zeros(self._n)
-        for i, on, off in self._ljf:
-            if t >= on - 1e-12 and (off is None or t < off - 1e-12):
-                mask[i] = 1.0
+        for f in self._ljf:
+            if f.active(t):
+                mask[f.index] = 1.0
         return mask
 
     def _command(self, context) -> np.ndarray:

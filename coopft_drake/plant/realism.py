@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coopft_drake.scenario import JOINTS_PER_ARM, PROFILE_VALUES, Scenario
+from coopft_drake.scenario import JOINTS_PER_ARM, Scenario, profile_value
 
 STREAM_PLANT = 11
 """numpy seed-sequence stream of the per-run plant draws (distinct from the sensor-noise streams)."""
@@ -74,19 +74,6 @@ class PlantRealism:
     @property
     def has_wrench_offsets(self) -> bool:
         return bool(np.any(self.wrench_bias != 0) or np.any(self.wrench_drift != 0))
-
-
-def profile_value(scenario: Scenario, key: str):
-    """The value of realism key ``key`` (dotted, e.g. ``friction.coulomb`` under ``plant``, or
-    ``sensors.wrench_bias``): the scenario's own when set, else the plant profile's."""
-    section, _, name = key.rpartition(".")
-    if section == "sensors":
-        own = getattr(scenario.sensors, name)
-    elif section:
-        own = getattr(getattr(scenario.plant, section), name)
-    else:
-        own = getattr(scenario.plant, name)
-    return own if own is not None else PROFILE_VALUES[scenario.plant.profile][key]
 
 
 def resolve_realism(scenario: Scenario) -> PlantRealism:

@@ -181,7 +181,7 @@ def _add_brakes_and_friction(builder: DiagramBuilder, cp: CooperativePlant, sche
     n = 3 * cp.num_arms
     brakes = builder.AddNamedSystem(
         "brakes",
-        JointBrakes([(f.index, f.onset, f.clear) for f in schedule if f.kind == "LJF"], n, period, delay),
+        JointBrakes([f for f in schedule if f.kind == "LJF"], n, period, delay),
     )
     builder.ExportInput(brakes.GetInputPort("joint_brake_commanded"), "joint_brake_commanded")
     engaged = brakes.GetOutputPort("brake_engaged")

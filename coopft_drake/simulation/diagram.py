@@ -82,29 +82,36 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
     )
 
 
-def make_neural_fdi(scenario: Scenario, cp=None) -> NeuralFDI:
-    """The neural FDI with the scenario's model file (or the one shipped for its arm count and method),
-    criterion, d and delta after the method's preset (:func:`coopft_drake.scenario.resolve_fdi`); the model
-    must suit the method (:func:`coopft_drake.fdi.neural.check_model_method`)."""
+def neural_model(scenario: Scenario) -> tuple:
+    """(path, model) of the neural FDI model the scenario uses (``fdi.model``, or the one shipped for its
+    arm count, method and plant profile), checked against the control period and the method
+    (:func:`coopft_drake.fdi.neural.check_model_method`)."""
     f = resolve_fdi(scenario.fdi)
     m = scenario.plant.arms
     path = fdi_model_path(f, m, profile=scenario.plant.profile)
     model = load_model(path, m)
     check_model_period(path, model, scenario.control.period)
     check_model_method(path, model, f.method)
+    return path, model
+
+
+def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
+    """The neural FDI with the scenario's model (:func:`neural_model`; ``model`` = an already loaded
+    ``(path, model)``), criterion, d and delta after the method's preset
+    (:func:`coopft_drake.scenario.resolve_fdi`)."""
+    f = resolve_fdi(scenario.fdi)
+    _, model = model or neural_model(scenario)
     return NeuralFDI(model, scenario.control.period, f.consecutive, f.zeta_threshold, f.max_joint_faults, f.criterion)
 
 
-def kinematic_noise(scenario: Scenario) -> tuple:
+def kinematic_noise(scenario: Scenario, model=None) -> tuple:
     """(sigma_q, sigma_v, source) of the kinematic FDI's noise model: the calibration on fault-free data
     stored in the neural FDI model the run uses (``coopft train`` makes it); without a model, the
     encoder's datasheet values (resolution and ``sensors.position_noise_std``: a bring-up default, logged
-    as such, which a calibrated deployment never uses)."""
+    as such, which a calibrated deployment never uses). ``model``: an already loaded ``(path, model)``
+    of :func:`neural_model`."""
     if neural_detector(scenario) == "mlp_rbfn":
-        f = resolve_fdi(scenario.fdi)
-        path = fdi_model_path(f, scenario.plant.arms, profile=scenario.plant.profile)
-        model = load_model(path, scenario.plant.arms)
-        check_model_method(path, model, f.method)
+        path, model = model or neural_model(scenario)
         noise = model.meta.get("kinematic_noise")
         if noise is None:
             raise ModelError(f"{path} holds no kinematic FDI noise calibration (retrain it with `coopft train`)")
@@ -116,9 +123,9 @@ def kinematic_noise(scenario: Scenario) -> tuple:
     return sigma_q, sigma_v, "datasheet"
 
 
-def make_kinematic_fdi(scenario: Scenario, cp) -> KinematicFDI:
-    """The kinematic FDI with its noise model from :func:`kinematic_noise`."""
-    sigma_q, sigma_v, _ = kinematic_noise(scenario)
+def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
+    """The kinematic FDI with its noise model from :func:`kinematic_noise` (``model``: as there)."""
+    sigma_q, sigma_v, _ = kinematic_noise(scenario, model)
     f = resolve_fdi(scenario.fdi)  # fdi.method paper: the paper's Euclidean gammas unless the scenario sets them
     cfg = KinematicFdiConfig(sigma_q, sigma_v, f.k_detect, f.k_isolate, f.gamma_p1, f.gamma_p2, f.gamma_v1, f.gamma_v2)
     return KinematicFDI(cp.geometry, cfg, scenario.control.period)
@@ -203,13 +210,11 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
     cp = st.cooperative
     c = scenario.control
     plan = nominal_plan(scenario)
-    supervised = (
-        neural_detector(scenario) in ("mlp_rbfn", "momentum")
-        and scenario.reconfiguration != "none"
-        and c.controller == "hybrid"
-    )
+    detector = neural_detector(scenario)
+    supervised = detector in ("mlp_rbfn", "momentum") and scenario.reconfiguration != "none" and c.controller == "hybrid"
     trajectory = builder.AddNamedSystem("trajectory", LoadTrajectorySource(plan, with_replan_input=supervised))
-    fdi = builder.AddNamedSystem("kinematic_fdi", make_kinematic_fdi(scenario, cp))
+    model = neural_model(scenario) if detector == "mlp_rbfn" else None  # loaded once, for both FDIs
+    fdi = builder.AddNamedSystem("kinematic_fdi", make_kinematic_fdi(scenario, cp, model))
     builder.Connect(station.GetOutputPort("joint_position_measured"), fdi.GetInputPort("joint_position_measured"))
     builder.Connect(station.GetOutputPort("joint_velocity_estimated"), fdi.GetInputPort("joint_velocity_estimated"))
     if c.controller == "hybrid":
@@ -223,10 +228,9 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
     builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), controller.GetInputPort("joint_velocity"))
     builder.Connect(controller.GetOutputPort("joint_torque_commanded"), station.GetInputPort("joint_torque_commanded"))
     neural = None
-    detector = neural_detector(scenario)
     if detector in ("mlp_rbfn", "momentum"):
         neural = builder.AddNamedSystem(
-            "neural_fdi", make_neural_fdi(scenario, cp) if detector == "mlp_rbfn" else make_momentum_fdi(scenario, cp)
+            "neural_fdi", make_neural_fdi(scenario, cp, model) if detector == "mlp_rbfn" else make_momentum_fdi(scenario, cp)
         )
         builder.Connect(fdi.GetOutputPort("joint_position_corrected"), neural.GetInputPort("joint_position"))
         builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), neural.GetInputPort("joint_velocity"))
