@@ -1,7 +1,8 @@
-"""Are two checkouts' simulations bit-identical? Saves or compares the logs of a fixed set of scenarios.
+"""Are two checkouts' simulations identical, sample for sample? Saves or compares the logs of a fixed set of scenarios
+(a diagnostic: regression is judged by benchmarks/compare_decisions.py).
 
-Speed work on the per-tick code is meant to change no result; this is how that was checked (session 3):
-save the logs with the old checkout, then compare the new one's byte for byte.
+Save the logs with the old checkout, then compare the new one's byte for byte (e.g. to show that a change
+meant to be pure speed work changed no arithmetic):
 
     git worktree add /tmp/base SHA
     .venv/bin/python benchmarks/compare_logs.py save /tmp/base /tmp/base_logs

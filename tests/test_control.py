@@ -18,21 +18,36 @@ def geometry(request):
 
 
 def hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze):
-    """H.hybrid_control as the plain numpy composition of the law's functions: the reference the per-tick
-    float form is checked against."""
+    """The fault-free law written with the paper's matrices (stacked D, M_o, b_o, the full P_s(x_o), R per
+    arm): the reference H.hybrid_control is checked against."""
     g = geometry
+    m = g.num_arms
     x_d, v_d, a_d = desired[:3], desired[3:6], desired[6:9]
-    ck = K.chain_kinematics(theta, g)
-    x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
-    tau_m = H.motion_torques(ck.D, H.motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load))
-    h_load = K.rotate_wrenches(h_sensor, ck.ee[:, 2] - x_o[2])
-    e = K.rotate_wrenches(squeeze.desired_load_frame - squeeze.projector @ h_load, x_o[2])
+    D = K.stacked_load_jacobian(theta, g)  # 3 x 3m
+    phi = K.load_poses_from_arms(theta, g)
+    x_o = phi.mean(axis=0)
+    x_o[2] = phi[0, 2] + np.mean(K.wrap_angle(phi[:, 2] - phi[0, 2]))
+    v_o = D @ theta_dot / m
+    dx = K.pose_difference(x_d, x_o)
+    F = K.load_mass_matrix(x_o, load.mass, load.inertia_zz) @ a_d + K.load_bias(x_o, v_o, load.mass) + gains.kp * dx + gains.kv * (v_d - v_o)
+    tau_m = D.T @ F / m
+    R = np.zeros((3 * m, 3 * m))
+    for i in range(m):
+        theta_i = K.arm_forward_kinematics(theta[3 * i : 3 * i + 3], g.bases[i], g.link_lengths)[2]
+        R[3 * i : 3 * i + 2, 3 * i : 3 * i + 2] = K.rot2(theta_i)
+        R[3 * i + 2, 3 * i + 2] = 1.0
+    h_world = R @ h_sensor
+    h_sd = K.squeeze_projector(x_o, g) @ np.concatenate(
+        [np.r_[K.rot2(x_o[2]) @ squeeze.desired_load_frame[3 * i : 3 * i + 2], squeeze.desired_load_frame[3 * i + 2]] for i in range(m)]
+    )
+    e = h_sd - K.squeeze_projector(x_o, g) @ h_world
     integral = np.clip(z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)
-    J_pred = K.arm_jacobians(theta + 0.5 * period * theta_dot, g)
-    theta_pred = x_o[2] + 0.5 * period * v_o[2]
-    h_sd = K.rotate_wrenches(squeeze.desired_load_frame, x_o[2])
-    h_c = K.project_squeeze_fixed(h_sd + integral, theta_pred, squeeze.projector)
-    return tau_m + H.squeeze_torques(J_pred, h_c), e, x_o, integral
+    q_pred = theta + 0.5 * period * theta_dot
+    x_pred = x_o + 0.5 * period * v_o
+    J_pred = [K.arm_jacobian(q_pred[3 * i : 3 * i + 3], g.bases[i], g.link_lengths) for i in range(m)]
+    h_c = K.squeeze_projector(x_pred, g) @ (h_sd + integral)
+    tau_s = np.concatenate([J_pred[i].T @ h_c[3 * i : 3 * i + 3] for i in range(m)])
+    return tau_m + tau_s, e, x_o, integral
 
 
 def _static_wrenches(q, tau, g):
@@ -100,12 +115,9 @@ def test_squeeze_integral_is_clamped():
 
 
 @pytest.mark.parametrize("arms", [2, 3])
-def test_per_tick_law_equals_the_composition_of_its_functions(arms):
-    """hybrid_control is written out on floats for speed; it must give the torques, squeeze error, load
-    pose and next squeeze integral of the numpy composition of motion_wrench, motion_torques,
-    squeeze_torques, ... It sums in the order numpy's kernels do on AVX2 / AVX-512 CPUs, so there they agree bit for bit (what
-    benchmarks/compare_logs.py checks on whole runs); numpy may sum otherwise on other CPUs, hence a
-    rounding-level tolerance here."""
+def test_per_tick_law_equals_the_matrix_form_of_the_law(arms):
+    """hybrid_control gives the torques, squeeze error, load pose and next squeeze integral of the law
+    written with the paper's matrices (to rounding)."""
     s = Scenario()
     s.plant.arms = arms
     cp = add_cooperative_plant(DiagramBuilder(), s.plant)

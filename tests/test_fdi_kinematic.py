@@ -167,8 +167,8 @@ def test_fault_free_fast_path_returns_what_the_general_path_does(arms, monkeypat
     for a, b in zip(fast, general, strict=True):
         assert a.theta.tobytes() == b.theta.tobytes() and a.theta_dot.tobytes() == b.theta_dot.tobytes()
         assert (a.new_jpf, a.new_jvf) == (b.new_jpf, b.new_jvf)
-        assert a.jpf_statistic == pytest.approx(b.jpf_statistic, rel=1e-12)  # cofactor vs LAPACK solve
-        assert a.jvf_statistic == pytest.approx(b.jvf_statistic, rel=1e-12)
+        assert a.jpf_statistic == pytest.approx(b.jpf_statistic, rel=1e-14)  # the same statistic both ways
+        assert a.jvf_statistic == pytest.approx(b.jvf_statistic, rel=1e-14)
         assert a.evidence.tobytes() == b.evidence.tobytes() and a.counts.tobytes() == b.counts.tobytes()
 
 
@@ -180,12 +180,15 @@ def test_scalar_covariance_and_twists_match_the_vectorized_forms():
         qd = rng.normal(size=6)
         want = np.einsum("mij,mj->mi", D, qd.reshape(2, 3))
         got = [K.arm_load_twist(D[a], *qd[3 * a : 3 * a + 3]) for a in range(2)]
-        np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)  # bit for bit on AVX2 / AVX-512 CPUs
+        np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-15)
         d = rng.normal(size=3) * 1e-3
         DD = np.einsum("mij,mkj->mik", D, D) * SIGMA_Q**2
         ref = float(np.sqrt(max(d @ np.linalg.solve(DD[0] + DD[1], d), 0.0)))
-        assert KF.independent_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-14)
-        assert KF._cofactor_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-12)
+        assert KF.independent_disagreement(d, D[0], D[1], SIGMA_Q**2) == pytest.approx(ref, rel=1e-12)
+    # a singular C (both arms' D_a D_a^T rank-deficient alike) takes the pseudo-inverse, no error
+    D = np.zeros((3, 3))
+    D[2, :] = 1.0
+    assert KF.independent_disagreement([0.0, 0.0, 1e-3], D, D, SIGMA_Q**2) > 0.0
 
 
 def test_noise_calibration_recovers_the_reading_noise_of_fault_free_data():

@@ -8,7 +8,7 @@ from coopft_drake.kinematics.planar import (
     cooperative_inverse_kinematics,
     load_pose_from_arm,
     loop_closure_errors,
-    wrench_sensor_to_world,
+    rotate_wrenches,
 )
 from coopft_drake.plant.cooperative import default_geometry
 from coopft_drake.scenario import PlantConfig
@@ -32,7 +32,7 @@ def test_series_match_per_sample_functions(arms):
         [
             np.concatenate(
                 [
-                    wrench_sensor_to_world(hk[3 * i : 3 * i + 3], arm_forward_kinematics(x[3 * i : 3 * i + 3], g.bases[i])[2])
+                    rotate_wrenches(hk[3 * i : 3 * i + 3], arm_forward_kinematics(x[3 * i : 3 * i + 3], g.bases[i])[2])
                     for i in range(arms)
                 ]
             )

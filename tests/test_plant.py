@@ -87,7 +87,7 @@ def test_statics_wrist_wrench_matches_torques():
     for i in range(2):
         qi = q[3 * i : 3 * i + 3]
         theta = K.arm_forward_kinematics(qi, g.bases[i])[2]
-        h_world = K.wrench_sensor_to_world(h_sensor[3 * i : 3 * i + 3], theta)
+        h_world = K.rotate_wrenches(h_sensor[3 * i : 3 * i + 3], theta)
         np.testing.assert_allclose(K.arm_jacobian(qi, g.bases[i]).T @ h_world, tau[3 * i : 3 * i + 3], atol=1e-5)
     np.testing.assert_allclose(log["wrist_wrench_world"][-1], h_s, atol=0.05)  # and the squeeze is the one asked for
 

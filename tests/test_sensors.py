@@ -18,8 +18,8 @@ T = 0.05
 
 
 def _vectorized_velocity(samples: np.ndarray, period: float, band: float) -> np.ndarray:
-    """The filter's first, vectorized implementation (over windows and signals): the per-tick scalar
-    form must reproduce it bit for bit."""
+    """A vectorized reference of the filter (over windows and signals), test-only: the same operations,
+    so the per-tick form must match it exactly (a window admitted or not is a decision)."""
     y = np.asarray(samples, dtype=float)
     depth = y.shape[0] - 1
     if depth < 1:

@@ -10,8 +10,8 @@ tau = tau_m + tau_s, computed from measured signals only:
   with the measured joint angles, are projected on the squeeze subspace (P_s). The commanded squeeze
   wrench is the desired one plus K_f times the integral of the squeeze error (the integrator Wen &
   Kreutz-Delgado prescribe), projected back on the squeeze subspace, and applied as tau_s = J^T h_c, with
-  J evaluated half a tick ahead (q + q̇ T/2): over a held tick that keeps the squeeze torques from leaking
-  into the motion (SPEC §3b).
+  J evaluated half a tick ahead (q + q̇ T/2): the torques are held over the tick, and J at its midpoint
+  keeps them from leaking into the motion.
 
 The law is :func:`hybrid_control`; :class:`HybridController` (the LeafSystem at the end) applies it, or the
 §5.2/§5.3 laws of control/reconfigured.py once the supervisor reconfigures.
@@ -28,12 +28,12 @@ import numpy as np
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_kinematics_terms,
-    load_bias,
     load_jacobian_rows,
-    load_mass_matrix,
+    mean_load_pose,
     mean_load_twist,
-    project_squeeze,
+    project_squeeze_fixed,
     rot2,
+    rotate_wrenches,
     squeeze_projector,
     wrap_float,
 )
@@ -82,20 +82,27 @@ def design_gains(
 
 
 def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel) -> np.ndarray:
-    """Desired load wrench F = M_o a_d + b_o + K_p (x_d - x_o) + K_v (v_d - v_o) (§2; T = I in the plane)."""
-    Mo = load_mass_matrix(x_o, load.mass, load.inertia_zz)
-    dx = x_d - x_o
-    dx[2] = wrap_float(float(dx[2]))  # the orientation error wrapped to (-pi, pi]
-    return Mo @ a_d + load_bias(x_o, v_o, load.mass) + gains.kp * dx + gains.kv * (v_d - v_o)
+    """Desired load wrench F = M_o a_d + b_o + K_p (x_d - x_o) + K_v (v_d - v_o) (§2, eq 3; T = I in the
+    plane), the orientation error wrapped to (-pi, pi]. The load frame sits at the load's centre of mass
+    (:class:`LoadModel`), so M_o = diag(m, m, I_zz) and b_o = 0 (:func:`load_mass_matrix`,
+    :func:`load_bias` with com = 0)."""
+    xo, vo, xd, vd, ad = (np.asarray(v, dtype=float).tolist() for v in (x_o, v_o, x_d, v_d, a_d))
+    kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
+    Ma = (load.mass * ad[0], load.mass * ad[1], load.inertia_zz * ad[2])
+    dx = (xd[0] - xo[0], xd[1] - xo[1], wrap_float(xd[2] - xo[2]))
+    return np.array([Ma[i] + kp[i] * dx[i] + kv[i] * (vd[i] - vo[i]) for i in range(3)])
 
 
-def motion_torques(D: np.ndarray, F: np.ndarray) -> np.ndarray:
+def motion_torques(D, F) -> np.ndarray:
     """tau_m = D^T F / m (eq 24 with Q = D/m, the fault-free case): each arm applies F/m at the load.
 
     Args:
-        D: (m, 3, 3) the arms' load Jacobians D_i.
+        D: (m, 3, 3) the arms' load Jacobians D_i (arrays or nested sequences).
     """
-    return np.einsum("mji,j->mi", D, F).ravel() / D.shape[0]
+    Dl = np.asarray(D, dtype=float).tolist()
+    f0, f1, f2 = np.asarray(F, dtype=float).tolist()
+    m = len(Dl)
+    return np.array([(Di[0][i] * f0 + Di[1][i] * f1 + Di[2][i] * f2) / m for Di in Dl for i in range(3)])
 
 
 def desired_squeeze_wrench(x_o: np.ndarray, geometry: CooperativeGeometry, force: float) -> np.ndarray:
@@ -104,16 +111,21 @@ def desired_squeeze_wrench(x_o: np.ndarray, geometry: CooperativeGeometry, force
     r = np.asarray([rot2(x_o[2]) @ gr[:2] for gr in geometry.grasps])
     u = -r / np.linalg.norm(r, axis=1, keepdims=True)
     h = np.column_stack([force * u, np.zeros(geometry.num_arms)]).ravel()
-    return project_squeeze(h, x_o, geometry)
+    return squeeze_projector(x_o, geometry) @ h
 
 
-def squeeze_torques(J: np.ndarray, h_c: np.ndarray) -> np.ndarray:
+def squeeze_torques(J, h_c) -> np.ndarray:
     """tau_s = J^T h_c, h_c already on the squeeze subspace (fault-free form of eq 28).
 
     Args:
-        J: (m, 3, 3) arm Jacobians at the configuration the torques are meant for.
+        J: (m, 3, 3) arm Jacobians at the configuration the torques are meant for (arrays or nested
+            sequences).
     """
-    return np.einsum("mji,mj->mi", J, np.asarray(h_c).reshape(-1, 3)).ravel()
+    Jl = np.asarray(J, dtype=float).tolist()
+    h = np.asarray(h_c, dtype=float).ravel().tolist()
+    return np.array(
+        [Ja[0][i] * h[3 * a] + Ja[1][i] * h[3 * a + 1] + Ja[2][i] * h[3 * a + 2] for a, Ja in enumerate(Jl) for i in range(3)]
+    )
 
 
 @dataclass(frozen=True)
@@ -153,11 +165,9 @@ def hybrid_control(
     """One tick of the fault-free hybrid law (§2; eq 23-24 and eq 28 with Q = D/m).
 
     tau = :func:`motion_torques` (D, :func:`motion_wrench`) + :func:`squeeze_torques` (J at q + q̇ T/2,
-    h_c), with h_c = P_s (h_sd + z + K_f T e) (:func:`project_squeeze_fixed`) and e the squeeze error of the
-    measured wrenches in load axes, rotated to world axes. The arithmetic is written out on Python floats
-    (this runs every tick; numpy's per-call overhead on 3-vectors dominated it), in the same order as the
-    composition of those functions, so both give the same torques (the numpy composition is the reference
-    in tests/test_control.py); the two 6x6 products with P_s stay numpy calls (BLAS) for that reason.
+    h_c), with h_c = P_s (h_sd + z') (:func:`project_squeeze_fixed`), z' = :func:`squeeze_integral` (z, e)
+    and e the squeeze error of the measured wrenches (in load axes, where P_s and h_sd are constant),
+    rotated to world axes.
 
     Args:
         desired: [x_d, v_d, a_d] (9,).
@@ -166,70 +176,29 @@ def hybrid_control(
 
     Returns:
         (tau (3m,), squeeze error e (3m,), load pose estimate (3,), next squeeze integral (3m,)). The
-        integral used in tau includes the current error: h_c = P_s (h_sd + z'), z' = :func:`squeeze_integral`
-        (z, e), which is also the next integral. A non-finite input (checked first) gives NaN everywhere:
-        the caller must not apply it.
+        integral used in tau includes the current error, and is also the next integral. A non-finite
+        input (checked first) gives NaN everywhere: the caller must not apply it.
     """
     inputs = (theta, theta_dot, h_sensor, z, desired)
-    if not all(math.isfinite(v) for x in inputs for v in (x.tolist() if isinstance(x, np.ndarray) else x)):
-        n = 3 * geometry.num_arms  # a non-finite reading: NaN everywhere, the caller must not apply it
+    if not all(math.isfinite(v) for x in inputs for v in np.asarray(x, dtype=float).ravel().tolist()):
+        n = 3 * geometry.num_arms
         return np.full(n, np.nan), np.full(n, np.nan), np.full(3, np.nan), np.full(n, np.nan)
+    theta = np.asarray(theta, dtype=float)
+    theta_dot = np.asarray(theta_dot, dtype=float)
+    desired = np.asarray(desired, dtype=float)
     terms = arm_kinematics_terms(theta, geometry)
-    m = len(terms)
-    n = 3 * m
-    th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
-    thd = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
-    hs = h_sensor.tolist() if isinstance(h_sensor, np.ndarray) else [float(v) for v in h_sensor]
-    zl = z.tolist() if isinstance(z, np.ndarray) else [float(v) for v in z]
-    xd = desired.tolist() if isinstance(desired, np.ndarray) else [float(v) for v in desired]
     one = (1.0, 1.0, 1.0)
     D = [(*load_jacobian_rows(t), one) for t in terms]
-    # Load pose: mean of the arms' estimates (eq 4), the angle averaged about arm 1's (ChainKinematics.load_pose).
-    phi = [t[1] for t in terms]
-    sx, sy, sa = phi[0][0], phi[0][1], 0.0
-    for p in phi[1:]:
-        sx, sy = sx + p[0], sy + p[1]
-    for p in phi:
-        sa = sa + wrap_float(p[2] - phi[0][2])
-    x_o = (sx / m, sy / m, phi[0][2] + sa / m)
-    v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
-    # motion_wrench: F = M_o a_d + b_o + K_p dx + K_v dv. The load frame sits at its centre of mass, so
-    # M_o = diag(m, m, izz) and the centripetal bias b_o is zero.
-    mass, izz = load.mass, load.inertia_zz
-    Ma = (mass * xd[6], mass * xd[7], izz * xd[8])
-    b_o = (0.0, 0.0, 0.0)
-    dx = (xd[0] - x_o[0], xd[1] - x_o[1], wrap_float(xd[2] - x_o[2]))
-    kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
-    F = [Ma[i] + b_o[i] + kp[i] * dx[i] + kv[i] * (xd[3 + i] - v_o[i]) for i in range(3)]
-    # motion_torques: tau_m = D^T F / m.
-    tau_m = [(D[a][0][i] * F[0] + D[a][1][i] * F[1] + D[a][2][i] * F[2]) / m for a in range(m) for i in range(3)]
-    # Squeeze error in load axes (P_s and h_sd are constant there), then in world axes for the integral.
-    h_load = _rotate_each(hs, [terms[a][0][2] - x_o[2] for a in range(m)])
-    Ph = (squeeze.projector @ np.array(h_load)).tolist()
-    hd = squeeze.desired_load_frame.tolist()
-    e = _rotate_each([hd[k] - Ph[k] for k in range(n)], [x_o[2]] * m)
-    integral = squeeze_integral(zl, e, gains, period)
+    x_o = mean_load_pose([t[1] for t in terms])  # eq 4, mean over arms
+    v_o = mean_load_twist(D, theta_dot.tolist())  # eq 5, mean over arms
+    F = motion_wrench(x_o, v_o, desired[0:3], desired[3:6], desired[6:9], gains, load)
+    tau_m = motion_torques(D, F)
+    h_load = rotate_wrenches(h_sensor, [t[0][2] - x_o[2] for t in terms])  # sensor -> load axes
+    hd = squeeze.desired_load_frame
+    e = rotate_wrenches(hd - squeeze.projector @ h_load, x_o[2])
+    integral = squeeze_integral(np.asarray(z, dtype=float).tolist(), e.tolist(), gains, period)
     hT = 0.5 * period
-    J_pred = arm_kinematics_terms([th[k] + hT * thd[k] for k in range(n)], geometry)
+    J_pred = [(t[2], t[3], one) for t in arm_kinematics_terms(theta + hT * theta_dot, geometry)]
     theta_pred = x_o[2] + hT * v_o[2]
-    h_world = _rotate_each(hd, [x_o[2]] * m)
-    h_load_c = _rotate_each([h_world[k] + integral[k] for k in range(n)], [-theta_pred] * m)
-    h_c = _rotate_each((squeeze.projector @ np.array(h_load_c)).tolist(), [theta_pred] * m)
-    # squeeze_torques: tau_s = J^T h_c (row 2 of J is [1, 1, 1]).
-    tau = []
-    for a in range(m):
-        j0, j1 = J_pred[a][2], J_pred[a][3]
-        h0, h1, h2 = h_c[3 * a], h_c[3 * a + 1], h_c[3 * a + 2]
-        for i in range(3):
-            tau.append(tau_m[3 * a + i] + (j0[i] * h0 + j1[i] * h1 + 1.0 * h2))
-    return np.array(tau), np.array(e), np.array(x_o), np.array(integral)
-
-
-def _rotate_each(h: list, angles: list) -> list:
-    """rotate_wrenches on Python floats: [fx, fy, mz] of arm a rotated by angles[a]."""
-    out = list(h)
-    for a, ang in enumerate(angles):
-        c, s = math.cos(ang), math.sin(ang)
-        f0, f1 = h[3 * a], h[3 * a + 1]
-        out[3 * a], out[3 * a + 1] = c * f0 - s * f1, s * f0 + c * f1
-    return out
+    h_c = project_squeeze_fixed(rotate_wrenches(hd, x_o[2]) + np.array(integral), theta_pred, squeeze.projector)
+    return tau_m + squeeze_torques(J_pred, h_c), e, np.array(x_o), np.array(integral)

@@ -20,7 +20,7 @@ from coopft_drake.control.hybrid import (
     squeeze_integral,
     squeeze_torques,
 )
-from coopft_drake.kinematics.planar import CooperativeGeometry, arm_jacobians, chain_kinematics, grasp_matrix, rotate_wrenches
+from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, grasp_matrix, rotate_wrenches
 
 
 def _columns(D: np.ndarray, indices) -> np.ndarray:
@@ -149,7 +149,7 @@ def passive_joint_control(
     e = h_sd - P_r @ rotate_wrenches(h_sensor, ck.ee[:, 2])
     z, el = np.asarray(z, dtype=float), e.tolist()
     integral = np.array(squeeze_integral((P_r @ z).tolist(), el, gains, period))
-    J_pred = arm_jacobians(theta + 0.5 * period * theta_dot, g)
+    J_pred = chain_kinematics(np.asarray(theta) + 0.5 * period * np.asarray(theta_dot), g).J
     tau_s = squeeze_torques(J_pred, P_r @ (h_sd + integral))  # eq 28
     tau_s[list(passive)] = 0.0
     tau = tau + tau_s

@@ -33,14 +33,25 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
+from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise, calibrate_reading_noise: the FDI's public API)
+    CALIBRATION_TAIL,
+    calibrate_reading_noise,
+    disagreement,
+    estimate_jacobians,
+    independent_disagreement,
+    joint_position_estimate,
+    joint_velocity_estimate,
+    reading_noise,
+)
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_kinematics_terms,
     arm_load_twist,
     chain_kinematics,
     load_jacobian_rows,
+    load_pose_from_arm,
+    mean_load_pose,
     pose_difference,
-    wrap_angle,
     wrap_float,
 )
 
@@ -73,146 +84,13 @@ class KinematicFdiConfig:
     gamma_v2: float | None = None
 
 
-def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
-    """(sigma_q, sigma_v) of the readings: additive noise plus uniform quantization, and a one-sample
-    difference of two such angles over ``period``."""
-    sq = float(np.sqrt(noise_std**2 + resolution**2 / 12.0))
-    return sq, float(np.sqrt(2.0) * sq / period)
-
-
-CALIBRATION_TAIL = 0.9
-"""A calibration keeps the largest fault-free statistic it saw below this fraction of ``k_detect``: the
-readings are not exactly Gaussian (quantization, the velocity filter's lag under acceleration, plant
-effects), so the chi-square fit alone could leave the tail above the threshold."""
-
-
-def calibrate_reading_noise(positions, velocities, geometry: CooperativeGeometry, k_detect: float) -> dict:
-    """The kinematic FDI's noise model (sigma_q, sigma_v) from fault-free readings, never from the
-    simulator's settings (eq 6 and eq 9 statistics under unit noise).
-
-    For every tick and arm pair (a, b) the unit-noise statistic s^2 = d^T (D_a D_a^T + D_b D_b^T)^-1 d
-    of the pose (twist) disagreement d is sigma^2 chi^2_3 under the model, so sigma^2 = mean(s^2) / 3;
-    then sigma is raised where needed so that the largest fault-free statistic stays below
-    CALIBRATION_TAIL * k_detect.
-
-    Args:
-        positions, velocities: (N, 3m) measured joint angles and velocity estimates of fault-free runs.
-
-    Returns:
-        {"sigma_q", "sigma_v", "samples", "chi2_sigma_q", "chi2_sigma_v", "tail_q", "tail_v"}: the
-        chosen values, the chi-square fits and the largest unit-noise statistic of each.
-    """
-    P = np.asarray(positions, dtype=float)
-    V = np.asarray(velocities, dtype=float)
-    m = geometry.num_arms
-    sq, sv = [], []
-    for q, qd in zip(P, V, strict=True):
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            continue
-        ck = chain_kinematics(q, geometry)
-        tw = np.einsum("aij,aj->ai", ck.D, qd.reshape(m, 3))
-        for a in range(m):
-            for b in range(a + 1, m):
-                C = ck.D[a] @ ck.D[a].T + ck.D[b] @ ck.D[b].T
-                dp = ck.phi[a] - ck.phi[b]
-                dp[2] = wrap_float(dp[2])
-                sq.append(float(dp @ np.linalg.solve(C, dp)))
-                dv = tw[a] - tw[b]
-                sv.append(float(dv @ np.linalg.solve(C, dv)))
-    if not sq:
-        raise ValueError("no finite fault-free readings to calibrate the kinematic FDI on")
-    out = {"samples": len(sq)}
-    for name, s2 in (("q", np.array(sq)), ("v", np.array(sv))):
-        chi2 = float(np.sqrt(s2.mean() / 3.0))
-        tail = float(np.sqrt(s2.max()))
-        out[f"chi2_sigma_{name}"] = chi2
-        out[f"tail_{name}"] = tail
-        out[f"sigma_{name}"] = max(chi2, tail / (CALIBRATION_TAIL * k_detect))
-    return out
-
-
-def disagreement(d: np.ndarray, J_d: np.ndarray, sigma: float, gamma: float | None) -> float:
-    """Eq 6 (poses) / eq 9 (twists): how far two arms' estimates disagree.
-
-    Args:
-        d: the difference of the two estimates.
-        J_d: (3, 3m) its sensitivity to every reading (see :func:`estimate_jacobians`).
-        sigma: std of one reading.
-        gamma: the paper's Euclidean threshold; None = the noise-based statistic.
-
-    Returns:
-        The Mahalanobis distance sqrt(d^T C^+ d) with C = sigma^2 J_d J_d^T (directions the substitutions
-        pin exactly, such as the orientation after a JPF is replaced, drop out of C^+); with ``gamma`` the
-        paper's ||d|| / gamma.
-    """
-    if gamma is not None:
-        return float(np.linalg.norm(d) / gamma)
-    C = sigma**2 * (J_d @ J_d.T)
-    return _mahalanobis(d, C)
-
-
-def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
-    """sqrt(d^T C^+ d); a plain solve when C is well conditioned (the fault-free case), else the
-    pseudo-inverse (directions pinned by substitutions have zero variance)."""
-    try:
-        if np.linalg.cond(C) < 1e8:
-            return float(np.sqrt(max(d @ np.linalg.solve(C, d), 0.0)))
-    except np.linalg.LinAlgError:
-        pass
-    return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
-
-
-def _dd(r, q, s2: float) -> float:
-    """One entry of sigma^2 D_i D_i^T from rows r, q of D_i, summed as numpy's einsum did (its SIMD
-    lanes: (0 + 2) + 1), so the covariance is the one the vectorized form built, bit for bit."""
-    return ((r[0] * q[0] + r[2] * q[2]) + r[1] * q[1]) * s2
-
-
-def independent_disagreement(d, Da, Db, sigma2: float) -> float:
-    """Eq 6 / eq 9 for two arms with no substituted reading: sqrt(d^T C^-1 d) with
-    C = sigma^2 (D_a D_a^T + D_b D_b^T) (the arms' estimates are independent).
-
-    Args:
-        d: (3,) difference of the two estimates.
-        Da, Db: the rows of D_a and D_b (sequences of three 3-vectors).
-        sigma2: variance of one reading.
-
-    C is built on floats; the solve stays numpy's (LAPACK), as before: a singular C raises LinAlgError.
-    """
-    C = np.array([[_dd(Da[i], Da[k], sigma2) + _dd(Db[i], Db[k], sigma2) for k in range(3)] for i in range(3)])
-    dv = np.array([d[0], d[1], d[2]], dtype=float)
-    return float(np.sqrt(max(dv @ np.linalg.solve(C, dv), 0.0)))
-
-
-SCREEN_MARGIN = 1e-9
-"""Relative margin below ``k_detect`` under which the fast path's cofactor statistic clears a pair: the
-cofactor solve differs from LAPACK's by ~1e-14 relative, so a cleared pair is one the exact test clears."""
-
-
-def _cofactor_disagreement(d, Da, Db, sigma2: float) -> float:
-    """:func:`independent_disagreement` by the symmetric 3x3 cofactor solve on floats (no LAPACK call):
-    equal to it within ~1e-14 relative; inf when C is ill-conditioned (the caller then asks the exact one)."""
-    c = [[_dd(Da[i], Da[k], sigma2) + _dd(Db[i], Db[k], sigma2) for k in range(3)] for i in range(3)]
-    c00, c01, c02, c11, c12, c22 = c[0][0], c[0][1], c[0][2], c[1][1], c[1][2], c[2][2]
-    A00, A01, A02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
-    A11, A12, A22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
-    det = c00 * A00 + c01 * A01 + c02 * A02
-    if not det > 1e-10 * c00 * c11 * c22:
-        return math.inf
-    d0, d1, d2 = d
-    q = d0 * (A00 * d0 + A01 * d1 + A02 * d2) + d1 * (A01 * d0 + A11 * d1 + A12 * d2) + d2 * (A02 * d0 + A12 * d1 + A22 * d2)
-    return math.sqrt(max(q / det, 0.0))
-
-
 def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: KinematicFdiConfig):
     """(pose statistic, twist statistic) of eq 6 and eq 9, in units of ``k_detect``, when no reading is
     declared faulty and no arm pair comes near firing; None otherwise (the general path then decides).
 
-    The per-tick fast path of :func:`kinematic_fdi_step`: it screens every pair with the cofactor solve
-    (:func:`_cofactor_disagreement`) and clears the tick only when every statistic is below ``k_detect``
-    by the relative :data:`SCREEN_MARGIN`, so what it clears the exact test clears too: the readings pass
-    unchanged, as the general path would pass them. (The statistics it returns are the cofactor ones,
-    within ~1e-14 of the exact ones; nothing downstream reads them.)
+    The per-tick fast path of :func:`kinematic_fdi_step`: every pair's statistic is the one the general
+    path computes (:func:`independent_disagreement`), so a tick it clears is one the general path would
+    pass unchanged.
     """
     terms = arm_kinematics_terms(theta, geometry)
     td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else list(theta_dot)
@@ -222,68 +100,25 @@ def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: 
     twists = [arm_load_twist(D[a], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
     sp, sv = 0.0, 0.0
     s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
-    clear = cfg.k_detect * (1.0 - SCREEN_MARGIN)
+    clear = cfg.k_detect
     for a in range(m):
         pa, va = terms[a][1], twists[a]
         for b in range(a + 1, m):
             pb, vb = terms[b][1], twists[b]
-            p = _cofactor_disagreement((pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2])), D[a], D[b], s2p)
-            v = _cofactor_disagreement((va[0] - vb[0], va[1] - vb[1], va[2] - vb[2]), D[a], D[b], s2v)
-            if not (p < clear and v < clear):  # near or above the threshold, or NaN: the exact test decides
+            p = independent_disagreement((pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2])), D[a], D[b], s2p)
+            v = independent_disagreement((va[0] - vb[0], va[1] - vb[1], va[2] - vb[2]), D[a], D[b], s2v)
+            if not (p <= clear and v <= clear):  # above the threshold, or NaN: the general path decides
                 return None
             sp, sv = max(sp, p), max(sv, v)
     return sp / cfg.k_detect, sv / cfg.k_detect
 
 
-def estimate_jacobians(D: np.ndarray, substituted: dict, refs: list) -> np.ndarray:
-    """(m, 3, 3m): sensitivity of each arm's load estimate (pose by eq 4 or twist by eq 5) to every reading.
-
-    An arm's own estimate moves with its readings through D_a (eq 5). A joint j replaced by its eq 7
-    estimate (psi_j = reference orientation - the arm's other joints + constants) moves with the arm's
-    other joints k as D_a[:, k] - D_a[:, j] and with each joint of the reference arms ``refs`` as
-    D_a[:, j] / len(refs) (the reference orientation is their mean; the angle row of D is [1 1 1]).
-
-    Args:
-        substituted: arm -> the joint (0..2) replaced in that arm.
-    """
-    m = D.shape[0]
-    E = np.zeros((m, 3, 3 * m))
-    for a in range(m):
-        if a not in substituted:
-            E[a][:, 3 * a : 3 * a + 3] = D[a]
-            continue
-        j = substituted[a]
-        for k in range(3):
-            if k != j:
-                E[a][:, 3 * a + k] = D[a][:, k] - D[a][:, j]
-        for r in refs:
-            E[a][:, 3 * r : 3 * r + 3] += np.outer(D[a][:, j], np.ones(3)) / len(refs)
-    return E
-
-
-def joint_position_estimate(theta_f: np.ndarray, j: int, x_o_hat: np.ndarray, base: np.ndarray, grasp: np.ndarray) -> float:
-    """psi_j, eq 7 (planar revolute arm): the angle of joint j that gives arm f the load orientation of
-    ``x_o_hat``, from the arm's other measured joints."""
-    others = float(np.sum(theta_f) - theta_f[j])
-    return float(wrap_angle(x_o_hat[2] + grasp[2] - base[2] - others))
-
-
-def joint_velocity_estimate(thetadot_f: np.ndarray, j: int, v_o_hat: np.ndarray) -> float:
-    """The velocity analogue of eq 7 used by eq 9: the angular row of D_f is [1 1 1], so
-    qdot_j = omega_o - sum of the arm's other joint velocities."""
-    return float(v_o_hat[2] - (np.sum(thetadot_f) - thetadot_f[j]))
-
-
 def _arm_pose(theta_f, geometry, f):
-    from coopft_drake.kinematics.planar import load_pose_from_arm
-
     return load_pose_from_arm(theta_f, geometry.bases[f], geometry.grasps[f], geometry.link_lengths)
 
 
 def _mean_pose(poses: np.ndarray) -> np.ndarray:
-    x = poses.mean(axis=0)
-    x[2] = poses[0, 2] + np.mean(wrap_angle(poses[:, 2] - poses[0, 2]))
-    return x
+    return np.array(mean_load_pose(np.asarray(poses).tolist()))
 
 
 @dataclass

@@ -69,7 +69,7 @@ def wrap_angle(a):
 
 
 def wrap_float(a: float) -> float:
-    """:func:`wrap_angle` of one Python float, bit for bit (Python's % is numpy's mod for floats)."""
+    """:func:`wrap_angle` of one Python float (the same convention: (-pi, pi])."""
     return math.pi - ((math.pi - a) % (2.0 * math.pi))
 
 
@@ -81,31 +81,16 @@ def pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def arm_forward_kinematics(q_i: np.ndarray, base: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
-    """End-effector pose ``[x, y, theta]`` of one planar 3R arm (direct kinematics used in eq 4)."""
-    L1, L2, L3 = link_lengths
-    a1 = base[2] + q_i[0]
-    a2 = a1 + q_i[1]
-    a3 = a2 + q_i[2]
-    x = base[0] + L1 * np.cos(a1) + L2 * np.cos(a2) + L3 * np.cos(a3)
-    y = base[1] + L1 * np.sin(a1) + L2 * np.sin(a2) + L3 * np.sin(a3)
-    return np.array([x, y, a3])
+    """End-effector pose ``[x, y, theta]`` of one planar 3R arm (direct kinematics used in eq 4), from
+    :func:`arm_terms`."""
+    return np.array(arm_terms(q_i, base, (0.0, 0.0, 0.0), link_lengths)[0])
 
 
 def arm_jacobian(q_i: np.ndarray, base: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
-    """Geometric Jacobian J_i (eq 1): ``[vx, vy, omega]`` of the end-effector point = J_i q̇_i."""
-    L1, L2, L3 = link_lengths
-    a1 = base[2] + q_i[0]
-    a2 = a1 + q_i[1]
-    a3 = a2 + q_i[2]
-    s1, s2, s3 = L1 * np.sin(a1), L2 * np.sin(a2), L3 * np.sin(a3)
-    c1, c2, c3 = L1 * np.cos(a1), L2 * np.cos(a2), L3 * np.cos(a3)
-    return np.array(
-        [
-            [-(s1 + s2 + s3), -(s2 + s3), -s3],
-            [c1 + c2 + c3, c2 + c3, c3],
-            [1.0, 1.0, 1.0],
-        ]
-    )
+    """Geometric Jacobian J_i (eq 1): ``[vx, vy, omega]`` of the end-effector point = J_i q̇_i, from
+    :func:`arm_terms`."""
+    _, _, j0, j1, _ = arm_terms(q_i, base, (0.0, 0.0, 0.0), link_lengths)
+    return np.array([j0, j1, (1.0, 1.0, 1.0)])
 
 
 def load_pose_from_end_effector(ee_pose: np.ndarray, grasp: np.ndarray) -> np.ndarray:
@@ -122,8 +107,8 @@ def end_effector_pose_from_load(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarra
 
 
 def load_pose_from_arm(q_i: np.ndarray, base: np.ndarray, grasp: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
-    """phi_i(q_i), eq 4: the load pose computed from the joint positions of arm i alone."""
-    return load_pose_from_end_effector(arm_forward_kinematics(q_i, base, link_lengths), grasp)
+    """phi_i(q_i), eq 4: the load pose computed from the joint positions of arm i alone (:func:`arm_terms`)."""
+    return np.array(arm_terms(q_i, base, grasp, link_lengths)[1])
 
 
 def grasp_jacobian(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
@@ -139,9 +124,9 @@ def grasp_jacobian_inverse(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
 
 
 def load_jacobian(q_i: np.ndarray, base: np.ndarray, grasp: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
-    """D_i(q_i) = J_oi^{-1}(x_o) J_i(q_i), eq 5: load twist v_o = D_i q̇_i, with x_o = phi_i(q_i)."""
-    x_o = load_pose_from_arm(q_i, base, grasp, link_lengths)
-    return grasp_jacobian_inverse(x_o, grasp) @ arm_jacobian(q_i, base, link_lengths)
+    """D_i(q_i) = J_oi^{-1}(x_o) J_i(q_i), eq 5: load twist v_o = D_i q̇_i, with x_o = phi_i(q_i)
+    (:func:`arm_terms`, :func:`load_jacobian_rows`)."""
+    return np.array([*load_jacobian_rows(arm_terms(q_i, base, grasp, link_lengths)), (1.0, 1.0, 1.0)])
 
 
 def split_arms(v: np.ndarray, num_arms: int) -> np.ndarray:
@@ -222,12 +207,6 @@ def _rotate_point(theta: float, p) -> tuple:
     return c * p[0] - s * p[1], s * p[0] + c * p[1]
 
 
-def wrench_sensor_to_world(h_sensor: np.ndarray, theta_sensor: float) -> np.ndarray:
-    """Rotates a planar wrench ``[fx, fy, mz]`` from sensor axes to world axes (same point)."""
-    f = rot2(theta_sensor) @ h_sensor[:2]
-    return np.array([f[0], f[1], h_sensor[2]])
-
-
 def arm_inverse_kinematics(
     ee_pose: np.ndarray, base: np.ndarray, elbow: float = 1.0, link_lengths=UARM2_LINK_LENGTHS
 ) -> np.ndarray:
@@ -289,7 +268,7 @@ def loop_closure_errors(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndar
 
 @dataclass(slots=True)
 class ChainKinematics:
-    """Every arm's kinematic quantities at one set of joint angles, computed in one vectorized pass.
+    """Every arm's kinematic quantities at one set of joint angles (:func:`chain_kinematics`).
 
     Attributes:
         ee: (m, 3) end-effector poses.
@@ -306,87 +285,79 @@ class ChainKinematics:
     r: np.ndarray
 
     def load_pose(self) -> np.ndarray:
-        """Mean of the arms' load-pose estimates (angles averaged about arm 1's, no wrap-around jump)."""
-        x = self.phi.mean(axis=0)
-        x[2] = self.phi[0, 2] + np.mean(wrap_angle(self.phi[:, 2] - self.phi[0, 2]))
-        return x
+        """The mean of the arms' load-pose estimates (:func:`mean_load_pose`)."""
+        return np.array(mean_load_pose(self.phi.tolist()))
 
     def load_twist(self, qdot: np.ndarray) -> np.ndarray:
-        """Mean over arms of D_i q̇_i (eq 5)."""
+        """Mean over arms of D_i q̇_i (eq 5, :func:`mean_load_twist`)."""
         qd = qdot.tolist() if isinstance(qdot, np.ndarray) else list(qdot)
         return np.array(mean_load_twist(self.D.tolist(), qd))
 
 
-def arm_load_twist(D_i, q0: float, q1: float, q2: float) -> tuple:
-    """D_i q̇_i (eq 5) on Python floats, ``D_i`` the three rows of D_i.
+def mean_load_pose(phi) -> tuple:
+    """The load pose as the mean of the arms' estimates phi_i (eq 4), each angle taken relative to arm 1's
+    and wrapped before averaging (so estimates straddling +-pi do not average to 0)."""
+    m = len(phi)
+    ref = phi[0][2]
+    return (
+        sum(p[0] for p in phi) / m,
+        sum(p[1] for p in phi) / m,
+        ref + sum(wrap_float(p[2] - ref) for p in phi) / m,
+    )
 
-    Each row is summed as (d_0 q_0 + d_2 q_2) + d_1 q_1: the order of the numpy einsum this replaced (its
-    SIMD lanes, on AVX2 and AVX-512), so results stayed bit for bit what they were, now on any CPU.
-    """
-    return tuple((r[0] * q0 + r[2] * q2) + r[1] * q1 for r in D_i)
+
+def arm_load_twist(D_i, q0: float, q1: float, q2: float) -> tuple:
+    """D_i q̇_i (eq 5) on Python floats, ``D_i`` the three rows of D_i."""
+    return tuple(r[0] * q0 + r[1] * q1 + r[2] * q2 for r in D_i)
 
 
 def mean_load_twist(D, qdot) -> list:
-    """(1/m) sum_i D_i q̇_i (eq 5) on Python floats; ``D`` is per arm the three rows of D_i. The arms'
-    twists (:func:`arm_load_twist`) are summed arm after arm from 0.0, as the einsum did."""
+    """(1/m) sum_i D_i q̇_i (eq 5) on Python floats; ``D`` is per arm the three rows of D_i."""
     m = len(D)
-    acc = [0.0, 0.0, 0.0]
-    for a in range(m):
-        v = arm_load_twist(D[a], qdot[3 * a], qdot[3 * a + 1], qdot[3 * a + 2])
-        acc = [acc[i] + v[i] for i in range(3)]
-    return [acc[i] / m for i in range(3)]
+    twists = [arm_load_twist(D[a], qdot[3 * a], qdot[3 * a + 1], qdot[3 * a + 2]) for a in range(m)]
+    return [sum(t[i] for t in twists) / m for i in range(3)]
 
 
-def arm_jacobians(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
-    """(m, 3, 3) every arm's J_i at once (the vectorized arm_jacobian)."""
-    g = geometry
-    a = np.cumsum(np.asarray(q, dtype=float).reshape(g.num_arms, 3), axis=1)
-    a += g.bases[:, 2:3]
-    J = np.empty((g.num_arms, 3, 3))
-    J[:, 0, ::-1] = -np.cumsum((np.sin(a) * g.link_lengths)[:, ::-1], axis=1)
-    J[:, 1, ::-1] = np.cumsum((np.cos(a) * g.link_lengths)[:, ::-1], axis=1)
-    J[:, 2, :] = 1.0
-    return J
+def arm_terms(q_i, base, grasp, link_lengths=UARM2_LINK_LENGTHS) -> tuple:
+    """The direct kinematics of one planar 3R arm and what eq 1, 4 and 5 need of it, on Python floats:
+    (ee pose (3,), phi_i (3,) the load pose it implies (eq 4), J_i rows 0 and 1 (eq 1; row 2 is
+    [1, 1, 1]), r (2,) the grasp point from the load origin in world axes).
+
+    The one implementation of the arm's kinematics: :func:`arm_forward_kinematics`, :func:`arm_jacobian`,
+    :func:`load_pose_from_arm`, :func:`load_jacobian` and :func:`chain_kinematics` read their quantities
+    from it. A non-finite angle gives NaN everywhere (checked, not caught).
+    """
+    q0, q1, q2 = (float(v) for v in q_i)
+    bx, by, yaw = (float(v) for v in base)
+    gx, gy, beta = (float(v) for v in grasp)
+    L0, L1, L2 = (float(v) for v in link_lengths)
+    if not (math.isfinite(q0) and math.isfinite(q1) and math.isfinite(q2)):
+        nan = math.nan
+        return (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan)
+    a1 = yaw + q0  # cumulative joint angles + base yaw
+    a2 = a1 + q1
+    a3 = a2 + q2
+    lc0, lc1, lc2 = L0 * math.cos(a1), L1 * math.cos(a2), L2 * math.cos(a3)
+    ls0, ls1, ls2 = L0 * math.sin(a1), L1 * math.sin(a2), L2 * math.sin(a3)
+    j0 = (-(ls0 + ls1 + ls2), -(ls1 + ls2), -ls2)
+    j1 = (lc0 + lc1 + lc2, lc1 + lc2, lc2)
+    ex, ey = bx + j1[0], by - j0[0]
+    tho = a3 - beta
+    c, s = math.cos(tho), math.sin(tho)
+    rx, ry = c * gx - s * gy, s * gx + c * gy
+    return (ex, ey, a3), (ex - rx, ey - ry, tho), j0, j1, (rx, ry)
 
 
 def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
-    """Per arm, as Python floats: (ee (3,), phi (3,), J rows 0 and 1 (3,) each, r (2,)) — the scalar
-    core of :func:`chain_kinematics` (row 2 of J and D is [1, 1, 1]; D row 0 = J row 0 + r_y, D row 1 =
-    J row 1 - r_x).
-
-    The per-tick systems call this on 3m joint angles: scalar float arithmetic costs a fraction of
-    numpy's per-call overhead on 3-element arrays. The operations are ordered exactly as the vectorized
-    form's, so both give bit-identical results (tested).
-    """
+    """:func:`arm_terms` of every arm from the stacked joint angles (3m)."""
     ql = q.tolist() if isinstance(q, np.ndarray) else list(q)
     if len(ql) != 3 * geometry.num_arms:
         raise ValueError(f"{len(ql)} joint angles for {geometry.num_arms} arms (expected {3 * geometry.num_arms})")
-    if all(math.isfinite(v) for v in ql):
-        return _arm_terms(ql, geometry, math.cos, math.sin)
-    with np.errstate(invalid="ignore"):  # a non-finite angle: numpy's cos/sin give the NaNs math's refuse
-        return _arm_terms(ql, geometry, np.cos, np.sin)
-
-
-def _arm_terms(ql: list, geometry: CooperativeGeometry, cos, sin) -> list:
-    L0, L1, L2 = geometry.link_lengths.tolist()
-    grasps = geometry.grasps.tolist()
-    out = []
-    for i, (bx, by, yaw) in enumerate(geometry.bases.tolist()):
-        gx, gy, beta = grasps[i]
-        q0, q1, q2 = ql[3 * i], ql[3 * i + 1], ql[3 * i + 2]
-        s01 = q0 + q1
-        a1, a2, a3 = q0 + yaw, s01 + yaw, (s01 + q2) + yaw  # cumulative joint angles + base yaw
-        lc0, lc1, lc2 = cos(a1) * L0, cos(a2) * L1, cos(a3) * L2
-        ls0, ls1, ls2 = sin(a1) * L0, sin(a2) * L1, sin(a3) * L2
-        c21, s21 = lc2 + lc1, ls2 + ls1
-        j0 = (-(s21 + ls0), -s21, -ls2)
-        j1 = (c21 + lc0, c21, lc2)
-        tho = a3 - beta
-        c, s = cos(tho), sin(tho)
-        r0, r1 = c * gx - s * gy, s * gx + c * gy
-        e0, e1 = bx + j1[0], by - j0[0]
-        out.append(((e0, e1, a3), (e0 - r0, e1 - r1, tho), j0, j1, (r0, r1)))
-    return out
+    L = geometry.link_lengths.tolist()
+    return [
+        arm_terms(ql[3 * i : 3 * i + 3], base, grasp, L)
+        for i, (base, grasp) in enumerate(zip(geometry.bases.tolist(), geometry.grasps.tolist(), strict=True))
+    ]
 
 
 def load_jacobian_rows(term) -> tuple:
@@ -396,9 +367,7 @@ def load_jacobian_rows(term) -> tuple:
 
 
 def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinematics:
-    """The same quantities as arm_forward_kinematics, load_pose_from_arm, arm_jacobian and
-    load_jacobian for every arm at once (the per-tick path of the controllers and FDIs), from
-    :func:`arm_kinematics_terms`."""
+    """Every arm's :func:`arm_terms` at once, as arrays (the per-tick path of the controllers and FDIs)."""
     terms = arm_kinematics_terms(q, geometry)
     one = (1.0, 1.0, 1.0)
     J = [(j0, j1, one) for _, _, j0, j1, _ in terms]
@@ -412,29 +381,19 @@ def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinem
     )
 
 
-def project_squeeze(h: np.ndarray, x_o: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
-    """P_s(x_o) h without forming the 3m x 3m projector (same result as ``squeeze_projector(x_o) @ h``)."""
-    g = geometry
-    c, s = np.cos(x_o[2]), np.sin(x_o[2])
-    rx = c * g.grasps[:, 0] - s * g.grasps[:, 1]
-    ry = s * g.grasps[:, 0] + c * g.grasps[:, 1]
-    H = np.asarray(h, dtype=float).reshape(g.num_arms, 3)
-    b = np.array([H[:, 0].sum(), H[:, 1].sum(), np.sum(-ry * H[:, 0] + rx * H[:, 1] + H[:, 2])])  # J_o^T h
-    m = float(g.num_arms)
-    G = np.array([[m, 0.0, -ry.sum()], [0.0, m, rx.sum()], [-ry.sum(), rx.sum(), np.sum(rx * rx + ry * ry) + m]])
-    y = np.linalg.solve(G, b)
-    back = np.column_stack([y[0] - ry * y[2], y[1] + rx * y[2], np.full(g.num_arms, y[2])])  # J_o y
-    return (H - back).ravel()
-
-
-def rotate_wrenches(h: np.ndarray, angles) -> np.ndarray:
-    """Stacked planar wrenches rotated by per-arm angles (or one angle for all), e.g. sensor -> world axes."""
-    H = np.asarray(h, dtype=float).reshape(-1, 3)
-    c, s = np.cos(angles), np.sin(angles)
-    out = H.copy()
-    out[:, 0] = c * H[:, 0] - s * H[:, 1]
-    out[:, 1] = s * H[:, 0] + c * H[:, 1]
-    return out.ravel()
+def rotate_wrenches(h, angles) -> np.ndarray:
+    """Stacked planar wrenches [fx, fy, mz] (3m) rotated by per-arm angles (or one angle for all), e.g.
+    sensor -> world axes (the moment is unchanged)."""
+    hl = np.asarray(h, dtype=float).ravel().tolist()
+    m = len(hl) // 3
+    angles = [float(angles)] * m if np.ndim(angles) == 0 else np.asarray(angles, dtype=float).tolist()
+    out = list(hl)
+    for a in range(m):
+        ang = angles[a]
+        c, s = (math.cos(ang), math.sin(ang)) if math.isfinite(ang) else (math.nan, math.nan)
+        f0, f1 = hl[3 * a], hl[3 * a + 1]
+        out[3 * a], out[3 * a + 1] = c * f0 - s * f1, s * f0 + c * f1
+    return np.array(out)
 
 
 def project_squeeze_fixed(h: np.ndarray, theta_o: float, projector_at_zero: np.ndarray) -> np.ndarray:

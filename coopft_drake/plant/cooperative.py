@@ -1,6 +1,6 @@
 """The cooperative plant: m UARM II arms rigidly holding one load, as a discrete SAP MultibodyPlant.
 
-The load closes a kinematic loop. Drake's tree cannot hold a loop, so (SPEC §3):
+The load closes a kinematic loop. Drake's tree cannot hold a loop, so:
 
 - arm 1's wrist sensor body carries the load through a tree ``WeldJoint`` (``grasp_weld``);
 - every other arm's wrist sensor body is tied to its grasp frame on the load with

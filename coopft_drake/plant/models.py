@@ -53,10 +53,9 @@ def resolve_model_url(package_map: PackageMap, url: str) -> Path:
 def model_text(package_map: PackageMap, url: str) -> str:
     """The SDF text behind a ``package://`` URL.
 
-    The builder parses models from this text (``Parser.AddModelsFromString``): in drake 1.51 parsing an
-    SDF from a file costs ~36 ms per call whatever its size, from its text ~0.3-1 ms, and every run builds
-    its plant anew (a campaign builds thousands). Our models reference no other files, so both give the
-    same plant (tests/test_models.py checks it).
+    The builder parses models from this text (``Parser.AddModelsFromString``): parsing from a file has a
+    large fixed cost per call (docs/benchmarks.md), and every run builds its plant anew. Our models
+    reference no other files, so both give the same plant (tests/test_models.py checks it).
     """
     path = resolve_model_url(package_map, url)
     try:

@@ -45,8 +45,8 @@ def adaptive_window_velocity(samples: np.ndarray, period: float, band: float) ->
 
 def end_fit_slopes(rows: list, period: float, band: float) -> list:
     """:func:`adaptive_window_velocity` on a list of N + 1 sample rows (oldest first): the per-tick form,
-    scalar (windows of a few samples of 3m joints; numpy's per-call overhead dominated the vectorized
-    form). Same arithmetic as the vectorized form, bit for bit (tests/test_sensors.py)."""
+    on Python floats (windows of a few samples of 3m joints), tested against a vectorized reference in
+    tests/test_sensors.py."""
     depth = len(rows) - 1
     newest = rows[-1]
     if depth < 1:

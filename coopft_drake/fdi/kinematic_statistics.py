@@ -1,0 +1,172 @@
+"""The statistics and estimates of the kinematic FDI (paper §4.1, eq 6–9) and its noise model.
+
+Pure math on the arms' load Jacobians D_i (eq 5), used by :mod:`coopft_drake.fdi.kinematic` every tick:
+the disagreement of two arms' load estimates (eq 6 for poses, eq 9 for twists), the sensitivity of an
+estimate to every reading when some are substituted (§5.1), the eq 7 re-estimate of one joint, and the
+noise model (sigma_q, sigma_v) calibrated on fault-free readings.
+"""
+
+import math
+
+import numpy as np
+
+from coopft_drake.kinematics.planar import CooperativeGeometry, arm_load_twist, chain_kinematics, wrap_angle, wrap_float
+
+
+def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
+    """(sigma_q, sigma_v) of the readings: additive noise plus uniform quantization, and a one-sample
+    difference of two such angles over ``period``."""
+    sq = float(np.sqrt(noise_std**2 + resolution**2 / 12.0))
+    return sq, float(np.sqrt(2.0) * sq / period)
+
+
+CALIBRATION_TAIL = 0.9
+"""A calibration keeps the largest fault-free statistic it saw below this fraction of ``k_detect``: the
+readings are not exactly Gaussian (quantization, the velocity filter's lag under acceleration, plant
+effects), so the chi-square fit alone could leave the tail above the threshold."""
+
+
+def calibrate_reading_noise(positions, velocities, geometry: CooperativeGeometry, k_detect: float) -> dict:
+    """The kinematic FDI's noise model (sigma_q, sigma_v) from fault-free readings, never from the
+    simulator's settings (eq 6 and eq 9 statistics under unit noise).
+
+    For every tick and arm pair (a, b) the unit-noise statistic s^2 = d^T (D_a D_a^T + D_b D_b^T)^-1 d
+    of the pose (twist) disagreement d is sigma^2 chi^2_3 under the model, so sigma^2 = mean(s^2) / 3;
+    then sigma is raised where needed so that the largest fault-free statistic stays below
+    CALIBRATION_TAIL * k_detect.
+
+    Args:
+        positions, velocities: (N, 3m) measured joint angles and velocity estimates of fault-free runs.
+
+    Returns:
+        {"sigma_q", "sigma_v", "samples", "chi2_sigma_q", "chi2_sigma_v", "tail_q", "tail_v"}: the
+        chosen values, the chi-square fits and the largest unit-noise statistic of each.
+    """
+    P = np.asarray(positions, dtype=float)
+    V = np.asarray(velocities, dtype=float)
+    m = geometry.num_arms
+    sq, sv = [], []
+    for q, qd in zip(P, V, strict=True):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            continue
+        ck = chain_kinematics(q, geometry)
+        D = ck.D.tolist()
+        tw = [arm_load_twist(D[a], *qd[3 * a : 3 * a + 3]) for a in range(m)]
+        for a in range(m):
+            for b in range(a + 1, m):
+                dp = ck.phi[a] - ck.phi[b]
+                dp[2] = wrap_float(dp[2])
+                sq.append(independent_disagreement(dp, D[a], D[b], 1.0) ** 2)
+                sv.append(independent_disagreement([tw[a][i] - tw[b][i] for i in range(3)], D[a], D[b], 1.0) ** 2)
+    if not sq:
+        raise ValueError("no finite fault-free readings to calibrate the kinematic FDI on")
+    out = {"samples": len(sq)}
+    for name, s2 in (("q", np.array(sq)), ("v", np.array(sv))):
+        chi2 = float(np.sqrt(s2.mean() / 3.0))
+        tail = float(np.sqrt(s2.max()))
+        out[f"chi2_sigma_{name}"] = chi2
+        out[f"tail_{name}"] = tail
+        out[f"sigma_{name}"] = max(chi2, tail / (CALIBRATION_TAIL * k_detect))
+    return out
+
+
+def disagreement(d: np.ndarray, J_d: np.ndarray, sigma: float, gamma: float | None) -> float:
+    """Eq 6 (poses) / eq 9 (twists): how far two arms' estimates disagree.
+
+    Args:
+        d: the difference of the two estimates.
+        J_d: (3, 3m) its sensitivity to every reading (see :func:`estimate_jacobians`).
+        sigma: std of one reading.
+        gamma: the paper's Euclidean threshold; None = the noise-based statistic.
+
+    Returns:
+        The Mahalanobis distance sqrt(d^T C^+ d) with C = sigma^2 J_d J_d^T (directions the substitutions
+        pin exactly, such as the orientation after a JPF is replaced, drop out of C^+); with ``gamma`` the
+        paper's ||d|| / gamma.
+    """
+    if gamma is not None:
+        return float(np.linalg.norm(d) / gamma)
+    C = sigma**2 * (J_d @ J_d.T)
+    return _mahalanobis(d, C)
+
+
+def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
+    """sqrt(d^T C^+ d); a plain solve when C is well conditioned (the fault-free case), else the
+    pseudo-inverse (directions pinned by substitutions have zero variance)."""
+    try:
+        if np.linalg.cond(C) < 1e8:
+            return float(np.sqrt(max(d @ np.linalg.solve(C, d), 0.0)))
+    except np.linalg.LinAlgError:
+        pass
+    return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
+
+
+def _covariance(Da, Db, sigma2: float) -> list:
+    """The 3x3 C = sigma^2 (D_a D_a^T + D_b D_b^T) on floats, from the rows of D_a and D_b."""
+    return [
+        [sigma2 * sum(Da[i][j] * Da[k][j] + Db[i][j] * Db[k][j] for j in range(3)) for k in range(3)] for i in range(3)
+    ]
+
+
+def independent_disagreement(d, Da, Db, sigma2: float) -> float:
+    """Eq 6 (poses) / eq 9 (twists) for two arms with no substituted reading: sqrt(d^T C^-1 d) with
+    C = sigma^2 (D_a D_a^T + D_b D_b^T) (the arms' estimates are independent).
+
+    Args:
+        d: (3,) difference of the two estimates.
+        Da, Db: the rows of D_a and D_b (sequences of three 3-vectors).
+        sigma2: variance of one reading.
+
+    The symmetric 3x3 solve is written out by cofactors on floats (this runs for every arm pair at every
+    tick). An ill-conditioned C (the arms at a singularity) goes through :func:`_mahalanobis`'s
+    pseudo-inverse, as the general test does.
+    """
+    c = _covariance(Da, Db, sigma2)
+    c00, c01, c02, c11, c12, c22 = c[0][0], c[0][1], c[0][2], c[1][1], c[1][2], c[2][2]
+    A00, A01, A02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
+    A11, A12, A22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
+    det = c00 * A00 + c01 * A01 + c02 * A02
+    if not det > 1e-10 * c00 * c11 * c22:
+        return _mahalanobis(np.asarray(d, dtype=float), np.array(c))
+    d0, d1, d2 = d
+    q = d0 * (A00 * d0 + A01 * d1 + A02 * d2) + d1 * (A01 * d0 + A11 * d1 + A12 * d2) + d2 * (A02 * d0 + A12 * d1 + A22 * d2)
+    return math.sqrt(max(q / det, 0.0))
+
+
+def estimate_jacobians(D: np.ndarray, substituted: dict, refs: list) -> np.ndarray:
+    """(m, 3, 3m): sensitivity of each arm's load estimate (pose by eq 4 or twist by eq 5) to every reading.
+
+    An arm's own estimate moves with its readings through D_a (eq 5). A joint j replaced by its eq 7
+    estimate (psi_j = reference orientation - the arm's other joints + constants) moves with the arm's
+    other joints k as D_a[:, k] - D_a[:, j] and with each joint of the reference arms ``refs`` as
+    D_a[:, j] / len(refs) (the reference orientation is their mean; the angle row of D is [1 1 1]).
+
+    Args:
+        substituted: arm -> the joint (0..2) replaced in that arm.
+    """
+    m = D.shape[0]
+    E = np.zeros((m, 3, 3 * m))
+    for a in range(m):
+        if a not in substituted:
+            E[a][:, 3 * a : 3 * a + 3] = D[a]
+            continue
+        j = substituted[a]
+        for k in range(3):
+            if k != j:
+                E[a][:, 3 * a + k] = D[a][:, k] - D[a][:, j]
+        for r in refs:
+            E[a][:, 3 * r : 3 * r + 3] += np.outer(D[a][:, j], np.ones(3)) / len(refs)
+    return E
+
+
+def joint_position_estimate(theta_f: np.ndarray, j: int, x_o_hat: np.ndarray, base: np.ndarray, grasp: np.ndarray) -> float:
+    """psi_j, eq 7 (planar revolute arm): the angle of joint j that gives arm f the load orientation of
+    ``x_o_hat``, from the arm's other measured joints."""
+    others = float(np.sum(theta_f) - theta_f[j])
+    return float(wrap_angle(x_o_hat[2] + grasp[2] - base[2] - others))
+
+
+def joint_velocity_estimate(thetadot_f: np.ndarray, j: int, v_o_hat: np.ndarray) -> float:
+    """The velocity analogue of eq 7 used by eq 9: the angular row of D_f is [1 1 1], so
+    qdot_j = omega_o - sum of the arm's other joint velocities."""
+    return float(v_o_hat[2] - (np.sum(thetadot_f) - thetadot_f[j]))
