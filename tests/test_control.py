@@ -29,7 +29,12 @@ def hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load
     x_o[2] = phi[0, 2] + np.mean(K.wrap_angle(phi[:, 2] - phi[0, 2]))
     v_o = D @ theta_dot / m
     dx = K.pose_difference(x_d, x_o)
-    F = K.load_mass_matrix(x_o, load.mass, load.inertia_zz) @ a_d + K.load_bias(x_o, v_o, load.mass) + gains.kp * dx + gains.kv * (v_d - v_o)
+    F = (
+        K.load_mass_matrix(x_o, load.mass, load.inertia_zz) @ a_d
+        + K.load_bias(x_o, v_o, load.mass)
+        + gains.kp * dx
+        + gains.kv * (v_d - v_o)
+    )
     tau_m = D.T @ F / m
     R = np.zeros((3 * m, 3 * m))
     for i in range(m):
@@ -38,7 +43,10 @@ def hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load
         R[3 * i + 2, 3 * i + 2] = 1.0
     h_world = R @ h_sensor
     h_sd = K.squeeze_projector(x_o, g) @ np.concatenate(
-        [np.r_[K.rot2(x_o[2]) @ squeeze.desired_load_frame[3 * i : 3 * i + 2], squeeze.desired_load_frame[3 * i + 2]] for i in range(m)]
+        [
+            np.r_[K.rot2(x_o[2]) @ squeeze.desired_load_frame[3 * i : 3 * i + 2], squeeze.desired_load_frame[3 * i + 2]]
+            for i in range(m)
+        ]
     )
     e = h_sd - K.squeeze_projector(x_o, g) @ h_world
     integral = np.clip(z + gains.kf * period * e, -gains.integral_limit, gains.integral_limit)

@@ -3,11 +3,14 @@
 import numpy as np
 import pytest
 
-from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_RECONFIGURED, PHASE_STOPPED
+from coopft_drake.control.modes import JointStatus, Phase, controller_mode, encode_mode
+from coopft_drake.control.trajectory import decode_plan
 from coopft_drake.kinematics.planar import cooperative_inverse_kinematics
 from coopft_drake.plant.cooperative import default_geometry
 from coopft_drake.scenario import PlantConfig, Scenario
-from coopft_drake.supervisor import supervisor as S
+from coopft_drake.supervisor import Supervisor, checks
+from coopft_drake.supervisor import logic as L
+from coopft_drake.supervisor.records import Event, StopReason, Strategy, TestOutcome, TransitionRow, decode_transitions
 
 G = default_geometry(PlantConfig())
 Q0 = cooperative_inverse_kinematics(np.zeros(3), G)
@@ -15,22 +18,22 @@ Q0 = cooperative_inverse_kinematics(np.zeros(3), G)
 
 def test_reconfiguration_problem_codes(monkeypatch):
     status = np.zeros(6)
-    assert S.reconfiguration_problem(Q0, status, G) == 0
-    status[[0, 3]] = JOINT_PASSIVE
-    assert S.reconfiguration_problem(Q0, status, G) == 0
-    status[[1, 4]] = JOINT_PASSIVE  # n_a = 2 < k = 3
-    assert S.reconfiguration_problem(Q0, status, G) == 1
+    assert checks.reconfiguration_problem(Q0, status, G) is None
+    status[[0, 3]] = JointStatus.PASSIVE
+    assert checks.reconfiguration_problem(Q0, status, G) is None
+    status[[1, 4]] = JointStatus.PASSIVE  # n_a = 2 < k = 3
+    assert checks.reconfiguration_problem(Q0, status, G) is StopReason.TOO_FEW_ACTUATED
     status = np.zeros(6)
-    status[[0, 1]] = JOINT_LOCKED
-    assert S.reconfiguration_problem(Q0, status, G) == 2
+    status[[0, 1]] = JointStatus.LOCKED
+    assert checks.reconfiguration_problem(Q0, status, G) is StopReason.TWO_LOCKED_ON_ONE_ARM
     status = np.zeros(6)
-    status[2] = JOINT_PASSIVE
-    monkeypatch.setattr(S, "Q_MIN_CONDITION", 1.0)  # every Q counts as ill-conditioned
-    assert S.reconfiguration_problem(Q0, status, G) == 3
+    status[2] = JointStatus.PASSIVE
+    monkeypatch.setattr(checks, "Q_MIN_CONDITION", 1.0)  # every Q counts as ill-conditioned
+    assert checks.reconfiguration_problem(Q0, status, G) is StopReason.Q_ILL_CONDITIONED
 
 
 def _supervisor(strategy="current_velocity"):
-    sup = S.Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, strategy)
+    sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, strategy)
     ctx = sup.CreateDefaultContext()
     sup.GetInputPort("joint_position").FixValue(ctx, Q0)
     sup.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
@@ -53,14 +56,14 @@ def test_faults_are_taken_one_at_a_time_and_extend_the_joint_status():
     sup, ctx = _supervisor()
     _declare(sup, ctx, {0: 1.0, 6 + 4: 1.05})  # FSJF arm 1 joint 1, LJF arm 2 joint 2
     _tick(sup, ctx, 1.1)
-    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert mode[0] == PHASE_RECONFIGURED and list(mode[1:7]) == [JOINT_PASSIVE, 0, 0, 0, 0, 0]
+    mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
+    assert mode.phase == Phase.RECONFIGURED and list(mode.status) == [JointStatus.PASSIVE, 0, 0, 0, 0, 0]
     _tick(sup, ctx, 1.15)
-    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert list(mode[1:7]) == [JOINT_PASSIVE, 0, 0, 0, JOINT_LOCKED, 0]
-    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
+    assert list(mode.status) == [JointStatus.PASSIVE, 0, 0, 0, JointStatus.LOCKED, 0]
+    events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
     assert [(e["event"], e["joint"]) for e in events] == [("passive", 0), ("locked", 4)]
-    assert sup.GetOutputPort("replan").Eval(ctx)[0] == 1.0
+    assert decode_plan(sup.GetOutputPort("replan").Eval(ctx)) is not None
 
 
 def test_fewer_actuated_joints_than_load_dofs_is_a_safe_brake_stop():
@@ -69,27 +72,27 @@ def test_fewer_actuated_joints_than_load_dofs_is_a_safe_brake_stop():
     _declare(sup, ctx, declared)
     for k in range(4):
         _tick(sup, ctx, 1.1 + 0.05 * k)
-    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert mode[0] == PHASE_STOPPED
+    mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
+    assert mode.phase == Phase.STOPPED
     assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 1.0)
-    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
-    assert events[-1]["event"] == "stopped" and events[-1]["reason"] == S.STOP_REASONS[1]
+    events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    assert events[-1]["event"] == "stopped" and events[-1]["reason"] == StopReason.TOO_FEW_ACTUATED.label
     _tick(sup, ctx, 2.0)  # stays stopped
-    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_STOPPED
+    assert controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx)).phase == Phase.STOPPED
 
 
 def test_brake_strategy_brakes_then_releases_with_a_replan_from_rest():
     sup, ctx = _supervisor("brake")
     _declare(sup, ctx, {2: 1.0})
     _tick(sup, ctx, 1.05)
-    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_BRAKING
+    assert controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx)).phase == Phase.BRAKING
     assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 1.0)
-    _tick(sup, ctx, 1.05 + S.BRAKE_HOLD)
-    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_RECONFIGURED
+    _tick(sup, ctx, 1.05 + L.BRAKE_HOLD)
+    assert controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx)).phase == Phase.RECONFIGURED
     assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 0.0)
-    plan = S.decode_plan(sup.GetOutputPort("replan").Eval(ctx))
-    assert plan is not None and abs(plan.t0 - (1.05 + S.BRAKE_HOLD)) < 1e-12
-    assert [e["event"] for e in S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))] == [
+    plan = decode_plan(sup.GetOutputPort("replan").Eval(ctx))
+    assert plan is not None and abs(plan.t0 - (1.05 + L.BRAKE_HOLD)) < 1e-12
+    assert [e["event"] for e in decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))] == [
         "passive",
         "brake",
         "release",
@@ -101,12 +104,12 @@ def test_lost_tracking_under_the_reconfigured_law_is_a_safe_stop():
     _declare(sup, ctx, {2: 1.0})
     _tick(sup, ctx, 1.05)
     _tick(sup, ctx, 1.1)
-    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == PHASE_RECONFIGURED
+    assert controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx)).phase == Phase.RECONFIGURED
     far = cooperative_inverse_kinematics(np.array([0.04, 0.0, 0.0]), G)  # 4 cm off the replanned path
     sup.GetInputPort("joint_position").FixValue(ctx, far)
     _tick(sup, ctx, 1.15)
-    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
-    assert events[-1]["event"] == "stopped" and events[-1]["reason"] == S.STOP_REASONS[4]
+    events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    assert events[-1]["event"] == "stopped" and events[-1]["reason"] == StopReason.TRACKING_LOST.label
 
 
 def test_controller_commands_nothing_and_freezes_its_integral_while_the_brakes_hold():
@@ -120,8 +123,8 @@ def test_controller_commands_nothing_and_freezes_its_integral_while_the_brakes_h
         ctl.GetInputPort(name).FixValue(ctx, value)
     ctl.GetInputPort("load_desired").FixValue(ctx, np.zeros(9))
     ctx.get_mutable_discrete_state(1).SetFromVector(np.full(6, 0.5))  # the squeeze integral z
-    for phase, zero in ((PHASE_BRAKING, True), (PHASE_STOPPED, True), (PHASE_RECONFIGURED, False)):
-        ctl.GetInputPort("controller_mode").FixValue(ctx, np.concatenate([[phase], [JOINT_PASSIVE], np.zeros(11)]))
+    for phase, zero in ((Phase.BRAKING, True), (Phase.STOPPED, True), (Phase.RECONFIGURED, False)):
+        ctl.GetInputPort("controller_mode").FixValue(ctx, encode_mode(phase, [JointStatus.PASSIVE, 0, 0, 0, 0, 0]))
         state = ctl.EvalUniquePeriodicDiscreteUpdate(ctx)
         tau, z = state.get_vector(0).value(), state.get_vector(1).value()
         assert np.all(np.isfinite(tau))
@@ -161,12 +164,12 @@ def test_passive_joint_law_for_three_arms_reaches_the_goal(arms, joint):
     ctx = sim.get_mutable_context()
     ctl = built.diagram.GetSubsystemByName("controller")
     ctl_ctx = ctl.GetMyMutableContextFromRoot(ctx)
-    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.zeros(6 * arms + 1))
+    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, encode_mode(Phase.NORMAL, np.zeros(3 * arms)))
     sim.Initialize()
     sim.AdvanceTo(1.0)
     status = np.zeros(3 * arms)
-    status[joint] = JOINT_PASSIVE
-    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, np.concatenate([[PHASE_RECONFIGURED], status, np.zeros(3 * arms)]))
+    status[joint] = JointStatus.PASSIVE
+    ctl.GetInputPort("controller_mode").FixValue(ctl_ctx, encode_mode(Phase.RECONFIGURED, status))
     sim.AdvanceTo(4.0)
     plant = built.cooperative.plant
     x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(ctx))
@@ -201,7 +204,7 @@ def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog, tmp_path):
     s = r.summary
     assert (s["detections"][0]["arm"], s["detections"][0]["joint"]) == (1, 3)
     assert s["completed"] and not s["diverged"] and not s["isolated_correctly"]
-    assert s["safe_stop"] is not None and s["safe_stop"]["reason"] == S.STOP_REASONS[4]
+    assert s["safe_stop"] is not None and s["safe_stop"]["reason"] == StopReason.TRACKING_LOST.label
     assert "safe stop" in caplog.text
     t, v = r.log["true_time"], r.log["v_true"]
     # every joint held by its brake (a near-rigid SAP actuator: it creeps by torque / BRAKE_KD)
@@ -212,57 +215,57 @@ def test_active_test_decision_finds_the_joint_whose_torque_does_not_reach_the_se
     from coopft_drake.kinematics.planar import chain_kinematics
 
     J = chain_kinematics(Q0, G).J[0]
-    tau = np.array(S.TEST_TORQUE)
+    tau = np.array(L.TEST_TORQUE)
     for dead in range(3):
         applied = tau.copy()
         applied[dead] = 0.0
         dh = np.linalg.solve(J.T, applied)  # tau = J^T h for the arm with a fixed end
         for declared in range(3):
-            j, outcome, response = S.active_test_decision(J, dh, tau, declared)
-            assert j == dead and S.TEST_OUTCOMES[outcome] == ("confirmed" if declared == dead else "re-isolated")
+            j, outcome, response = checks.active_test_decision(J, dh, tau, declared)
+            assert j == dead and outcome.label == ("confirmed" if declared == dead else "re-isolated")
             np.testing.assert_allclose(response, np.where(np.arange(3) == dead, 0.0, 1.0), atol=1e-12)
-    j, outcome, _ = S.active_test_decision(J, np.linalg.solve(J.T, tau), tau, 1)  # every joint works
-    assert (j, S.TEST_OUTCOMES[outcome]) == (1, "inconclusive")
-    j, outcome, _ = S.active_test_decision(J, np.full(3, np.nan), tau, 2)  # no reading
-    assert (j, S.TEST_OUTCOMES[outcome]) == (2, "inconclusive")
+    j, outcome, _ = checks.active_test_decision(J, np.linalg.solve(J.T, tau), tau, 1)  # every joint works
+    assert (j, outcome.label) == (1, "inconclusive")
+    j, outcome, _ = checks.active_test_decision(J, np.full(3, np.nan), tau, 2)  # no reading
+    assert (j, outcome.label) == (2, "inconclusive")
 
 
 def test_active_test_sequence_brakes_the_other_arm_and_pulses_the_declared_arm():
-    sup = S.Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto", active_isolation=True)
+    sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto", active_isolation=True)
     ctx = sup.CreateDefaultContext()
     sup.GetInputPort("joint_position").FixValue(ctx, Q0)
     sup.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
     sup.GetInputPort("wrist_wrench").FixValue(ctx, np.zeros(6))
     _declare(sup, ctx, {4: 1.0})  # FSJF arm 2 joint 2
     _tick(sup, ctx, 1.05)
-    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert mode[0] == S.PHASE_TESTING and np.all(mode[7:] == 0.0)
+    mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
+    assert mode.phase == Phase.TESTING and np.all(mode.test_torque == 0.0)
     assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 1.0)  # first every joint stops
     _tick(sup, ctx, 1.10)
     assert list(sup.GetOutputPort("joint_brake_commanded").Eval(ctx)) == [1, 1, 1, 0, 0, 0]
     _tick(sup, ctx, 1.15)  # baseline taken, test torques on arm 2
-    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert list(mode[7:]) == [0, 0, 0, *S.TEST_TORQUE]
+    mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
+    assert list(mode.test_torque) == [0, 0, 0, *L.TEST_TORQUE]
     # arm 2 joint 3 transmits nothing (in world axes the sensor angle is the end-effector's)
     from coopft_drake.kinematics.planar import chain_kinematics, rotate_wrenches
 
     ck = chain_kinematics(Q0, G)
-    applied = np.array([S.TEST_TORQUE[0], S.TEST_TORQUE[1], 0.0])
+    applied = np.array([L.TEST_TORQUE[0], L.TEST_TORQUE[1], 0.0])
     h_world = np.concatenate([np.zeros(3), np.linalg.solve(ck.J[1].T, applied)])
     sup.GetInputPort("wrist_wrench").FixValue(ctx, rotate_wrenches(h_world, -ck.ee[:, 2]))
     _tick(sup, ctx, 1.20)
     _tick(sup, ctx, 1.25)  # decision
-    mode = sup.GetOutputPort("controller_mode").Eval(ctx)
-    assert mode[0] == S.PHASE_RECONFIGURED and list(mode[1:7]) == [0, 0, 0, 0, 0, JOINT_PASSIVE]
+    mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
+    assert mode.phase == Phase.RECONFIGURED and list(mode.status) == [0, 0, 0, 0, 0, JointStatus.PASSIVE]
     assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 0.0)
-    events = S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
     assert [(e["event"], e["joint"], e["reason"]) for e in events] == [
         ("brake", 4, None),
         ("test", 5, "re-isolated"),
         ("passive", 5, None),
     ]
     _tick(sup, ctx, 1.30)  # the FDI's own (wrong) declaration is not taken again
-    assert len(S.decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
+    assert len(decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
 
 
 def test_active_isolation_repairs_a_misisolated_run(tmp_path):
@@ -279,3 +282,91 @@ def test_active_isolation_repairs_a_misisolated_run(tmp_path):
     assert test["outcome"] == "re-isolated" and test["joint_found"] == "arm 1 joint 1"
     assert s["safe_stop"] is None and not s["diverged"]
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
+
+
+# --- the pure step function, without a Drake context ---
+
+PARAMS = L.SupervisorParams(G, nominal_end=3.0, strategy="current_velocity")
+
+
+def _inputs(t, declared=None, q=Q0):
+    faults = np.full(12, np.nan)
+    for k, tk in (declared or {}).items():
+        faults[k] = tk
+    return L.SupervisorInputs(time=t, joint_faults=faults, q=q, v=np.zeros(6))
+
+
+def _rows(state):
+    return [TransitionRow(state.transitions[5 * k : 5 * k + 5]) for k in range(state.transition_count)]
+
+
+def test_step_without_declarations_changes_nothing():
+    s0 = L.initial_state(6, [0.03, 0.02, 0.1])
+    s1, out = L.step(s0, _inputs(0.5), PARAMS)
+    assert s1 is s0 and controller_mode(out.controller_mode).phase == Phase.NORMAL
+    assert decode_plan(out.replan) is None and not out.joint_brake_commanded.any()
+
+
+def test_step_fsjf_declaration_switches_to_the_passive_law_and_records_the_transition():
+    s0 = L.initial_state(6, [0.03, 0.02, 0.1])
+    s1, out = L.step(s0, _inputs(1.05, {2: 1.0}), PARAMS)
+    assert s1.phase is Phase.RECONFIGURED and list(s1.status) == [0, 0, JointStatus.PASSIVE, 0, 0, 0]
+    assert s1.handled[2] == 1.0 and s1.plan is not None and s1.plan.t0 == 1.05
+    (row,) = _rows(s1)
+    assert (row.time, Event(row.event), row.joint, Strategy(row.strategy), row.reason) == (
+        1.05,
+        Event.PASSIVE,
+        2,
+        Strategy.CURRENT_VELOCITY,
+        0,
+    )
+    assert controller_mode(out.controller_mode).status_2 == JointStatus.PASSIVE
+    assert decode_plan(out.replan).t0 == 1.05
+    assert s0.phase is Phase.NORMAL and s0.transition_count == 0  # the input state is untouched
+    s2, _ = L.step(s1, _inputs(1.1, {2: 1.0}), PARAMS)  # the same declaration is not taken again
+    assert s2.transition_count == 1 and s2.phase is Phase.RECONFIGURED
+
+
+def test_step_stops_when_fewer_actuated_joints_than_load_dofs_remain():
+    s = L.initial_state(6, [0.03, 0.02, 0.1])
+    declared = {0: 1.0, 1: 1.0, 3: 1.0, 4: 1.0}  # four free-swinging joints: n_a = 2 < k = 3
+    for k in range(4):
+        s, out = L.step(s, _inputs(1.1 + 0.05 * k, declared), PARAMS)
+    assert s.phase is Phase.STOPPED and np.all(out.joint_brake_commanded == 1.0)
+    last = _rows(s)[-1]
+    assert Event(last.event) is Event.STOP and StopReason(last.reason) is StopReason.TOO_FEW_ACTUATED
+    assert decode_transitions(out.transitions)[-1]["reason"] == StopReason.TOO_FEW_ACTUATED.label
+    assert L.step(s, _inputs(2.0, declared), PARAMS)[0] is s  # stopped for good
+
+
+def test_step_link_fault_is_a_safe_stop_in_any_phase():
+    s0 = L.initial_state(6, [0.03, 0.02, 0.1])
+    for s in (s0, L.step(s0, _inputs(1.05, {2: 1.0}), PARAMS)[0]):
+        u = L.SupervisorInputs(1.2, np.full(12, np.nan), Q0, np.zeros(6), link_fault=True)
+        stopped, out = L.step(s, u, PARAMS)
+        assert stopped.phase is Phase.STOPPED and np.all(out.joint_brake_commanded == 1.0)
+        assert StopReason(_rows(stopped)[-1].reason) is StopReason.LINK_FAULT
+        assert list(stopped.status) == list(s.status)
+
+
+def test_step_brake_strategy_holds_then_releases():
+    params = L.SupervisorParams(G, nominal_end=3.0, strategy="brake")
+    s, out = L.step(L.initial_state(6, [0.03, 0.02, 0.1]), _inputs(1.05, {2: 1.0}), params)
+    assert s.phase is Phase.BRAKING and s.release_time == 1.05 + L.BRAKE_HOLD and np.all(out.joint_brake_commanded == 1)
+    assert L.step(s, _inputs(1.1, {2: 1.0}), params)[0] is s  # still holding
+    s, out = L.step(s, _inputs(1.05 + L.BRAKE_HOLD, {2: 1.0}), params)
+    assert s.phase is Phase.RECONFIGURED and np.isnan(s.release_time) and not out.joint_brake_commanded.any()
+    assert [Event(r.event) for r in _rows(s)] == [Event.PASSIVE, Event.BRAKE, Event.RELEASE]
+    np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
+
+
+def test_state_round_trips_through_the_context():
+    sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "current_velocity")
+    ctx = sup.CreateDefaultContext()
+    s, _ = L.step(sup.state(ctx), _inputs(1.05, {2: 1.0}), sup.params)
+    sup.write_state(s, ctx.get_mutable_discrete_state())
+    back = sup.state(ctx)
+    assert back.phase is s.phase and back.transition_count == s.transition_count
+    np.testing.assert_array_equal(back.plan.coeffs, s.plan.coeffs)
+    np.testing.assert_array_equal(back.transitions, s.transitions)
+    assert TestOutcome(0) is TestOutcome.CONFIRMED

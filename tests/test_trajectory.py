@@ -92,3 +92,17 @@ def test_plan_duration_must_be_positive(bad):
         quintic_plan(np.zeros(3), np.ones(3), bad)
     with pytest.raises(ValueError, match="duration"):
         cubic_plan_from_state(np.zeros(3), np.zeros(3), np.ones(3), bad, 0.0)
+
+
+def test_plan_record_round_trip_names_the_fields():
+    from coopft_drake.control.trajectory import PLAN_SIZE, PlanRecord, cubic_plan_from_state, decode_plan, encode_plan
+
+    plan = cubic_plan_from_state([0.0, 0.01, 0.1], [0.02, 0.0, -0.05], [0.03, 0.02, 0.1], 1.5, 1.2)
+    v = encode_plan(plan)
+    r = PlanRecord(v)
+    assert len(v) == PLAN_SIZE and r.active == 1.0 and (r.t0, r.duration) == (1.2, 1.5)
+    assert (r.x_c1, r.theta_c1, r.y_c0) == (0.02, -0.05, 0.01)
+    back = decode_plan(v)
+    assert (back.t0, back.duration) == (plan.t0, plan.duration)
+    np.testing.assert_array_equal(back.coeffs, plan.coeffs)
+    assert decode_plan(encode_plan(None)) is None

@@ -10,7 +10,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from coopft_drake.control import hybrid, reconfigured
-from coopft_drake.control.modes import JOINT_LOCKED, JOINT_PASSIVE, PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING, mode_size
+from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, controller_mode, mode_size
 from coopft_drake.kinematics.planar import CooperativeGeometry
 
 
@@ -36,8 +36,8 @@ class HybridController(LeafSystem):
     commands, the squeeze integral z (3m) and the squeeze error in discrete state; the torque output holds
     that value for the period (zero before the first tick).
 
-    ``controller_mode`` (the supervisor's; fault-free law when unconnected) = [phase, status of each
-    joint, test torque of each joint] (coopft_drake.control.modes PHASE_* and JOINT_*): with passive
+    ``controller_mode`` (the supervisor's; fault-free law when unconnected) = the ControllerMode record
+    (coopft_drake.control.modes: Phase, JointStatus of each joint, test torque of each joint): with passive
     joints the §5.2 law (:func:`~coopft_drake.control.reconfigured.passive_joint_control`), with locked
     joints only the §5.3 law (:func:`~coopft_drake.control.reconfigured.locked_joint_control`), else
     :func:`~coopft_drake.control.hybrid.hybrid_control`; while the brakes hold (braking or safe stop)
@@ -78,18 +78,18 @@ class HybridController(LeafSystem):
         )
         n = len(z)
         if self._mode.HasValue(context):
-            mode = self._mode.Eval(context)
-            phase, status = int(mode[0]), mode[1 : n + 1].tolist()
+            mode = controller_mode(self._mode.Eval(context))
+            phase, status = Phase(int(mode.phase)), mode.status.tolist()
         else:
-            mode, phase, status = None, 0, [0.0] * n
-        if phase in (PHASE_BRAKING, PHASE_STOPPED, PHASE_TESTING):
+            mode, phase, status = None, Phase.NORMAL, [float(JointStatus.HEALTHY)] * n
+        if phase in BRAKED_PHASES:
             # brakes hold (some) joints: no torque but the active test's, integrator frozen
-            test = mode[n + 1 :] if phase == PHASE_TESTING else np.zeros(n)
+            test = mode.test_torque if phase == Phase.TESTING else np.zeros(n)
             discrete_state.get_mutable_vector(self._tau).SetFromVector(np.nan_to_num(test))
             discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
             return
-        passive = [i for i, st in enumerate(status) if st == JOINT_PASSIVE]
-        locked = [i for i, st in enumerate(status) if st == JOINT_LOCKED]
+        passive = [i for i, st in enumerate(status) if st == JointStatus.PASSIVE]
+        locked = [i for i, st in enumerate(status) if st == JointStatus.LOCKED]
         try:
             if passive:
                 tau, e, _, z_next = reconfigured.passive_joint_control(*args, passive, locked)

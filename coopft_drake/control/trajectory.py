@@ -8,6 +8,7 @@ samples it is :class:`LoadTrajectorySource`.
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common.containers import namedview
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
@@ -57,19 +58,30 @@ def quintic_plan(x0, x1, duration: float, t0: float = 0.0) -> LoadPlan:
     return LoadPlan(t0=float(t0), duration=T, coeffs=c)
 
 
+PLAN_SIZE = 21
+"""Length of a plan vector (the supervisor's ``replan`` output, the trajectory source's ``replan`` input)."""
+PlanRecord = namedview(
+    "PlanRecord",
+    ["active", "t0", "duration", *(f"{axis}_c{k}" for axis in ("x", "y", "theta") for k in range(6))],
+)
+"""A plan as a vector: [active (1.0, or 0.0 = no plan), t0 [s], duration [s], the coefficients of x, y and
+theta, lowest order first (``x_c0`` ... ``theta_c5``: :attr:`LoadPlan.coeffs` row by row)]."""
+
+
 def encode_plan(plan: LoadPlan | None) -> np.ndarray:
-    """[active, t0, duration, coeffs (18)]: a plan as the vector the supervisor sends to the
-    trajectory source's ``replan`` input (None = no replan)."""
+    """The :data:`PlanRecord` vector of ``plan`` (all zeros for None = no replan): how the supervisor
+    sends a replan to the trajectory source's ``replan`` input."""
     if plan is None:
-        return np.zeros(21)
+        return np.zeros(PLAN_SIZE)
     return np.concatenate([[1.0, plan.t0, plan.duration], plan.coeffs.ravel()])
 
 
 def decode_plan(v: np.ndarray) -> LoadPlan | None:
     """The plan of an :func:`encode_plan` vector (None when inactive)."""
-    if v[0] < 0.5:
+    r = PlanRecord(v)
+    if r.active < 0.5:
         return None
-    return LoadPlan(t0=float(v[1]), duration=float(v[2]), coeffs=np.asarray(v[3:21]).reshape(3, 6))
+    return LoadPlan(t0=float(r.t0), duration=float(r.duration), coeffs=np.asarray(r[3:PLAN_SIZE]).reshape(3, 6))
 
 
 def cubic_plan_from_state(x_now, v_now, x_goal, duration: float, t0: float) -> LoadPlan:
@@ -174,7 +186,7 @@ class LoadTrajectorySource(LeafSystem):
     def __init__(self, plan: LoadPlan, with_replan_input: bool = False):
         super().__init__()
         self._plan = self.DeclareAbstractState(AbstractValue.Make(plan))
-        self._replan = self.DeclareVectorInputPort("replan", 21) if with_replan_input else None
+        self._replan = self.DeclareVectorInputPort("replan", PLAN_SIZE) if with_replan_input else None
         self.DeclareVectorOutputPort(
             "load_desired",
             9,

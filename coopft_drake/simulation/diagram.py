@@ -27,7 +27,7 @@ from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import arm_inertias
 from coopft_drake.plant.station import STATION_OUTPUTS, Station, encoder_resolution, make_station
 from coopft_drake.scenario import Scenario, resolve_fdi
-from coopft_drake.supervisor.supervisor import Supervisor
+from coopft_drake.supervisor import Supervisor
 
 CONTROL_LOG_DELAY = 1
 """Control-rate logs publish at tick k + 1 what the tick-k updates stored (held samples, controller and
@@ -285,7 +285,7 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
     if neural is not None:
         control += [("joint_faults", neural.GetOutputPort("joint_faults")), ("residual", neural.GetOutputPort("residual"))]
     if supervised:
-        control.append(("supervisor_mode", sup.GetOutputPort("controller_mode")))  # [phase, joint status] per tick
+        control.append(("supervisor_mode", sup.GetOutputPort("controller_mode")))  # the ControllerMode record per tick
 
     def grouped_log(group: str, signals: list, hold: bool) -> None:
         mux_name = "sample_mux" if hold else f"log_{group}_mux"  # (system names reading the station start sample_/log_)

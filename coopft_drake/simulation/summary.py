@@ -13,11 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from coopft_drake.control.modes import Phase, controller_mode
 from coopft_drake.control.trajectory import evaluate_plan
 from coopft_drake.kinematics.planar import chain_kinematics
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, nominal_plan
+from coopft_drake.supervisor.records import Event, read_transitions
 
 SQUEEZE_TRANSIENT = 0.5
 """[s] after the start: the squeeze loop builds up from zero within this time (summary field
@@ -170,7 +172,7 @@ def _remaining_goal_error(s: Scenario, data: dict):
     """How far the goal the load was finally sent to lies from the scenario's goal (a replan after an LJF
     aims at the nearest goal reachable with the joint locked); None without a replan."""
     mode = data.get("controller_mode")
-    if mode is None or int(mode[0]) == 0 or not len(data["load_pose_desired"]):
+    if mode is None or controller_mode(mode).phase == Phase.NORMAL or not len(data["load_pose_desired"]):
         return None
     return metrics.final_pose_error(data["load_pose_desired"][-1], nominal_plan(s).goal)
 
@@ -212,28 +214,30 @@ def detections_from_fdi(sensor_fault_times: np.ndarray, joint_fault_times=None) 
 
 def supervisor_transitions(transitions) -> list:
     """summary.json ``reconfigurations`` entries from the supervisor's ``transitions`` output: each has the
-    time, the law that runs from then on (``controller``: passive, locked, braking, stopped), the
+    time, the law that runs from then on (``controller``: passive, locked, braking, testing, stopped), the
     trajectory strategy, the event and, for a switch, the fault it answers (a safe stop: the reason)."""
-    from coopft_drake.supervisor.supervisor import decode_transitions
-
     if transitions is None:
         return []
     out, law = [], "fault_free"
-    for tr in decode_transitions(transitions):
-        j = tr["joint"]
-        entry = {"time": tr["time"], "event": tr["event"], "strategy": tr["strategy"]}
-        if tr["event"] in ("passive", "locked"):
-            law = "passive" if tr["event"] == "passive" or law == "passive" else "locked"
-            kind = "FSJF" if tr["event"] == "passive" else "LJF"
+    for tr in read_transitions(transitions):
+        j = tr.joint
+        entry = {"time": tr.time, "event": tr.event.label, "strategy": tr.strategy.label if tr.strategy is not None else None}
+        if tr.event in (Event.PASSIVE, Event.LOCKED):
+            law = "passive" if tr.event is Event.PASSIVE or law == "passive" else "locked"
+            kind = "FSJF" if tr.event is Event.PASSIVE else "LJF"
             entry |= {"controller": law, "fault": f"{kind} arm {j // 3 + 1} joint {j % 3 + 1}"}
-        elif tr["event"] == "brake":
+        elif tr.event is Event.BRAKE:
             entry |= {"controller": "braking"}
-        elif tr["event"] == "test":  # active isolation: the joint the test found, and whether it moved the fault
-            entry |= {"controller": "testing", "outcome": tr["reason"], "joint_found": f"arm {j // 3 + 1} joint {j % 3 + 1}"}
-        elif tr["event"] == "release":
+        elif tr.event is Event.TEST:  # active isolation: the joint the test found, and whether it moved the fault
+            entry |= {
+                "controller": "testing",
+                "outcome": tr.reason.label,
+                "joint_found": f"arm {j // 3 + 1} joint {j % 3 + 1}",
+            }
+        elif tr.event is Event.RELEASE:
             entry |= {"controller": law}
         else:
-            entry |= {"controller": "stopped", "reason": tr["reason"]}
+            entry |= {"controller": "stopped", "reason": tr.reason.label if tr.reason is not None else None}
         out.append(entry)
     return out
 

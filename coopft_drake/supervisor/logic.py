@@ -1,0 +1,356 @@
+"""The supervisor's decisions as a pure step function (paper §3, Fig 1): normal -> fault declared ->
+(brakes) -> replanned -> reconfigured.
+
+When the neural FDI declares an FSJF, the supervisor either replans the load motion as a cubic from the
+current (estimated) load pose and velocity to the goal (§3, control.trajectory.cubic_plan_from_state) or
+brakes every joint, then replans from rest, and switches the controller to the passive-joint law (§5.2).
+After an LJF the load has one degree of freedom less: the supervisor replans (from the current velocity)
+to the nearest goal reachable with the joint locked and switches to the locked-joint law (§5.3). Sensor
+faults need no switch (§5.1: the kinematic FDI's substitution keeps the fault-free law).
+
+Faults are handled one at a time, in the order they are declared; a later joint fault extends the set of
+passive / locked joints the controller accounts for. Before every switch, and at every tick while a
+passive joint is in the set, :func:`~coopft_drake.supervisor.checks.reconfiguration_problem` checks that
+the reconfigured law exists (n_a >= k = 3, at most one locked joint per arm, Q(q) of eq 21/22
+well-conditioned); under the reconfigured law the measured load must also stay near the replanned path.
+If not, the supervisor brakes every joint for the rest of the run (a safe stop) and records why.
+
+With active isolation every FSJF declaration first goes through an active test (TEST_STEPS ticks): the
+brakes stop the chain, one other arm alone then holds the load, the declared arm gets small test torques,
+and :func:`~coopft_drake.supervisor.checks.active_test_decision` names the joint whose torque does not
+reach the wrist sensor; the switch uses that joint and the load is replanned from rest.
+
+:func:`step` maps (state, inputs, params) to (state, outputs) without any Drake context;
+:class:`coopft_drake.supervisor.Supervisor` is the LeafSystem that keeps the state in its context.
+"""
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode_mode
+from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state, encode_plan
+from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
+from coopft_drake.supervisor.checks import (
+    active_test_decision,
+    choose_strategy,
+    reachable_goal_with_locked_joint,
+    reconfiguration_problem,
+)
+from coopft_drake.supervisor.records import (
+    TRANSITION_FIELDS,
+    TRANSITIONS_SIZE,
+    ActiveTest,
+    Event,
+    StopReason,
+    Strategy,
+    no_active_test,
+)
+
+TEST_TORQUE = (0.5, 0.5, 0.25)
+"""[N m] active isolation test torque on joints 1-3 of the tested arm (10 % of the SDF effort limits)."""
+TEST_STEPS = 4
+"""Ticks of an active test: every brake on (0: the chain stops at its joints, not through the load), then
+only one arm other than the tested one braked (1), baseline sample + test torque on (2), settle (3), test
+sample and decision (4)."""
+TRACKING_TOLERANCE = (0.03, 0.25)
+"""[m, rad] under the reconfigured law, a measured load pose this far from the supervisor's own replanned
+path means the law does not fit the chain (e.g. the wrong joint was isolated): safe stop rather than
+divergence."""
+REPLAN_MIN_DURATION = 1.5
+"""[s] shortest replanned motion: the rest of the nominal plan, but at least this long."""
+BRAKE_HOLD = 0.2
+"""[s] the brakes hold every joint after an FSJF under the brake strategy, before the replan from rest."""
+
+
+@dataclass(frozen=True)
+class SupervisorParams:
+    """What a supervisor is built with.
+
+    Attributes:
+        geometry: the cooperative chain.
+        nominal_end: [s] end time of the nominal plan (a replan lasts until then, REPLAN_MIN_DURATION at least).
+        strategy: ``auto``, ``brake``, ``current_velocity`` (FSJF replanning, §3) or ``none`` (never switch).
+        joint_lower, joint_upper: joint limits; ``auto`` checks the current-velocity plan against them.
+        active_isolation: test every FSJF declaration actively before switching.
+    """
+
+    geometry: CooperativeGeometry
+    nominal_end: float
+    strategy: str
+    joint_lower: np.ndarray | None = None
+    joint_upper: np.ndarray | None = None
+    active_isolation: bool = False
+
+
+@dataclass(frozen=True)
+class SupervisorState:
+    """Everything the supervisor remembers between ticks (treated as immutable: :func:`step` copies).
+
+    Attributes:
+        phase: what the controller does (``controller_mode.phase``).
+        status: (n,) JointStatus code per joint.
+        test_torque: (n,) [N m] torques of an active test (zero otherwise).
+        test: ActiveTest vector (6).
+        handled: (n,) 1.0 per joint whose declaration has been acted on.
+        plan: the replanned load motion (None until the first replan).
+        release_time: [s] when the brakes release (NaN: not braking).
+        goal: (3,) the load pose the load is sent to now.
+        transitions: (MAX_EVENTS * TRANSITION_FIELDS,) TransitionRow records, NaN rows unused.
+        transition_count: transitions so far (those beyond MAX_EVENTS are not stored).
+    """
+
+    phase: Phase
+    status: np.ndarray
+    test_torque: np.ndarray
+    test: np.ndarray
+    handled: np.ndarray
+    plan: LoadPlan | None
+    release_time: float
+    goal: np.ndarray
+    transitions: np.ndarray
+    transition_count: int
+
+
+@dataclass(frozen=True)
+class SupervisorInputs:
+    """What the supervisor reads at a tick.
+
+    Attributes:
+        time: [s].
+        joint_faults: (2n,) the neural FDI's declaration time per joint, FSJF then LJF (NaN: none).
+        q, v: (n,) joint angles and velocities (after the kinematic FDI's §5.1 substitution).
+        wrist_wrench: (n,) wrist sensor readings (sensor axes); needed only during an active test.
+        link_fault: the servo-board link reports a fault (hardware runs).
+    """
+
+    time: float
+    joint_faults: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    wrist_wrench: np.ndarray | None = None
+    link_fault: bool = False
+
+
+@dataclass(frozen=True)
+class SupervisorOutputs:
+    """The supervisor's output ports, all functions of its state."""
+
+    controller_mode: np.ndarray
+    replan: np.ndarray
+    joint_brake_commanded: np.ndarray
+    transitions: np.ndarray
+
+
+def initial_state(num_joints: int, goal) -> SupervisorState:
+    """Fault-free law, every joint healthy, no replan, the load sent to ``goal``."""
+    n = int(num_joints)
+    return SupervisorState(
+        phase=Phase.NORMAL,
+        status=np.zeros(n),
+        test_torque=np.zeros(n),
+        test=no_active_test(),
+        handled=np.zeros(n),
+        plan=None,
+        release_time=float("nan"),
+        goal=np.array(goal, dtype=float),
+        transitions=np.full(TRANSITIONS_SIZE, np.nan),
+        transition_count=0,
+    )
+
+
+def brake_command(state: SupervisorState) -> np.ndarray:
+    """``joint_brake_commanded``: 1.0 per joint whose brake the supervisor wants on.
+
+    Every brake while braking, stopped, or at the first tick of an active test (the chain stops at its
+    joints, not through the load). From the test's second tick on only one arm other than the tested
+    one holds the load and every other arm is free: two braked arms would hold the load twice over (stiff
+    welds fighting with large internal forces), while a free arm whose end is fixed cannot move and, with
+    no torque, carries no wrench.
+    """
+    n = len(state.status)
+    brakes = np.full(n, 1.0 if state.phase in BRAKED_PHASES else 0.0)
+    test = ActiveTest(state.test)
+    if state.phase == Phase.TESTING and test.step >= 1:
+        holder = 0 if int(test.arm) != 0 else 1
+        brakes[:] = 0.0
+        brakes[3 * holder : 3 * holder + 3] = 1.0
+    return brakes
+
+
+def supervisor_outputs(state: SupervisorState) -> SupervisorOutputs:
+    """The output ports' values for ``state``."""
+    return SupervisorOutputs(
+        controller_mode=encode_mode(state.phase, state.status, state.test_torque),
+        replan=encode_plan(state.plan),
+        joint_brake_commanded=brake_command(state),
+        transitions=state.transitions.copy(),
+    )
+
+
+def step(state: SupervisorState, inputs: SupervisorInputs, params: SupervisorParams) -> tuple:
+    """One supervisor tick: (new state, its outputs). ``state`` itself is returned when nothing changes."""
+    new = _decide(state, inputs, params)
+    return new, supervisor_outputs(new)
+
+
+def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
+    if s.phase == Phase.STOPPED:
+        return s
+    if u.link_fault:  # the board's readings are no longer trustworthy
+        return _stop(s, u.time, s.status, StopReason.LINK_FAULT)
+    if p.strategy == "none":
+        return s
+    if s.phase == Phase.TESTING:
+        return _test_tick(s, u, p)
+    if s.phase == Phase.BRAKING:
+        if u.time >= s.release_time - 1e-9:  # release the brakes, replan from rest
+            s = dataclasses.replace(_mode(s, Phase.RECONFIGURED, s.status), release_time=float("nan"))
+            s = _record(s, u.time, Event.RELEASE, -1, Strategy.BRAKE)
+            s = _replan(s, u, p, s.goal, zero_velocity=True)
+        return s
+    faults = np.asarray(u.joint_faults, dtype=float)
+    if s.phase == Phase.NORMAL and not np.isfinite(faults).any():
+        return s  # nothing declared, nothing to do (the common tick)
+    new = _new_declarations(faults, s.status, s.handled)
+    if not new:
+        if s.phase == Phase.RECONFIGURED:
+            reason = reconfiguration_problem(u.q, s.status, p.geometry) if np.any(s.status == JointStatus.PASSIVE) else None
+            if reason is None and _tracking_lost(s, u, p):
+                reason = StopReason.TRACKING_LOST
+            if reason is not None:  # Q(q) changes as the chain moves; the tracking shows whether the law fits
+                return _stop(s, u.time, s.status, reason)
+        return s
+    n = len(s.status)
+    k = new[0]  # one fault at a time: the earliest declaration first, the others at the next ticks
+    joint, locked = k % n, k >= n
+    handled = s.handled.copy()
+    handled[joint] = 1.0
+    s = dataclasses.replace(s, handled=handled)
+    status = s.status.copy()
+    status[joint] = JointStatus.LOCKED if locked else JointStatus.PASSIVE
+    reason = reconfiguration_problem(u.q, status, p.geometry)
+    if reason is not None:
+        return _stop(s, u.time, status, reason)
+    ck = chain_kinematics(u.q, p.geometry)
+    x_o, v_o = ck.load_pose(), ck.load_twist(u.v)
+    if locked:  # §5.3: the nearest goal reachable with the joint locked (a second lock: stay where the load is)
+        goal = x_o
+        if np.sum(status == JointStatus.LOCKED) == 1:
+            try:
+                goal = reachable_goal_with_locked_joint(u.q, joint, s.goal, p.geometry)
+            except ValueError:
+                pass
+        s = dataclasses.replace(_mode(s, Phase.RECONFIGURED, status), goal=np.array(goal, dtype=float))
+        s = _record(s, u.time, Event.LOCKED, joint, Strategy.CURRENT_VELOCITY)
+        return _replan(s, u, p, s.goal, zero_velocity=False)
+    if p.active_isolation:  # brake, then test which joint of the declared arm is free
+        s = _record(s, u.time, Event.BRAKE, joint, Strategy.BRAKE)
+        test = ActiveTest(no_active_test())
+        test.step, test.arm, test.joint = 0.0, joint // 3, joint % 3
+        status[joint] = JointStatus.HEALTHY  # the test decides which joint
+        return dataclasses.replace(_mode(s, Phase.TESTING, status), test=np.asarray(test))
+    problem = None
+    t = u.time
+    if p.strategy == "auto" and p.joint_lower is not None:
+        from coopft_drake.control.trajectory import check_plan_feasible
+
+        trial = cubic_plan_from_state(x_o, v_o, s.goal, max(p.nominal_end - t, REPLAN_MIN_DURATION), t)
+        problem = check_plan_feasible(trial, p.geometry, p.joint_lower, p.joint_upper)
+    strategy = Strategy[choose_strategy(p.strategy, v_o, problem).upper()]
+    s = _record(s, t, Event.PASSIVE, joint, strategy)
+    if strategy is Strategy.BRAKE:
+        s = dataclasses.replace(_mode(s, Phase.BRAKING, status), release_time=t + BRAKE_HOLD)
+        return _record(s, t, Event.BRAKE, joint, strategy)
+    return _replan(_mode(s, Phase.RECONFIGURED, status), u, p, s.goal, zero_velocity=False)
+
+
+def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray) -> list:
+    """Indices into ``joint_faults`` (FSJF k, LJF n + k) of the declarations not acted on yet, earliest
+    first; a joint declared twice (FSJF and LJF) counts once, by its first kind."""
+    n = len(status)
+    times = np.where(np.isfinite(faults), faults, np.inf)
+    for k in range(n):
+        times[k + (n if times[k] <= times[k + n] else 0)] = np.inf
+    return [
+        int(k)
+        for k in np.argsort(times, kind="stable")
+        if np.isfinite(times[k]) and status[k % n] == JointStatus.HEALTHY and handled[k % n] < 0.5
+    ]
+
+
+def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
+    """One tick of an active isolation test (TEST_STEPS ticks from the declaration)."""
+    test = ActiveTest(s.test.copy())
+    tick, f, declared = int(test.step) + 1, int(test.arm), int(test.joint)
+    if tick == 2:  # baseline sample (no torque for a tick), then the test torques for a tick
+        test[3:6] = _arm_wrench(u, p.geometry, f)
+        torque = np.zeros(len(s.status))
+        torque[3 * f : 3 * f + 3] = TEST_TORQUE
+        s = _mode(s, Phase.TESTING, s.status, torque)
+    elif tick >= TEST_STEPS:
+        J_f = chain_kinematics(u.q, p.geometry).J[f]
+        j, outcome, _ = active_test_decision(J_f, _arm_wrench(u, p.geometry, f) - test[3:6], TEST_TORQUE, declared)
+        joint = 3 * f + j
+        s = _record(s, u.time, Event.TEST, joint, Strategy.BRAKE, outcome)
+        s = dataclasses.replace(s, test=no_active_test())
+        status = s.status.copy()
+        status[joint] = JointStatus.PASSIVE
+        reason = reconfiguration_problem(u.q, status, p.geometry)
+        if reason is not None:
+            return _stop(s, u.time, status, reason)
+        s = _record(_mode(s, Phase.RECONFIGURED, status), u.time, Event.PASSIVE, joint, Strategy.BRAKE)
+        return _replan(s, u, p, s.goal, zero_velocity=True)
+    test.step = tick
+    return dataclasses.replace(s, test=np.asarray(test))
+
+
+def _arm_wrench(u: SupervisorInputs, geometry: CooperativeGeometry, f: int) -> np.ndarray:
+    """Arm f's wrist wrench in world axes (the sensor turns with the end-effector)."""
+    from coopft_drake.kinematics.planar import rotate_wrenches
+
+    if u.wrist_wrench is None:
+        raise ValueError("an active isolation test needs the supervisor's wrist_wrench input")
+    h = rotate_wrenches(u.wrist_wrench, chain_kinematics(u.q, geometry).ee[:, 2])
+    return h[3 * f : 3 * f + 3]
+
+
+def _mode(s: SupervisorState, phase: Phase, status: np.ndarray, test_torque=None) -> SupervisorState:
+    torque = np.zeros(len(status)) if test_torque is None else np.asarray(test_torque, dtype=float)
+    return dataclasses.replace(s, phase=Phase(phase), status=np.array(status, dtype=float), test_torque=torque)
+
+
+def _record(s: SupervisorState, t: float, event: Event, joint: int = -1, strategy: int = 0, reason: int = 0):
+    """``s`` with one more transition (stored while there is room)."""
+    k = s.transition_count
+    rows = s.transitions
+    if k < len(rows) // TRANSITION_FIELDS:
+        rows = rows.copy()
+        rows[TRANSITION_FIELDS * k : TRANSITION_FIELDS * (k + 1)] = [t, event, joint, strategy, reason]
+    return dataclasses.replace(s, transitions=rows, transition_count=k + 1)
+
+
+def _stop(s: SupervisorState, t: float, status: np.ndarray, reason: StopReason) -> SupervisorState:
+    return _record(_mode(s, Phase.STOPPED, status), t, Event.STOP, -1, Strategy.BRAKE, reason)
+
+
+def _replan(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams, goal, zero_velocity: bool):
+    """``s`` with the load replanned (§3 cubic) from its current pose, and its velocity or rest, to ``goal``."""
+    ck = chain_kinematics(u.q, p.geometry)
+    x_o, v_o = ck.load_pose(), ck.load_twist(u.v)
+    t = u.time
+    plan = cubic_plan_from_state(
+        x_o, 0.0 * v_o if zero_velocity else v_o, goal, max(p.nominal_end - t, REPLAN_MIN_DURATION), t
+    )
+    return dataclasses.replace(s, plan=plan)
+
+
+def _tracking_lost(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> bool:
+    if s.plan is None:
+        return False
+    from coopft_drake.control.trajectory import evaluate_plan
+    from coopft_drake.kinematics.planar import pose_difference
+
+    d = pose_difference(chain_kinematics(u.q, p.geometry).load_pose(), evaluate_plan(s.plan, u.time)[0])
+    return bool(np.hypot(d[0], d[1]) > TRACKING_TOLERANCE[0] or abs(d[2]) > TRACKING_TOLERANCE[1])
