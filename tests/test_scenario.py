@@ -2,17 +2,24 @@
 
 import ast
 import dataclasses
+import typing
 from pathlib import Path
 
 import pytest
+import yaml
 
 from coopft_drake import scenario as S
 
 
+def _module_classes():
+    """Every class definition of the scenario package's modules."""
+    for module in sorted(Path(S.__file__).parent.glob("*.py")):
+        yield from (n for n in ast.parse(module.read_text()).body if isinstance(n, ast.ClassDef))
+
+
 def test_every_field_has_a_docstring():
-    tree = ast.parse(Path(S.__file__).read_text())
     undocumented = []
-    for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
+    for cls in _module_classes():
         body = cls.body
         for i, node in enumerate(body):
             if isinstance(node, ast.AnnAssign):
@@ -85,3 +92,146 @@ def test_the_embedded_default_is_the_shipped_fig3_file():
 
     repo = Path(__file__).resolve().parents[1]
     assert DEFAULT_SCENARIO_YAML == (repo / "scenarios" / "fig3_fsjf.yaml").read_text() == shipped_scenario_text("fig3_fsjf")
+
+
+def _field_docstrings() -> dict:
+    """(class name, field name) -> the docstring written right after the field."""
+    docs = {}
+    for cls in _module_classes():
+        for node, nxt in zip(cls.body, cls.body[1:], strict=False):
+            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+                docs[(cls.name, node.target.id)] = nxt.value.value
+    return docs
+
+
+def _config_paths(schema=S.Scenario, path="", wrap=lambda doc: doc):
+    """(dotted path, config class, wrap) for every config in the tree; ``wrap(doc)`` puts a mapping for the
+    config at its place in a whole scenario document (list fields as their first item)."""
+    yield path, schema, wrap
+    for f in dataclasses.fields(schema):
+        tp = f.type
+        inner = typing.get_args(tp)[0] if typing.get_origin(tp) is list else tp
+        if not dataclasses.is_dataclass(inner):
+            continue
+        if inner is tp:
+            sub_path, sub_wrap = S.checks.join(path, f.name), (lambda doc, w=wrap, n=f.name: w({n: doc}))
+        else:
+            sub_path, sub_wrap = f"{S.checks.join(path, f.name)}[0]", (lambda doc, w=wrap, n=f.name: w({n: [doc]}))
+        yield from _config_paths(inner, sub_path, sub_wrap)
+
+
+def _choice_fields():
+    for path, schema, wrap in _config_paths():
+        for f in dataclasses.fields(schema):
+            if "allowed" in f.metadata:
+                yield pytest.param(path, schema, f, wrap, id=S.checks.join(path, f.name))
+
+
+def _load(doc: dict):
+    return S.load_scenario(overrides=[yaml.safe_dump(doc)])
+
+
+@pytest.mark.parametrize("path, schema, f, wrap", list(_choice_fields()))
+def test_the_allowed_values_beside_a_field_are_the_ones_enforced(path, schema, f, wrap):
+    allowed = f.metadata["allowed"]
+    docstring = _field_docstrings()[(schema.__name__, f.name)]
+    assert all(value in docstring for value in allowed), f"{schema.__name__}.{f.name}: {docstring}"
+    for value in allowed:
+        _load(wrap({f.name: value}))  # every documented value is accepted
+    with pytest.raises(S.ScenarioError) as e:
+        _load(wrap({f.name: "bogus_value"}))
+    assert e.value.field == S.checks.join(path, f.name)
+    assert all(value in e.value.allowed for value in allowed) and "bogus_value" in str(e.value)
+
+
+def test_the_allowed_value_tuples_are_the_fields_own():
+    assert S.FAULT_KINDS == S.checks.allowed_values(S.FaultConfig, "kind") == ("FSJF", "LJF", "JPF", "JVF")
+    pairs = {
+        "SENSOR_FAULT_MODES": (S.FaultConfig, "mode"),
+        "RECONFIGURATION_STRATEGIES": (S.Scenario, "reconfiguration"),
+        "CONTROLLERS": (S.ControlConfig, "controller"),
+        "DETECTORS": (S.FdiConfig, "detector"),
+        "FDI_METHODS": (S.FdiConfig, "method"),
+        "PLANT_PROFILES": (S.PlantConfig, "profile"),
+        "LINK_MODES": (S.LinkConfig, "mode"),
+        "LINK_FAULT_KINDS": (S.LinkFaultConfig, "kind"),
+    }
+    for name, (schema, field_name) in pairs.items():
+        assert getattr(S, name) == S.checks.allowed_values(schema, field_name), name
+
+
+def test_every_config_validates_itself():
+    for path, schema, _ in _config_paths():
+        assert callable(getattr(schema, "validate", None)), schema.__name__
+        schema().validate(path, S.Scenario())  # the defaults are valid in place
+
+
+REALISM_SECTIONS = ("friction", "brakes", "actuator", "spread", "links")
+
+
+def _realism_fields():
+    for section in REALISM_SECTIONS:
+        schema = type(getattr(S.PlantConfig(), section))
+        for f in dataclasses.fields(schema):
+            yield pytest.param(section, schema, f, id=f"plant.{section}.{f.name}")
+
+
+@pytest.mark.parametrize("section, schema, f", list(_realism_fields()))
+def test_a_bad_realism_value_names_its_field_and_the_range(section, schema, f):
+    bad = [-1.0, -1.0, -1.0] if typing.get_origin(typing.get_args(f.type)[0]) is list else -1
+    with pytest.raises(S.ScenarioError) as e:
+        _load({"plant": {section: {f.name: bad}}})
+    assert e.value.field.startswith(f"plant.{section}.{f.name}") and e.value.allowed, str(e.value)
+    # the config's own validate names the path it is given
+    with pytest.raises(S.ScenarioError) as e:
+        schema(**{f.name: bad}).validate(f"elsewhere.{section}", S.Scenario())
+    assert e.value.field.startswith(f"elsewhere.{section}.{f.name}") and e.value.allowed
+
+
+@pytest.mark.parametrize(
+    "text, field, allowed",
+    [
+        ("plant: {friction: {stribeck_velocity: 0}}", "plant.friction.stribeck_velocity", "> 0"),
+        (
+            "plant: {friction: {coulomb: [0.2, 0, 0], static: [0.1, 0, 0]}}",
+            "plant.friction.static[0]",
+            ">= plant.friction.coulomb",
+        ),
+        ("plant: {brakes: {delay: 0.05}}", "plant.brakes.delay", "0 <= value < 0.05"),
+        ("plant: {actuator: {gain_error: 0.5}}", "plant.actuator.gain_error", "0 <= gain_error < 0.5"),
+        ("plant: {actuator: {ripple_cycles: 0}}", "plant.actuator.ripple_cycles", "an integer >= 1"),
+        ("plant: {spread: {mass: 0.9}}", "plant.spread.mass", "0 <= spread < 0.9"),
+        ("plant: {spread: {damping: 1.1}}", "plant.spread.damping", "0 <= spread <= 1"),
+        ("plant: {links: {com: [0.1, 0.3, 0.1]}}", "plant.links.com", "0 < com < 0.203"),
+        ("sensors: {wrench_bias: [1, -1, 0]}", "sensors.wrench_bias[1]", ">= 0"),
+        ("fdi: {max_joint_faults: 3}", "fdi.max_joint_faults", "from 1 to plant.arms (2)"),
+        ("fdi: {criterion: x}", "fdi.criterion", "joint, paper, or null"),
+        ("link: {faults: [{delay: 0}]}", "link.faults[0].delay", "an integer >= 1"),
+        ("link: {status_channel: COOPFT_SERVO_COMMAND}", "link.status_channel", None),
+        ("faults: [{arm: 3}]", "faults[0].arm", "1..2"),
+        ("lcm_url: udpm://10.0.0.1:7667", "lcm_url", "multicast GROUP"),
+    ],
+)
+def test_each_section_names_the_dotted_path(text, field, allowed):
+    with pytest.raises(S.ScenarioError) as e:
+        S.load_scenario(overrides=[text])
+    assert e.value.field == field, str(e.value)
+    assert allowed is None or allowed in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "text, field, words",
+    [
+        ("plant: {friction: {bogus: 1}}", "plant.friction.bogus", "viscous, coulomb, static, stribeck_velocity"),
+        ("link: {faults: [{bogus: 1}]}", "link.faults[0].bogus", "kind, onset, clear, delay"),
+        ("plant: {arms: 2.0}", "plant.arms", "must be an integer"),
+        ("trajectory: {duration: '3'}", "trajectory.duration", "must be a number"),
+        ("plant: {friction: {coulomb: [1, x, 2]}}", "plant.friction.coulomb[1]", "must be a number"),
+        ("hardware: 1", "hardware", "true or false"),
+    ],
+)
+def test_unknown_keys_and_wrong_types_name_the_dotted_path(text, field, words):
+    """The document check that runs before yaml_load_typed (which would read 2.0 as 2 and '3' as 3.0)."""
+    with pytest.raises(S.ScenarioError) as e:
+        S.load_scenario(overrides=[text])
+    assert e.value.field == field and words in str(e.value), str(e.value)

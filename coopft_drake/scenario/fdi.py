@@ -1,0 +1,125 @@
+"""Fault detection and isolation settings (paper §4) and the method presets a run resolves them with."""
+
+import dataclasses
+import typing
+from dataclasses import dataclass
+
+from coopft_drake.scenario.checks import allowed_values, check_choices, choice, finite, integer_in, join
+
+
+@dataclass
+class FdiConfig:
+    """Fault detection and isolation (paper §4). See coopft_drake/fdi/kinematic.py for the tests.
+
+    ``method`` is a preset: it fills every field below that the scenario leaves at its default (null, or
+    ``detector: auto``) with the method's value (FDI_METHOD_PRESETS); a value the scenario sets wins. A run
+    uses :func:`resolve_fdi` of this config."""
+
+    method: str = choice("default", ("default", "paper"), "method")
+    """default (this project's detectors) or paper (the paper's §4 method as published, §6 parameters).
+    paper fills in: detector mlp_rbfn (for auto), criterion paper (one class wins d samples), d = 4,
+    delta = 4e-3, gamma_p1 = gamma_p2 = 0.05 and gamma_v1 = gamma_v2 = 1.5 (the Euclidean JPF/JVF tests),
+    and it classifies the raw residual: it needs a model trained with residual_leak 0 (`coopft train
+    --method paper`; the model used when ``model`` is null is the shipped paper_m{arms}.npz) and refuses
+    any other. default fills in criterion joint and keeps the noise-based kinematic tests; it takes any
+    model, with the leak the model was trained with. The scenario's method decides, never the model's."""
+
+    detector: str = choice("auto", ("auto", "mlp_rbfn", "momentum", "none"), "detector")
+    """FSJF/LJF detector: mlp_rbfn (the paper's per-arm MLPs + RBFN), momentum (the model-based baseline:
+    generalised-momentum residuals into an RBFN), none, or auto (method paper: mlp_rbfn; default: mlp_rbfn
+    when a model is given or one is shipped for the arm count, which is the case for 2 and 3 arms; else
+    none, with a warning)."""
+
+    model: typing.Optional[str] = None
+    """Neural FDI model file (made by `coopft train`); null = the model shipped with the package for the
+    arm count and method."""
+
+    consecutive: int = 4
+    """d of the fault criterion, an integer >= 1: a fault is declared when d consecutive samples agree
+    (paper: d = 4; both methods)."""
+
+    criterion: typing.Optional[str] = choice(None, ("joint", "paper"), "value", null="the method's")
+    """What the d samples must agree on; null = the method's (default: joint; paper: paper). joint: one
+    joint's FSJF or LJF output wins d samples in a row, and the kind is LJF if the joint was at rest (zeta)
+    in most of them, else FSJF (beyond the paper: the RBFN often alternates between the two kinds of the
+    right joint); paper: one class wins d samples in a row. Measured side by side in docs/results.md."""
+
+    max_joint_faults: int = 1
+    """How many FSJF/LJF the neural FDI declares in a run, an integer from 1 to plant.arms, at most one
+    per arm (paper: one fault at a time; 1). With more, an arm with a declared fault is shown to the
+    classifier as normal so a later fault of another arm can be isolated; but under the reconfigured law
+    the other arm runs outside the MLPs' fault-free training data and a working joint can be declared
+    after the first switch (docs/results.md), so this stays opt-in."""
+
+    zeta_threshold: float = 4.0e-3
+    """delta_i [rad/s] > 0 of the RBFN's joint-at-rest indicators zeta_i = |q̇_i| < delta_i (paper: 4e-3;
+    both methods)."""
+
+    k_detect: float = 6.0
+    """Kinematic FDI detection threshold > 0: Mahalanobis distance of the arms' disagreement under the
+    reading noise (6: below 1e-7 false alarms per test for Gaussian noise). Used by a test whose gamma is
+    null."""
+
+    k_isolate: float = 3.0
+    """Kinematic FDI isolation threshold > 0: Mahalanobis distance of the residual's position part after
+    the re-estimate (eq 8, 9). A fault is isolated when exactly one joint passes; 3 keeps the right joint
+    (1 % chance per sample to wait one more) while telling apart joints whose effects differ by little.
+    Used by a test whose gamma is null."""
+
+    gamma_p1: typing.Optional[float] = None
+    """The paper's Euclidean JPF detection threshold (eq 6), > 0; null = the method's (default: the
+    noise-based test, k_detect; paper: 0.05)."""
+
+    gamma_p2: typing.Optional[float] = None
+    """The paper's JPF isolation threshold (eq 8), > 0; null = the method's (default: noise-based,
+    k_isolate; paper: 0.05)."""
+
+    gamma_v1: typing.Optional[float] = None
+    """The paper's JVF detection threshold (eq 9), > 0; null = the method's (default: noise-based,
+    k_detect; paper: 1.5)."""
+
+    gamma_v2: typing.Optional[float] = None
+    """The paper's JVF isolation threshold (eq 9), > 0; null = the method's (default: noise-based,
+    k_isolate; paper: 1.5)."""
+
+    def validate(self, path: str, scenario) -> None:
+        """Raises ScenarioError naming the first bad field under ``path`` (``scenario``: the arm count)."""
+        check_choices(self, path)
+        integer_in(join(path, "consecutive"), self.consecutive, 1)
+        arms = scenario.plant.arms
+        integer_in(join(path, "max_joint_faults"), self.max_joint_faults, 1, arms, f"an integer from 1 to plant.arms ({arms})")
+        for name in ("zeta_threshold", "k_detect", "k_isolate", "gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
+            value = getattr(self, name)
+            if value is not None:
+                finite(join(path, name), value, positive=True)
+
+
+FDI_METHODS = allowed_values(FdiConfig, "method")
+DETECTORS = allowed_values(FdiConfig, "detector")
+
+FDI_METHOD_PRESETS = {
+    "default": {"criterion": "joint"},
+    "paper": {
+        "detector": "mlp_rbfn",
+        "criterion": "paper",
+        "consecutive": 4,
+        "zeta_threshold": 4.0e-3,
+        "gamma_p1": 0.05,
+        "gamma_p2": 0.05,
+        "gamma_v1": 1.5,
+        "gamma_v2": 1.5,
+    },
+}
+"""What each ``fdi.method`` fills into the FdiConfig fields a scenario leaves at their defaults (paper:
+§4.2 criterion, §6 parameters d = 4, gamma_p1 = gamma_p2 = 0.05, gamma_v1 = gamma_v2 = 1.5, delta =
+4e-3). The paper method's raw residual is a property of the model (residual_leak 0), checked when the
+model is loaded (coopft_drake.fdi.neural.check_model_method)."""
+
+
+def resolve_fdi(config: FdiConfig) -> FdiConfig:
+    """The FDI settings a run uses: a copy of ``config`` with its method's preset
+    (FDI_METHOD_PRESETS) in every field left at its default; fields the scenario set are kept.
+    Idempotent. The one place the method is applied (the diagram's FDI systems are built from it)."""
+    defaults = FdiConfig()
+    preset = FDI_METHOD_PRESETS[config.method]
+    return dataclasses.replace(config, **{k: v for k, v in preset.items() if getattr(config, k) == getattr(defaults, k)})

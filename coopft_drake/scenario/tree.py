@@ -1,0 +1,101 @@
+"""The Scenario: the root of the config tree, and the one validation pass over it."""
+
+from dataclasses import dataclass, field
+
+from coopft_drake.scenario.checks import ScenarioError, allowed_values, check_choices, choice, finite, join, short
+from coopft_drake.scenario.control import ControlConfig, SensorConfig, TrajectoryConfig
+from coopft_drake.scenario.faults import FaultConfig, check_fault_overlaps
+from coopft_drake.scenario.fdi import FdiConfig
+from coopft_drake.scenario.link import LinkConfig, check_lcm_url
+from coopft_drake.scenario.plant import PlantConfig
+
+MAX_DURATION = 3600.0
+"""[s] the longest run a scenario may ask for (one hour simulated); longer runs are split by the user."""
+MAX_SEED = 2**53
+"""Seeds must stay below this: the sensors keep their seed as a double, which holds every integer up to
+2^53 exactly (larger seeds would round onto each other and two runs would share their noise)."""
+
+
+@dataclass
+class Scenario:
+    """A whole run."""
+
+    duration: float = 5.0
+    """Simulated time [s], 0 < duration <= MAX_DURATION (3600)."""
+
+    seed: int = 0
+    """Seed of every random source in the run (sensor noise), an integer 0 <= seed < MAX_SEED (2**53)."""
+
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    """The physical system."""
+
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    """The servo board's sensors."""
+
+    control: ControlConfig = field(default_factory=ControlConfig)
+    """The controller."""
+
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    """The desired load motion."""
+
+    fdi: FdiConfig = field(default_factory=FdiConfig)
+    """Fault detection and isolation."""
+
+    faults: list[FaultConfig] = field(default_factory=list)
+    """Injected faults; empty = fault-free. At most one fault of a kind per joint, and a joint is never
+    free-swinging and locked at the same time."""
+
+    reconfiguration: str = choice("auto", ("auto", "brake", "current_velocity", "none"), "strategy")
+    """What the supervisor does after a declared joint fault: auto, brake, current_velocity, none."""
+
+    active_isolation: bool = False
+    """Beyond the paper (its §7 future work): before switching after an FSJF, test which joint of the
+    declared arm lost its actuator. The other arms brake, the declared arm's joints are released (with
+    the load held by the braked arms the arm cannot move), a small test torque is pulsed on each of its
+    joints, and the joint whose torque does not reach the wrist F/T sensor (J_f^T dh_f) is the free one;
+    then the load is replanned from rest. Adds 0.2 s of braking to every FSJF (coopft_drake/supervisor)."""
+
+    hardware: bool = False
+    """true: the controller side talks over LCM (``lcm_url``) to a servo board (``coopft servo`` or the
+    real board) instead of simulating the station in-process. The plant, sensors and ``faults`` then
+    belong to the board's process; this side ignores ``faults``."""
+
+    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
+    """LCM bus of the servo-board link: UDP multicast (udpm://GROUP:PORT with a multicast GROUP, options
+    ttl and recv_buf_size; ttl=0 keeps it on this machine; LCM's default group and port), or memq:// for
+    one process (tests)."""
+
+    link: LinkConfig = field(default_factory=LinkConfig)
+    """The servo-board link's mode, channels and fault thresholds."""
+
+    def validate(self, path: str = "", scenario=None) -> None:
+        """Checks ranges and consistency; raises ScenarioError naming the first bad field. Each section
+        checks its own fields (its ``validate``), given this scenario for the bounds that come from other
+        sections (the arm count, the plant step, the control period, the duration)."""
+        finite(join(path, "duration"), self.duration, positive=True)
+        if self.duration > MAX_DURATION:
+            raise ScenarioError(
+                join(path, "duration"),
+                f"{self.duration:g} s is longer than {MAX_DURATION:g} s",
+                f"0 < duration <= {MAX_DURATION:g}",
+            )
+        if not 0 <= self.seed < MAX_SEED:
+            raise ScenarioError(
+                join(path, "seed"), f"got {short(self.seed)}", "an integer 0 <= seed < 2**53 (seeds stay distinct as doubles)"
+            )
+        for name in ("plant", "control", "sensors", "trajectory", "fdi"):
+            getattr(self, name).validate(join(path, name), self)
+        check_choices(self, path)
+        for i, f in enumerate(self.faults):
+            f.validate(f"{join(path, 'faults')}[{i}]", self)
+        check_fault_overlaps(self.faults, join(path, "faults"))
+        check_lcm_url(self.lcm_url)
+        self.link.validate(join(path, "link"), self)
+
+
+RECONFIGURATION_STRATEGIES = allowed_values(Scenario, "reconfiguration")
+
+
+def validate(s: Scenario) -> None:
+    """Checks ranges and consistency of ``s``; raises ScenarioError naming the first bad field."""
+    s.validate()
