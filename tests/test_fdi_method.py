@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from coopft_drake import cli
+from coopft_drake import training as RUNS
 from coopft_drake.fdi import dataset as DS
 from coopft_drake.fdi import networks as NN
 from coopft_drake.fdi import training as TR
@@ -133,7 +134,7 @@ def test_the_paper_budget_run_lists():
     mlp_x, rbfn_x = TR.training_specs(0, budget="paper", mlp_runs=3, per_class=1, fault_free=2)  # explicit counts win
     assert (len(mlp_x), len(rbfn_x)) == (3, 14)
     # a paper MLP run logs 66 ticks at 0.05 s: 65 patterns, 50 x 65 = 3250 (the paper's count)
-    run = DS.simulate_run(mlp[0])
+    run = RUNS.simulate_run(mlp[0])
     assert len(DS.mlp_patterns([run], 0)[0]) == 65 and run.spec.scenario().plant.profile == "realistic"
 
 
@@ -148,7 +149,7 @@ def test_coopft_train_passes_budget_method_profile_and_overrides_to_the_runs(tmp
         seen.append(list(specs))
         raise Stop
 
-    monkeypatch.setattr(DS, "generate", fake_generate)
+    monkeypatch.setattr(RUNS, "generate", fake_generate)
     with pytest.raises(Stop):
         cli.main(
             ["train", "--budget", "paper", "--method", "paper", "--profile", "realistic", "--set",
@@ -182,7 +183,7 @@ def test_coopft_train_passes_budget_method_profile_and_overrides_to_the_runs(tmp
     ],
 )
 def test_bad_train_options_exit_2_before_any_run(args, names, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(DS, "generate", lambda *a, **k: pytest.fail("a run was simulated"))
+    monkeypatch.setattr(RUNS, "generate", lambda *a, **k: pytest.fail("a run was simulated"))
     assert cli.main(["train", "--out", str(tmp_path), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and all(n in err[0] for n in names), err

@@ -242,10 +242,11 @@ def test_online_residuals_equal_the_training_features():
     """The NeuralFDI system, fed a recorded run tick by tick, computes exactly the (accumulated) residuals
     the RBFN was trained on (coopft_drake.fdi.dataset.residual_features): no train/online mismatch."""
     from coopft_drake.fdi import dataset as DS
+    from coopft_drake.training import simulate_run
 
     model = load_model(default_model_path(2), 2)
     assert model.residual_leak > 0.0
-    run = DS.simulate_run(DS.RunSpec(9_123_456, 1.5, 0.45, 0.1, 2, ("FSJF", 2, 0.6)))
+    run = simulate_run(DS.RunSpec(9_123_456, 1.5, 0.45, 0.1, 2, ("FSJF", 2, 0.6)))
     R, _, _, _ = DS.residual_features(run, model.mlps, 4e-3, model.residual_leak)
     fdi = NeuralFDI(model, 0.05)
     ctx = fdi.CreateDefaultContext()

@@ -14,11 +14,12 @@ import numpy as np
 
 from coopft_drake.fdi import dataset as DS
 from coopft_drake.fdi.neural import default_model_path, load_model
+from coopft_drake.training import generate
 
 
 def residual_std(load_mass: float, runs: int, workers: int, mlps) -> np.ndarray:
     specs = [DS.RunSpec(8_000_000 + k, 4.0, load_mass, (-0.1, 0.1)[k % 2]) for k in range(runs)]
-    data = DS.generate(specs, workers, progress=False)
+    data = generate(specs, workers, progress=False)
     R = np.vstack([DS.residual_features(r, mlps, 4e-3)[0] for r in data])
     return R.std(axis=0)
 

@@ -1,19 +1,10 @@
-"""`coopft train`: generate data, train the per-arm MLPs and the RBFN, write the model and a report.
+"""`coopft train`: train the per-arm MLPs and the RBFN on data runs, write the model and a report.
 
-The data budget (``budget``, :data:`BUDGETS`):
+The runs come from a ``generate`` callable (coopft_drake.training.generate simulates them; this layer
+does not import the simulation) or from the files a previous training saved.
 
-- ``default`` (this project's recipe, more data where it is cheap): 250 fault-free 4 s runs for the MLPs;
-  FSJF and LJF at each joint, 30 runs each, plus 20 fault-free runs for the RBFN (380 runs of 3 s).
-- ``paper`` (§6): 50 fault-free runs for the MLPs, 3.325 s each so that each gives 65 patterns, 3 250 in
-  all as in the paper; 240 faulty runs (FSJF and LJF at 6 joints x 20) + 20 fault-free for the RBFN (the
-  paper's 2 506 RBFN patterns are not reproduced: our labelling keeps every sample up to RBFN_WINDOW after
-  the onset, about 10 500 patterns from these 260 runs, reported in report.json).
-
-Explicit run counts (``mlp_runs``, ``per_class``, ``fault_free``) win over the budget's. The MLP runs'
-random plans are spread MLP_SPREAD times wider than the test recipe (both budgets). All runs are seeded
-from ``seed``; the model error alternates -10 % / +10 % and the load is 0.45 kg; ``overrides`` (scenario
-YAML texts, e.g. ``plant: {profile: realistic}``) are applied to every run after its own keys, except the
-keys each run sets (:data:`RUN_KEYS`, refused).
+What runs a training uses (budgets, specs, overrides) is in coopft_drake.fdi.training_runs, re-exported
+here.
 
 The method (``method``, as ``fdi.method``): ``default`` trains the RBFN on the accumulated residual
 (RESIDUAL_LEAK); ``paper`` on the raw residual of eq 12 (residual_leak 0) and runs the data with the paper's
@@ -22,74 +13,57 @@ run). The model file records method, budget, profile and residual_leak. The data
 model so training can be repeated without re-simulating (``--data DIR``).
 """
 
-import dataclasses
 import json
 import platform
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from coopft_drake.fdi import dataset as DS
 from coopft_drake.fdi import networks as NN
-from coopft_drake.fdi.neural import NeuralFdiModel, save_model
+from coopft_drake.fdi.neural_model import NeuralFdiModel, save_model
+from coopft_drake.fdi.training_runs import (
+    BUDGETS,
+    MLP_SPREAD,
+    RUN_KEYS,
+    Budget,
+    check_training_overrides,
+    run_overrides,
+    training_specs,
+)
 from coopft_drake.scenario import FDI_METHODS, ScenarioError
 
-MLP_SPREAD = 1.3
-"""The MLP data's random plans reach 1.3 times farther and faster than the test recipe (a held-out
-fault-free run at the edge of the recipe once looked like an FSJF to a model trained on the recipe
-itself: 2 false alarms in 200 runs)."""
+__all__ = [
+    "BUDGETS",
+    "MLP_SPREAD",
+    "QUIET_RELABEL",
+    "RBFN_WINDOW",
+    "RESIDUAL_LEAK",
+    "RUN_KEYS",
+    "Budget",
+    "calibrate_model",
+    "check_training_overrides",
+    "kinematic_calibration",
+    "method_residual_leak",
+    "rbfn_patterns",
+    "rbfn_samples",
+    "run_overrides",
+    "train",
+    "train_momentum_classifier",
+    "training_specs",
+]
+
 RBFN_WINDOW = 1.0
 """[s] after the onset: faulty runs contribute their samples up to this long after the fault (later the
 fault-free controller may have driven the chain far from anything the network will see online)."""
 RESIDUAL_LEAK = 0.5
 """lambda of coopft_drake.fdi.neural.accumulate_residual for the RBFN's residual inputs with the default
-method (0 = the paper's raw residual, ``method="paper"``; 0.5 measured best of 0, 0.3, 0.5, 0.7 on the
-held-out runs: docs/results.md)."""
+method (0 = the paper's raw residual, ``method="paper"``; the value is chosen on validation runs)."""
 QUIET_RELABEL = 3.0
 """Samples after the onset whose residuals are all within this many std look normal and are labelled
 normal (the fault has no visible effect yet)."""
-
-
-@dataclass(frozen=True)
-class Budget:
-    """How much data a model is trained on."""
-
-    mlp_runs: int
-    """Fault-free runs for the MLPs."""
-    mlp_duration: float
-    """[s] per MLP run. A run of duration D logs the ticks 0, T, ... that end before D (about D / T - 1 at
-    period T; see simulation.diagram.CONTROL_LOG_DELAY) and gives one pattern fewer (tick k -> k + 1)."""
-    per_class: int
-    """Runs per FSJF/LJF class (each joint, each kind) for the RBFN."""
-    fault_free: int
-    """Fault-free runs for the RBFN."""
-    rbfn_duration: float = 3.0
-    """[s] per RBFN run (onsets in [0.5, 1.5] s: coopft_drake.fdi.dataset.fault_specs)."""
-
-
-BUDGETS = {
-    "default": Budget(mlp_runs=250, mlp_duration=4.0, per_class=30, fault_free=20),
-    "paper": Budget(mlp_runs=50, mlp_duration=3.325, per_class=20, fault_free=20),
-}
-"""The data budgets of ``coopft train --budget``. paper (§6): 50 MLP runs x 65 patterns = 3 250 (3.325 s:
-66 ticks at 0.05 s, t = 0 ... 3.25 s; midway between tick counts, so rounding cannot change it), and
-6 joints x 2 kinds x 20 = 240 faulty + 20 fault-free RBFN runs."""
-
-RUN_KEYS = {
-    "seed": "--seed",
-    "duration": "--budget",
-    "trajectory": "the random plan of each run",
-    "faults": "the budget's fault classes",
-    "plant.arms": "--arms",
-    "control.period": "--period",
-    "control.model_error": "the recipe's -10 % / +10 %",
-    "fdi.detector": "off in every data run",
-    "fdi.method": "--method",
-}
-"""Scenario keys each training run sets itself (key -> what sets it): an override of one is refused."""
 
 
 def method_residual_leak(method: str, residual_leak: float | None = None) -> float:
@@ -104,81 +78,10 @@ def method_residual_leak(method: str, residual_leak: float | None = None) -> flo
     return RESIDUAL_LEAK if residual_leak is None else float(residual_leak)
 
 
-def run_overrides(method: str = "default", overrides=()) -> tuple:
-    """The overrides every training run gets after its own keys: the method's (paper: ``fdi: {method:
-    paper}``), then ``overrides`` in their order."""
-    return (*((json.dumps({"fdi": {"method": "paper"}}),) if method == "paper" else ()), *(str(t) for t in overrides))
-
-
-def training_specs(
-    seed: int = 0,
-    *,
-    arms: int = 2,
-    period: float = 0.05,
-    budget: str = "default",
-    method: str = "default",
-    overrides=(),
-    mlp_runs: int | None = None,
-    per_class: int | None = None,
-    fault_free: int | None = None,
-) -> tuple:
-    """(MLP run specs, RBFN run specs) of a training: the budget's counts unless given explicitly."""
-    if budget not in BUDGETS:
-        raise ValueError(f"budget {budget!r} (allowed: {', '.join(BUDGETS)})")
-    b = BUDGETS[budget]
-    mlp_runs = b.mlp_runs if mlp_runs is None else mlp_runs
-    per_class = b.per_class if per_class is None else per_class
-    fault_free = b.fault_free if fault_free is None else fault_free
-    texts = run_overrides(method, overrides)
-    base = 1_000_000 + 10_000 * seed
-    mlp = [
-        DS.RunSpec(
-            base + k, b.mlp_duration, 0.45, (-0.1, 0.1)[k % 2], arms, None, spread=MLP_SPREAD, period=period, overrides=texts
-        )
-        for k in range(mlp_runs)
-    ]
-    rbfn = [
-        dataclasses.replace(sp, period=period, overrides=texts)
-        for sp in DS.fault_specs(base + 500_000, per_class, fault_free, arms=arms, duration=b.rbfn_duration)
-    ]
-    return mlp, rbfn
-
-
-def _yaml_keys(raw, prefix: str = ""):
-    if isinstance(raw, dict):
-        for k, v in raw.items():
-            path = f"{prefix}{k}"
-            yield path
-            yield from _yaml_keys(v, f"{path}.")
-
-
-def check_training_overrides(overrides, *, arms: int = 2, period: float = 0.05, method: str = "default") -> str:
-    """Checks ``overrides`` before any run: each text alone and all of them on a run of each kind
-    (load_scenario: syntax, unknown keys, types, ranges), and none may set a key a run sets itself
-    (RUN_KEYS). Raises ScenarioError naming the field; returns the runs' plant profile."""
-    import yaml
-
-    from coopft_drake.scenario import load_scenario
-
-    for text in overrides:
-        load_scenario(overrides=[str(text)])
-        try:
-            raw = yaml.safe_load(str(text))
-        except yaml.YAMLError:  # load_scenario has named it already
-            raw = None
-        for key in _yaml_keys(raw):
-            if key in RUN_KEYS:
-                raise ScenarioError(
-                    key, f"is set by each training run ({RUN_KEYS[key]})", "any key but " + ", ".join(RUN_KEYS)
-                )
-    mlp, rbfn = training_specs(0, arms=arms, period=period, method=method, overrides=overrides, mlp_runs=1, per_class=1)
-    mlp[0].scenario()
-    return rbfn[0].scenario().plant.profile
-
-
 def train(
     out_dir,
     *,
+    generate,
     seed: int = 0,
     workers: int | None = None,
     arms: int = 2,
@@ -199,6 +102,9 @@ def train(
     log=print,
 ) -> dict:
     """Runs the whole pipeline; returns the metrics report (also written as report.json / report.md).
+
+    ``generate(specs, workers, progress, desc)`` returns the RunData of the run specs (in order);
+    coopft_drake.training.train passes the simulating one.
 
     ``budget`` "default" | "paper" (:data:`BUDGETS`; explicit ``mlp_runs``, ``per_class``, ``fault_free``
     win), ``method`` "default" | "paper" (the residual leak: :func:`method_residual_leak`), ``overrides``
@@ -229,7 +135,7 @@ def train(
     if data and mlp_path.is_file():
         runs_mlp = DS.load_runs(mlp_path)
     else:
-        runs_mlp = DS.generate(specs_mlp, workers, progress, desc="MLP data (fault-free runs)")
+        runs_mlp = generate(specs_mlp, workers, progress, desc="MLP data (fault-free runs)")
         DS.save_runs(out / "mlp_runs.npz", runs_mlp)
     t_data_mlp = time.perf_counter() - t0
     mlps, mlp_metrics = [], []
@@ -247,7 +153,7 @@ def train(
     if data and rbfn_path.is_file():
         runs_rbfn = DS.load_runs(rbfn_path)
     else:
-        runs_rbfn = DS.generate(specs_rbfn, workers, progress, desc="RBFN data (faulty + fault-free runs)")
+        runs_rbfn = generate(specs_rbfn, workers, progress, desc="RBFN data (faulty + fault-free runs)")
         DS.save_runs(out / "rbfn_runs.npz", runs_rbfn)
     if data:  # the reused runs' own profile (their recorded overrides)
         profile = (runs_mlp or runs_rbfn)[0].spec.scenario().plant.profile
@@ -261,7 +167,7 @@ def train(
     command = (
         "coopft train " + " ".join(sys.argv[2:])
         if sys.argv[1:2] == ["train"]
-        else f"coopft_drake.fdi.training.train(seed={seed}, budget={budget!r}, method={method!r})"
+        else f"coopft_drake.training.train(seed={seed}, budget={budget!r}, method={method!r})"
     )
     faulty = [r for r in runs_rbfn if r.spec.fault is not None]
     normal = DS.class_index(None, 0, arms)
@@ -436,7 +342,7 @@ def train_momentum_classifier(
 
 def calibrate_model(model_path, runs) -> dict:
     """Adds (or replaces) the kinematic FDI noise calibration of a model file from fault-free runs
-    (:func:`kinematic_calibration`), for models trained before the calibration was stored."""
+    (:func:`kinematic_calibration`), for a model file that lacks it."""
     from coopft_drake.fdi.neural import load_model
 
     model = load_model(model_path)

@@ -36,30 +36,20 @@ write ``summary.json`` / ``log.npz`` with the true plant motion. A tripped watch
 For tests, ``link.faults`` makes the board itself break the link (:func:`injected_status`).
 """
 
-import copy
 import json
 import logging
-import secrets
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 
 from coopft_drake.hardware.interface import open_lcm
-from coopft_drake.hardware.lcmtypes import servo_command_t, servo_status_t
-from coopft_drake.hardware.link import (
-    CMD_ACCEPT,
-    CMD_DUPLICATE,
-    COMMAND_REFUSALS,
-    LinkLimits,
-    check_command,
-    realtime_lead,
-)
-from coopft_drake.hardware.messages import decode_command, make_status, tick_index
+from coopft_drake.hardware.lcmtypes import servo_command_t
+from coopft_drake.hardware.servo_link import BoardLinkEnd, active_link_faults, draw_nonce, injected_status
+from coopft_drake.hardware.servo_systems import ServoCommandDecoder, ServoStatusSampler
 from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.plant.station import make_station
 from coopft_drake.scenario import Scenario
@@ -67,127 +57,18 @@ from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import nominal_plan
 from coopft_drake.simulation.stepping import control_tick_boundaries, plant_divergence
 
+__all__ = [
+    "SAMPLE_DELAY_FRACTION",
+    "ServoBoard",
+    "ServoCommandDecoder",
+    "ServoStatusSampler",
+    "active_link_faults",
+    "draw_nonce",
+    "injected_status",
+    "step_boundaries",
+]
+
 log = logging.getLogger("coopft_drake")
-
-
-class ServoCommandDecoder(LeafSystem):
-    """Command message -> the station's torque and brake inputs (the board's side of the link).
-
-    .. pydrake_system::
-
-        name: ServoCommandDecoder
-        input_ports:
-        - servo_command
-        output_ports:
-        - joint_torque_commanded
-        - joint_brake_commanded
-        - command_seq
-
-    Before the first command: zero torque, brakes released, ``command_seq`` -1. A command of the wrong
-    size or with non-finite torques is replaced by zero torque with every brake engaged. Discrete state
-    ``safe`` (1 after the board's watchdog tripped, set by :meth:`trip`): from then on zero torque and
-    every brake, whatever arrives.
-    """
-
-    def __init__(self, num_joints: int):
-        super().__init__()
-        self._n = int(num_joints)
-        self._cmd = self.DeclareAbstractInputPort("servo_command", AbstractValue.Make(servo_command_t()))
-        self._safe = self.DeclareDiscreteState(BasicVector([0.0]))
-        deps = {self.all_input_ports_ticket(), self.xd_ticket()}
-        self.DeclareVectorOutputPort("joint_torque_commanded", self._n, self._calc_torque, prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort("joint_brake_commanded", self._n, self._calc_brake, prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort("command_seq", 1, self._calc_seq, prerequisites_of_calc=deps)
-
-    def trip(self, context) -> None:
-        """Latches the safe state in ``context`` (this system's context)."""
-        context.get_mutable_discrete_state(self._safe).SetFromVector([1.0])
-
-    def _decoded(self, context):
-        return decode_command(self._cmd.Eval(context), self._n)
-
-    def _calc_torque(self, context, output):
-        safe = context.get_discrete_state(self._safe).value()[0] > 0.5
-        output.SetFromVector(np.zeros(self._n) if safe else self._decoded(context).torque)
-
-    def _calc_brake(self, context, output):
-        safe = context.get_discrete_state(self._safe).value()[0] > 0.5
-        output.SetFromVector(np.ones(self._n) if safe else self._decoded(context).brake)
-
-    def _calc_seq(self, context, output):
-        output.SetFromVector([float(self._decoded(context).seq)])
-
-
-class ServoStatusSampler(LeafSystem):
-    """Samples the station's readings at every control tick into a status message (the board's side).
-
-    .. pydrake_system::
-
-        name: ServoStatusSampler
-        input_ports:
-        - joint_position_measured
-        - joint_velocity_estimated
-        - wrist_wrench_measured
-        - joint_brake_applied
-        - command_seq
-        output_ports:
-        - servo_status
-
-    A periodic discrete update at t_k = k * period stores the inputs, exactly where the in-process
-    controller reads the station: after the plant's step at t_k (Drake applies the discrete plant's step
-    before the other updates at the same time), before the sensors' own updates at t_k. The output is the
-    message of the latest sample, stamped t_k (``utime``) and k (``seq``). Discrete state: [q, v, h, brakes
-    (n each), command seq, tick index (-1 before the first sample)].
-    """
-
-    def __init__(self, num_joints: int, period: float):
-        super().__init__()
-        n = int(num_joints)
-        self._n, self._T = n, float(period)
-        self._inputs = [
-            self.DeclareVectorInputPort(name, n)
-            for name in ("joint_position_measured", "joint_velocity_estimated", "wrist_wrench_measured", "joint_brake_applied")
-        ]
-        self._seq = self.DeclareVectorInputPort("command_seq", 1)
-        self._sample = self.DeclareDiscreteState(BasicVector(np.concatenate([np.zeros(4 * n), [-1.0, -1.0]])))
-        self.DeclareAbstractOutputPort(
-            "servo_status",
-            lambda: AbstractValue.Make(servo_status_t()),
-            self._calc,
-            prerequisites_of_calc={self.xd_ticket()},
-        )
-        self.DeclarePeriodicDiscreteUpdateEvent(self._T, 0.0, self._update)
-
-    def _update(self, context, discrete_state):
-        k = tick_index(context.get_time(), self._T)
-        values = [port.Eval(context) for port in self._inputs]
-        discrete_state.get_mutable_vector(self._sample).SetFromVector(np.concatenate([*values, self._seq.Eval(context), [k]]))
-
-    def _calc(self, context, output):
-        x = context.get_discrete_state(self._sample).value()
-        n = self._n
-        k = int(x[-1])
-        output.set_value(make_status(k * self._T, k, int(x[-2]), x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n : 4 * n]))
-
-
-def active_link_faults(faults, t: float) -> frozenset:
-    """Kinds of the scenario's ``link.faults`` active at board time t."""
-    return frozenset(f.kind for f in faults if f.onset - 1e-9 <= t and (f.clear is None or t < f.clear - 1e-9))
-
-
-def injected_status(k: int, last_sent_seq: int, active: frozenset, delay: int) -> tuple:
-    """Which tick's status the board sends at tick k under the active link faults: (tick index or None for
-    nothing, corrupt with a NaN reading?). missing: nothing; out_of_order: the status of tick k - 2 again
-    (its seq goes back); late: the status of tick k - delay if it is newer than the last one sent (so the
-    stream stays in order, with old sample times), else nothing; nonfinite: this tick's, corrupted."""
-    if "missing" in active:
-        return None, False
-    if "out_of_order" in active and k >= 2:
-        return k - 2, False
-    if "late" in active:
-        j = k - int(delay)
-        return (j, False) if j >= 0 and j > last_sent_seq else (None, False)
-    return k, "nonfinite" in active
 
 
 SAMPLE_DELAY_FRACTION = 1e-2
@@ -214,12 +95,7 @@ class _Watchdog:
     reason: str
 
 
-def draw_nonce() -> int:
-    """A fresh pairing nonce: uniform in [1, 2**63) (an int64 > 0; 0 means "no nonce")."""
-    return secrets.randbits(63) or 1
-
-
-class ServoBoard:
+class ServoBoard(BoardLinkEnd):
     """The servo-board stand-in on the bus ``lcm`` (a DrakeLcm; None = open ``scenario.lcm_url``).
 
     Blocking use: :meth:`run`. In one process with the controller side (tests over ``memq://``):
@@ -256,22 +132,7 @@ class ServoBoard:
         self._dec_ctx = self._decoder.GetMyMutableContextFromRoot(self.context)
         self._decoder.GetInputPort("servo_command").FixValue(self._dec_ctx, servo_command_t())  # none yet
         self._boundaries, self._publish_points = step_boundaries(scenario)
-        self._command_seq = -1  # seq of the last command admitted
-        self._command_data = None  # its bytes (an exact re-send is no fault)
-        self._commands = 0  # commands admitted
-        self._duplicates = 0  # exact re-sends of the last one, ignored
-        self._refused = dict.fromkeys(COMMAND_REFUSALS, 0)  # refused commands per reason
-        self._refusal = None  # the first refusal: (board time, reason, detail)
-        limits = LinkLimits(scenario.link.max_missed_periods, scenario.link.max_status_age)
-        self._ahead = realtime_lead(limits, self._T)  # real time: how far a command's seq may lead the board
-        self._command_wall = None
-        self.lcm.Subscribe(scenario.link.command_channel, self._on_command)
-        self._sent = {}  # tick -> status message
-        self._late_delay = max([f.delay for f in scenario.link.faults if f.kind == "late"], default=1)
-        # what a late (tick k - delay) or out_of_order (tick k - 2) fault may send again: any delay is kept
-        self._keep = max(2, self._late_delay) + 1
-        self._last_sent = None
-        self._last_sent_seq = -1
+        self._init_link(scenario)
         self._k = 0
         self._started = self._done = False
         self._watchdog = None
@@ -283,47 +144,6 @@ class ServoBoard:
     @property
     def cooperative(self):
         return self.station.cooperative
-
-    # -- the run loop's view of the bus ---------------------------------------------------------------
-    def _on_command(self, data: bytes) -> None:
-        """Admits or refuses one message of the command channel (an LCM handler: never raises). Only an
-        admitted command reaches the decoder; the run loop stops on a refusal (:meth:`_stop_if_refused`)."""
-        if self._done:
-            return
-        c = check_command(
-            bytes(data),
-            nonce=self.nonce,
-            num_joints=self._n,
-            tick=self._k,
-            last_seq=self._command_seq,
-            last_data=self._command_data,
-            lockstep=self.scenario.link.mode != "realtime",
-            ahead=self._ahead,
-        )
-        if c.verdict == CMD_DUPLICATE:
-            self._duplicates += 1
-            return
-        if c.verdict != CMD_ACCEPT:
-            self._refused[c.reason] += 1
-            if self._refusal is None:
-                self._refusal = (float(self.context.get_time()), c.reason, c.detail)
-                # brakes on at once (real time: before the plant's next step), whatever comes next
-                self._decoder.trip(self._dec_ctx)
-            return
-        if self._refusal is not None or self._watchdog is not None:
-            return  # braked for good: nothing is applied any more
-        self._decoder.GetInputPort("servo_command").FixValue(self._dec_ctx, c.message)
-        self._commands += 1
-        self._command_seq = int(c.message.seq)
-        self._command_data = bytes(data)
-        self._command_wall = time.perf_counter()
-
-    def _stamp(self, msg: servo_status_t) -> servo_status_t:
-        """``msg`` with the board's nonce and its command-side fault fields (in place)."""
-        msg.nonce = self.nonce
-        msg.command_fault = 0 if self._refusal is None else 1 + COMMAND_REFUSALS.index(self._refusal[1])
-        msg.commands_refused = [int(self._refused[r]) for r in COMMAND_REFUSALS]
-        return msg
 
     # -- shared steps -----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -344,23 +164,6 @@ class ServoBoard:
     def _record_sample(self) -> None:
         self._samples.append((self.context.get_time(), self._true_q()))
 
-    def _publish_status(self) -> None:
-        k = self._k
-        msg = self._encoder.GetOutputPort("servo_status").Eval(self._encoder.GetMyContextFromRoot(self.context))
-        self._sent[k] = msg
-        self._sent.pop(k - self._keep, None)
-        active = active_link_faults(self.scenario.link.faults, self.context.get_time())
-        j, corrupt = injected_status(k, self._last_sent_seq, active, self._late_delay)
-        if j is None or j not in self._sent:
-            self._last_sent = None
-            return
-        out = self._stamp(copy.deepcopy(self._sent[j]))
-        if corrupt:
-            out.joint_position = [float("nan"), *list(out.joint_position)[1:]]
-        self.lcm.Publish(self.scenario.link.status_channel, out.encode())
-        self._last_sent = out
-        self._last_sent_seq = max(self._last_sent_seq, int(out.seq))
-
     def _advance_to(self, t_next: float) -> str | None:
         """Simulates to t_next through the boundaries; a divergence reason or None."""
         for b in self._boundaries:
@@ -375,27 +178,6 @@ class ServoBoard:
         self._decoder.trip(self._decoder.GetMyMutableContextFromRoot(self.context))
         self._watchdog = _Watchdog(self.context.get_time(), reason)
         log.warning("servo board: every brake engaged at t = %.3f s: %s", self.context.get_time(), reason)
-
-    def _resend_status(self) -> None:
-        if self._last_sent is not None:
-            self.lcm.Publish(self.scenario.link.status_channel, self._stamp(self._last_sent).encode())
-
-    def _stop_if_refused(self) -> bool:
-        """After a refused command (see :func:`coopft_drake.hardware.link.check_command`): a link fault.
-        Every brake is engaged with zero torque (already since the handler), the last status goes out again
-        with the fault (``command_fault``, ``commands_refused``: the controller side records it), the run
-        ends. ``link_fault.kind`` is ``malformed`` for undecodable bytes, else the refusal reason
-        (``reason`` always). True when it stopped the run."""
-        if self._refusal is None:
-            return False
-        t, reason, detail = self._refusal
-        kind = "malformed" if reason == "undecodable" else reason
-        self._link_fault = {"time": t, "kind": kind, "reason": reason, "detail": detail}
-        self.trip_watchdog(f"link fault ({kind}): {detail}")
-        for _ in range(3):  # UDP may drop one
-            self._resend_status()
-        self.finish(f"link fault ({kind}): {detail}")
-        return True
 
     # -- lock-step ------------------------------------------------------------------------------------
     def poll(self) -> bool:

@@ -1,0 +1,5 @@
+import sys
+
+from coopft_drake.cli import main
+
+sys.exit(main())

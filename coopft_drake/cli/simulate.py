@@ -1,0 +1,89 @@
+"""``coopft simulate`` (one scenario: summary.json, log.npz, figures/) and ``coopft diagram``."""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from coopft_drake.cli.common import EXIT_FAILURE, EXIT_OK, bad_input, check_out, one_line, scenario_from, sigterm_as_interrupt
+from coopft_drake.fdi.neural import ModelError
+from coopft_drake.plant.models import ModelFileError
+from coopft_drake.scenario import ScenarioError
+
+
+def cmd_simulate(args) -> int:
+    from coopft_drake.simulation.run import simulate
+
+    scenario = scenario_from(args.scenario, args.set)
+    bad_out = check_out(args.out)
+    if bad_out is not None:
+        return bad_input(bad_out)
+    before = _summary_run_id(args.out)
+    with sigterm_as_interrupt() as received:
+        try:
+            result = simulate(
+                scenario, out_dir=args.out, progress=not args.no_progress
+            )  # writes its outputs on an interrupt too
+        except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
+            raise
+        except KeyboardInterrupt as e:
+            print(
+                f"coopft: simulation interrupted ({str(e) or 'KeyboardInterrupt'}){_outputs_note(e, args.out, before)}",
+                file=sys.stderr,
+            )
+            return 128 + (received[0] if received else signal.SIGINT)
+        except Exception as e:
+            print(
+                f"coopft: simulation failed: {type(e).__name__}: {one_line(e)}{_outputs_note(e, args.out, before)}",
+                file=sys.stderr,
+            )
+            return EXIT_FAILURE
+    s = result.summary
+    print(
+        json.dumps(
+            {k: s[k] for k in ("completed", "diverged", "sim_time", "wall_time", "final_load_error", "max_loop_closure_error")}
+        )
+    )
+    return EXIT_OK
+
+
+def _summary_run_id(out):
+    """The run_id of ``out``/summary.json (None: none there, or unreadable)."""
+    try:
+        return json.loads((Path(out) / "summary.json").read_text()).get("run_id")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _outputs_note(e: BaseException, out, before) -> str:
+    """Where the outputs of an interrupted or failed simulation are: ``simulate`` tags the exception with
+    the directory it wrote them to, else a new run_id in summary.json tells (``before``: the one there
+    before the run); an interrupt while writing leaves the directory as it was."""
+    if not out:
+        return ""
+    if getattr(e, "coopft_outputs", None) is not None or _summary_run_id(out) not in (before, None):
+        return f"; partial outputs in {out}"
+    return f"; no outputs written ({out} holds what it held before)"
+
+
+def cmd_diagram(args) -> int:
+    from coopft_drake.simulation.diagram import build_diagram
+
+    scenario = scenario_from(args.scenario, [])
+    bad_out = check_out(args.out)
+    if bad_out is not None:
+        return bad_input(bad_out)
+    built = build_diagram(scenario)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dot_path = out / "coopft_diagram.dot"
+    dot_path.write_text(built.diagram.GetGraphvizString(max_depth=2, options={"plant/split": "I/O"}))
+    dot = shutil.which("dot")
+    if dot is None:
+        print(f"coopft: wrote {dot_path}; no 'dot' binary for the SVG (install graphviz)", file=sys.stderr)
+        return EXIT_FAILURE
+    subprocess.run([dot, "-Tsvg", str(dot_path), "-o", str(out / "coopft_diagram.svg")], check=True)
+    print(f"wrote {dot_path} and {out / 'coopft_diagram.svg'}")
+    return EXIT_OK

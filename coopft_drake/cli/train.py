@@ -1,0 +1,94 @@
+"""``coopft train``: the options checked, then coopft_drake.training.train (data runs, MLPs, RBFN)."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from coopft_drake.cli.common import EXIT_FAILURE, EXIT_OK, bad_input, check_out, one_line
+from coopft_drake.scenario import ScenarioError
+
+
+def cmd_train(args) -> int:
+    from coopft_drake.fdi.networks import TrainingDataError
+    from coopft_drake.fdi.training import BUDGETS, check_training_overrides
+    from coopft_drake.scenario import FDI_METHODS, PLANT_PROFILES
+    from coopft_drake.training import train
+
+    for option, value, allowed in (
+        ("--budget", args.budget, BUDGETS),
+        ("--method", args.method, FDI_METHODS),
+        ("--profile", args.profile, (None, *PLANT_PROFILES)),
+    ):
+        if value not in allowed:
+            return bad_input(f"{option} {value!r} (allowed: {', '.join(a for a in allowed if a)})")
+    if args.seed < 0:
+        return bad_input(f"--seed must be >= 0, got {args.seed}")
+    for name in ("arms", "mlp_runs", "per_class", "fault_free", "epochs"):
+        value = getattr(args, name)
+        if value is not None and value < (2 if name == "arms" else 1):
+            return bad_input(f"--{name.replace('_', '-')} must be >= {2 if name == 'arms' else 1}, got {value}")
+    if args.workers is not None and args.workers < 1:
+        return bad_input(f"--workers must be >= 1, got {args.workers}")
+    if not (math.isfinite(args.period) and 0.0 < args.period <= 0.2):
+        return bad_input(f"--period must be in (0, 0.2] s, got {args.period}")
+    if args.residual_leak is not None and not 0.0 <= args.residual_leak < 1.0:
+        return bad_input(f"--residual-leak must be in [0, 1), got {args.residual_leak}")
+    if args.method == "paper" and args.residual_leak not in (None, 0.0):
+        return bad_input(f"--residual-leak {args.residual_leak} with --method paper (allowed: 0, the paper's raw residual)")
+    if args.data is not None and not Path(args.data).is_dir():
+        return bad_input(f"--data: {args.data!r} is not a directory (allowed: a directory written by coopft train)")
+    if args.data is not None:
+        bad_data = _check_run_data(Path(args.data))
+        if bad_data is not None:
+            return bad_input(bad_data)
+    overrides = ([json.dumps({"plant": {"profile": args.profile}})] if args.profile else []) + list(args.set)
+    if args.data is not None and overrides:
+        return bad_input("--set/--profile with --data: the reused runs keep their own scenario (allowed: one or the other)")
+    try:  # before any simulation: a bad override names its field
+        check_training_overrides(overrides, arms=args.arms, period=args.period, method=args.method)
+    except ScenarioError as e:
+        return bad_input(f"{'--set' if args.set else '--profile'}: {e}")
+    bad_out = check_out(args.out)
+    if bad_out is not None:
+        return bad_input(bad_out)
+    try:
+        train(
+            args.out,
+            seed=args.seed,
+            workers=args.workers,
+            arms=args.arms,
+            budget=args.budget,
+            method=args.method,
+            overrides=overrides,
+            data_dir=args.data,
+            mlp_runs=args.mlp_runs,
+            per_class=args.per_class,
+            fault_free=args.fault_free,
+            epochs=args.epochs,
+            residual_leak=args.residual_leak,
+            period=args.period,
+            progress=not args.no_progress,
+        )
+    except TrainingDataError as e:
+        print(f"coopft: training stopped: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+def _check_run_data(data: Path) -> str | None:
+    """None when the run data files in ``data`` (``coopft train --data``) read, else the reason naming
+    the file: a corrupt, foreign or directory-shaped mlp_runs.npz / rbfn_runs.npz."""
+    from coopft_drake.fdi import dataset as DS
+
+    for name in ("mlp_runs.npz", "rbfn_runs.npz"):
+        f = data / name
+        if not f.exists():
+            continue
+        try:
+            if not f.is_file():
+                raise IsADirectoryError("not a regular file")
+            DS.load_runs(f)
+        except Exception as e:  # zip/npz/json/key errors: a corrupt or foreign file
+            return f"--data: {str(f)!r} is not readable run data ({type(e).__name__}: {one_line(e)})"
+    return None

@@ -1,0 +1,104 @@
+"""The neural FDI's decision on each sample, without Drake: the accumulated residual, the RBFN's
+single-sample evaluation and the fault criteria (the paper's per-class one and the per-joint one)."""
+
+import numpy as np
+
+from coopft_drake.fdi.networks import RbfnWeights
+
+
+def accumulate_residual(r: np.ndarray, previous: np.ndarray, leak: float) -> np.ndarray:
+    """r_acc,k = r_k + lambda r_acc,k-1: the residual the RBFN classifies when the model was trained with
+    a leak (beyond the paper, which classifies r_k). A fault's residual persists over samples while the
+    fault-free one is mostly noise, so accumulating raises the fault's signal: a steady residual grows by
+    1 / (1 - lambda), the std of white noise by 1 / sqrt(1 - lambda^2)."""
+    return r + leak * previous
+
+
+def joint_criterion(
+    k: int,
+    zeta: np.ndarray,
+    last: int,
+    count: int,
+    zeta_run: np.ndarray,
+    faults: np.ndarray,
+    d: int,
+    t: float,
+    max_faults: int = 1,
+):
+    """The fault criterion by joint (beyond the paper's per-class one, :func:`fault_criterion`).
+
+    Joint j is declared faulty when one of its two classes (FSJF j or LJF j) wins ``d`` consecutive
+    samples; its kind is then LJF if zeta_j (|q̇_j| < delta: the joint is at rest) held in most of those
+    samples, else FSJF. The RBFN often alternates between the two kinds of the right joint while it is
+    certain of the joint, which resets the per-class count; a locked joint's encoder stops, a free-swinging
+    one moves with the chain. ``zeta_run`` (d,) holds zeta of the current joint over the current run,
+    newest last. Returns (last joint, count, zeta_run, faults or None); joint -1 = normal won.
+    """
+    n = len(faults) // 2
+    if k >= 2 * n:
+        return -1, 0, np.zeros(d), None
+    j = k % n
+    if j == last:
+        count += 1
+        zeta_run = np.append(zeta_run[1:], zeta[j])
+    else:
+        count, zeta_run = 1, np.append(np.zeros(d - 1), zeta[j])
+    full = np.sum(np.isfinite(faults)) >= max_faults
+    if count >= d and not full and j not in faulty_joints_arms(faults):
+        f = faults.copy()
+        f[j + (n if zeta_run.mean() > 0.5 else 0)] = t
+        return j, count, zeta_run, f
+    return j, count, zeta_run, None
+
+
+CRITERIA = ("joint", "paper")
+
+
+class RbfnInference:
+    """Allocation-free single-sample RBFN evaluation (scratch buffers only, no state)."""
+
+    def __init__(self, w: RbfnWeights):
+        self._w = w
+        k, dim = w.centres.shape
+        self._u = np.zeros(dim)
+        self._diff = np.zeros((k, dim))
+        self._d2 = np.zeros(k)
+        self._phi = np.ones(k + 1)
+        self._out = np.zeros(w.W.shape[1])
+        self._scale = -0.5 / w.widths**2
+        self._n = dim // 2
+
+    def __call__(self, r: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+        w, n = self._w, self._n
+        np.divide(r, w.r_std, out=self._u[:n])
+        np.multiply(zeta, w.zeta_scale, out=self._u[n:])
+        np.subtract(w.centres, self._u, out=self._diff)
+        np.square(self._diff, out=self._diff)
+        np.sum(self._diff, axis=1, out=self._d2)
+        np.multiply(self._d2, self._scale, out=self._d2)
+        np.exp(self._d2, out=self._phi[:-1])
+        np.dot(self._phi, w.W, out=self._out)
+        return self._out
+
+
+def fault_criterion(k: int, last: int, count: int, faults: np.ndarray, d: int, t: float, max_faults: int = 1):
+    """The paper's fault criterion for one sample: class k won; returns (count, faults or None).
+
+    Fault k (k < 2n; the last class is normal operation) is declared when it wins ``d`` consecutive
+    samples, unless ``max_faults`` are declared already or its arm carries one (faults one at a time, at
+    most one per arm: the arm's residuals stop meaning anything once it is faulty)."""
+    count = count + 1 if k == last else 1
+    n = len(faults) // 2
+    full = np.sum(np.isfinite(faults)) >= max_faults
+    if k < len(faults) and count >= d and not full and k % n not in faulty_joints_arms(faults):
+        f = faults.copy()
+        f[k] = t
+        return count, f
+    return count, None
+
+
+def faulty_joints_arms(faults: np.ndarray) -> set:
+    """Stacked indices of every joint on an arm that already has a declared fault (FSJF or LJF)."""
+    n = len(faults) // 2
+    declared = np.isfinite(faults[:n]) | np.isfinite(faults[n:])
+    return {3 * a + j for a in range(n // 3) if declared[3 * a : 3 * a + 3].any() for j in range(3)}
