@@ -1,5 +1,5 @@
-"""Writing a run's outputs as one set: summary.json, log.npz, scenario.yaml and figures/, replaced as a
-whole (used by simulated and hardware runs alike)."""
+"""Writing a run's outputs as one set: summary.json, log.npz, log.parquet, transitions.parquet,
+scenario.yaml and figures/, replaced as a whole (used by simulated and hardware runs alike)."""
 
 import contextlib
 import json
@@ -13,11 +13,12 @@ import numpy as np
 
 from coopft_drake.scenario import dump_scenario
 from coopft_drake.simulation.diagram import CoopftDiagram
+from coopft_drake.simulation.run_log import write_run_tables
 
 log = logging.getLogger("coopft_drake")
 
 
-OUTPUT_NAMES = ("summary.json", "log.npz", "scenario.yaml", "figures")
+OUTPUT_NAMES = ("summary.json", "log.npz", "log.parquet", "transitions.parquet", "scenario.yaml", "figures")
 """What :func:`write_outputs` puts in a directory: one set, replaced as a whole (summary.json first out,
 last in)."""
 STAGING_PREFIX = ".coopft-tmp-"
@@ -25,7 +26,8 @@ STAGING_PREFIX = ".coopft-tmp-"
 
 
 def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict) -> None:
-    """summary.json, log.npz, scenario.yaml and figures/ in ``out_dir``, as one set.
+    """summary.json, log.npz, log.parquet, transitions.parquet (:mod:`coopft_drake.simulation.run_log`),
+    scenario.yaml and figures/ in ``out_dir``, as one set.
 
     Everything is written first into ``out_dir/.coopft-tmp-XXXX/new/``; then, with SIGINT and SIGTERM
     held back (handed to their handlers once it is over), the old set is moved aside (summary.json
@@ -56,6 +58,7 @@ def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict
         old.mkdir()
         (new / "scenario.yaml").write_text(f"# coopft simulate run_id: {run_id}\n" + dump_scenario(built.scenario))
         np.savez_compressed(new / "log.npz", **data, run_id=np.array(run_id))
+        write_run_tables(new, data, summary, built.scenario, run_id)
         (new / "figures").mkdir()
         try:
             write_figures(new / "figures", data, built.scenario, summary)

@@ -30,7 +30,7 @@ log = logging.getLogger("coopft_drake")
 
 
 def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResult:
-    """Runs ``scenario``; writes ``summary.json``, ``log.npz`` and ``figures/`` into ``out_dir`` if given.
+    """Runs ``scenario``; writes its outputs into ``out_dir`` if given (:func:`.outputs.write_outputs`).
 
     Divergence stops the run early (``diverged: true``); an exception inside the simulation is logged,
     recorded in the summary (``error``) and re-raised after the outputs are written. A ``hardware: true``
