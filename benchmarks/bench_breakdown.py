@@ -23,7 +23,7 @@ from coopft_drake.control.trajectory import LoadTrajectorySource
 from coopft_drake.faults.channels import SensorFaultChannel
 from coopft_drake.faults.injector import FaultInjector
 from coopft_drake.fdi import neural
-from coopft_drake.fdi.kinematic import KinematicFDI
+from coopft_drake.fdi.kinematic_system import KinematicFDI
 from coopft_drake.scenario import Scenario
 from coopft_drake.sensors.encoders import JointEncoders
 from coopft_drake.sensors.velocity_filter import AdaptiveVelocityFilter

@@ -37,7 +37,7 @@ from bench_plant import timed_advance  # noqa: E402
 from bench_replay import full_run, replayed_plant  # noqa: E402
 
 import coopft_drake.plant.cooperative as cooperative  # noqa: E402
-from coopft_drake.fdi.kinematic import KinematicFDI, _empty_step  # noqa: E402
+from coopft_drake.fdi.kinematic_system import KinematicFDI, _empty_step  # noqa: E402
 from coopft_drake.scenario import PlantConfig, Scenario  # noqa: E402
 
 SECONDS = 10.0

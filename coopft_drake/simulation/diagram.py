@@ -12,7 +12,8 @@ from coopft_drake.control.controller import HybridController
 from coopft_drake.control.hybrid import LoadModel, design_gains
 from coopft_drake.control.joint_hold import JointHoldController
 from coopft_drake.control.trajectory import LoadPlan, LoadTrajectorySource, quintic_plan
-from coopft_drake.fdi.kinematic import KinematicFDI, KinematicFdiConfig, reading_noise
+from coopft_drake.fdi.kinematic import KinematicFdiConfig, reading_noise
+from coopft_drake.fdi.kinematic_system import KinematicFDI
 from coopft_drake.fdi.momentum import MomentumFDI
 from coopft_drake.fdi.neural import (
     ModelError,

@@ -1,0 +1,96 @@
+"""The kinematic FDI as a Drake system: :func:`~coopft_drake.fdi.kinematic.kinematic_fdi_step` (paper
+§4.1, eq 6-9, and the §5.1 substitution) at every control tick, its declarations latched in state."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from coopft_drake.fdi.kinematic import FdiStep, KinematicFdiConfig, kinematic_fdi_step
+from coopft_drake.kinematics.planar import CooperativeGeometry
+
+
+class KinematicFDI(LeafSystem):
+    """Kinematic FDI of JPF and JVF (paper §4.1) with §5.1 reading substitution.
+
+    .. pydrake_system::
+
+        name: KinematicFDI
+        input_ports:
+        - joint_position_measured
+        - joint_velocity_estimated
+        - actuator_faults (optional)
+        output_ports:
+        - joint_position_corrected
+        - joint_velocity_corrected
+        - sensor_faults
+
+    Each tick (``period``) the tests run on the current readings; the corrected outputs already replace
+    the joints declared in that very tick, so the controller reading them in the same tick uses the
+    estimates at once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last
+    n) was declared, NaN while none. The declarations are latched in discrete state.
+    """
+
+    def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float):
+        super().__init__()
+        self._g, self._cfg = geometry, cfg
+        n = 3 * geometry.num_arms
+        self._n = n
+        self._q = self.DeclareVectorInputPort("joint_position_measured", n)
+        self._v = self.DeclareVectorInputPort("joint_velocity_estimated", n)
+        self._act = self.DeclareVectorInputPort("actuator_faults", 2 * n)
+        self._decl = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
+        self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
+        self._step = self.DeclareCacheEntry(
+            "kinematic FDI step",
+            ValueProducer(allocate=AbstractValue.Make(_empty_step(n)).Clone, calc=self._calc_step),
+            prerequisites_of_calc={self.all_input_ports_ticket(), self.xd_ticket()},
+        )
+        deps = {self._step.ticket()}
+        self.DeclareVectorOutputPort("joint_position_corrected", n, self._out_q, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("joint_velocity_corrected", n, self._out_v, prerequisites_of_calc=deps)
+        self.DeclareStateOutputPort("sensor_faults", self._decl)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._latch)
+
+    def _calc_step(self, context, value):
+        decl = context.get_discrete_state(self._decl).value()
+        ev = context.get_discrete_state(self._evidence).value()
+        act = None
+        if self._act.HasValue(context):
+            a = self._act.Eval(context)
+            act = np.isfinite(a[: self._n]) | np.isfinite(a[self._n :])
+        value.set_value(
+            kinematic_fdi_step(
+                self._q.Eval(context),
+                self._v.Eval(context),
+                np.isfinite(decl[: self._n]),
+                np.isfinite(decl[self._n :]),
+                self._g,
+                self._cfg,
+                ev[: 2 * self._n],
+                (int(ev[-2]), int(ev[-1])),
+                act,
+            )
+        )
+
+    def _out_q(self, context, output):
+        output.SetFromVector(self._step.Eval(context).theta)
+
+    def _out_v(self, context, output):
+        output.SetFromVector(self._step.Eval(context).theta_dot)
+
+    def _latch(self, context, discrete_state):
+        step = self._step.Eval(context)
+        if step.counts.any() or context.get_discrete_state(self._evidence).value().any():
+            # (an update that sets nothing keeps the state: the common fault-free tick stays all zeros)
+            discrete_state.get_mutable_vector(self._evidence).SetFromVector(np.concatenate([step.evidence, step.counts]))
+        if not step.new_jpf and not step.new_jvf:
+            return
+        decl = context.get_discrete_state(self._decl).value().copy()
+        t = context.get_time()
+        decl[step.new_jpf] = t
+        decl[self._n + np.asarray(step.new_jvf, dtype=int)] = t
+        discrete_state.get_mutable_vector(self._decl).SetFromVector(decl)
+
+
+def _empty_step(n: int) -> FdiStep:
+    return FdiStep(np.zeros(n), np.zeros(n), [], [], 0.0, 0.0, np.zeros(2 * n), np.zeros(2))
