@@ -1,4 +1,4 @@
-"""The ``coopft`` command line (SPEC §4).
+"""The ``coopft`` command line (docs/interface.md §1).
 
 Exit codes: 0 a run that completed (whatever faults it had, diverged included), 1 an internal failure
 (reported on stderr, outputs still written), 2 bad input (one line on stderr naming the field: a bad
@@ -16,7 +16,7 @@ from coopft_drake.cli.common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, bad_i
 from coopft_drake.cli.evaluate import cmd_evaluate
 from coopft_drake.cli.parser import build_parser
 from coopft_drake.cli.servo import cmd_servo
-from coopft_drake.cli.simulate import cmd_diagram, cmd_simulate
+from coopft_drake.cli.simulate import cmd_diagram, cmd_scenarios, cmd_simulate
 from coopft_drake.cli.train import cmd_train
 from coopft_drake.fdi.neural import ModelError
 from coopft_drake.plant.models import ModelFileError
@@ -32,6 +32,7 @@ def main(argv=None) -> int:
         commands = {
             "simulate": cmd_simulate,
             "diagram": cmd_diagram,
+            "scenarios": cmd_scenarios,
             "train": cmd_train,
             "evaluate": cmd_evaluate,
             "servo": cmd_servo,

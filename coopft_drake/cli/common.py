@@ -9,7 +9,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from coopft_drake.scenario import DEFAULT_SCENARIO_YAML, load_scenario
+from coopft_drake.scenario import DEFAULT_SCENARIO_YAML, ScenarioError, load_scenario, shipped_scenario_text
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -45,8 +45,15 @@ def one_line(e: BaseException) -> str:
     return " ".join(str(e).split())
 
 
-def scenario_from(filename, overrides):
-    """The scenario file plus overrides; without a file, the embedded default (the paper's Fig 3 case)."""
+def scenario_from(filename, overrides, name=None):
+    """The scenario file (or the shipped scenario ``name``) plus overrides; with neither, the embedded
+    default (the paper's Fig 3 case)."""
+    if filename is not None and name is not None:
+        raise ScenarioError(
+            "--scenario-name", "given together with --scenario", "one of --scenario FILE, --scenario-name NAME"
+        )
+    if name is not None:
+        return load_scenario(None, [shipped_scenario_text(name), *overrides])
     if filename is None:
         return load_scenario(None, [DEFAULT_SCENARIO_YAML, *overrides])
     return load_scenario(filename, overrides)

@@ -1,4 +1,4 @@
-"""The ``coopft`` argument parser: one subcommand per command module of this package (SPEC §4)."""
+"""The ``coopft`` argument parser: one subcommand per command module of this package (docs/interface.md §1)."""
 
 import argparse
 
@@ -10,6 +10,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run one scenario; writes summary.json, log.npz, figures/")
     sim.add_argument(
         "--scenario", metavar="FILE", help="scenario YAML (default: the embedded default, the paper's Fig 3 FSJF case)"
+    )
+    sim.add_argument(
+        "--scenario-name", metavar="NAME", help="a scenario shipped with the package (coopft scenarios lists them)"
     )
     sim.add_argument("--out", metavar="DIR", default="out/simulate", help="output directory (default: out/simulate)")
     sim.add_argument(
@@ -137,7 +140,11 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--mode", choices=("lockstep", "realtime"), help="link mode (default: the scenario's link.mode)")
     sv.add_argument("--out", metavar="DIR", default=None, help="write the board's summary.json and log.npz (true motion) here")
 
-    dg = sub.add_parser("diagram", help="write the default scenario's diagram as graphviz .dot and .svg")
+    dg = sub.add_parser("diagram", help="write a scenario's diagram as graphviz .dot and .svg")
     dg.add_argument("--out", metavar="DIR", default="out/diagram", help="output directory (default: out/diagram)")
     dg.add_argument("--scenario", metavar="FILE", help="scenario YAML (default: the embedded default scenario)")
+    dg.add_argument("--scenario-name", metavar="NAME", help="a scenario shipped with the package")
+    dg.add_argument("--set", metavar="YAML", action="append", default=[], help="override YAML after the file (repeatable)")
+
+    sub.add_parser("scenarios", help="list the scenarios shipped with the package, one line each")
     return p

@@ -1,4 +1,4 @@
-"""``coopft simulate`` (one scenario: summary.json, log.npz, figures/) and ``coopft diagram``."""
+"""``coopft simulate`` (one scenario: summary.json, logs, figures/), ``coopft scenarios`` and ``coopft diagram``."""
 
 import json
 import shutil
@@ -14,9 +14,9 @@ from coopft_drake.scenario import ScenarioError
 
 
 def cmd_simulate(args) -> int:
+    scenario = scenario_from(args.scenario, args.set, args.scenario_name)  # bad input first, before any heavy import
     from coopft_drake.simulation.run import simulate
 
-    scenario = scenario_from(args.scenario, args.set)
     bad_out = check_out(args.out)
     if bad_out is not None:
         return bad_input(bad_out)
@@ -68,10 +68,20 @@ def _outputs_note(e: BaseException, out, before) -> str:
     return f"; no outputs written ({out} holds what it held before)"
 
 
+def cmd_scenarios(args) -> int:
+    from coopft_drake.scenario import shipped_scenarios
+
+    names = shipped_scenarios()
+    width = max(len(n) for n in names)
+    for name, description in names.items():
+        print(f"{name:<{width}}  {description}")
+    return EXIT_OK
+
+
 def cmd_diagram(args) -> int:
+    scenario = scenario_from(args.scenario, args.set, args.scenario_name)
     from coopft_drake.simulation.diagram import build_diagram
 
-    scenario = scenario_from(args.scenario, [])
     bad_out = check_out(args.out)
     if bad_out is not None:
         return bad_input(bad_out)

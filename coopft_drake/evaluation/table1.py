@@ -1,4 +1,4 @@
-"""The Table 1 campaign behind `coopft evaluate` (paper §6, SPEC §5 counting rules): running it.
+"""The Table 1 campaign behind `coopft evaluate` (paper §6; counting rules: docs/interface.md §4): running it.
 
 The runs (sets, protocols, run seeds, specs) come from coopft_drake.evaluation.table1_specs, the table
 and its files from coopft_drake.evaluation.table1_report; both are re-exported here. Every run is a full

@@ -1,4 +1,4 @@
-"""The runs of the Table 1 campaign (paper §6): sets, protocols, run seeds (SPEC §5 splits) and specs.
+"""The runs of the Table 1 campaign (paper §6): sets, protocols, run seeds (docs/interface.md §5) and specs.
 
 Sets as in the paper: set 1 has its own random trajectories and the 0.45 kg load; sets 2 and 3 share
 their trajectories (the same seeds), with 0.025 kg and 0.45 kg. Protocol ``paper``: FSJF and LJF at each of
@@ -7,7 +7,7 @@ Onsets are in [0.5, 1.5] s, model error +-10 %; sensor faults cycle bias, frozen
 magnitudes log-uniform in [0.05, 0.5] and a random sign. Every spec is a pure function of the campaign's
 parameters.
 
-Run seeds (SPEC §5 splits). The runs of one trajectory group of a campaign have consecutive seeds from a
+Run seeds (docs/interface.md §5). The runs of one trajectory group of a campaign have consecutive seeds from a
 first seed drawn with numpy's ``SeedSequence`` from (split, ``seed``, trajectory group); the same
 sequence (another spawn key) draws the onsets and sensor-fault magnitudes. Sets 2 and 3 (one group) thus
 share their run seeds, plans and onsets and differ only in the load; two campaign seeds, or two groups,

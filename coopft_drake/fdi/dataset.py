@@ -4,7 +4,7 @@ A run is a scenario built from (seed, fault, load mass, model error): a random f
 plan (control.trajectory.random_plan), encoder and wrist noise on, the neural detector off (it is what
 the data trains). What is kept of a run is what the FDI sees at each control tick: the readings after
 the kinematic FDI (q, q̇), the wrist wrenches h, the commanded torques tau, and the class label of the
-tick (SPEC §5 class layout, see :func:`class_index`). Simulating the runs is the job of the layer above
+tick (the class layout of :func:`class_index`). Simulating the runs is the job of the layer above
 (coopft_drake.training.simulate_run, generate); this module holds what is computed from the records.
 """
 

@@ -24,7 +24,7 @@ t0 + t_k + period / 2 (t0: when the first status arrived) whether or not a new s
 An exception or an interrupt (Ctrl-C; ``coopft servo``-style SIGTERM handling is the caller's) sends the
 safe command too, and the outputs are written before it is re-raised (``error`` in the summary).
 
-The summary has the fields of SPEC §4 with their SPEC types, as far as this side can know them: the fault
+The summary has the fields of docs/interface.md §2 with their types, as far as this side can know them: the fault
 schedule and the true plant state are the board's (its own summary.json has them), so
 ``"fault_schedule": "servo_board"`` says the fault fields are not judged here: ``faults_injected`` is
 ``[]``, ``false_alarm`` false, ``first_detection_delay``, ``isolated_correctly`` and ``max_stray`` null

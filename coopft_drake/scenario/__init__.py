@@ -1,7 +1,8 @@
 """The scenario: one dataclass tree describing a whole run, loaded with ``yaml_load_typed``.
 
-Every key is optional; the defaults beside each field are the project's documented choices (SPEC §2
-leaves them to us). Load a file, then apply override text on top (as drake's ``hardware_sim`` does)::
+Every key is optional; the defaults beside each field are the project's documented choices (the key
+reference docs/scenario.md is generated from them). Load a file, then apply override text on top (as
+drake's ``hardware_sim`` does)::
 
     scenario = load_scenario(filename="my.yaml", overrides=["plant: {arms: 3}"])
 
@@ -43,6 +44,7 @@ from coopft_drake.scenario.loading import (
     dump_scenario,
     load_scenario,
     shipped_scenario_text,
+    shipped_scenarios,
 )
 from coopft_drake.scenario.plant import (
     IDEAL,
@@ -108,5 +110,6 @@ __all__ = [
     "profile_value",
     "resolve_fdi",
     "shipped_scenario_text",
+    "shipped_scenarios",
     "validate",
 ]

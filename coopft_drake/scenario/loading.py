@@ -26,13 +26,38 @@ MAX_YAML_NODES = 200_000
 bomb of under 1 kB expands to millions)."""
 
 
+def shipped_scenarios() -> dict:
+    """{name: one-line description} of the scenarios shipped with the package (``scenarios/NAME.yaml``;
+    the description is the first sentence of the file's leading comment)."""
+    out = {}
+    for entry in sorted(importlib.resources.files("coopft_drake.scenarios").iterdir(), key=lambda e: e.name):
+        if not entry.name.endswith(".yaml"):
+            continue
+        comment = []
+        for line in entry.read_text().splitlines():
+            if not line.startswith("#"):
+                break
+            comment.append(line.lstrip("#").strip())
+        text = " ".join(comment) or "(no description)"
+        end = text.find(". ")
+        out[entry.name[: -len(".yaml")]] = text if end < 0 else text[: end + 1]
+    return out
+
+
 def shipped_scenario_text(name: str) -> str:
-    """The text of the scenario shipped with the package as ``scenarios/NAME.yaml``."""
+    """The text of the scenario shipped with the package as ``scenarios/NAME.yaml``.
+
+    Raises:
+        ScenarioError: no such scenario (naming ``--scenario-name`` and the shipped names).
+    """
+    names = shipped_scenarios()
+    if name not in names:
+        raise ScenarioError("--scenario-name", f"no shipped scenario {name!r}", ", ".join(names))
     return (importlib.resources.files("coopft_drake.scenarios") / f"{name}.yaml").read_text()
 
 
 DEFAULT_SCENARIO_YAML = shipped_scenario_text("fig3_fsjf")
-"""The embedded default of `coopft simulate` and `coopft diagram` (SPEC §4): the paper's Figs 3-5 case, a
+"""The embedded default of `coopft simulate` and `coopft diagram` (docs/interface.md §1): the paper's Figs 3-5 case, a
 free-swinging joint fault at joint 1 of arm 1 from t = 1 s with the 0.45 kg load (scenarios/fig3_fsjf.yaml,
 read from the package: one copy)."""
 
