@@ -22,24 +22,41 @@ def _readings(geometry, rng, x_o, v_o):
     return q + rng.normal(scale=SIGMA_Q, size=q.size), qd + rng.normal(scale=CFG.sigma_v, size=q.size)
 
 
-def _run(geometry, rng, samples, fault=None):
-    """Feeds samples to kinematic_fdi_step with state carried over; returns (tick, step) of declarations."""
+def _truth(geometry, k):
+    """The fault-free joint angles and velocities of sample k (a slow load motion)."""
+    x_o = np.array([0.01 * np.sin(0.3 * k), 0.01 * np.cos(0.2 * k), 0.05 * np.sin(0.1 * k)])
+    v_o = np.array([0.003 * np.cos(0.3 * k), -0.002 * np.sin(0.2 * k), 0.005 * np.cos(0.1 * k)])
+    q = K.cooperative_inverse_kinematics(x_o, geometry)
+    ck = K.chain_kinematics(q, geometry)
+    return q, np.concatenate([np.linalg.solve(ck.D[i], v_o) for i in range(geometry.num_arms)])
+
+
+def _run(geometry, rng, samples, fault=None, faults=(), declared=(), errors=None):
+    """Feeds samples to kinematic_fdi_step with state carried over; returns (tick, kind, index) of the
+    declarations. ``fault`` (kind, index, magnitude) from the first sample, ``faults`` (kind, index,
+    magnitude, onset); ``declared`` (kind, index) declared from the start; ``errors`` collects, per sample,
+    the corrected readings minus the truth (angles, velocities)."""
     n = 3 * geometry.num_arms
     jpf, jvf = np.zeros(n, bool), np.zeros(n, bool)
-    ev, counts = np.zeros(2 * n), (0, 0)
+    for kind, idx in declared:
+        (jpf if kind == "JPF" else jvf)[idx] = True
+    ev, counts, previous = np.zeros(2 * n), (0, 0), None
+    faults = list(faults) + ([(*fault, 0)] if fault is not None else [])
     out = []
     for k in range(samples):
-        x_o = np.array([0.01 * np.sin(0.3 * k), 0.01 * np.cos(0.2 * k), 0.05 * np.sin(0.1 * k)])
-        v_o = np.array([0.003 * np.cos(0.3 * k), -0.002 * np.sin(0.2 * k), 0.005 * np.cos(0.1 * k)])
-        q, qd = _readings(geometry, rng, x_o, v_o)
-        if fault is not None:
-            kind, idx, mag = fault
-            (q if kind == "JPF" else qd)[idx] += mag
-        st = KF.kinematic_fdi_step(q, qd, jpf, jvf, geometry, CFG, ev, counts)
-        ev, counts = st.evidence, tuple(int(c) for c in st.counts)
+        q_true, qd_true = _truth(geometry, k)
+        q = q_true + rng.normal(scale=SIGMA_Q, size=n)
+        qd = qd_true + rng.normal(scale=CFG.sigma_v, size=n)
+        for kind, idx, mag, onset in faults:
+            if k >= onset:
+                (q if kind == "JPF" else qd)[idx] += mag
+        st = KF.kinematic_fdi_step(q, qd, jpf, jvf, geometry, CFG, ev, counts, previous_theta=previous)
+        ev, counts, previous = st.evidence, tuple(int(c) for c in st.counts), st.theta
         jpf[st.new_jpf] = True
         jvf[st.new_jvf] = True
         out += [(k, "JPF", i) for i in st.new_jpf] + [(k, "JVF", i) for i in st.new_jvf]
+        if errors is not None:
+            errors.append((st.theta - q_true, st.theta_dot - qd_true))
     return out
 
 
@@ -210,3 +227,84 @@ def test_noise_calibration_recovers_the_reading_noise_of_fault_free_data():
     assert cal["sigma_q"] >= cal["chi2_sigma_q"] and cal["samples"] == 3000
     with pytest.raises(ValueError, match="no finite"):
         calibrate_reading_noise(np.full((2, 6), np.nan), np.zeros((2, 6)), g, 6.0)
+
+
+# --- a second sensor fault after a first one (beyond the paper: kinematic_fit) ---
+SECOND_FAULTS = {
+    # name: (first (kind, arm, joint, magnitude), second (kind, arm, joint, magnitude)), arms and joints 0-based
+    "JPF then JPF on the other arm": (("JPF", 0, 1, 0.2), ("JPF", 1, 0, 0.1)),
+    "JPF then JPF on the same arm": (("JPF", 0, 0, -0.3), ("JPF", 0, 1, 0.05)),
+    "JPF then JVF on the same arm": (("JPF", 1, 0, 0.2), ("JVF", 1, 1, 0.3)),
+    "JVF then JPF on another joint": (("JVF", 0, 2, 0.5), ("JPF", 1, 1, 0.2)),
+    "JVF then JVF on the other arm": (("JVF", 1, 0, -0.3), ("JVF", 0, 1, 0.2)),
+}
+
+
+@pytest.mark.parametrize("arms", [2, 3])
+@pytest.mark.parametrize("name", list(SECOND_FAULTS))
+def test_second_sensor_fault_is_isolated_and_substituted(arms, name):
+    """A second JPF/JVF after a first is declared at its joint within a few samples, nothing else is
+    declared, and every declared reading is replaced by an estimate within a few sigma of the truth."""
+    g = default_geometry(PlantConfig(arms=arms))
+    first, second = SECOND_FAULTS[name]
+    if arms == 3:  # the second fault on the third arm where it was on the other one
+        second = (second[0], 2 if second[1] != first[1] else second[1], *second[2:])
+    faults = [(k, 3 * a + j, mag, onset) for (k, a, j, mag), onset in ((first, 5), (second, 20))]
+    errors = []
+    declared = _run(g, np.random.default_rng(7 * arms), 60, faults=faults, errors=errors)
+    assert [d[1:] for d in declared] == [(f[0], f[1]) for f in faults], declared
+    assert declared[0][0] == 5 and 20 <= declared[1][0] <= 23, declared
+    dq, dqd = (np.array([e[i] for e in errors[-20:]]) for i in (0, 1))
+    assert np.abs(dq).max() < 6 * SIGMA_Q, np.abs(dq).max(axis=0) / SIGMA_Q
+    assert np.abs(dqd).max() < 6 * CFG.sigma_v, np.abs(dqd).max(axis=0) / CFG.sigma_v
+
+
+@pytest.mark.parametrize("arms", [2, 3])
+def test_no_declaration_on_fault_free_data_with_two_declared_readings(arms):
+    """The fit's detection (chi-square with 3(m-1) - |S| dof) on correct readings: no new declaration,
+    and the declared readings' estimates track the truth."""
+    g = default_geometry(PlantConfig(arms=arms))
+    for declared in ((("JPF", 0), ("JPF", 4)), (("JPF", 1), ("JPF", 2)), (("JVF", 2), ("JPF", 3)), (("JVF", 0), ("JVF", 5))):
+        errors = []
+        assert _run(g, np.random.default_rng(arms), 400, declared=declared, errors=errors) == [], declared
+        idx = [i for _, i in declared]
+        assert np.abs([e[0][idx] for e in errors]).max() < 8 * SIGMA_Q
+        assert np.abs([e[1][idx] for e in errors]).max() < 8 * CFG.sigma_v
+
+
+def test_closure_fit_reduces_to_eq7_for_one_declared_joint():
+    """One declared joint: the fit pins its arm's orientation exactly, as eq 7 does, and with m = 2 and
+    noise-free readings both give the truth; its chi-square has 3(m-1) - 1 dof."""
+    from coopft_drake.fdi.kinematic_fit import fit_positions, fit_velocities
+
+    g = default_geometry(PlantConfig())
+    q, qd = _truth(g, 3)
+    bad = q.copy()
+    bad[4] += 0.4
+    mask = np.zeros(6, bool)
+    mask[4] = True
+    f = fit_positions(bad, mask, g, SIGMA_Q)
+    assert f.dof == 2 and f.chi2 < 1e-12
+    np.testing.assert_allclose(f.values, q, atol=1e-10)
+    eq7 = KF.joint_position_estimate(bad[3:], 1, K.chain_kinematics(q, g).phi[0], g.bases[1], g.grasps[1])
+    assert eq7 == pytest.approx(q[4], abs=1e-12)
+    mask[[0, 2]] = True  # three declared of six readings: exactly determined, no test left
+    fv = fit_velocities(qd + mask * 0.3, mask, K.chain_kinematics(q, g).D, CFG.sigma_v)
+    assert fv.dof == 0
+    np.testing.assert_allclose(fv.values, qd, atol=1e-10)
+    mask[:] = True
+    assert fit_positions(bad, mask, g, SIGMA_Q) is None  # more unknowns than closure equations
+
+
+def test_two_sensor_fault_run_declares_both():
+    """A whole run (the LeafSystem, the controller on corrected readings): the second JPF on the other arm
+    is declared at its onset and no actuator fault is declared."""
+    s = Scenario(duration=3.0)
+    s.faults = [
+        FaultConfig(kind="JPF", arm=1, joint=1, onset=1.0, mode="bias", magnitude=0.2),
+        FaultConfig(kind="JPF", arm=2, joint=1, onset=2.0, mode="drift", magnitude=0.2),
+    ]
+    r = simulate(s, progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in r["detections"]] == [("JPF", 1, 1), ("JPF", 2, 1)]
+    assert r["detections"][1]["time"] <= 2.0 + 0.1 + 1e-9
+    assert r["final_load_error"]["position"] < 5e-3

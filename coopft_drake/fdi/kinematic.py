@@ -24,6 +24,14 @@ sqrt(dx^T C^-1 dx) exceeds ``k_detect`` (default 6: a false alarm per test below
 isolation (eq 8, 9) accepts the best joint when the position part of its residual is below ``k_isolate``
 times the standard deviation sqrt(trace of the position block of C). Setting the paper's gammas in the
 scenario (``fdi.gamma_p1`` ...) switches a test to the paper's Euclidean form.
+
+More than one sensor fault (beyond the paper, which assumes one at a time, :mod:`.kinematic_fit`). With
+one declared reading in a channel (the velocity channel counts the JPF joints too) the paper's eq 7
+substitution and detection stay as they are; a new alarm is isolated by fitting the declared reading
+together with each candidate on the whole chain's closure equations (eq 4 / 5), so the declared arm and,
+with m = 2, the other arm are suspects again. With two or more declared readings in a channel the fit
+also substitutes them every tick (§5.1) and gives the detection statistic (chi-square with 3(m-1) - |S|
+degrees of freedom, units of sigma as above); a new fault is isolable while 3(m-1) - |S| - 1 >= 1.
 """
 
 import math
@@ -31,6 +39,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coopft_drake.fdi.kinematic_fit import (  # noqa: F401 (ISOLATION_*: the FDI's public API)
+    ISOLATION_MARGIN,
+    ISOLATION_SETTLED,
+    fit_positions,
+    fit_test_and_isolate,
+    fit_velocities,
+    isolate_by_fit,
+    sequential_decision,
+)
 from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise, calibrate_reading_noise: the FDI's public API)
     CALIBRATION_TAIL,
     calibrate_reading_noise,
@@ -52,12 +69,6 @@ from coopft_drake.kinematics.planar import (
     pose_difference,
     wrap_float,
 )
-
-ISOLATION_MARGIN = 4.0
-"""During the first samples of an alarm the runner-up's mean squared residual must exceed this many
-k_isolate^2 (twice the isolation distance) for the best joint to be declared."""
-ISOLATION_SETTLED = 3
-"""From this many samples of an alarm on, a single joint passing the isolation test is declared."""
 
 
 @dataclass(frozen=True)
@@ -147,20 +158,23 @@ def _substitutions(declared: np.ndarray, m: int):
     return subs, unusable, healthy
 
 
-def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estimate_joint, arm_estimate, evidence, count):
-    """Detection (eq 6 / 9) then isolation (eq 8 / 9) on one kind of reading.
+def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estimate_joint, arm_estimate, fit, evidence, count):
+    """Detection (eq 6 / 9) then isolation (eq 8 / 9) on one kind of reading, at most one reading of which
+    is declared (two or more: :func:`~coopft_drake.fdi.kinematic_fit.fit_test_and_isolate`).
 
-    Isolation is sequential: from the first sample of an alarm, each joint's squared residual (after
-    its eq 7 re-estimate) is summed in ``evidence``; a fault is declared when exactly one joint's mean
-    squared residual is below ``k_isolate^2`` (and, in the first ISOLATION_SETTLED samples, the
-    runner-up's is above ISOLATION_MARGIN times that). While a fault is small several joints may each explain
-    one sample within the noise; their means separate as samples accumulate (the paper's (8) accepts
-    the first joint that passes, on one sample). The alarm (and the evidence) ends when detection stops
-    firing.
+    Nothing declared: the paper's test. The suspect arms (eq 6; m = 2: both) re-estimate each of their
+    joints by eq 7 from the other arms' load estimate, and :func:`sequential_decision` isolates the joint
+    whose squared residual (the position part, in units of k_isolate^2 of its covariance) stays small.
+    One reading declared (and substituted by eq 7): the same detection, but an alarm is isolated by
+    :func:`isolate_by_fit` (beyond the paper: every arm is a suspect again, the declared reading refitted
+    with each candidate; eq 7 from an arm whose replacement follows the suspect's own orientation would
+    be circular).
 
-    Returns (statistic, (index, replacement) or None, new evidence (n,), new count).
+    Returns (statistic, (index, replacement) or None, new evidence (n,), new count), the replacement a
+    scalar (eq 7) or the fitted reading vector (fit).
     ``estimate_joint(f, j, reference)`` gives eq 7's replacement for joint j of arm f;
-    ``arm_estimate(f, j, value)`` arm f's load estimate with joint j replaced by value.
+    ``arm_estimate(f, j, value)`` arm f's load estimate with joint j replaced by value;
+    ``fit(mask)`` the closure fit with the readings of ``mask`` estimated.
     """
     m = est.shape[0]
     subs, unusable, healthy = _substitutions(declared, m)
@@ -182,6 +196,11 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
                 S[a, b] = S[b, a] = independent_disagreement(diff(est[a], est[b]), D[a], D[b], s2)
     stat = float(S.max() / limit)
     fires = S > limit
+    if subs:
+        if not fires.any():
+            return stat, None, np.zeros(n), 0
+        found, ev, cnt = isolate_by_fit(fit, declared, gamma2, cfg.k_isolate, evidence, count)
+        return stat, found, ev, cnt
     if len(usable) == 2:
         suspects = list(usable) if fires[usable[0], usable[1]] else []
     else:
@@ -190,11 +209,11 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
             others = [i for i in usable if i != f]
             if all(fires[f, i] for i in others) and not any(fires[a, b] for a in others for b in others if a < b):
                 suspects.append(f)
+    if not suspects:
+        return stat, None, np.zeros(n), 0
     candidates = []
     for f in suspects:
-        if f in subs:
-            continue  # an arm already carrying a replaced joint: one fault per arm
-        refs = [i for i in usable if i != f and i not in subs] or [i for i in usable if i != f]
+        refs = [i for i in usable if i != f]
         reference = _mean_pose(est[refs]) if diff is pose_difference else est[refs].mean(axis=0)
         for jj in range(3):
             idx = 3 * f + jj
@@ -203,33 +222,25 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
             value = estimate_joint(f, jj, reference)
             r = diff(reference, arm_estimate(f, jj, value))
             if gamma2 is None:
-                E_ref = estimate_jacobians(D, {**subs, f: jj}, refs)
+                E_ref = estimate_jacobians(D, {f: jj}, refs)
                 J_r = np.mean([E_ref[i] for i in refs], axis=0) - E_ref[f]
                 Cp = sigma**2 * (J_r @ J_r.T)[:2, :2]
                 score2 = float(max(r[:2] @ np.linalg.pinv(Cp, rcond=1e-9, hermitian=True) @ r[:2], 0.0)) / cfg.k_isolate**2
             else:
                 score2 = float(r @ r) / gamma2**2
             candidates.append((score2, idx, value))
-    if not suspects:
-        return stat, None, np.zeros(n), 0
-    if gamma2 is not None:  # the paper's (8)/(9) on one sample: the best joint that passes
-        passing = [c for c in candidates if c[0] < 1.0]
-        if passing:
-            best = min(passing, key=lambda c: c[0])
-            return stat, (best[1], best[2]), np.zeros(n), 0
-        return stat, None, np.zeros(n), 0
-    new_evidence = np.array(evidence, dtype=float)
-    new_count = int(count) + 1
-    for score2, idx, _ in candidates:
-        new_evidence[idx] += score2
-    mean = {idx: new_evidence[idx] / new_count for _, idx, _ in candidates}
-    accepted = [c for c in candidates if mean[c[1]] < 1.0]
-    if len(accepted) == 1:
-        # Early in an alarm, also ask the runner-up to be clearly out (ISOLATION_MARGIN) before deciding.
-        rivals = [mean[c[1]] for c in candidates if c is not accepted[0]]
-        if new_count >= ISOLATION_SETTLED or not rivals or min(rivals) >= ISOLATION_MARGIN:
-            return stat, (accepted[0][1], accepted[0][2]), np.zeros(n), 0
-    return stat, None, new_evidence, new_count
+    found, ev, cnt = sequential_decision(candidates, evidence, count, n, gamma2 is not None)
+    return stat, found, ev, cnt
+
+
+def _replace(values: np.ndarray, found) -> np.ndarray:
+    """The readings after a declaration: eq 7's one value, or the fit's whole vector."""
+    idx, replacement = found
+    if np.ndim(replacement) == 0:
+        out = values.copy()
+        out[idx] = replacement
+        return out
+    return np.array(replacement, dtype=float)
 
 
 def kinematic_fdi_step(
@@ -242,6 +253,7 @@ def kinematic_fdi_step(
     evidence=None,
     counts=(0, 0),
     actuator_faulty=None,
+    previous_theta=None,
 ) -> FdiStep:
     """One tick of the kinematic FDI (eq 6–9) and of the §5.1 reading substitution.
 
@@ -253,6 +265,9 @@ def kinematic_fdi_step(
         counts: samples in the current JPF and JVF alarms.
         actuator_faulty: (3m,) bool, joints with a declared FSJF/LJF: no JVF is declared on their arm (a
             free-swinging joint's accelerations make the arm's velocity estimates lag; one fault at a time).
+        previous_theta: (3m,) the last tick's corrected angles (``FdiStep.theta``): where the position fit
+            of two or more declared joints starts (their own readings may be far off, e.g. drifting);
+            None = from the readings.
     """
     g = geometry
     m = g.num_arms
@@ -273,8 +288,10 @@ def kinematic_fdi_step(
     new_jvf = [int(i) for i in np.flatnonzero(~np.isfinite(thd) & ~jvf & ~jpf)]
     jvf[new_jvf] = True
 
-    # --- positions: substitute declared joints (eq 7), then test (eq 6, 8) ---
-    th = _substitute_positions(th, jpf, g)
+    # --- positions: substitute declared joints (eq 7 / the fit), then test (eq 6, 8) ---
+    several = np.count_nonzero(jpf) > 1
+    base = fit_positions(th, jpf, g, cfg.sigma_q, previous_theta) if several else None
+    th = base.values if base is not None else _substitute_positions(th, jpf, g)
     ck = chain_kinematics(th, g)
 
     def pos_estimate(f, j, reference):
@@ -285,29 +302,27 @@ def kinematic_fdi_step(
         t[j] = value
         return _arm_pose(t, g, f)
 
-    stat_p, found, ev_p, count_p = _test_and_isolate(
-        ck.phi,
-        ck.D,
-        jpf,
-        cfg.sigma_q,
-        cfg.gamma_p1,
-        cfg.gamma_p2,
-        cfg,
-        pose_difference,
-        pos_estimate,
-        pos_arm,
-        evidence[:n],
-        counts[0],
-    )
+    def pos_fit(mask):
+        return fit_positions(th, mask, g, cfg.sigma_q)
+
+    p_args = (jpf, cfg.sigma_q, cfg.gamma_p1, cfg.gamma_p2, cfg)
+    if several:
+        stat_p, found, ev_p, count_p = fit_test_and_isolate(base, pos_fit, *p_args, evidence[:n], counts[0])
+    else:
+        tests = (pose_difference, pos_estimate, pos_arm, pos_fit)
+        stat_p, found, ev_p, count_p = _test_and_isolate(ck.phi, ck.D, *p_args, *tests, evidence[:n], counts[0])
     if found is not None:
         new_jpf.append(found[0])
         jpf[found[0]] = True
-        th[found[0]] = found[1]
+        th = _replace(th, found)
         ck = chain_kinematics(th, g)
 
     # --- velocities: substitute JPF- and JVF-declared joints, then test (eq 9) ---
     declared_v = jpf | jvf
-    thd = _substitute_velocities(thd, declared_v, ck, g)
+    several = np.count_nonzero(declared_v) > 1
+    thd = np.where(np.isfinite(thd), thd, 0.0)
+    base = fit_velocities(thd, declared_v, ck.D, cfg.sigma_v) if several else None
+    thd = base.values if base is not None else _substitute_velocities(thd, declared_v, ck, g)
     v_arms = np.array([arm_load_twist(ck.D[a], *thd[3 * a : 3 * a + 3]) for a in range(m)])
 
     def vel_estimate(f, j, reference):
@@ -318,21 +333,16 @@ def kinematic_fdi_step(
         t[j] = value
         return ck.D[f] @ t
 
+    def vel_fit(mask):
+        return fit_velocities(thd, mask, ck.D, cfg.sigma_v)
+
     position_alarm_open = stat_p > 1.0 and found is None
-    stat_v, found, ev_v, count_v = _test_and_isolate(
-        v_arms,
-        ck.D,
-        declared_v,
-        cfg.sigma_v,
-        cfg.gamma_v1,
-        cfg.gamma_v2,
-        cfg,
-        lambda a, b: a - b,
-        vel_estimate,
-        vel_arm,
-        evidence[n:],
-        counts[1],
-    )
+    v_args = (declared_v, cfg.sigma_v, cfg.gamma_v1, cfg.gamma_v2, cfg)
+    if several:
+        stat_v, found, ev_v, count_v = fit_test_and_isolate(base, vel_fit, *v_args, evidence[n:], counts[1])
+    else:
+        tests = (lambda a, b: a - b, vel_estimate, vel_arm, vel_fit)
+        stat_v, found, ev_v, count_v = _test_and_isolate(v_arms, ck.D, *v_args, *tests, evidence[n:], counts[1])
     if found is not None and actuator_faulty is not None:
         arm = found[0] // 3
         if np.any(np.asarray(actuator_faulty, dtype=bool)[3 * arm : 3 * arm + 3]):
@@ -342,7 +352,7 @@ def kinematic_fdi_step(
         found, ev_v, count_v = None, np.zeros(n), 0
     if found is not None:
         new_jvf.append(found[0])
-        thd[found[0]] = found[1]
+        thd = _replace(thd, found)
     return FdiStep(
         theta=th,
         theta_dot=thd,

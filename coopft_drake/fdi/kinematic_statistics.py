@@ -103,9 +103,7 @@ def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
 
 def _covariance(Da, Db, sigma2: float) -> list:
     """The 3x3 C = sigma^2 (D_a D_a^T + D_b D_b^T) on floats, from the rows of D_a and D_b."""
-    return [
-        [sigma2 * sum(Da[i][j] * Da[k][j] + Db[i][j] * Db[k][j] for j in range(3)) for k in range(3)] for i in range(3)
-    ]
+    return [[sigma2 * sum(Da[i][j] * Da[k][j] + Db[i][j] * Db[k][j] for j in range(3)) for k in range(3)] for i in range(3)]
 
 
 def independent_disagreement(d, Da, Db, sigma2: float) -> float:

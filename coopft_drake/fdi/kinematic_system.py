@@ -27,7 +27,9 @@ class KinematicFDI(LeafSystem):
     Each tick (``period``) the tests run on the current readings; the corrected outputs already replace
     the joints declared in that very tick, so the controller reading them in the same tick uses the
     estimates at once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last
-    n) was declared, NaN while none. The declarations are latched in discrete state.
+    n) was declared, NaN while none. The declarations are latched in discrete state, and so, once a JPF
+    is declared, are the corrected angles: the next tick's fit of two or more declared joints starts there
+    (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`).
     """
 
     def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float):
@@ -40,6 +42,7 @@ class KinematicFDI(LeafSystem):
         self._act = self.DeclareVectorInputPort("actuator_faults", 2 * n)
         self._decl = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
+        self._last = self.DeclareDiscreteState(BasicVector(np.full(n, np.nan)))  # corrected angles, once a JPF
         self._step = self.DeclareCacheEntry(
             "kinematic FDI step",
             ValueProducer(allocate=AbstractValue.Make(_empty_step(n)).Clone, calc=self._calc_step),
@@ -69,6 +72,7 @@ class KinematicFDI(LeafSystem):
                 ev[: 2 * self._n],
                 (int(ev[-2]), int(ev[-1])),
                 act,
+                context.get_discrete_state(self._last).value(),
             )
         )
 
@@ -83,9 +87,11 @@ class KinematicFDI(LeafSystem):
         if step.counts.any() or context.get_discrete_state(self._evidence).value().any():
             # (an update that sets nothing keeps the state: the common fault-free tick stays all zeros)
             discrete_state.get_mutable_vector(self._evidence).SetFromVector(np.concatenate([step.evidence, step.counts]))
+        decl = context.get_discrete_state(self._decl).value().copy()
+        if step.new_jpf or np.isfinite(decl[: self._n]).any():
+            discrete_state.get_mutable_vector(self._last).SetFromVector(step.theta)
         if not step.new_jpf and not step.new_jvf:
             return
-        decl = context.get_discrete_state(self._decl).value().copy()
         t = context.get_time()
         decl[step.new_jpf] = t
         decl[self._n + np.asarray(step.new_jvf, dtype=int)] = t
