@@ -129,8 +129,11 @@ def test_the_paper_budget_run_lists():
     assert all(sum(1 for s in faulty if s.fault[:2] == c) == 20 for c in classes)
     assert all(s.overrides == (json.dumps({"fdi": {"method": "paper"}}), "plant: {profile: realistic}") for s in mlp + rbfn)
     assert len({s.seed for s in mlp + rbfn}) == 310  # every run its own seed
-    mlp_d, rbfn_d = TR.training_specs(0)  # today's recipe
-    assert (len(mlp_d), len(rbfn_d), mlp_d[0].duration, mlp_d[0].overrides) == (250, 380, 4.0, ())
+    mlp_d, rbfn_d = TR.training_specs(0)  # today's recipe: + 5 reconfigured runs per known FSJF/LJF class
+    assert (len(mlp_d), len(rbfn_d), mlp_d[0].duration, mlp_d[0].overrides) == (250 + 60, 380, 4.0, ())
+    known = [s.known_faults for s in mlp_d if s.known_faults]
+    assert len(known) == 60 and {k for (k,) in known} == {(kind, j) for kind in ("FSJF", "LJF") for j in range(6)}
+    assert len({s.seed for s in mlp_d + rbfn_d}) == len(mlp_d) + len(rbfn_d)
     mlp_x, rbfn_x = TR.training_specs(0, budget="paper", mlp_runs=3, per_class=1, fault_free=2)  # explicit counts win
     assert (len(mlp_x), len(rbfn_x)) == (3, 14)
     # a paper MLP run logs 66 ticks at 0.05 s: 65 patterns, 50 x 65 = 3250 (the paper's count)

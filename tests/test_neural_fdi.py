@@ -240,7 +240,8 @@ def test_momentum_detector_runs_in_the_diagram_and_finds_the_fig3_fault():
 
 def test_online_residuals_equal_the_training_features():
     """The NeuralFDI system, fed a recorded run tick by tick, computes exactly the (accumulated) residuals
-    the RBFN was trained on (coopft_drake.fdi.dataset.residual_features): no train/online mismatch."""
+    the RBFN was trained on (coopft_drake.fdi.dataset.residual_features): no train/online mismatch (up to
+    its declaration, after which the detector holds and restarts its accumulation, BRAKE_SETTLE_TICKS)."""
     from coopft_drake.fdi import dataset as DS
     from coopft_drake.training import simulate_run
 
@@ -261,12 +262,16 @@ def test_online_residuals_equal_the_training_features():
         fdi.GetInputPort("joint_torque_commanded").FixValue(ctx, run.tau[k - 1] if k else np.zeros(6))
         ctx.SetDiscreteState(fdi.EvalUniquePeriodicDiscreteUpdate(ctx))
         if k:
+            if np.isfinite(fdi.GetOutputPort("joint_faults").Eval(ctx)).any():
+                R = R[: len(online)]
+                break
             online.append(ctx.get_discrete_state(acc_index).value().copy())
             np.testing.assert_allclose(  # the raw residual output (Fig 5) is eq 12 itself
                 fdi.GetOutputPort("residual").Eval(ctx),
                 R[k - 1] - model.residual_leak * (R[k - 2] if k > 1 else 0.0),
                 atol=1e-12,
             )
+    assert len(online) > 10
     np.testing.assert_allclose(np.array(online), R, rtol=1e-9, atol=1e-12)
 
 

@@ -79,7 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--sets", default="1,2,3", help="comma-separated sets among 1,2,3 (default 1,2,3)")
     ev.add_argument("--runs-per-class", type=int, default=30, help="runs per fault class (default 30)")
     ev.add_argument("--fault-free", type=int, default=15, help="fault-free runs per set (default 15)")
-    ev.add_argument("--faults", default="paper", help="paper (FSJF, LJF) or all (FSJF, LJF, JPF, JVF)")
+    ev.add_argument(
+        "--faults",
+        default="paper",
+        help="paper (FSJF, LJF), all (FSJF, LJF, JPF, JVF) or multi (two faults per run: joint+joint on different "
+        "arms, joint+sensor, sensor+sensor; runs last at least 5 s)",
+    )
     ev.add_argument(
         "--seed",
         metavar="S",

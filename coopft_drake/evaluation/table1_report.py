@@ -5,7 +5,7 @@ import json
 import logging
 from pathlib import Path
 
-from coopft_drake.evaluation import counting
+from coopft_drake.evaluation import counting, multi_counting
 from coopft_drake.evaluation.store import write_atomic
 from coopft_drake.evaluation.table1_specs import SETS
 
@@ -31,16 +31,17 @@ def make_table(records: list, protocol: str, params: dict) -> dict:
         "sets": [],
     }
     for set_id in sets:
-        t = counting.set_table([r for r in records if r["set"] == set_id])
-        out["sets"].append(
-            {
-                "set": set_id,
-                "load_mass": SETS[set_id][1],
-                "trajectory_group": SETS[set_id][0],
-                **t,
-                "paper": PAPER_TABLE1[set_id],
-            }
-        )
+        mine = [r for r in records if r["set"] == set_id]
+        row = {
+            "set": set_id,
+            "load_mass": SETS[set_id][1],
+            "trajectory_group": SETS[set_id][0],
+            **counting.set_table(mine),  # protocol multi: counted on each run's first fault
+            "paper": PAPER_TABLE1[set_id],
+        }
+        if protocol == "multi":
+            row["multi"] = multi_counting.multi_set_table(mine)
+        out["sets"].append(row)
     return out
 
 
@@ -111,6 +112,8 @@ def table_md(result: dict) -> str:
             lines.append(
                 f"| {s['set']} | {name} | {k['faulty_runs']} | {k['detected']} | {k['isolated']} | {_sec(k['mtd'])} |"
             )
+    if result["protocol"] == "multi":
+        lines += _multi_md(result)
     lines += ["", "## Confusion: injected kind (rows) against the first declared kind after the onset (columns)", ""]
     for s in result["sets"]:
         cols = list(next(iter(s["confusion"].values())).keys()) if s["confusion"] else []
@@ -119,3 +122,37 @@ def table_md(result: dict) -> str:
             lines.append(f"| {kind} | " + " | ".join(str(row[c]) for c in cols) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _multi_md(result: dict) -> list:
+    """Protocol multi: per fault rank, then what happened after the first reconfiguration."""
+    lines = [
+        "",
+        "## Two faults per run (protocol multi), per fault rank",
+        "",
+        "| set | pairs | rank | runs | detected | isolated | MTD |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s in result["sets"]:
+        m = s["multi"]
+        for name, block in (("all", m), *m["by_pair"].items()):
+            for rank, k in block["by_rank"].items():
+                lines.append(
+                    f"| {s['set']} | {name} | {rank} | {block['runs']} | {_pct(k['detection_rate'])} | "
+                    f"{_pct(k['isolation_rate'])} | {_sec(k['mtd'])} |"
+                )
+    lines += [
+        "",
+        "| set | pairs | runs | spurious after 1st reconfiguration | diverged | safe stops | task completed (feasible) "
+        "| safe stop (infeasible) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in result["sets"]:
+        m = s["multi"]
+        for name, b in (("all", m), *m["by_pair"].items()):
+            lines.append(
+                f"| {s['set']} | {name} | {b['runs']} | {b['spurious_runs']} ({_pct(b['spurious_rate'])}) | "
+                f"{b['diverged_runs']} | {b['safe_stops']} | {b['completed_feasible']} / {b['feasible_runs']} | "
+                f"{b['safe_stop_infeasible']} / {b['infeasible_runs']} |"
+            )
+    return lines

@@ -33,12 +33,22 @@ from coopft_drake.fdi import dataset as DS
 from coopft_drake.scenario import FDI_METHODS, PLANT_PROFILES
 
 SETS = {1: (1, 0.45), 2: (2, 0.025), 3: (2, 0.45)}  # set -> (trajectory group, load mass)
-PROTOCOLS = {"paper": ("FSJF", "LJF"), "all": ("FSJF", "LJF", "JPF", "JVF")}
+PROTOCOLS = {
+    "paper": ("FSJF", "LJF"),
+    "all": ("FSJF", "LJF", "JPF", "JVF"),
+    "multi": ("joint+joint", "joint+sensor", "sensor+sensor"),
+}
+"""protocol -> its run classes: fault kinds, or (``multi``) the pair categories of two faults per run."""
+JOINT_KINDS, SENSOR_KINDS = ("FSJF", "LJF"), ("JPF", "JVF")
+MULTI_GAP = (0.5, 2.0)
+"""[s] ``multi``: the second fault's onset follows the first's by a gap drawn in this range."""
 SENSOR_MODES = ("bias", "frozen", "drift", "noise")
 DEFAULT_DURATION = 3.0
 """[s] simulated per run: the latest onset (1.5 s) plus time to detect."""
 LATEST_ONSET = 1.5
 """[s] onsets are drawn in [0.5, LATEST_ONSET]: a run must last longer."""
+MULTI_DURATION = LATEST_ONSET + MULTI_GAP[1] + 1.5
+"""[s] the shortest ``multi`` run: the latest second onset plus time to detect and reconfigure."""
 
 
 @dataclass(frozen=True)
@@ -92,6 +102,8 @@ def set_specs(
     overrides: tuple = (),
 ) -> list:
     """The runs of one set (a pure function of its arguments); ``overrides`` go into every RunSpec."""
+    if protocol == "multi":
+        return multi_set_specs(set_id, runs_per_class, fault_free, seed, duration, split=split, overrides=overrides)
     group, load = SETS[set_id]
     base = first_run_seed(split, seed, group)
     kinds = PROTOCOLS[protocol]
@@ -126,20 +138,87 @@ def set_specs(
     return specs
 
 
+def multi_set_specs(
+    set_id: int,
+    runs_per_class: int,
+    fault_free: int,
+    seed: int,
+    duration: float,
+    *,
+    split: str = "test",
+    overrides: tuple = (),
+) -> list:
+    """The runs of one set of protocol ``multi`` (a pure function of its arguments): per pair category
+    (joint + joint on different arms, joint + sensor, sensor + sensor) and first joint index (0-5),
+    ``runs_per_class`` runs of two faults in random order, the first onset in [0.5, LATEST_ONSET] s and
+    the second MULTI_GAP later; then ``fault_free`` runs. Joint faults are FSJF or LJF, sensor faults
+    JPF or JVF with the Table 1 modes and magnitudes; two faults never share a joint. Runs last at least
+    MULTI_DURATION."""
+    group, load = SETS[set_id]
+    base = first_run_seed(split, seed, group)
+    pairs = PROTOCOLS["multi"]
+    if runs_per_class * 6 * len(pairs) + fault_free >= MAX_RUNS_PER_SET:
+        raise ValueError(f"{runs_per_class} runs per class and {fault_free} fault-free: not < {MAX_RUNS_PER_SET} runs per set")
+    duration = max(float(duration), MULTI_DURATION)
+    overrides = tuple(overrides)
+    rng = np.random.default_rng(_seed_sequence(split, seed, group, 2))
+
+    def sensor_fault(kind, idx, onset, rnd):
+        mag = float(np.exp(rng.uniform(np.log(0.05), np.log(0.5))) * rng.choice([-1.0, 1.0]))
+        return (kind, idx, onset, DS.balanced_choice(SENSOR_MODES, rnd, idx), mag)
+
+    specs, k = [], 0
+    for rnd in range(runs_per_class):
+        for pair in pairs:
+            for idx in range(6):
+                t1 = round(float(rng.uniform(0.5, LATEST_ONSET)), 3)
+                t2 = round(t1 + float(rng.uniform(*MULTI_GAP)), 3)
+                first_kind, second_kind = pair.split("+")
+                if pair == "joint+sensor" and rng.random() < 0.5:
+                    first_kind, second_kind = second_kind, first_kind  # random order
+                other = [j for j in range(6) if j != idx and (pair != "joint+joint" or j // 3 != idx // 3)]
+                idx2 = int(rng.choice(other))
+                faults = []
+                for kind_class, i, t in ((first_kind, idx, t1), (second_kind, idx2, t2)):
+                    kinds = JOINT_KINDS if kind_class == "joint" else SENSOR_KINDS
+                    kind = str(rng.choice(kinds))
+                    faults.append((kind, i, t, "bias", 0.2) if kind in JOINT_KINDS else sensor_fault(kind, i, t, rnd))
+                (kind, i, t, mode, mag), second = faults
+                specs.append(
+                    DS.RunSpec(
+                        base + k,
+                        duration,
+                        load,
+                        DS.balanced_choice((-0.1, 0.1), rnd, idx),
+                        2,
+                        (kind, i, t),
+                        fault_mode=mode,
+                        fault_magnitude=mag,
+                        overrides=overrides,
+                        more_faults=(second,),
+                    )
+                )
+                k += 1
+    for _ in range(fault_free):
+        specs.append(DS.RunSpec(base + k, duration, load, (-0.1, 0.1)[k % 2], 2, None, overrides=overrides))
+        k += 1
+    return specs
+
+
 def spec_fields(spec: DS.RunSpec) -> dict:
-    """What identifies a run in its record (checked when a saved record is read back)."""
-    fault = None
+    """What identifies a run in its record (checked when a saved record is read back): ``fault`` the first
+    fault (None: fault-free), ``faults`` every fault in onset order."""
+    faults = []
     if spec.fault is not None:
-        kind, idx, onset = spec.fault
-        fault = {"kind": kind, "arm": idx // 3 + 1, "joint": idx % 3 + 1, "onset": float(onset)}
-        if kind in ("JPF", "JVF"):
-            fault.update(mode=spec.fault_mode, magnitude=float(spec.fault_magnitude))
+        faults = [DS.fault_entry(*spec.fault, spec.fault_mode, spec.fault_magnitude)]
+        faults += [DS.fault_entry(*f) for f in spec.more_faults]
     return {
         "seed": spec.seed,
         "load_mass": spec.load_mass,
         "model_error": spec.model_error,
         "duration": spec.duration,
-        "fault": fault,
+        "fault": faults[0] if faults else None,
+        "faults": faults,
     }
 
 

@@ -67,6 +67,14 @@ class RunSpec:
     overrides: tuple = ()
     """Scenario YAML overrides applied after the run's own keys (e.g. ``plant: {profile: realistic}``)."""
 
+    more_faults: tuple = ()
+    """Further faults of the run after ``fault``, each (kind, stacked joint index, onset, mode, magnitude)
+    (mode and magnitude serve JPF/JVF only)."""
+
+    known_faults: tuple = ()
+    """Joint faults present from t = 0 and known to the controller side (``fdi.known_joint_faults``), each
+    (kind FSJF/LJF, stacked joint index): the run operates under the reconfigured law from the start."""
+
     def scenario(self, detector: str = "none") -> Scenario:
         """The run's scenario: a seeded random plan and, when the plant profile spreads start poses
         (``plant.start_spread``), a seeded random start pose with the arm bases where the nominal start
@@ -83,7 +91,10 @@ class RunSpec:
             "duration": self.duration,
             "plant": {"arms": self.arms, "load_mass": self.load_mass},
             "control": {"model_error": self.model_error, "period": self.period},
-            "fdi": {"detector": detector},
+            "fdi": {
+                "detector": detector,
+                "known_joint_faults": [{"kind": k, "arm": i // 3 + 1, "joint": i % 3 + 1} for k, i in self.known_faults],
+            },
         }
         probe = load_scenario(overrides=[json.dumps(base), *self.overrides])
         spread = np.asarray(profile_value(probe, "start_spread"), dtype=float)
@@ -120,13 +131,19 @@ class RunSpec:
             "goal": [float(g - s) for g, s in zip(plan.goal, x0, strict=True)],
             "duration": float(plan.duration),
         }
-        if self.fault is not None:
-            kind, idx, onset = self.fault
-            f = {"kind": kind, "arm": idx // 3 + 1, "joint": idx % 3 + 1, "onset": float(onset)}
-            if kind in ("JPF", "JVF"):
-                f.update(mode=self.fault_mode, magnitude=float(self.fault_magnitude))
-            spec["faults"] = [f]
+        faults = [] if self.fault is None else [(*self.fault, self.fault_mode, self.fault_magnitude)]
+        faults += [(k, i, 0.0) for k, i in self.known_faults]
+        if faults:
+            spec["faults"] = [fault_entry(*f) for f in (*faults, *self.more_faults)]
         return load_scenario(overrides=[json.dumps(spec), *self.overrides])
+
+
+def fault_entry(kind: str, idx: int, onset: float, mode: str = "bias", magnitude: float = 0.2) -> dict:
+    """The scenario's ``faults`` entry of one fault (arm and joint 1-based from the stacked index)."""
+    f = {"kind": kind, "arm": idx // 3 + 1, "joint": idx % 3 + 1, "onset": float(onset)}
+    if kind in ("JPF", "JVF"):
+        f.update(mode=mode, magnitude=float(magnitude))
+    return f
 
 
 @dataclass
@@ -172,11 +189,16 @@ def run_data(spec: RunSpec, log: dict, diverged: bool) -> RunData:
 def mlp_patterns(runs, arm: int):
     """Eq 10 patterns of one arm: X = [q_i, q̇_i, h_i, tau_i] at tick k, Y = q̇_i at tick k + 1.
 
-    Only fault-free ticks are used (both k and k + 1 labelled normal)."""
+    Only fault-free ticks of the arm are used: both k and k + 1 labelled normal, or every tick of a run
+    whose only faults are known ones of other arms (the arm then works under a reconfigured law)."""
     sl = slice(3 * arm, 3 * arm + 3)
     X, Y = [], []
     for r in runs:
         normal = r.labels == class_index(None, 0, r.spec.arms)
+        if r.spec.known_faults and r.spec.fault is None and all(i // 3 != arm for _, i in r.spec.known_faults):
+            normal = np.ones_like(normal, dtype=bool)
+        elif r.spec.known_faults:
+            normal = np.zeros_like(normal, dtype=bool)
         ok = normal[:-1] & normal[1:]
         X.append(np.hstack([r.q[:-1, sl], r.qd[:-1, sl], r.h[:-1, sl], r.tau[:-1, sl]])[ok])
         Y.append(r.qd[1:, sl][ok])
@@ -225,6 +247,7 @@ def save_runs(path, runs) -> None:
                 "period": s.period,
                 "spread": s.spread,
                 "overrides": list(s.overrides),
+                "known_faults": [list(f) for f in s.known_faults],
                 "diverged": r.diverged,
             }
         )
@@ -247,6 +270,7 @@ def load_runs(path) -> list:
                 spread=mt.get("spread", 1.0),
                 period=mt.get("period", 0.05),
                 overrides=tuple(mt.get("overrides", ())),
+                known_faults=tuple((str(k), int(i)) for k, i in mt.get("known_faults", ())),
             )
             runs.append(
                 RunData(spec, *(d[f"r{k}_{n}"] for n in ("time", "q", "qd", "h", "tau", "labels")), diverged=mt["diverged"])

@@ -60,7 +60,7 @@ class KinematicFDI(LeafSystem):
         act = None
         if self._act.HasValue(context):
             a = self._act.Eval(context)
-            act = np.isfinite(a[: self._n]) | np.isfinite(a[self._n :])
+            act = np.isfinite(a[: self._n])  # FSJF only: a locked joint is still, its arm's velocities are not disturbed
         value.set_value(
             kinematic_fdi_step(
                 self._q.Eval(context),

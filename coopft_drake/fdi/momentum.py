@@ -96,9 +96,10 @@ class MomentumFDI(ActuatorFdiSystem):
         max_faults: int = 1,
         criterion: str = "joint",
         residual_leak: float = 0.0,
+        declared=None,
     ):
         n = 3 * geometry.num_arms
-        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults, criterion, residual_leak)
+        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults, criterion, residual_leak, declared)
         self._g, self._arms, self._K = geometry, arms, float(gain)
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]
         self._prev_qd_state = self.DeclareDiscreteState(3 * n)  # previous q, q̇, h (their rate needs tau read now)

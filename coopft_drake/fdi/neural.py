@@ -48,9 +48,21 @@ __all__ = [
 ]
 
 
+BRAKE_SETTLE_TICKS = 7
+"""Ticks after the last braked one during which the detectors still hold their decision: a brake grips and
+releases over its pneumatic delay, so the first samples after a release still carry brake torque."""
+
+
 class ActuatorFdiSystem(LeafSystem):
-    """What the FSJF/LJF detectors share: the four input ports, the residual and declaration outputs, and
-    the RBFN + criterion decision on a residual (subclasses compute the residual in their tick)."""
+    """What the FSJF/LJF detectors share: the input ports, the residual and declaration outputs, and the
+    RBFN + criterion decision on a residual (subclasses compute the residual in their tick).
+
+    The residual models the arms' own dynamics, which a gripping brake is not part of: while any brake is
+    commanded (the optional ``joint_brake_commanded`` input, the supervisor's own command) and for
+    BRAKE_SETTLE_TICKS after, the residual is still computed and output, but no evidence accumulates and
+    nothing is declared (the run counters restart). The same hold follows a newly declared sensor fault
+    (the optional ``sensor_faults`` input, the kinematic FDI's declarations: the joint's readings switch to
+    estimates) and each of this detector's own declarations."""
 
     def __init__(
         self,
@@ -62,6 +74,7 @@ class ActuatorFdiSystem(LeafSystem):
         max_faults: int = 1,
         criterion: str | None = "joint",
         residual_leak: float = 0.0,
+        declared=None,
     ):
         super().__init__()
         n = int(num_joints)
@@ -76,13 +89,22 @@ class ActuatorFdiSystem(LeafSystem):
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
+        self._brake = self.DeclareVectorInputPort("joint_brake_commanded", n)
+        self._sensor = self.DeclareVectorInputPort("sensor_faults", 2 * n)
+        # [ticks the decision is still held, sensor faults declared so far]
+        self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
         self._zeta_run = self.DeclareDiscreteState(int(consecutive))  # joint criterion: zeta of the run's joint
         self._acc = self.DeclareDiscreteState(n)  # the accumulated residual (accumulate_residual)
-        self._faults = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
+        # declaration time per joint (FSJF first, LJF next), NaN while none; ``declared``: known at the start
+        initial = np.full(2 * n, np.nan) if declared is None else np.asarray(declared, dtype=float).reshape(2 * n)
+        self._faults = self.DeclareDiscreteState(BasicVector(initial))
         self._resid = self.DeclareDiscreteState(n)
         self.DeclareStateOutputPort("joint_faults", self._faults)
         self.DeclareStateOutputPort("residual", self._resid)
+        self.DeclareVectorOutputPort(
+            "fault_alarm", 1, self._calc_alarm, prerequisites_of_calc={self.xd_ticket()}
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
     @property
@@ -108,10 +130,38 @@ class ActuatorFdiSystem(LeafSystem):
     def _tick(self, context, state):
         raise NotImplementedError
 
+    def _calc_alarm(self, context, output):
+        """1.0 while the classifier's current run of samples votes for a fault not yet declared (the
+        first anomalous residual, before the criterion's d samples), else 0.0."""
+        last, count = (int(v) for v in context.get_discrete_state(self._run).value())
+        n = self._n
+        joint = last if self._criterion == "joint" else (last % n if 0 <= last < 2 * n else -1)
+        declared = np.isfinite(context.get_discrete_state(self._faults).value())
+        fresh = joint >= 0 and not (declared[joint] or declared[n + joint])
+        output.SetFromVector([1.0 if fresh and count >= 1 else 0.0])
+
+    def _braked(self, context, state) -> bool:
+        """True while a brake is commanded, at a newly declared sensor fault, or within BRAKE_SETTLE_TICKS
+        of either (updates the hold counter)."""
+        held, sensors = context.get_discrete_state(self._held).value()
+        now = float(np.isfinite(self._sensor.Eval(context)).sum()) if self._sensor.HasValue(context) else sensors
+        braked = self._brake.HasValue(context) and np.any(self._brake.Eval(context) > 0.5)
+        if braked or now != sensors:
+            state.get_mutable_vector(self._held).SetFromVector([BRAKE_SETTLE_TICKS, now])
+            return True
+        if held > 0:
+            state.get_mutable_vector(self._held).SetFromVector([held - 1, now])
+            return True
+        return False
+
     def _decide(self, context, state, r: np.ndarray, qd: np.ndarray) -> None:
         """Stores the residual, classifies [r (accumulated with the model's leak), zeta] and applies the
-        criterion (``joint`` or the paper's per-class one)."""
+        criterion (``joint`` or the paper's per-class one); while braked (:meth:`_braked`) only stores it."""
         state.get_mutable_vector(self._resid).SetFromVector(r)
+        if self._braked(context, state):
+            state.get_mutable_vector(self._run).SetFromVector([-1.0, 0.0])
+            state.get_mutable_vector(self._acc).SetFromVector(np.zeros(self._n))
+            return
         if self._leak:
             r = accumulate_residual(r, context.get_discrete_state(self._acc).value(), self._leak)
             state.get_mutable_vector(self._acc).SetFromVector(r)
@@ -136,6 +186,8 @@ class ActuatorFdiSystem(LeafSystem):
         state.get_mutable_vector(self._run).SetFromVector([k, count])
         if declared is not None:
             state.get_mutable_vector(self._faults).SetFromVector(declared)
+            held = context.get_discrete_state(self._held).value()
+            state.get_mutable_vector(self._held).SetFromVector([BRAKE_SETTLE_TICKS, held[1]])
 
 
 class NeuralFDI(ActuatorFdiSystem):
@@ -149,9 +201,12 @@ class NeuralFDI(ActuatorFdiSystem):
         - joint_velocity
         - wrist_wrench
         - joint_torque_commanded
+        - joint_brake_commanded (optional)
+        - sensor_faults (optional)
         output_ports:
         - joint_faults
         - residual
+        - fault_alarm
 
     Every ``period``: the residual of eq 12 compares the current velocities with each arm's MLP
     prediction from the previous sample's [q_i, q̇_i, h_i] and the torque commanded over the last period
@@ -174,9 +229,12 @@ class NeuralFDI(ActuatorFdiSystem):
         zeta_threshold: float = 4e-3,
         max_faults: int = 1,
         criterion: str | None = "joint",
+        declared=None,
     ):
         n = 3 * model.num_arms
-        super().__init__(n, model.rbfn, period, consecutive, zeta_threshold, max_faults, criterion, model.residual_leak)
+        super().__init__(
+            n, model.rbfn, period, consecutive, zeta_threshold, max_faults, criterion, model.residual_leak, declared
+        )
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._x = np.zeros(MLP_INPUTS)  # scratch
         self._prev = self.DeclareDiscreteState(3 * n + 1)  # [q, q̇, h] of the previous sample, valid flag

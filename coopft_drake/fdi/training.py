@@ -145,9 +145,10 @@ def train(
         mlps.append(w)
         mlp_metrics.append(m)
         log(f"MLP arm {arm + 1}: {m['patterns']} patterns, residual std {np.round(m['residual_std'], 4).tolist()} rad/s")
-    noise = kinematic_calibration(runs_mlp)
+    noise = kinematic_calibration([r for r in runs_mlp if not r.spec.known_faults])
     log(f"kinematic FDI noise (fault-free runs): sigma_q {noise['sigma_q']:.3g} rad, sigma_v {noise['sigma_v']:.3g} rad/s")
-    r_ff = np.vstack([DS.residual_features(r, mlps, zeta_threshold, leak)[0] for r in runs_mlp])
+    free_runs = [r for r in runs_mlp if not r.spec.known_faults]  # the fault-free residual's spread
+    r_ff = np.vstack([DS.residual_features(r, mlps, zeta_threshold, leak)[0] for r in free_runs])
     r_std = r_ff.std(axis=0)
     t_mlp = time.perf_counter() - t0
     if data and rbfn_path.is_file():

@@ -2,8 +2,10 @@
 
 The data budget (``budget``, :data:`BUDGETS`):
 
-- ``default`` (this project's recipe, more data where it is cheap): 250 fault-free 4 s runs for the MLPs;
-  FSJF and LJF at each joint, 30 runs each, plus 20 fault-free runs for the RBFN (380 runs of 3 s).
+- ``default`` (this project's recipe, more data where it is cheap): 250 fault-free 4 s runs for the MLPs,
+  plus 60 runs under the reconfigured law (a known FSJF or LJF at each joint from the start, 5 each; the
+  MLPs learn the healthy arms' samples); FSJF and LJF at each joint, 30 runs each, plus 20 fault-free runs
+  for the RBFN (380 runs of 3 s).
 - ``paper`` (§6): 50 fault-free runs for the MLPs, 3.325 s each so that each gives 65 patterns, 3 250 in
   all as in the paper; 240 faulty runs (FSJF and LJF at 6 joints x 20) + 20 fault-free for the RBFN (the
   paper's RBFN pattern count is not reproduced: the labelling here keeps every sample up to
@@ -45,10 +47,14 @@ class Budget:
     """Fault-free runs for the RBFN."""
     rbfn_duration: float = 3.0
     """[s] per RBFN run (onsets in [0.5, 1.5] s: coopft_drake.fdi.dataset.fault_specs)."""
+    reconfigured_per_class: int = 0
+    """MLP runs per known FSJF/LJF class (each joint, each kind) under the reconfigured law from the
+    start: the healthy arms' samples teach the MLPs the reconfigured operation, in which a later fault must
+    still be detected (0: the paper's fault-free data only)."""
 
 
 BUDGETS = {
-    "default": Budget(mlp_runs=250, mlp_duration=4.0, per_class=30, fault_free=20),
+    "default": Budget(mlp_runs=250, mlp_duration=4.0, per_class=30, fault_free=20, reconfigured_per_class=5),
     "paper": Budget(mlp_runs=50, mlp_duration=3.325, per_class=20, fault_free=20),
 }
 """The data budgets of ``coopft train --budget``. paper (§6): 50 MLP runs x 65 patterns = 3 250 (3.325 s:
@@ -65,6 +71,7 @@ RUN_KEYS = {
     "control.model_error": "the recipe's -10 % / +10 %",
     "fdi.detector": "off in every data run",
     "fdi.method": "--method",
+    "fdi.known_joint_faults": "the budget's reconfigured runs",
 }
 """Scenario keys each training run sets itself (key -> what sets it): an override of one is refused."""
 
@@ -101,6 +108,24 @@ def training_specs(
             base + k, b.mlp_duration, 0.45, (-0.1, 0.1)[k % 2], arms, None, spread=MLP_SPREAD, period=period, overrides=texts
         )
         for k in range(mlp_runs)
+    ]
+    reconfigured = [
+        (kind, idx) for _ in range(b.reconfigured_per_class) for kind in ("FSJF", "LJF") for idx in range(3 * arms)
+    ]
+    mlp += [
+        DS.RunSpec(
+            base + 400_000 + k,
+            b.mlp_duration,
+            0.45,
+            (-0.1, 0.1)[k % 2],
+            arms,
+            None,
+            spread=1.0,
+            period=period,
+            overrides=texts,
+            known_faults=(known,),
+        )
+        for k, known in enumerate(reconfigured)
     ]
     rbfn = [
         dataclasses.replace(sp, period=period, overrides=texts)

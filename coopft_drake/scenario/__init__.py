@@ -26,7 +26,15 @@ reading, overrides, the shipped scenarios, dumping).
 from coopft_drake.scenario.checks import MAX_MESSAGE_VALUE, ScenarioError
 from coopft_drake.scenario.control import CONTROLLERS, ControlConfig, SensorConfig, TrajectoryConfig
 from coopft_drake.scenario.faults import FAULT_KINDS, SENSOR_FAULT_MODES, FaultConfig, check_fault_overlaps
-from coopft_drake.scenario.fdi import DETECTORS, FDI_METHOD_PRESETS, FDI_METHODS, FdiConfig, resolve_fdi
+from coopft_drake.scenario.fdi import (
+    DETECTORS,
+    FDI_METHOD_PRESETS,
+    FDI_METHODS,
+    FdiConfig,
+    KnownJointFault,
+    joint_fault_limit,
+    resolve_fdi,
+)
 from coopft_drake.scenario.link import (
     LCM_URL_FORMS,
     LINK_FAULT_KINDS,
@@ -109,6 +117,8 @@ __all__ = [
     "load_scenario",
     "profile_value",
     "resolve_fdi",
+    "joint_fault_limit",
+    "KnownJointFault",
     "shipped_scenario_text",
     "shipped_scenarios",
     "validate",

@@ -4,7 +4,31 @@ import dataclasses
 import typing
 from dataclasses import dataclass
 
-from coopft_drake.scenario.checks import allowed_values, check_choices, choice, finite, integer_in, join
+from coopft_drake.scenario.checks import ScenarioError, allowed_values, check_choices, choice, finite, integer_in, join
+
+
+@dataclass
+class KnownJointFault:
+    """A joint fault the controller side knows of before the run (e.g. a broken joint not yet repaired):
+    the supervisor reconfigures for it at its first tick and the FSJF/LJF detector counts it as declared
+    at t = 0. Arms and joints are 1-based. It describes what the controller side is told, not the plant:
+    the plant's fault is a ``faults`` entry."""
+
+    kind: str = choice("FSJF", ("FSJF", "LJF"), "kind")
+    """FSJF (the joint swings free: §5.2 law) or LJF (the joint is locked: §5.3 law)."""
+
+    arm: int = 1
+    """Arm, 1..plant.arms."""
+
+    joint: int = 1
+    """Joint of that arm, 1..3."""
+
+    def validate(self, path: str, scenario) -> None:
+        """Raises ScenarioError naming the first bad field under ``path`` (``scenario``: the arm count)."""
+        check_choices(self, path)
+        arms = scenario.plant.arms
+        integer_in(join(path, "arm"), self.arm, 1, arms, f"1..{arms}")
+        integer_in(join(path, "joint"), self.joint, 1, 3, "1..3")
 
 
 @dataclass
@@ -44,12 +68,15 @@ class FdiConfig:
     in most of them, else FSJF (beyond the paper: the RBFN often alternates between the two kinds of the
     right joint); paper: one class wins d samples in a row. Measured side by side in docs/results.md."""
 
-    max_joint_faults: int = 1
+    max_joint_faults: typing.Optional[int] = None
     """How many FSJF/LJF the neural FDI declares in a run, an integer from 1 to plant.arms, at most one
-    per arm (paper: one fault at a time; 1). With more, an arm with a declared fault is shown to the
-    classifier as normal so a later fault of another arm can be isolated; but under the reconfigured law
-    the other arm runs outside the MLPs' fault-free training data and a working joint can be declared
-    after the first switch (docs/results.md), so this stays opt-in."""
+    per arm; null = the method's (default: plant.arms; paper: 1, the paper's one fault at a time). An arm
+    with a declared fault is shown to the classifier as normal so that a later fault of another arm can be
+    isolated; the MLPs serve the reconfigured laws too (trained on reconfigured operation, see
+    coopft_drake/fdi/training_runs.py)."""
+
+    known_joint_faults: list[KnownJointFault] = dataclasses.field(default_factory=list)
+    """Joint faults known before the run (:class:`KnownJointFault`); empty = none. At most one per joint."""
 
     zeta_threshold: float = 4.0e-3
     """delta_i [rad/s] > 0 of the RBFN's joint-at-rest indicators zeta_i = |q̇_i| < delta_i (paper: 4e-3;
@@ -87,7 +114,17 @@ class FdiConfig:
         check_choices(self, path)
         integer_in(join(path, "consecutive"), self.consecutive, 1)
         arms = scenario.plant.arms
-        integer_in(join(path, "max_joint_faults"), self.max_joint_faults, 1, arms, f"an integer from 1 to plant.arms ({arms})")
+        if self.max_joint_faults is not None:
+            integer_in(
+                join(path, "max_joint_faults"), self.max_joint_faults, 1, arms, f"an integer from 1 to plant.arms ({arms})"
+            )
+        seen = set()
+        for i, k in enumerate(self.known_joint_faults):
+            kp = f"{join(path, 'known_joint_faults')}[{i}]"
+            k.validate(kp, scenario)
+            if (k.arm, k.joint) in seen:
+                raise ScenarioError(kp, f"a second known fault of arm {k.arm} joint {k.joint}", "at most one per joint")
+            seen.add((k.arm, k.joint))
         for name in ("zeta_threshold", "k_detect", "k_isolate", "gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
             value = getattr(self, name)
             if value is not None:
@@ -102,6 +139,7 @@ FDI_METHOD_PRESETS = {
     "paper": {
         "detector": "mlp_rbfn",
         "criterion": "paper",
+        "max_joint_faults": 1,
         "consecutive": 4,
         "zeta_threshold": 4.0e-3,
         "gamma_p1": 0.05,
@@ -114,6 +152,13 @@ FDI_METHOD_PRESETS = {
 §4.2 criterion, §6 parameters d = 4, gamma_p1 = gamma_p2 = 0.05, gamma_v1 = gamma_v2 = 1.5, delta =
 4e-3). The paper method's raw residual is a property of the model (residual_leak 0), checked when the
 model is loaded (coopft_drake.fdi.neural.check_model_method)."""
+
+
+def joint_fault_limit(config: FdiConfig, arms: int) -> int:
+    """The number of FSJF/LJF a run's detector may declare: ``max_joint_faults`` of the resolved config,
+    null meaning one per arm."""
+    value = resolve_fdi(config).max_joint_faults
+    return int(arms) if value is None else int(value)
 
 
 def resolve_fdi(config: FdiConfig) -> FdiConfig:

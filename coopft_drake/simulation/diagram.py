@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink, ZeroOrderHold
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Multiplexer, VectorLogSink, ZeroOrderHold
 
 from coopft_drake.control.controller import HybridController
 from coopft_drake.control.hybrid import LoadModel, design_gains
@@ -27,7 +27,7 @@ from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import arm_inertias
 from coopft_drake.plant.station import STATION_OUTPUTS, Station, encoder_resolution, make_station
-from coopft_drake.scenario import Scenario, resolve_fdi
+from coopft_drake.scenario import Scenario, joint_fault_limit, resolve_fdi
 from coopft_drake.supervisor import Supervisor
 
 CONTROL_LOG_DELAY = 1
@@ -77,10 +77,21 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
         scenario.control.period,
         scenario.fdi.consecutive,
         scenario.fdi.zeta_threshold,
-        max_faults=scenario.fdi.max_joint_faults,
+        max_faults=joint_fault_limit(scenario.fdi, scenario.plant.arms),
         criterion=resolve_fdi(scenario.fdi).criterion,
         residual_leak=model.residual_leak,
+        declared=known_joint_faults(scenario),
     )
+
+
+def known_joint_faults(scenario: Scenario) -> np.ndarray:
+    """The ``joint_faults`` declarations (2n: FSJF first, LJF next; 0.0 = declared at t = 0, NaN = none)
+    of the scenario's ``fdi.known_joint_faults``."""
+    n = 3 * scenario.plant.arms
+    v = np.full(2 * n, np.nan)
+    for k in scenario.fdi.known_joint_faults:
+        v[(n if k.kind == "LJF" else 0) + 3 * (k.arm - 1) + (k.joint - 1)] = 0.0
+    return v
 
 
 def neural_model(scenario: Scenario) -> tuple:
@@ -102,7 +113,16 @@ def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
     (:func:`coopft_drake.scenario.resolve_fdi`)."""
     f = resolve_fdi(scenario.fdi)
     _, model = model or neural_model(scenario)
-    return NeuralFDI(model, scenario.control.period, f.consecutive, f.zeta_threshold, f.max_joint_faults, f.criterion)
+    limit = joint_fault_limit(scenario.fdi, scenario.plant.arms)
+    return NeuralFDI(
+        model,
+        scenario.control.period,
+        f.consecutive,
+        f.zeta_threshold,
+        limit,
+        f.criterion,
+        declared=known_joint_faults(scenario),
+    )
 
 
 def kinematic_noise(scenario: Scenario, model=None) -> tuple:
@@ -212,7 +232,8 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
     c = scenario.control
     plan = nominal_plan(scenario)
     detector = neural_detector(scenario)
-    supervised = detector in ("mlp_rbfn", "momentum") and scenario.reconfiguration != "none" and c.controller == "hybrid"
+    declares = detector in ("mlp_rbfn", "momentum") or bool(scenario.fdi.known_joint_faults)
+    supervised = declares and scenario.reconfiguration != "none" and c.controller == "hybrid"
     trajectory = builder.AddNamedSystem("trajectory", LoadTrajectorySource(plan, with_replan_input=supervised))
     model = neural_model(scenario) if detector == "mlp_rbfn" else None  # loaded once, for both FDIs
     fdi = builder.AddNamedSystem("kinematic_fdi", make_kinematic_fdi(scenario, cp, model))
@@ -238,6 +259,11 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), neural.GetInputPort("wrist_wrench"))
         builder.Connect(controller.GetOutputPort("joint_torque_commanded"), neural.GetInputPort("joint_torque_commanded"))
         builder.Connect(neural.GetOutputPort("joint_faults"), fdi.GetInputPort("actuator_faults"))
+        builder.Connect(fdi.GetOutputPort("sensor_faults"), neural.GetInputPort("sensor_faults"))
+    known = None
+    if neural is None and scenario.fdi.known_joint_faults:
+        known = builder.AddNamedSystem("known_joint_faults", ConstantVectorSource(known_joint_faults(scenario)))
+        builder.Connect(known.get_output_port(), fdi.GetInputPort("actuator_faults"))
     if supervised:
         sup = builder.AddNamedSystem(
             "supervisor",
@@ -257,7 +283,11 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
         if scenario.hardware:
             builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))
-        builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
+        if neural is not None:
+            builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
+            builder.Connect(sup.GetOutputPort("joint_brake_commanded"), neural.GetInputPort("joint_brake_commanded"))
+        else:  # no detector: the supervisor acts on the known faults only
+            builder.Connect(known.get_output_port(), sup.GetInputPort("joint_faults"))
         builder.Connect(fdi.GetOutputPort("joint_position_corrected"), sup.GetInputPort("joint_position"))
         builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), sup.GetInputPort("joint_velocity"))
         builder.Connect(sup.GetOutputPort("controller_mode"), controller.GetInputPort("controller_mode"))

@@ -1,0 +1,137 @@
+"""Several faults per run: the multi protocol's runs and counting, known joint faults, and the joint-fault
+detectors held while brakes grip."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from test_neural_fdi import _tiny_model
+
+from coopft_drake.evaluation import multi_counting as MC
+from coopft_drake.evaluation.table1_report import make_table, table_md
+from coopft_drake.evaluation.table1_specs import MULTI_DURATION, MULTI_GAP, PROTOCOLS, set_specs, spec_fields
+from coopft_drake.fdi.neural import BRAKE_SETTLE_TICKS, NeuralFDI
+from coopft_drake.scenario import ScenarioError, joint_fault_limit, load_scenario
+from coopft_drake.simulation.run import simulate
+
+
+def test_multi_runs_pair_two_faults_on_distinct_joints_in_random_order():
+    specs = set_specs(1, "multi", 3, 2, seed=5, duration=3.0, split="validation")
+    assert len(specs) == 3 * 6 * len(PROTOCOLS["multi"]) + 2
+    orders = set()
+    for sp in specs[:-2]:
+        f = spec_fields(sp)["faults"]
+        assert len(f) == 2 and sp.duration >= MULTI_DURATION
+        (a, b) = f
+        assert (a["arm"], a["joint"]) != (b["arm"], b["joint"])
+        assert MULTI_GAP[0] - 1e-9 <= b["onset"] - a["onset"] <= MULTI_GAP[1] + 1e-9
+        classes = ["joint" if x["kind"] in ("FSJF", "LJF") else "sensor" for x in f]
+        if classes == ["joint", "joint"]:
+            assert a["arm"] != b["arm"]  # joint + joint: different arms
+        orders.add(tuple(classes))
+        load_scenario(overrides=[__import__("json").dumps({"faults": f, "duration": sp.duration})])  # valid
+    assert {("joint", "sensor"), ("sensor", "joint")} <= orders  # both orders occur
+    assert all(spec_fields(sp)["faults"] == [] for sp in specs[-2:])
+    again = set_specs(1, "multi", 3, 2, seed=5, duration=3.0, split="validation")
+    assert [spec_fields(s) for s in again] == [spec_fields(s) for s in specs]  # a pure function
+
+
+def _record(faults, detections, reconfigurations=(), error=(0.001, 0.001)):
+    return {
+        "set": 1,
+        "fault": faults[0] if faults else None,
+        "faults": faults,
+        "detections": [dict(zip(("time", "kind", "arm", "joint"), d, strict=True)) for d in detections],
+        "reconfigurations": [dict(zip(("time", "event", "controller"), r, strict=True)) for r in reconfigurations],
+        "final_load_error": {"position": error[0], "orientation": error[1]},
+        "diverged": False,
+        "completed": True,
+        "error": None,
+    }
+
+
+F1 = {"kind": "FSJF", "arm": 1, "joint": 1, "onset": 1.0}
+F2 = {"kind": "JPF", "arm": 2, "joint": 3, "onset": 2.0}
+
+
+def test_rank_counting_follows_the_documented_rules():
+    ok = _record([F1, F2], [(1.3, "FSJF", 1, 1), (2.05, "JPF", 2, 3)], [(1.35, "passive", "passive")])
+    assert MC.rank_outcome(ok, 0) == {"detected": True, "isolated": True, "delay": pytest.approx(0.3)}
+    assert MC.rank_outcome(ok, 1) == {"detected": True, "isolated": True, "delay": pytest.approx(0.05)}
+    assert MC.spurious_after_first_reconfiguration(ok) == 0
+    # the second fault missed, a working joint declared instead after the switch: spurious
+    bad = _record([F1, F2], [(1.3, "FSJF", 1, 1), (1.9, "LJF", 2, 2)], [(1.35, "passive", "passive")])
+    assert MC.rank_outcome(bad, 1) == {"detected": False, "isolated": False, "delay": None}
+    assert MC.spurious_after_first_reconfiguration(bad) == 1
+    # isolated means: the first declaration after the onset naming no earlier fault names it
+    late = _record([F1, F2], [(1.3, "FSJF", 1, 1), (2.1, "JVF", 1, 2), (2.2, "JPF", 2, 3)], [(1.35, "passive", "passive")])
+    assert MC.rank_outcome(late, 1)["detected"] and not MC.rank_outcome(late, 1)["isolated"]
+    assert MC.task_feasible([F1, F2]) and not MC.task_feasible([dict(F1, kind="LJF"), dict(F1, kind="LJF", joint=2)])
+
+
+def test_the_multi_table_reports_per_rank_and_after_the_first_reconfiguration():
+    recs = [
+        _record([F1, F2], [(1.3, "FSJF", 1, 1), (2.05, "JPF", 2, 3)], [(1.35, "passive", "passive")]),
+        _record(
+            [F1, F2], [(1.3, "FSJF", 1, 1), (1.9, "LJF", 2, 2)], [(1.35, "passive", "passive"), (2.5, "stopped", "stopped")]
+        ),
+        _record([], []),
+    ]
+    t = make_table(recs, "multi", {})
+    m = t["sets"][0]["multi"]
+    assert m["runs"] == 2 and m["by_rank"]["second"]["detected"] == 1 and m["by_rank"]["first"]["isolation_rate"] == 1.0
+    assert m["spurious_runs"] == 1 and m["safe_stops"] == 1 and m["completed_feasible"] == 1 and m["feasible_runs"] == 2
+    assert set(m["by_pair"]) == {"joint+sensor"}
+    assert "per fault rank" in table_md(t)
+
+
+def test_known_joint_faults_are_validated_and_reconfigure_at_the_start():
+    with pytest.raises(ScenarioError, match=r"fdi.known_joint_faults\[1\]"):
+        load_scenario(overrides=["fdi: {known_joint_faults: [{kind: FSJF, arm: 1, joint: 1}, {kind: LJF, arm: 1, joint: 1}]}"])
+    with pytest.raises(ScenarioError, match=r"fdi.known_joint_faults\[0\].kind"):
+        load_scenario(overrides=["fdi: {known_joint_faults: [{kind: JPF, arm: 1, joint: 1}]}"])
+    s = load_scenario(
+        overrides=[
+            "duration: 1.0",
+            "faults: [{kind: LJF, arm: 2, joint: 1, onset: 0.0}]",
+            "fdi: {detector: none, known_joint_faults: [{kind: LJF, arm: 2, joint: 1}]}",
+        ]
+    )
+    summary = simulate(s, progress=False).summary
+    assert summary["reconfigurations"][0]["time"] == 0.0 and summary["reconfigurations"][0]["event"] == "locked"
+    assert summary["completed"] and not summary["diverged"]
+
+
+def test_one_joint_fault_per_arm_by_default_and_one_for_the_paper_method():
+    assert joint_fault_limit(load_scenario().fdi, 2) == 2
+    assert joint_fault_limit(load_scenario(overrides=["plant: {arms: 3}"]).fdi, 3) == 3
+    assert joint_fault_limit(load_scenario(overrides=["fdi: {method: paper}"]).fdi, 2) == 1
+
+
+def test_no_joint_fault_is_declared_while_a_brake_grips():
+    """A classifier that always votes a fault declares nothing while brakes are commanded, nor for
+    BRAKE_SETTLE_TICKS after; then it declares after d samples."""
+    model = _tiny_model()
+    model.rbfn.W[:] = 0.0
+    model.rbfn.W[-1, 4] = 1.0  # class 4 always wins
+    fdi = NeuralFDI(model, 0.05, consecutive=4, criterion="joint")
+    ctx = fdi.CreateDefaultContext()
+    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
+        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, 0.1))
+    fdi.GetInputPort("joint_brake_commanded").FixValue(ctx, np.ones(6))
+    sim = Simulator(fdi, ctx)
+    sim.AdvanceTo(0.51)
+    assert np.all(np.isnan(fdi.GetOutputPort("joint_faults").Eval(ctx)))
+    fdi.GetInputPort("joint_brake_commanded").FixValue(ctx, np.zeros(6))
+    release = 0.55  # the first tick without a brake
+    alarm = fdi.GetOutputPort("fault_alarm")
+    sim.AdvanceTo(release + 0.05 * (BRAKE_SETTLE_TICKS - 1) + 0.01)
+    assert alarm.Eval(ctx)[0] == 0.0  # still settling
+    sim.AdvanceTo(release + 0.05 * BRAKE_SETTLE_TICKS + 0.01)
+    assert alarm.Eval(ctx)[0] == 1.0  # the first vote for a fault: the alarm, before any declaration
+    sim.AdvanceTo(release + 0.05 * (BRAKE_SETTLE_TICKS + 2) + 0.01)
+    assert np.all(np.isnan(fdi.GetOutputPort("joint_faults").Eval(ctx)))  # settle ticks, then 3 votes
+    sim.AdvanceTo(release + 0.05 * (BRAKE_SETTLE_TICKS + 3) + 0.01)
+    faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
+    assert np.isfinite(faults[4]) and np.isnan(np.delete(faults, 4)).all()
+    assert alarm.Eval(ctx)[0] == 0.0  # declared: no longer an alarm
