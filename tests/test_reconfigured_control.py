@@ -177,4 +177,4 @@ def test_locked_joint_law_is_the_fault_free_law_without_the_locked_torques(arms)
     D = K.chain_kinematics(q, g).D
     ck = K.chain_kinematics(q, g)
     F = H.motion_wrench(ck.load_pose(), ck.load_twist(inputs[1]), desired[:3], desired[3:6], desired[6:9], fixed[0], fixed[1])
-    np.testing.assert_allclose(locked_joint_jacobian(D, locked).T @ F, H.motion_torques(D, F)[act], atol=1e-12)
+    np.testing.assert_allclose(locked_joint_jacobian(D, locked).T @ F, np.array(H.motion_torques(D, F))[act], atol=1e-12)

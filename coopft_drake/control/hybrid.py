@@ -33,7 +33,7 @@ from coopft_drake.kinematics.planar import (
     mean_load_twist,
     project_squeeze_fixed,
     rot2,
-    rotate_wrenches,
+    rotate_wrench_list,
     squeeze_projector,
     wrap_float,
 )
@@ -65,6 +65,10 @@ class HybridGains:
     squeeze_force: float
     integral_limit: float
 
+    def __post_init__(self):  # the gains as Python floats, for the per-tick law
+        object.__setattr__(self, "kp_list", np.asarray(self.kp, dtype=float).tolist())
+        object.__setattr__(self, "kv_list", np.asarray(self.kv, dtype=float).tolist())
+
 
 def design_gains(
     m_eff: np.ndarray, omega: float, zeta: float, kf: float, squeeze_force: float, anti_windup: bool = True
@@ -81,28 +85,26 @@ def design_gains(
     )
 
 
-def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel) -> np.ndarray:
+def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel) -> list:
     """Desired load wrench F = M_o a_d + b_o + K_p (x_d - x_o) + K_v (v_d - v_o) (§2, eq 3; T = I in the
     plane), the orientation error wrapped to (-pi, pi]. The load frame sits at the load's centre of mass
     (:class:`LoadModel`), so M_o = diag(m, m, I_zz) and b_o = 0 (:func:`load_mass_matrix`,
-    :func:`load_bias` with com = 0)."""
-    xo, vo, xd, vd, ad = (np.asarray(v, dtype=float).tolist() for v in (x_o, v_o, x_d, v_d, a_d))
-    kp, kv = np.asarray(gains.kp, dtype=float).tolist(), np.asarray(gains.kv, dtype=float).tolist()
-    Ma = (load.mass * ad[0], load.mass * ad[1], load.inertia_zz * ad[2])
-    dx = (xd[0] - xo[0], xd[1] - xo[1], wrap_float(xd[2] - xo[2]))
-    return np.array([Ma[i] + kp[i] * dx[i] + kv[i] * (vd[i] - vo[i]) for i in range(3)])
+    :func:`load_bias` with com = 0). Sequences of three floats in, a list out."""
+    kp, kv = gains.kp_list, gains.kv_list
+    Ma = (load.mass * a_d[0], load.mass * a_d[1], load.inertia_zz * a_d[2])
+    dx = (x_d[0] - x_o[0], x_d[1] - x_o[1], wrap_float(x_d[2] - x_o[2]))
+    return [Ma[i] + kp[i] * dx[i] + kv[i] * (v_d[i] - v_o[i]) for i in range(3)]
 
 
-def motion_torques(D, F) -> np.ndarray:
+def motion_torques(D, F) -> list:
     """tau_m = D^T F / m (eq 24 with Q = D/m, the fault-free case): each arm applies F/m at the load.
 
     Args:
-        D: (m, 3, 3) the arms' load Jacobians D_i (arrays or nested sequences).
+        D: per arm the three rows of D_i (nested sequences; an (m, 3, 3) array works too).
     """
-    Dl = np.asarray(D, dtype=float).tolist()
-    f0, f1, f2 = np.asarray(F, dtype=float).tolist()
-    m = len(Dl)
-    return np.array([(Di[0][i] * f0 + Di[1][i] * f1 + Di[2][i] * f2) / m for Di in Dl for i in range(3)])
+    f0, f1, f2 = F
+    m = len(D)
+    return [(Di[0][i] * f0 + Di[1][i] * f1 + Di[2][i] * f2) / m for Di in D for i in range(3)]
 
 
 def desired_squeeze_wrench(x_o: np.ndarray, geometry: CooperativeGeometry, force: float) -> np.ndarray:
@@ -114,18 +116,18 @@ def desired_squeeze_wrench(x_o: np.ndarray, geometry: CooperativeGeometry, force
     return squeeze_projector(x_o, geometry) @ h
 
 
-def squeeze_torques(J, h_c) -> np.ndarray:
-    """tau_s = J^T h_c, h_c already on the squeeze subspace (fault-free form of eq 28).
+def squeeze_torques(J, h_c) -> list:
+    """tau_s = J^T h_c, h_c (3m) already on the squeeze subspace (fault-free form of eq 28).
 
     Args:
-        J: (m, 3, 3) arm Jacobians at the configuration the torques are meant for (arrays or nested
-            sequences).
+        J: per arm the three rows of J_i at the configuration the torques are meant for (nested
+            sequences; an (m, 3, 3) array works too).
     """
-    Jl = np.asarray(J, dtype=float).tolist()
-    h = np.asarray(h_c, dtype=float).ravel().tolist()
-    return np.array(
-        [Ja[0][i] * h[3 * a] + Ja[1][i] * h[3 * a + 1] + Ja[2][i] * h[3 * a + 2] for a, Ja in enumerate(Jl) for i in range(3)]
-    )
+    out = []
+    for a, Ja in enumerate(J):
+        h0, h1, h2 = h_c[3 * a], h_c[3 * a + 1], h_c[3 * a + 2]
+        out += [Ja[0][i] * h0 + Ja[1][i] * h1 + Ja[2][i] * h2 for i in range(3)]
+    return out
 
 
 @dataclass(frozen=True)
@@ -135,6 +137,9 @@ class SqueezeReference:
 
     projector: np.ndarray
     desired_load_frame: np.ndarray
+
+    def __post_init__(self):  # h_sd as Python floats, for the per-tick law
+        object.__setattr__(self, "desired_load_list", np.asarray(self.desired_load_frame, dtype=float).tolist())
 
     @staticmethod
     def make(geometry: CooperativeGeometry, force: float) -> "SqueezeReference":
@@ -179,26 +184,29 @@ def hybrid_control(
         integral used in tau includes the current error, and is also the next integral. A non-finite
         input (checked first) gives NaN everywhere: the caller must not apply it.
     """
-    inputs = (theta, theta_dot, h_sensor, z, desired)
-    if not all(math.isfinite(v) for x in inputs for v in np.asarray(x, dtype=float).ravel().tolist()):
+    th, thd, hs, zl, xd = (
+        x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x] for x in (theta, theta_dot, h_sensor, z, desired)
+    )
+    if not math.isfinite(sum(th) + sum(thd) + sum(hs) + sum(zl) + sum(xd)):  # NaN and inf propagate into the sum
         n = 3 * geometry.num_arms
         return np.full(n, np.nan), np.full(n, np.nan), np.full(3, np.nan), np.full(n, np.nan)
-    theta = np.asarray(theta, dtype=float)
-    theta_dot = np.asarray(theta_dot, dtype=float)
-    desired = np.asarray(desired, dtype=float)
-    terms = arm_kinematics_terms(theta, geometry)
+    terms = arm_kinematics_terms(th, geometry)
+    m = len(terms)
     one = (1.0, 1.0, 1.0)
     D = [(*load_jacobian_rows(t), one) for t in terms]
     x_o = mean_load_pose([t[1] for t in terms])  # eq 4, mean over arms
-    v_o = mean_load_twist(D, theta_dot.tolist())  # eq 5, mean over arms
-    F = motion_wrench(x_o, v_o, desired[0:3], desired[3:6], desired[6:9], gains, load)
+    v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
+    F = motion_wrench(x_o, v_o, xd[0:3], xd[3:6], xd[6:9], gains, load)
     tau_m = motion_torques(D, F)
-    h_load = rotate_wrenches(h_sensor, [t[0][2] - x_o[2] for t in terms])  # sensor -> load axes
-    hd = squeeze.desired_load_frame
-    e = rotate_wrenches(hd - squeeze.projector @ h_load, x_o[2])
-    integral = squeeze_integral(np.asarray(z, dtype=float).tolist(), e.tolist(), gains, period)
+    h_load = rotate_wrench_list(hs, [t[0][2] - x_o[2] for t in terms])  # sensor -> load axes
+    hd = squeeze.desired_load_list
+    Ph = (squeeze.projector @ np.array(h_load)).tolist()
+    e = rotate_wrench_list([hd[k] - Ph[k] for k in range(3 * m)], [x_o[2]] * m)
+    integral = squeeze_integral(zl, e, gains, period)
     hT = 0.5 * period
-    J_pred = [(t[2], t[3], one) for t in arm_kinematics_terms(theta + hT * theta_dot, geometry)]
+    J_pred = [(t[2], t[3], one) for t in arm_kinematics_terms([th[k] + hT * thd[k] for k in range(3 * m)], geometry)]
     theta_pred = x_o[2] + hT * v_o[2]
-    h_c = project_squeeze_fixed(rotate_wrenches(hd, x_o[2]) + np.array(integral), theta_pred, squeeze.projector)
-    return tau_m + squeeze_torques(J_pred, h_c), e, np.array(x_o), np.array(integral)
+    h_sd = rotate_wrench_list(hd, [x_o[2]] * m)
+    h_c = project_squeeze_fixed([h_sd[k] + integral[k] for k in range(3 * m)], theta_pred, squeeze.projector)
+    tau_s = squeeze_torques(J_pred, h_c)
+    return np.array([tau_m[k] + tau_s[k] for k in range(3 * m)]), np.array(e), np.array(x_o), np.array(integral)

@@ -150,7 +150,7 @@ def passive_joint_control(
     z, el = np.asarray(z, dtype=float), e.tolist()
     integral = np.array(squeeze_integral((P_r @ z).tolist(), el, gains, period))
     J_pred = chain_kinematics(np.asarray(theta) + 0.5 * period * np.asarray(theta_dot), g).J
-    tau_s = squeeze_torques(J_pred, P_r @ (h_sd + integral))  # eq 28
+    tau_s = np.array(squeeze_torques(J_pred, P_r @ (h_sd + integral)))  # eq 28
     tau_s[list(passive)] = 0.0
     tau = tau + tau_s
     tau[list(locked)] = 0.0

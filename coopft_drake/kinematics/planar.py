@@ -51,6 +51,8 @@ class CooperativeGeometry:
         object.__setattr__(self, "link_lengths", np.asarray(self.link_lengths, dtype=float).reshape(3))
         if self.bases.shape != self.grasps.shape:
             raise ValueError(f"bases {self.bases.shape} and grasps {self.grasps.shape} disagree")
+        # the same values as Python floats, for the per-tick scalar kinematics (arm_kinematics_terms)
+        object.__setattr__(self, "_float_rows", (self.bases.tolist(), self.grasps.tolist(), self.link_lengths.tolist()))
 
     @property
     def num_arms(self) -> int:
@@ -83,13 +85,13 @@ def pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def arm_forward_kinematics(q_i: np.ndarray, base: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
     """End-effector pose ``[x, y, theta]`` of one planar 3R arm (direct kinematics used in eq 4), from
     :func:`arm_terms`."""
-    return np.array(arm_terms(q_i, base, (0.0, 0.0, 0.0), link_lengths)[0])
+    return np.array(arm_terms(_floats(q_i), _floats(base), (0.0, 0.0, 0.0), _floats(link_lengths))[0])
 
 
 def arm_jacobian(q_i: np.ndarray, base: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
     """Geometric Jacobian J_i (eq 1): ``[vx, vy, omega]`` of the end-effector point = J_i q̇_i, from
     :func:`arm_terms`."""
-    _, _, j0, j1, _ = arm_terms(q_i, base, (0.0, 0.0, 0.0), link_lengths)
+    _, _, j0, j1, _ = arm_terms(_floats(q_i), _floats(base), (0.0, 0.0, 0.0), _floats(link_lengths))
     return np.array([j0, j1, (1.0, 1.0, 1.0)])
 
 
@@ -108,7 +110,7 @@ def end_effector_pose_from_load(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarra
 
 def load_pose_from_arm(q_i: np.ndarray, base: np.ndarray, grasp: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
     """phi_i(q_i), eq 4: the load pose computed from the joint positions of arm i alone (:func:`arm_terms`)."""
-    return np.array(arm_terms(q_i, base, grasp, link_lengths)[1])
+    return np.array(arm_terms(_floats(q_i), _floats(base), _floats(grasp), _floats(link_lengths))[1])
 
 
 def grasp_jacobian(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
@@ -126,7 +128,8 @@ def grasp_jacobian_inverse(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
 def load_jacobian(q_i: np.ndarray, base: np.ndarray, grasp: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
     """D_i(q_i) = J_oi^{-1}(x_o) J_i(q_i), eq 5: load twist v_o = D_i q̇_i, with x_o = phi_i(q_i)
     (:func:`arm_terms`, :func:`load_jacobian_rows`)."""
-    return np.array([*load_jacobian_rows(arm_terms(q_i, base, grasp, link_lengths)), (1.0, 1.0, 1.0)])
+    terms = arm_terms(_floats(q_i), _floats(base), _floats(grasp), _floats(link_lengths))
+    return np.array([*load_jacobian_rows(terms), (1.0, 1.0, 1.0)])
 
 
 def split_arms(v: np.ndarray, num_arms: int) -> np.ndarray:
@@ -325,13 +328,14 @@ def arm_terms(q_i, base, grasp, link_lengths=UARM2_LINK_LENGTHS) -> tuple:
 
     The one implementation of the arm's kinematics: :func:`arm_forward_kinematics`, :func:`arm_jacobian`,
     :func:`load_pose_from_arm`, :func:`load_jacobian` and :func:`chain_kinematics` read their quantities
-    from it. A non-finite angle gives NaN everywhere (checked, not caught).
+    from it. Takes sequences of three floats (this runs for every arm at every tick). A non-finite angle
+    gives NaN everywhere (checked, not caught).
     """
-    q0, q1, q2 = (float(v) for v in q_i)
-    bx, by, yaw = (float(v) for v in base)
-    gx, gy, beta = (float(v) for v in grasp)
-    L0, L1, L2 = (float(v) for v in link_lengths)
-    if not (math.isfinite(q0) and math.isfinite(q1) and math.isfinite(q2)):
+    q0, q1, q2 = q_i
+    bx, by, yaw = base
+    gx, gy, beta = grasp
+    L0, L1, L2 = link_lengths
+    if not math.isfinite(q0 + q1 + q2):  # NaN and inf propagate into the sum
         nan = math.nan
         return (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan)
     a1 = yaw + q0  # cumulative joint angles + base yaw
@@ -348,16 +352,17 @@ def arm_terms(q_i, base, grasp, link_lengths=UARM2_LINK_LENGTHS) -> tuple:
     return (ex, ey, a3), (ex - rx, ey - ry, tho), j0, j1, (rx, ry)
 
 
+def _floats(v) -> list:
+    return np.asarray(v, dtype=float).ravel().tolist()
+
+
 def arm_kinematics_terms(q, geometry: CooperativeGeometry) -> list:
     """:func:`arm_terms` of every arm from the stacked joint angles (3m)."""
-    ql = q.tolist() if isinstance(q, np.ndarray) else list(q)
+    ql = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]
     if len(ql) != 3 * geometry.num_arms:
         raise ValueError(f"{len(ql)} joint angles for {geometry.num_arms} arms (expected {3 * geometry.num_arms})")
-    L = geometry.link_lengths.tolist()
-    return [
-        arm_terms(ql[3 * i : 3 * i + 3], base, grasp, L)
-        for i, (base, grasp) in enumerate(zip(geometry.bases.tolist(), geometry.grasps.tolist(), strict=True))
-    ]
+    bases, grasps, L = geometry._float_rows
+    return [arm_terms(ql[3 * i : 3 * i + 3], bases[i], grasps[i], L) for i in range(len(bases))]
 
 
 def load_jacobian_rows(term) -> tuple:
@@ -381,22 +386,28 @@ def chain_kinematics(q: np.ndarray, geometry: CooperativeGeometry) -> ChainKinem
     )
 
 
+def rotate_wrench_list(h: list, angles: list) -> list:
+    """:func:`rotate_wrenches` on Python floats: [fx, fy, mz] of arm a rotated by angles[a]."""
+    out = list(h)
+    for a, ang in enumerate(angles):
+        c, s = (math.cos(ang), math.sin(ang)) if math.isfinite(ang) else (math.nan, math.nan)
+        f0, f1 = h[3 * a], h[3 * a + 1]
+        out[3 * a], out[3 * a + 1] = c * f0 - s * f1, s * f0 + c * f1
+    return out
+
+
 def rotate_wrenches(h, angles) -> np.ndarray:
     """Stacked planar wrenches [fx, fy, mz] (3m) rotated by per-arm angles (or one angle for all), e.g.
     sensor -> world axes (the moment is unchanged)."""
-    hl = np.asarray(h, dtype=float).ravel().tolist()
+    hl = _floats(h)
     m = len(hl) // 3
-    angles = [float(angles)] * m if np.ndim(angles) == 0 else np.asarray(angles, dtype=float).tolist()
-    out = list(hl)
-    for a in range(m):
-        ang = angles[a]
-        c, s = (math.cos(ang), math.sin(ang)) if math.isfinite(ang) else (math.nan, math.nan)
-        f0, f1 = hl[3 * a], hl[3 * a + 1]
-        out[3 * a], out[3 * a + 1] = c * f0 - s * f1, s * f0 + c * f1
-    return np.array(out)
+    return np.array(rotate_wrench_list(hl, [float(angles)] * m if np.ndim(angles) == 0 else _floats(angles)))
 
 
-def project_squeeze_fixed(h: np.ndarray, theta_o: float, projector_at_zero: np.ndarray) -> np.ndarray:
+def project_squeeze_fixed(h, theta_o: float, projector_at_zero: np.ndarray) -> list:
     """P_s(x_o) h from P_s at zero load orientation: P_s depends on the load pose only through its
-    rotation, and P_s(theta) = R P_s(0) R^T with R = blockdiag(rot(theta), 1) per arm."""
-    return rotate_wrenches(projector_at_zero @ rotate_wrenches(h, -theta_o), theta_o)
+    rotation, and P_s(theta) = R P_s(0) R^T with R = blockdiag(rot(theta), 1) per arm (a list of floats)."""
+    hl = _floats(h)
+    m = len(hl) // 3
+    back = (projector_at_zero @ np.array(rotate_wrench_list(hl, [-theta_o] * m))).tolist()
+    return rotate_wrench_list(back, [theta_o] * m)
