@@ -135,3 +135,20 @@ def test_no_joint_fault_is_declared_while_a_brake_grips():
     faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
     assert np.isfinite(faults[4]) and np.isnan(np.delete(faults, 4)).all()
     assert alarm.Eval(ctx)[0] == 0.0  # declared: no longer an alarm
+
+
+def test_a_fault_set_no_law_fits_ends_in_a_logged_safe_stop_with_every_output(tmp_path):
+    """Two locked joints on one arm leave no reconfigured law (§5.3 needs at most one per arm): the
+    supervisor brakes for good, says why, and the run's outputs are all written."""
+    s = load_scenario(
+        overrides=[
+            "duration: 1.0",
+            "faults: [{kind: LJF, arm: 1, joint: 1, onset: 0.0}, {kind: LJF, arm: 1, joint: 2, onset: 0.0}]",
+            "fdi: {detector: none, known_joint_faults: [{kind: LJF, arm: 1, joint: 1}, {kind: LJF, arm: 1, joint: 2}]}",
+        ]
+    )
+    summary = simulate(s, out_dir=tmp_path, progress=False).summary
+    assert summary["safe_stop"] is not None and "locked" in summary["safe_stop"]["reason"]
+    assert summary["completed"] and not summary["diverged"]
+    for name in ("summary.json", "log.npz", "log.parquet", "transitions.parquet", "scenario.yaml"):
+        assert (tmp_path / name).is_file(), name
