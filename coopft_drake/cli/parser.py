@@ -23,6 +23,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="override YAML applied after the file, e.g. --set 'plant: {arms: 3}' (repeatable)",
     )
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--replay",
+        action="store_true",
+        help="also write DIR/replay.html (a self-contained Meshcat recording, top-down) and figures/animation.gif "
+        "(= --set 'replay: true')",
+    )
+    sim.add_argument(
+        "--meshcat",
+        action="store_true",
+        help="serve a live Meshcat view of the run (its URL on stderr; the run is paced at real time)",
+    )
+    sim.add_argument(
+        "--meshcat-port",
+        metavar="PORT",
+        type=int,
+        default=None,
+        help="port of the --meshcat server, 1024-65535 or 0 for any free one (implies --meshcat; default: the first "
+        "free one from 7000)",
+    )
 
     tr = sub.add_parser(
         "train", help="generate data, train the neural FDI (per-arm MLPs + RBFN); writes the model and a report"

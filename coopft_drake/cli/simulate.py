@@ -1,5 +1,6 @@
 """``coopft simulate`` (one scenario: summary.json, logs, figures/), ``coopft scenarios`` and ``coopft diagram``."""
 
+import dataclasses
 import json
 import shutil
 import signal
@@ -20,11 +21,19 @@ def cmd_simulate(args) -> int:
     bad_out = check_out(args.out)
     if bad_out is not None:
         return bad_input(bad_out)
+    if args.replay:
+        scenario = dataclasses.replace(scenario, replay=True)
+    meshcat = None
+    if args.meshcat or args.meshcat_port is not None:
+        meshcat, why = _open_meshcat(args.meshcat_port)
+        if meshcat is None:
+            return bad_input(why)
+        print(f"coopft: Meshcat live view at {meshcat.web_url()}", file=sys.stderr, flush=True)
     before = _summary_run_id(args.out)
     with sigterm_as_interrupt() as received:
         try:
             result = simulate(
-                scenario, out_dir=args.out, progress=not args.no_progress
+                scenario, out_dir=args.out, progress=not args.no_progress, meshcat=meshcat
             )  # writes its outputs on an interrupt too
         except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
             raise
@@ -47,6 +56,20 @@ def cmd_simulate(args) -> int:
         )
     )
     return EXIT_OK
+
+
+def _open_meshcat(port) -> tuple:
+    """(Meshcat, None) serving on ``port`` (None: the first free one from 7000), or (None, the one-line
+    reason) when the port is out of range or no port can be opened."""
+    if port is not None and port != 0 and not 1024 <= port <= 65535:
+        return None, f"--meshcat-port {port}: out of range (allowed: 1024-65535, or 0 for any free port)"
+    from coopft_drake.simulation.visualization import open_meshcat
+
+    try:
+        return open_meshcat(port), None
+    except RuntimeError as e:
+        where = f"port {port}" if port is not None else "any port from 7000"
+        return None, f"--meshcat: could not open a Meshcat server on {where} ({one_line(e)})"
 
 
 def _summary_run_id(out):

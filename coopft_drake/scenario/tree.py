@@ -55,6 +55,12 @@ class Scenario:
     joints, and the joint whose torque does not reach the wrist F/T sensor (J_f^T dh_f) is the free one;
     then the load is replanned from rest. Adds 0.2 s of braking to every FSJF (coopft_drake/supervisor)."""
 
+    replay: bool = False
+    """true: ``coopft simulate`` also writes ``replay.html`` (a self-contained Meshcat recording of the
+    run, seen from above: arms, load, desired load pose, wrist forces, declared faults, supervisor phase)
+    and ``figures/animation.gif``, both made from the logs after the run (the same as ``--replay``);
+    false: neither (the default; visualization then costs nothing)."""
+
     hardware: bool = False
     """true: the controller side talks over LCM (``lcm_url``) to a servo board (``coopft servo`` or the
     real board) instead of simulating the station in-process. The plant, sensors and ``faults`` then

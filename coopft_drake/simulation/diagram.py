@@ -205,7 +205,7 @@ class CoopftDiagram:
         return self.station.cooperative
 
 
-def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
+def build_diagram(scenario: Scenario, lcm=None, meshcat=None) -> CoopftDiagram:
     """Builds station + controller + loggers for ``scenario``.
 
     Signal path: station (plant, sensors, plant-side faults) -> kinematic FDI (JPF/JVF, §5.1 substitution)
@@ -216,6 +216,9 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
     (:func:`coopft_drake.hardware.interface.make_hardware_station`, same port names, plus ``link_status``
     into the supervisor) on ``lcm`` (a DrakeLcm; None = open ``scenario.lcm_url``), and the scenario's
     ``faults`` are dropped: they are the servo board's business.
+
+    ``meshcat`` (a pydrake Meshcat): a live top-down view of the station's ``query_object`` is added
+    (:func:`coopft_drake.simulation.visualization.add_meshcat_visualizer`); None = no visualizer system.
     """
     builder = DiagramBuilder()
     if scenario.hardware:
@@ -229,6 +232,11 @@ def build_diagram(scenario: Scenario, lcm=None) -> CoopftDiagram:
         st = make_station(scenario)
     station = builder.AddNamedSystem("station", st.diagram)
     cp = st.cooperative
+    if meshcat is not None:
+        from coopft_drake.simulation.visualization import add_meshcat_visualizer, set_top_down
+
+        set_top_down(meshcat, cp.geometry)
+        add_meshcat_visualizer(builder, station.GetOutputPort("query_object"), meshcat)
     c = scenario.control
     plan = nominal_plan(scenario)
     detector = neural_detector(scenario)

@@ -1,5 +1,5 @@
 """Writing a run's outputs as one set: summary.json, log.npz, log.parquet, transitions.parquet,
-scenario.yaml and figures/, replaced as a whole (used by simulated and hardware runs alike)."""
+scenario.yaml, figures/ and (``replay: true``) replay.html, replaced as a whole (used by simulated and hardware runs alike)."""
 
 import contextlib
 import json
@@ -18,16 +18,25 @@ from coopft_drake.simulation.run_log import write_run_tables
 log = logging.getLogger("coopft_drake")
 
 
-OUTPUT_NAMES = ("summary.json", "log.npz", "log.parquet", "transitions.parquet", "scenario.yaml", "figures")
+OUTPUT_NAMES = (
+    "summary.json",
+    "log.npz",
+    "log.parquet",
+    "transitions.parquet",
+    "scenario.yaml",
+    "figures",
+    "replay.html",
+)
 """What :func:`write_outputs` puts in a directory: one set, replaced as a whole (summary.json first out,
-last in)."""
+last in; replay.html only with ``replay: true``, and a set without it removes an older one)."""
 STAGING_PREFIX = ".coopft-tmp-"
 """Hidden folder in the output directory where a set is written before it is moved into place."""
 
 
 def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict) -> None:
     """summary.json, log.npz, log.parquet, transitions.parquet (:mod:`coopft_drake.simulation.run_log`),
-    scenario.yaml and figures/ in ``out_dir``, as one set.
+    scenario.yaml, figures/ and, with ``replay: true``, replay.html
+    (:func:`coopft_drake.simulation.visualization.write_replay`) in ``out_dir``, as one set.
 
     Everything is written first into ``out_dir/.coopft-tmp-XXXX/new/``; then, with SIGINT and SIGTERM
     held back (handed to their handlers once it is over), the old set is moved aside (summary.json
@@ -65,6 +74,14 @@ def write_outputs(out_dir: Path, built: CoopftDiagram, summary: dict, data: dict
         except Exception as e:  # a plotting problem must not lose the summary
             log.error("figures failed: %s", e)
             summary["figures_error"] = str(e)
+        if built.scenario.replay:
+            from coopft_drake.simulation.visualization import write_replay
+
+            try:
+                write_replay(new / "replay.html", built.scenario, data, summary)
+            except Exception as e:  # as for the figures: the run's other outputs stand
+                log.error("replay failed: %s", e)
+                summary["replay_error"] = str(e)
         (new / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
         with _signals_deferred():
             _swap_in(out_dir, new, old)
@@ -93,6 +110,8 @@ def _swap_in(out_dir: Path, new: Path, old: Path) -> None:
                 _rename(out_dir / name, old / name)
                 moved_out.append(name)
         for name in reversed(OUTPUT_NAMES):  # summary.json last: it marks the set complete
+            if not os.path.lexists(new / name):  # an optional member (replay.html) this set does not have
+                continue
             _rename(new / name, out_dir / name)
             moved_in.append(name)
     except BaseException:

@@ -29,22 +29,32 @@ from coopft_drake.simulation.summary import (  # noqa: F401 (the log and summary
 log = logging.getLogger("coopft_drake")
 
 
-def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResult:
+def simulate(scenario: Scenario, out_dir=None, progress: bool = True, meshcat=None) -> RunResult:
     """Runs ``scenario``; writes its outputs into ``out_dir`` if given (:func:`.outputs.write_outputs`).
 
     Divergence stops the run early (``diverged: true``); an exception inside the simulation is logged,
     recorded in the summary (``error``) and re-raised after the outputs are written. A ``hardware: true``
     scenario runs the controller side against a servo board over LCM instead
     (:func:`coopft_drake.hardware.run.simulate_hardware`).
+
+    ``meshcat`` (a pydrake Meshcat, simulated runs): the run is shown live there, paced at real time so
+    it can be watched, and left as a recording in the viewer's Animations panel; None (the default): no
+    visualizer in the diagram. ``scenario.replay`` adds replay.html and figures/animation.gif to the
+    outputs, made from the logs after the run (:mod:`coopft_drake.simulation.visualization`).
     """
     if scenario.hardware:
         from coopft_drake.hardware.run import simulate_hardware
 
+        if meshcat is not None:
+            log.warning("no live Meshcat view of a hardware run (replay: true gives its replay.html)")
         return simulate_hardware(scenario, out_dir, progress=progress)
     wall0 = time.perf_counter()
-    built = build_diagram(scenario)
+    built = build_diagram(scenario, meshcat=meshcat)
     diagram = built.diagram
     simulator = Simulator(diagram)
+    if meshcat is not None:
+        simulator.set_target_realtime_rate(1.0)
+        meshcat.StartRecording(set_visualizations_while_recording=True)
     context = simulator.get_mutable_context()
     reason: list = []
     error = None
@@ -55,6 +65,9 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True) -> RunResu
         error = e
         log.error("simulation failed at t = %.4f s: %s", context.get_time(), str(e) or type(e).__name__)
     wall = time.perf_counter() - wall0
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
     data = collect_log(built, context, truth=True)
     data.update(controller_side_final_state(built, context))
     summary = make_summary(built, data, context.get_time(), wall, error, divergence=reason[-1] if reason else None)
