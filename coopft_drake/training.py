@@ -2,7 +2,8 @@
 
 This layer sits above the simulation: :func:`simulate_run` runs one :class:`coopft_drake.fdi.dataset.RunSpec`
 through the full diagram and keeps its record (coopft_drake.fdi.dataset.run_data), :func:`generate` runs
-many on local processes, and :func:`train` is coopft_drake.fdi.training.train with its runs simulated here.
+many on local processes, and :func:`train` is coopft_drake.fdi.training.train with its runs simulated here
+(:func:`train_from_runs` the same on recorded run directories).
 """
 
 import os
@@ -33,3 +34,16 @@ def generate(specs, workers: int | None = None, progress: bool = True, desc: str
 def train(out_dir, **options) -> dict:
     """coopft_drake.fdi.training.train (same options) with the runs it needs simulated by :func:`generate`."""
     return TR.train(out_dir, generate=generate, **options)
+
+
+def train_from_runs(out_dir, directories, **options) -> dict:
+    """coopft_drake.fdi.training.train on recorded run directories (``coopft train --from-runs``: runs of
+    ``coopft simulate`` or ``coopft lcmlog``, read by coopft_drake.recorded_runs), nothing simulated; the
+    arm count, control period and plant are the runs'. Raises RecordedRunError for an unusable directory
+    or too little data (before anything is written)."""
+    from coopft_drake.recorded_runs import recorded_runs
+
+    recorded = recorded_runs(directories)
+    return TR.train(
+        out_dir, runs=recorded.runs, plant=recorded.plant, arms=recorded.num_arms, period=recorded.period, **options
+    )

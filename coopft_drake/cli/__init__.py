@@ -14,6 +14,7 @@ import sys
 
 from coopft_drake.cli.common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, bad_input, one_line
 from coopft_drake.cli.evaluate import cmd_evaluate
+from coopft_drake.cli.lcmlog import cmd_lcmlog
 from coopft_drake.cli.parser import build_parser
 from coopft_drake.cli.servo import cmd_servo
 from coopft_drake.cli.simulate import cmd_diagram, cmd_scenarios, cmd_simulate
@@ -36,6 +37,7 @@ def main(argv=None) -> int:
             "train": cmd_train,
             "evaluate": cmd_evaluate,
             "servo": cmd_servo,
+            "lcmlog": cmd_lcmlog,
         }
         return commands[args.command](args)
     except ScenarioError as e:

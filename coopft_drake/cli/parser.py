@@ -93,6 +93,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--period", type=float, default=0.05, help="control period [s] the model is for (default 0.05)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bars")
+    tr.add_argument(
+        "--from-runs",
+        metavar="DIR",
+        nargs="+",
+        default=None,
+        help="train on recorded run directories (log.parquet from coopft simulate or coopft lcmlog, faults.yaml "
+        "sidecar for hardware runs; docs/training_from_runs.md) instead of simulating; arms and period are the runs'",
+    )
 
     ev = sub.add_parser("evaluate", help="the Table 1 campaign: table.json, table.md and per-run records")
     ev.add_argument("--sets", default="1,2,3", help="comma-separated sets among 1,2,3 (default 1,2,3)")
@@ -171,4 +179,12 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument("--set", metavar="YAML", action="append", default=[], help="override YAML after the file (repeatable)")
 
     sub.add_parser("scenarios", help="list the scenarios shipped with the package, one line each")
+
+    ll = sub.add_parser(
+        "lcmlog", help="turn an lcm-logger recording of a hardware run into a run directory (log.parquet, summary.json)"
+    )
+    ll.add_argument("log", metavar="LOG", help="the lcm-logger file (servo_status_t and servo_command_t messages)")
+    ll.add_argument("--out", metavar="DIR", required=True, help="run directory to write (log.parquet, summary.json)")
+    ll.add_argument("--status-channel", metavar="CHAN", default=None, help="status channel (default COOPFT_SERVO_STATUS)")
+    ll.add_argument("--command-channel", metavar="CHAN", default=None, help="command channel (default COOPFT_SERVO_COMMAND)")
     return p

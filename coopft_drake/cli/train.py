@@ -15,6 +15,8 @@ def cmd_train(args) -> int:
     from coopft_drake.scenario import FDI_METHODS, PLANT_PROFILES
     from coopft_drake.training import train
 
+    if args.from_runs is not None:
+        return _train_from_runs(args)
     for option, value, allowed in (
         ("--budget", args.budget, BUDGETS),
         ("--method", args.method, FDI_METHODS),
@@ -92,3 +94,48 @@ def _check_run_data(data: Path) -> str | None:
         except Exception as e:  # zip/npz/json/key errors: a corrupt or foreign file
             return f"--data: {str(f)!r} is not readable run data ({type(e).__name__}: {one_line(e)})"
     return None
+
+
+FROM_RUNS_EXCLUDES = ("data", "set", "profile", "mlp_runs", "per_class", "fault_free")
+"""Options that choose or make simulated data, refused with --from-runs (the runs are the data)."""
+
+
+def _train_from_runs(args) -> int:
+    """``coopft train --from-runs DIR...``: every directory read and checked before anything is written."""
+    from coopft_drake.fdi.networks import TrainingDataError
+    from coopft_drake.fdi.training import method_residual_leak
+    from coopft_drake.recorded_runs import RecordedRunError, recorded_runs
+    from coopft_drake.training import train_from_runs
+
+    for name in FROM_RUNS_EXCLUDES:
+        if getattr(args, name) not in (None, []):
+            return bad_input(f"--{name.replace('_', '-')} with --from-runs (allowed: one or the other: the runs are the data)")
+    if args.epochs < 1:
+        return bad_input(f"--epochs must be >= 1, got {args.epochs}")
+    if args.seed < 0:
+        return bad_input(f"--seed must be >= 0, got {args.seed}")
+    try:
+        method_residual_leak(args.method, args.residual_leak)
+    except ValueError as e:
+        return bad_input(f"--method/--residual-leak: {e}")
+    try:
+        recorded_runs(args.from_runs)  # every directory and the data's size checked before any output
+    except RecordedRunError as e:
+        return bad_input(f"--from-runs: {one_line(e)}")
+    bad_out = check_out(args.out)
+    if bad_out is not None:
+        return bad_input(bad_out)
+    try:
+        train_from_runs(
+            args.out,
+            args.from_runs,
+            seed=args.seed,
+            method=args.method,
+            epochs=args.epochs,
+            residual_leak=args.residual_leak,
+            progress=not args.no_progress,
+        )
+    except (TrainingDataError, RecordedRunError) as e:
+        print(f"coopft: training stopped: {one_line(e)}", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK

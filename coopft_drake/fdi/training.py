@@ -81,7 +81,9 @@ def method_residual_leak(method: str, residual_leak: float | None = None) -> flo
 def train(
     out_dir,
     *,
-    generate,
+    generate=None,
+    runs=None,
+    plant=None,
     seed: int = 0,
     workers: int | None = None,
     arms: int = 2,
@@ -109,30 +111,46 @@ def train(
     ``budget`` "default" | "paper" (:data:`BUDGETS`; explicit ``mlp_runs``, ``per_class``, ``fault_free``
     win), ``method`` "default" | "paper" (the residual leak: :func:`method_residual_leak`), ``overrides``
     scenario YAML texts applied to every run (checked first: :func:`check_training_overrides`). With
-    ``data_dir`` the runs saved there are reused as they are (their own overrides)."""
+    ``data_dir`` the runs saved there are reused as they are (their own overrides).
+
+    With ``runs`` (recorded RunData, e.g. coopft_drake.recorded_runs; ``plant`` the PlantConfig they were
+    recorded on) nothing is simulated: the MLPs learn the fault-free ticks of every run (those before a
+    fault's onset included), the fault-free residual spread and the kinematic noise come from the
+    fault-free runs, and the RBFN learns every run with its labels; ``arms`` and ``period`` must be the
+    runs'. Budgets, counts, overrides and ``data_dir`` do not apply (the report's budget is ``recorded``)."""
     leak = method_residual_leak(method, residual_leak)
+    if runs is not None and (overrides or data_dir):
+        raise ScenarioError("--from-runs", "overrides and reused data do not apply to recorded runs")
     overrides = tuple(str(t) for t in overrides)
     data = Path(data_dir) if data_dir else None
     mlp_path = data / "mlp_runs.npz" if data else None
     rbfn_path = data / "rbfn_runs.npz" if data else None
     if data and overrides:
         raise ScenarioError("--set", "overrides do not apply to reused runs (--data): simulate new ones without --data")
-    profile = check_training_overrides(overrides, arms=arms, period=period, method=method)
-    specs_mlp, specs_rbfn = training_specs(
-        seed,
-        arms=arms,
-        period=period,
-        budget=budget,
-        method=method,
-        overrides=overrides,
-        mlp_runs=mlp_runs,
-        per_class=per_class,
-        fault_free=fault_free,
-    )
+    if runs is not None:
+        profile = plant.profile if plant is not None else "ideal"
+        budget = "recorded"
+        specs_mlp = specs_rbfn = ()
+    else:
+        profile = check_training_overrides(overrides, arms=arms, period=period, method=method)
+        specs_mlp, specs_rbfn = training_specs(
+            seed,
+            arms=arms,
+            period=period,
+            budget=budget,
+            method=method,
+            overrides=overrides,
+            mlp_runs=mlp_runs,
+            per_class=per_class,
+            fault_free=fault_free,
+        )
     t0 = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if data and mlp_path.is_file():
+    if runs is not None:
+        runs_mlp = list(runs)
+        DS.save_runs(out / "mlp_runs.npz", runs_mlp)
+    elif data and mlp_path.is_file():
         runs_mlp = DS.load_runs(mlp_path)
     else:
         runs_mlp = generate(specs_mlp, workers, progress, desc="MLP data (fault-free runs)")
@@ -145,13 +163,16 @@ def train(
         mlps.append(w)
         mlp_metrics.append(m)
         log(f"MLP arm {arm + 1}: {m['patterns']} patterns, residual std {np.round(m['residual_std'], 4).tolist()} rad/s")
-    noise = kinematic_calibration([r for r in runs_mlp if not r.spec.known_faults])
+    noise = kinematic_calibration([r for r in runs_mlp if not r.spec.known_faults], plant)
     log(f"kinematic FDI noise (fault-free runs): sigma_q {noise['sigma_q']:.3g} rad, sigma_v {noise['sigma_v']:.3g} rad/s")
-    free_runs = [r for r in runs_mlp if not r.spec.known_faults]  # the fault-free residual's spread
+    free_runs = [r for r in runs_mlp if not r.spec.known_faults and r.spec.fault is None]  # the fault-free residual's spread
     r_ff = np.vstack([DS.residual_features(r, mlps, zeta_threshold, leak)[0] for r in free_runs])
     r_std = r_ff.std(axis=0)
     t_mlp = time.perf_counter() - t0
-    if data and rbfn_path.is_file():
+    if runs is not None:
+        runs_rbfn = list(runs)
+        DS.save_runs(out / "rbfn_runs.npz", runs_rbfn)
+    elif data and rbfn_path.is_file():
         runs_rbfn = DS.load_runs(rbfn_path)
     else:
         runs_rbfn = generate(specs_rbfn, workers, progress, desc="RBFN data (faulty + fault-free runs)")
@@ -201,6 +222,7 @@ def train(
             "rbfn_fault_free_runs": len(runs_rbfn) - len(faulty),
             "rbfn_class_counts": np.bincount(L, minlength=DS.num_classes(arms)).tolist(),
             "reused_from": str(data) if data else None,
+            "recorded_runs": [r.summary.get("directory") for r in runs] if runs is not None else None,
             "run_overrides": list(runs_rbfn[0].spec.overrides) if runs_rbfn else [],
         },
         "settings": {
@@ -232,10 +254,11 @@ def train(
     return report
 
 
-def kinematic_calibration(runs) -> dict:
+def kinematic_calibration(runs, plant=None) -> dict:
     """The kinematic FDI's noise model calibrated on the readings of fault-free runs
     (:func:`coopft_drake.fdi.kinematic.calibrate_reading_noise`), stored in the model file so a run's
-    kinematic FDI never takes it from the simulator's settings."""
+    kinematic FDI never takes it from the simulator's settings. ``plant`` gives the geometry (default:
+    the first run's scenario's)."""
     from coopft_drake.fdi.kinematic import calibrate_reading_noise
     from coopft_drake.plant.cooperative import default_geometry
     from coopft_drake.scenario import FdiConfig
@@ -243,7 +266,7 @@ def kinematic_calibration(runs) -> dict:
     free = [r for r in runs if r.spec.fault is None and not r.diverged]
     if not free:
         raise ValueError("no fault-free runs to calibrate the kinematic FDI on")
-    geometry = default_geometry(free[0].spec.scenario().plant)
+    geometry = default_geometry(plant if plant is not None else free[0].spec.scenario().plant)
     return calibrate_reading_noise(
         np.vstack([r.q for r in free]), np.vstack([r.qd for r in free]), geometry, FdiConfig().k_detect
     )
