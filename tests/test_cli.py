@@ -39,6 +39,7 @@ def test_simulate_writes_summary_log_and_figures(tmp_path, capsys):
         "load_pose.png",
         "residuals.png",
         "squeeze.png",
+        "tracking_error.png",
     ]
 
 

@@ -52,7 +52,7 @@ def test_figures_notebook(short_runs, tmp_path):
     nb = execute("figures.ipynb", {"fsjf_run": str(short_runs / "fsjf"), "jpf_run": str(short_runs / "jpf")}, tmp_path)
     text = outputs_text(nb)
     assert "faults: FSJF arm 1 joint 1 at 1.0 s" in text and "faults: JPF arm 1 joint 2 at 1.0 s" in text
-    assert images(nb) == 4  # Figs 3, 4, 5, 6
+    assert images(nb) == 6  # Figs 3, 4, 5, 6, the tracking error, the faulty joint
 
 
 def test_figures_notebook_on_a_hardware_run(tmp_path):
@@ -67,4 +67,4 @@ def test_figures_notebook_on_a_hardware_run(tmp_path):
     nb = execute("figures.ipynb", {"fsjf_run": str(run), "jpf_run": str(run)}, tmp_path)
     text = outputs_text(nb)
     assert "faults: on the servo board" in text and "declared: JPF arm 1 joint 2 at 1.00 s" in text
-    assert images(nb) == 4
+    assert images(nb) == 5  # no joint fault: no faulty-joint figure

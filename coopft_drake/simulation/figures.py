@@ -1,202 +1,280 @@
-"""Figures of one run (analogues of the paper's Figs 3 and 4) and its top-down animation."""
+"""Figures of one run: analogues of the paper's Figs 3-6, the tracking error and the faulty joint.
 
+Every ``plot_*`` function takes a run's log (``log.npz`` as a dict of arrays, see
+:func:`load_figure_data`) and its ``summary.json`` and returns a matplotlib Figure, so a notebook draws
+exactly what ``coopft simulate`` writes into ``figures/``. Each figure marks the run's events
+(:func:`run_events`: fault onset, detection, confirmation by an active test, controller switch) and its
+title names the fault. Hardware runs (``fault_schedule: servo_board``) know no injected faults: their
+figures use the declared ones.
+"""
+
+import json
 from pathlib import Path
 
 import numpy as np
 
+EVENT_STYLES = {
+    "onset": {"color": "k", "linestyle": ":"},
+    "detection": {"color": "tab:red", "linestyle": ":"},
+    "confirmation": {"color": "tab:green", "linestyle": "-."},
+    "switch": {"color": "tab:blue", "linestyle": "--"},
+}
+"""How each kind of event is drawn (a vertical line)."""
+JOINT_FAULTS, SENSOR_FAULTS = ("FSJF", "LJF"), ("JPF", "JVF")
 
-def _mark_events(ax, onsets, detections, label=False):
-    """Dotted vertical lines: a = fault onset, b = first detection (as in the paper's Figs 3 and 6)."""
-    for t in onsets:
-        ax.axvline(t, color="k", linestyle=":", linewidth=1.0, label="onset (a)" if label else None)
-    for t in detections[:1]:
-        ax.axvline(t, color="r", linestyle=":", linewidth=1.0, label="detection (b)" if label else None)
+
+def load_figure_data(directory) -> tuple:
+    """(log as a dict of arrays, summary) of a run directory written by ``coopft simulate``."""
+    d = Path(directory)
+    with np.load(d / "log.npz") as log:
+        data = {k: log[k] for k in log.files}
+    summary = json.loads((d / "summary.json").read_text())
+    summary["faults_injected"] = summary.get("faults_injected") or []
+    return data, summary
 
 
-def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
-    """Writes ``load_pose.png`` (load pose vs desired, Figs 3 and 6), ``squeeze.png`` (Fig 4),
-    ``residuals.png`` when the neural FDI ran (Fig 5) and, when a sensor fault was injected,
-    ``sensor_fault.png`` (the faulty joint's reading, its correction, truth) and, with ``replay: true``,
-    ``animation.gif`` (:func:`write_animation`). A ``run_id`` in ``summary`` is written into each PNG's
-    metadata (text key ``coopft_run_id``)."""
-    import matplotlib
+def _faults(summary: dict) -> list:
+    """The run's faults: injected ones, or on a hardware run the declared ones (onset = declaration)."""
+    injected = (summary or {}).get("faults_injected") or []
+    if injected:
+        return injected
+    return [dict(d, onset=d["time"]) for d in (summary or {}).get("detections") or []]
 
-    matplotlib.use("Agg")
+
+def fault_label(summary: dict) -> str:
+    """The run's faults in words, for titles: e.g. "FSJF arm 1 joint 1 at 1.0 s"; "fault-free"."""
+    if (summary or {}).get("fault_schedule") == "servo_board":
+        declared = (summary or {}).get("detections") or []
+        return (
+            "declared " + ", ".join(f"{d['kind']} arm {d['arm']} joint {d['joint']} at {d['time']:.2f} s" for d in declared)
+            if declared
+            else "no fault declared"
+        )
+    faults = (summary or {}).get("faults_injected") or []
+    return ", ".join(f"{f['kind']} arm {f['arm']} joint {f['joint']} at {f['onset']} s" for f in faults) or "fault-free"
+
+
+def run_events(summary: dict) -> dict:
+    """{kind: times} of the events figures mark: ``onset`` (injected faults), ``detection`` (every
+    declaration), ``confirmation`` (active tests that ended), ``switch`` (controller changes)."""
+    s = summary or {}
+    recon = s.get("reconfigurations") or []
+    return {
+        "onset": sorted(f["onset"] for f in s.get("faults_injected") or []),
+        "detection": sorted(d["time"] for d in s.get("detections") or []),
+        "confirmation": sorted(r["time"] for r in recon if r.get("event") == "test"),
+        "switch": sorted(r["time"] for r in recon if r.get("event") in ("passive", "locked", "stopped")),
+    }
+
+
+def mark_events(ax, events: dict, legend: bool = False) -> None:
+    """Vertical lines at the run's events (:data:`EVENT_STYLES`), labelled once when ``legend``."""
+    for kind, times in events.items():
+        for k, t in enumerate(times):
+            ax.axvline(t, linewidth=1.0, label=kind if legend and k == 0 else None, **EVENT_STYLES[kind])
+
+
+def describe_run(summary: dict) -> str:
+    """The run in four lines: faults, declarations, reconfigurations, final load error."""
+    s = summary
+    if s.get("fault_schedule") == "servo_board":
+        f = "on the servo board (its own summary.json lists them)"
+    else:
+        f = (
+            ", ".join(f"{x['kind']} arm {x['arm']} joint {x['joint']} at {x['onset']} s" for x in s["faults_injected"])
+            or "none"
+        )
+    d = ", ".join(f"{x['kind']} arm {x['arm']} joint {x['joint']} at {x['time']:.2f} s" for x in s["detections"]) or "none"
+    r = ", ".join(f"{x['controller']} ({x.get('strategy')}) at {x['time']:.2f} s" for x in s["reconfigurations"]) or "none"
+    e = s["final_load_error"]
+    return (
+        f"faults: {f}\ndeclared: {d}\nreconfigured: {r}\n"
+        f"final load error {1e3 * e['position']:.2f} mm / {1e3 * e['orientation']:.2f} mrad, sim time {s['sim_time']} s"
+    )
+
+
+def _plt():
     import matplotlib.pyplot as plt
 
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    run_id = (summary or {}).get("run_id")
-    png_meta = {"coopft_run_id": str(run_id)} if run_id else None  # which run of a directory the PNGs are
-    t = data["true_time"]
-    pose, want = data["load_pose_true"], data["load_pose_desired"]
-    onsets = sorted({f.onset for f in scenario.faults})
-    detections = [d["time"] for d in (summary or {}).get("detections", [])]
+    return plt
+
+
+def _legend(ax, **kwargs) -> None:
+    if ax.get_legend_handles_labels()[0]:  # a fault-free run marks no events
+        ax.legend(**kwargs)
+
+
+def _finish(fig, axes, title: str):
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_load_pose(data: dict, summary: dict):
+    """Fig 3 / Fig 6 (top): the load pose against the desired one."""
+    plt = _plt()
+    t, pose, want = data["true_time"], data["load_pose_true"], data["load_pose_desired"]
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6))
     for k, (ax, label) in enumerate(zip(axes, ("x [m]", "y [m]", "theta [rad]"), strict=True)):
         ax.plot(t, pose[:, k], label="load")
         ax.plot(t, want[:, k], "--", label="desired")
-        _mark_events(ax, onsets, detections, label=(k == 0))
+        mark_events(ax, run_events(summary), legend=(k == 0))
         ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best")
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"Load pose ({scenario.plant.arms} arms, load {scenario.plant.load_mass} kg)")
-    fig.tight_layout()
-    fig.savefig(fig_dir / "load_pose.png", dpi=110, metadata=png_meta)
-    plt.close(fig)
-    written.append(fig_dir / "load_pose.png")
+    _legend(axes[0], loc="best", fontsize=7)
+    return _finish(fig, axes, f"Load pose: {fault_label(summary)}")
 
-    ts = data["time"]
-    sq = data["squeeze_wrench"]
-    m = scenario.plant.arms
+
+def plot_tracking_error(data: dict, summary: dict):
+    """The load's distance from its desired pose: position [mm] and orientation [mrad] (the desired pose
+    of each control tick carried on at its desired velocity until the next)."""
+    plt = _plt()
+    t, pose, want = data["true_time"], data["load_pose_true"], np.array(data["load_pose_desired"], dtype=float)
+    td, xd = data.get("load_desired_time"), data.get("load_desired")
+    if td is not None and len(td):  # between ticks the plan moves on at its velocity (no sawtooth of the held sample)
+        k = np.searchsorted(td, t + 1e-9) - 1
+        inside = (k >= 0) & (t <= td[-1] + (td[1] - td[0] if len(td) > 1 else 0.0))
+        ki = np.clip(k[inside], 0, len(td) - 1)
+        want[inside] = want[inside] + xd[ki, 3:6] * (t[inside] - td[ki])[:, None]
+    d = pose - want
+    d[:, 2] = np.pi - np.mod(np.pi - d[:, 2], 2.0 * np.pi)
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 4.5))
+    axes[0].plot(t, 1e3 * np.linalg.norm(d[:, :2], axis=1))
+    axes[0].set_ylabel("position error [mm]")
+    axes[1].plot(t, 1e3 * np.abs(d[:, 2]))
+    axes[1].set_ylabel("orientation error [mrad]")
+    for k, ax in enumerate(axes):
+        mark_events(ax, run_events(summary), legend=(k == 0))
+    _legend(axes[0], loc="best", fontsize=7)
+    return _finish(fig, axes, f"Tracking error: {fault_label(summary)}")
+
+
+def plot_faulty_joint(data: dict, summary: dict):
+    """The first joint fault's joint (FSJF / LJF): its angle and velocity, true and as the controller
+    read them; None when the run has no joint fault."""
+    faults = [f for f in _faults(summary) if f["kind"] in JOINT_FAULTS]
+    if not faults:
+        return None
+    plt = _plt()
+    f = faults[0]
+    j = 3 * (f["arm"] - 1) + (f["joint"] - 1)
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 4.5))
+    axes[0].plot(data["true_time"], data["q_true"][:, j], label="true")
+    axes[0].plot(data["time"], data["joint_position_measured"][:, j], ".", markersize=3, label="encoder")
+    axes[0].set_ylabel("angle [rad]")
+    if "v_true" in data:
+        axes[1].plot(data["true_time"], data["v_true"][:, j], label="true")
+    axes[1].plot(data["time"], data["joint_velocity_estimated"][:, j], ".", markersize=3, label="estimate")
+    axes[1].set_ylabel("velocity [rad/s]")
+    for k, ax in enumerate(axes):
+        mark_events(ax, run_events(summary), legend=(k == 0))
+    _legend(axes[0], loc="best", fontsize=7)
+    return _finish(fig, axes, f"Arm {f['arm']} joint {f['joint']} ({f['kind']}): {fault_label(summary)}")
+
+
+def plot_squeeze(data: dict, summary: dict):
+    """Fig 4: the squeeze components of the wrist wrenches (world axes)."""
+    plt = _plt()
+    ts, sq = data["time"], data["squeeze_wrench"]
+    m = sq.shape[1] // 3 if sq.ndim == 2 and sq.shape[1] else int((summary or {}).get("arms") or 2)
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6))
     for k, (ax, label) in enumerate(zip(axes, ("fx [N]", "fy [N]", "mz [N m]"), strict=True)):
         for i in range(m):
             ax.plot(ts, sq[:, 3 * i + k] if len(sq) else np.zeros(0), label=f"arm {i + 1}")
-        _mark_events(ax, onsets, detections)
+        mark_events(ax, run_events(summary))
         ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best")
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Squeeze components of the wrist wrenches (world axes)")
-    fig.tight_layout()
-    fig.savefig(fig_dir / "squeeze.png", dpi=110, metadata=png_meta)
-    plt.close(fig)
-    written.append(fig_dir / "squeeze.png")
-
-    if "residual" in data and len(data["residual"]):
-        # Fig 5: the residual components until the detection (all of them when none)
-        tr, res = data["residual_time"], data["residual"]
-        t_end = detections[0] if detections else tr[-1]
-        sel = tr <= t_end + 1e-9
-        fig, ax = plt.subplots(figsize=(7, 3.5))
-        for j in range(res.shape[1]):
-            ax.plot(tr[sel], res[sel, j], label=f"arm {j // 3 + 1} joint {j % 3 + 1}")
-        _mark_events(ax, onsets, detections)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("residual r = q̇ - MLP [rad/s]")
-        ax.set_title("Neural FDI residuals (eq 12) until the detection")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=7, ncol=2)
-        fig.tight_layout()
-        fig.savefig(fig_dir / "residuals.png", dpi=110, metadata=png_meta)
-        plt.close(fig)
-        written.append(fig_dir / "residuals.png")
-
-    sensor = [f for f in scenario.faults if f.kind in ("JPF", "JVF")]
-    if sensor:
-        f = sensor[0]
-        idx = 3 * (f.arm - 1) + (f.joint - 1)
-        pos = f.kind == "JPF"
-        key, corr, true, unit = (
-            ("joint_position_measured", "joint_position_corrected", "q_true", "rad")
-            if pos
-            else ("joint_velocity_estimated", "joint_velocity_corrected", "v_true", "rad/s")
-        )
-        fig, ax = plt.subplots(figsize=(7, 3.5))
-        ax.plot(data["true_time"], data[true][:, idx], label="true")
-        ax.plot(data["time"], data[key][:, idx], ".", markersize=3, label="reading")
-        ax.plot(data[f"{corr}_time"], data[corr][:, idx], "-", label="used by the controller (FDI-corrected)")
-        _mark_events(ax, [f.onset], detections)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(f"arm {f.arm} joint {f.joint} [{unit}]")
-        ax.set_title(f"{f.kind} ({f.mode}, magnitude {f.magnitude:g})")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        fig.savefig(fig_dir / "sensor_fault.png", dpi=110, metadata=png_meta)
-        plt.close(fig)
-        written.append(fig_dir / "sensor_fault.png")
-    if scenario.replay:  # drawing the GIF costs about what the PNGs cost: only when views were asked for
-        written.append(write_animation(fig_dir / "animation.gif", data, scenario, summary))
-    return written
+    _legend(axes[0], loc="best", fontsize=7)
+    return _finish(fig, axes, f"Squeeze components of the wrist wrenches: {fault_label(summary)}")
 
 
-ANIMATION_MAX_FRAMES = 100
-"""Frames of ``animation.gif`` at most (spread evenly over the run)."""
-ANIMATION_FPS = 10.0
-"""[frames/s] of ``animation.gif``'s playback and, up to ANIMATION_MAX_FRAMES, of its sampling."""
+def plot_residuals(data: dict, summary: dict):
+    """Fig 5: the neural FDI residuals (eq 12) and the commanded torques; None without the neural FDI."""
+    if "residual" not in data or not len(data["residual"]):
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
+    for j in range(data["residual"].shape[1]):
+        axes[0].plot(data["residual_time"], data["residual"][:, j], label=f"a{j // 3 + 1}j{j % 3 + 1}")
+    axes[0].set_ylabel("residual [rad/s]")
+    tau = data["joint_torque_commanded"]
+    for j in range(tau.shape[1]):
+        axes[1].step(data["joint_torque_commanded_time"], tau[:, j], where="post", label=f"a{j // 3 + 1}j{j % 3 + 1}")
+    axes[1].set_ylabel("torque [N m]")
+    for ax in axes:
+        mark_events(ax, run_events(summary))
+        _legend(ax, fontsize=6, ncol=3)
+    return _finish(fig, axes, f"Neural FDI residuals and commanded torques: {fault_label(summary)}")
 
 
-def arm_points(q: np.ndarray, geometry) -> np.ndarray:
-    """(m, 4, 2) base and the three joint-chain points (joints 2, 3, wrist) of each arm at stacked joint
-    angles ``q`` (the planar direct kinematics of eq 4: cumulative angles from the base yaw)."""
-    m = geometry.num_arms
-    pts = np.zeros((m, 4, 2))
-    for i in range(m):
-        bx, by, yaw = geometry.bases[i]
-        a = yaw + np.cumsum(q[3 * i : 3 * i + 3])
-        steps = geometry.link_lengths[:, None] * np.stack([np.cos(a), np.sin(a)], axis=1)
-        pts[i] = np.vstack([[bx, by], [bx, by] + np.cumsum(steps, axis=0)])
-    return pts
+def plot_sensor_fault(data: dict, summary: dict):
+    """Fig 6: the load pose and the first sensor fault's reading, the FDI's estimate and the truth;
+    None when the run has no sensor fault."""
+    faults = [f for f in _faults(summary) if f["kind"] in SENSOR_FAULTS]
+    if not faults:
+        return None
+    plt = _plt()
+    f = faults[0]
+    j = 3 * (f["arm"] - 1) + (f["joint"] - 1)
+    position = f["kind"] == "JPF"
+    reading, corrected, true, unit = (
+        ("joint_position_measured", "joint_position_corrected", "q_true", "rad")
+        if position
+        else ("joint_velocity_estimated", "joint_velocity_corrected", "v_true", "rad/s")
+    )
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(7, 8))
+    for k, (ax, label) in enumerate(zip(axes[:3], ("x [m]", "y [m]", "theta [rad]"), strict=True)):
+        ax.plot(data["true_time"], data["load_pose_true"][:, k], label="load")
+        ax.plot(data["true_time"], data["load_pose_desired"][:, k], "--", label="desired")
+        ax.set_ylabel(label)
+    ax = axes[3]
+    if true in data:
+        ax.plot(data["true_time"], data[true][:, j], label="true")
+    ax.plot(data["time"], data[reading][:, j], ".", markersize=3, label="reading")
+    ax.plot(data[f"{corrected}_time"], data[corrected][:, j], label="used (FDI estimate)")
+    ax.set_ylabel(f"arm {f['arm']} joint {f['joint']} [{unit}]")
+    for k, a in enumerate(axes):
+        mark_events(a, run_events(summary), legend=(k == 0))
+    _legend(axes[0], loc="best", fontsize=7)
+    _legend(axes[3], loc="best", fontsize=7)
+    return _finish(fig, axes, f"{f['kind']}: {fault_label(summary)}")
 
 
-def write_animation(path: Path, data: dict, scenario, summary=None) -> Path:
-    """Writes ``path`` (animation.gif): the run seen from above, drawn with matplotlib from the logs
-    (``q_true``/``true_time``, ``load_pose_desired``, the declarations of ``summary["detections"]``):
-    the arms as polylines, the load's pose (a bar along its x axis between the grasps) and the desired
-    one dashed, a declared fault's joint marked in red from its declaration, the time in the title. At
-    most ANIMATION_MAX_FRAMES frames at ANIMATION_FPS (the same figure as ``replay.html``, for readers
-    who stay in a notebook or a file browser)."""
+FIGURES = (
+    ("load_pose.png", plot_load_pose),
+    ("tracking_error.png", plot_tracking_error),
+    ("squeeze.png", plot_squeeze),
+    ("residuals.png", plot_residuals),
+    ("faulty_joint.png", plot_faulty_joint),
+    ("sensor_fault.png", plot_sensor_fault),
+)
+"""What :func:`write_figures` writes: file name and the function that draws it (None: not for this run)."""
+
+
+def write_figures(fig_dir: Path, data: dict, scenario, summary=None) -> list:
+    """Writes the :data:`FIGURES` that apply to the run into ``fig_dir`` and, with ``replay: true``,
+    ``animation.gif`` (:func:`coopft_drake.simulation.animation.write_animation`). A ``run_id`` in
+    ``summary`` is written into each PNG's metadata (text key ``coopft_run_id``)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from PIL import Image
+    plt = _plt()
+    summary = summary or {}
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    run_id = summary.get("run_id")
+    png_meta = {"coopft_run_id": str(run_id)} if run_id else None  # which run of a directory the PNGs are
+    written = []
+    for name, plot in FIGURES:
+        fig = plot(data, summary)
+        if fig is None:
+            continue
+        fig.savefig(fig_dir / name, dpi=110, metadata=png_meta)
+        plt.close(fig)
+        written.append(fig_dir / name)
+    if scenario.replay:  # drawing the GIF costs about what the PNGs cost: only when views were asked for
+        from coopft_drake.simulation.animation import write_animation
 
-    from coopft_drake.plant.cooperative import default_geometry
-    from coopft_drake.simulation.visualization import top_down_view
-
-    geometry = default_geometry(scenario.plant)
-    t_log, q_log = np.asarray(data["true_time"]), np.asarray(data["q_true"])
-    desired, pose_true = np.asarray(data["load_pose_desired"]), np.asarray(data["load_pose_true"])
-    n = int(min(ANIMATION_MAX_FRAMES, max(1, np.floor(t_log[-1] * ANIMATION_FPS) + 1))) if len(t_log) else 1
-    rows = np.linspace(0, max(len(t_log) - 1, 0), n).round().astype(int)
-    detections = [d for d in (summary or {}).get("detections", []) if d.get("arm") and d.get("joint")]
-    half_bar = float(np.max(np.linalg.norm(geometry.grasps[:, :2], axis=1)))  # load origin to a grasp
-
-    fig, ax = plt.subplots(figsize=(4.0, 3.0), dpi=80)
-    center, half_x, half_y = top_down_view(geometry)
-    ax.set_xlim(center[0] - half_x, center[0] + half_x)
-    ax.set_ylim(center[1] - half_y, center[1] + half_y)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{scenario.plant.arms} arms, seen from above", fontsize=9)
-    style = {"animated": True}  # drawn per frame over the static background (blitting)
-    arms = [ax.plot([], [], "-o", color="#cc7f19", linewidth=3, markersize=3, **style)[0] for _ in range(geometry.num_arms)]
-    (want,) = ax.plot([], [], "--", color="#1ab233", linewidth=2, alpha=0.6, label="desired load", **style)
-    (load,) = ax.plot([], [], "-", color="#1ab233", linewidth=4, label="load", **style)
-    (fault,) = ax.plot([], [], "o", color="red", markersize=8, label="declared fault", **style)
-    clock = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top", **style)
-    ax.legend(handles=[load, want, fault], loc="upper right", fontsize=6)
-    fig.tight_layout()
-    canvas = fig.canvas
-    canvas.draw()
-    background = canvas.copy_from_bbox(fig.bbox)
-
-    def bar(pose):
-        x, y, th = pose
-        d = half_bar * np.array([np.cos(th), np.sin(th)])
-        return [x - d[0], x + d[0]], [y - d[1], y + d[1]]
-
-    frames = []
-    for r in rows:
-        t = float(t_log[r]) if len(t_log) else 0.0
-        pts = arm_points(q_log[r], geometry) if len(q_log) else np.zeros((geometry.num_arms, 4, 2))
-        for i, line in enumerate(arms):
-            line.set_data(pts[i, :, 0], pts[i, :, 1])
-        load.set_data(*bar(pose_true[r]))
-        want.set_data(*bar(desired[r]))
-        marks = [pts[d["arm"] - 1, d["joint"] - 1] for d in detections if d["time"] <= t + 1e-9]
-        fault.set_data([p[0] for p in marks], [p[1] for p in marks])
-        clock.set_text(f"t = {t:.2f} s")
-        canvas.restore_region(background)
-        for artist in (*arms, want, load, fault, clock):
-            ax.draw_artist(artist)
-        rgb = Image.frombuffer("RGBA", canvas.get_width_height(), bytes(canvas.buffer_rgba())).convert("RGB")
-        frames.append(rgb.quantize(colors=32))
-    plt.close(fig)
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / ANIMATION_FPS), loop=0)
-    return Path(path)
+        written.append(write_animation(fig_dir / "animation.gif", data, scenario, summary))
+    return written
