@@ -68,3 +68,15 @@ def test_figures_notebook_on_a_hardware_run(tmp_path):
     text = outputs_text(nb)
     assert "faults: on the servo board" in text and "declared: JPF arm 1 joint 2 at 1.00 s" in text
     assert images(nb) == 5  # no joint fault: no faulty-joint figure
+
+
+def test_your_stack_notebook(tmp_path):
+    """A user's own diagram from make_station(builder=...) and add_controller_side: three arms, another
+    load and geometry, a plain Simulator with Meshcat; the FSJF is declared and the load moves."""
+    nb = execute("your_stack.ipynb", {"duration": 2.0, "arms": 3}, tmp_path)
+    text = outputs_text(nb)
+    assert "supervisor" in text and "neural_fdi" in text and "station" in text
+    assert "declared (kind, arm, joint, time): [('FSJF', 2, 3," in text
+    assert "Meshcat: http" in text
+    final = next(line for line in text.splitlines() if line.startswith("final error"))
+    assert float(final.split()[6]) < 5.0  # [mm]: the task went on after the switch

@@ -49,6 +49,7 @@ from coopft_drake.faults.schedule import schedule_from_scenario
 from coopft_drake.plant.actuator import ActuatorModel
 from coopft_drake.plant.brakes import RELEASED_VELOCITY, JointBrakes
 from coopft_drake.plant.cooperative import CooperativePlant, actuation_order, add_cooperative_plant
+from coopft_drake.plant.meshcat import add_meshcat_visualizer, set_top_down
 from coopft_drake.plant.realism import resolve_realism
 from coopft_drake.scenario import Scenario
 from coopft_drake.sensors.encoders import JointEncoders
@@ -62,10 +63,21 @@ STATION_OUTPUTS = ("joint_position_measured", "joint_velocity_estimated", "wrist
 
 @dataclass
 class Station:
-    """The station diagram and the handles the run loop needs."""
+    """The station diagram and the handles the run loop needs.
+
+    Attributes:
+        diagram: the station, a Diagram named ``station`` with the ports of :data:`STATION_OUTPUTS`,
+            ``joint_torque_commanded``, ``joint_brake_commanded`` (optional), ``plant_state`` and
+            ``query_object``.
+        cooperative: the plant and its geometry (:class:`CooperativePlant`).
+        system: the station as added to the caller's builder (``make_station(builder=...)``), else None.
+        visualizer: the MeshcatVisualizer added for ``make_station(meshcat=...)``, else None.
+    """
 
     diagram: Diagram
     cooperative: CooperativePlant
+    system: object = None
+    visualizer: object = None
 
     @property
     def plant(self):
@@ -77,8 +89,13 @@ def encoder_resolution(counts_per_rev: int) -> float:
     return 2.0 * np.pi / counts_per_rev
 
 
-def make_station(scenario: Scenario) -> Station:
-    """Builds the simulated station diagram (named ``station``) from the scenario."""
+def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, meshcat=None) -> Station:
+    """Builds the simulated station diagram (named ``station``) from the scenario.
+
+    With ``builder`` the station is also added to it (``Station.system``), for a user's own diagram;
+    with ``meshcat`` (a pydrake Meshcat) a top-down MeshcatVisualizer of its scene graph is added: to
+    ``builder`` when given, else inside the station diagram (coopft_drake.plant.meshcat)."""
+    outer = builder
     builder = DiagramBuilder()
     realism = resolve_realism(scenario)
     cp = add_cooperative_plant(builder, scenario.plant, realism)
@@ -158,9 +175,19 @@ def make_station(scenario: Scenario) -> Station:
     builder.ExportOutput(ft.GetOutputPort("wrench_measured"), "wrist_wrench_measured")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(cp.scene_graph.get_query_output_port(), "query_object")
+    visualizer = None
+    if meshcat is not None:
+        set_top_down(meshcat, cp.geometry)
+        if outer is None:
+            visualizer = add_meshcat_visualizer(builder, cp.scene_graph.get_query_output_port(), meshcat)
     diagram = builder.Build()
     diagram.set_name("station")
-    return Station(diagram=diagram, cooperative=cp)
+    station = Station(diagram=diagram, cooperative=cp, visualizer=visualizer)
+    if outer is not None:
+        station.system = outer.AddNamedSystem("station", diagram)
+        if meshcat is not None:
+            station.visualizer = add_meshcat_visualizer(outer, station.system.GetOutputPort("query_object"), meshcat)
+    return station
 
 
 def _on_step(duration: float, time_step: float) -> float:

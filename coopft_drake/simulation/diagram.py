@@ -1,173 +1,33 @@
-"""One builder for the whole diagram of a scenario."""
+"""One builder for the whole diagram of a scenario: the station, the controller side
+(coopft_drake.simulation.controller_side) and the logs."""
 
 import dataclasses
-import logging
 from dataclasses import dataclass, field
 
-import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Multiplexer, VectorLogSink, ZeroOrderHold
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink, ZeroOrderHold
 
-from coopft_drake.control.controller import HybridController
-from coopft_drake.control.hybrid import LoadModel, design_gains
-from coopft_drake.control.joint_hold import JointHoldController
-from coopft_drake.control.trajectory import LoadPlan, LoadTrajectorySource, quintic_plan
-from coopft_drake.fdi.kinematic import KinematicFdiConfig, reading_noise
-from coopft_drake.fdi.kinematic_system import KinematicFDI
-from coopft_drake.fdi.momentum import MomentumFDI
-from coopft_drake.fdi.neural import (
-    ModelError,
-    NeuralFDI,
-    check_model_method,
-    default_model_path,
-    fdi_model_path,
-    load_model,
+from coopft_drake.plant.meshcat import add_meshcat_visualizer, set_top_down
+from coopft_drake.plant.station import STATION_OUTPUTS, Station, make_station
+from coopft_drake.scenario import Scenario
+from coopft_drake.simulation.controller_side import (  # noqa: F401 (the factories' names, re-exported)
+    ControllerSide,
+    add_controller_side,
+    check_model_period,
+    kinematic_noise,
+    known_joint_faults,
+    make_hybrid_controller,
+    make_kinematic_fdi,
+    make_momentum_fdi,
+    make_neural_fdi,
+    neural_detector,
+    neural_model,
+    nominal_plan,
 )
-from coopft_drake.kinematics.arm_dynamics import load_space_inertia
-from coopft_drake.kinematics.planar import load_mass_matrix
-from coopft_drake.plant.cooperative import arm_inertias
-from coopft_drake.plant.station import STATION_OUTPUTS, Station, encoder_resolution, make_station
-from coopft_drake.scenario import Scenario, joint_fault_limit, resolve_fdi
-from coopft_drake.supervisor import Supervisor
 
 CONTROL_LOG_DELAY = 1
 """Control-rate logs publish at tick k + 1 what the tick-k updates stored (held samples, controller and
 trajectory state); :func:`coopft_drake.simulation.run.collect_log` shifts their times back by one period."""
-
-
-def neural_detector(scenario: Scenario) -> str:
-    """The FSJF/LJF detector the scenario gets ("auto" resolved; fdi.method paper: mlp_rbfn)."""
-    d = resolve_fdi(scenario.fdi).detector
-    if d != "auto":
-        return d
-    if scenario.fdi.model or fdi_model_path(scenario.fdi, scenario.plant.arms, profile=scenario.plant.profile).is_file():
-        return "mlp_rbfn"
-    profile = scenario.plant.profile
-    logging.getLogger("coopft_drake").warning(
-        "no neural FDI model shipped for %d arms and the %s plant: FSJF/LJF are not detected (train one with "
-        "`coopft train --arms %d%s`)",
-        scenario.plant.arms,
-        profile,
-        scenario.plant.arms,
-        " --profile realistic" if profile == "realistic" else "",
-    )
-    return "none"
-
-
-def check_model_period(path, model, period: float) -> None:
-    """The MLPs predict one control period ahead and the RBFN learned residuals of that period: a model
-    serves only the period it was trained at."""
-    if abs(model.control_period - period) > 1e-12:
-        raise ModelError(
-            f"{path} was trained at control.period {model.control_period} s, the scenario has {period} s "
-            f"(train one with `coopft train --period {period}`)"
-        )
-
-
-def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
-    """The momentum-observer baseline: the nominal arm model with the scenario's model error."""
-    path = scenario.fdi.model or default_model_path(scenario.plant.arms, "momentum")
-    model = load_model(path, scenario.plant.arms)
-    check_model_period(path, model, scenario.control.period)
-    arms = [a.scaled(1.0 + scenario.control.model_error) for a in arm_inertias(cp)]
-    return MomentumFDI(
-        cp.geometry,
-        arms,
-        model.rbfn,
-        scenario.control.period,
-        scenario.fdi.consecutive,
-        scenario.fdi.zeta_threshold,
-        max_faults=joint_fault_limit(scenario.fdi, scenario.plant.arms),
-        criterion=resolve_fdi(scenario.fdi).criterion,
-        residual_leak=model.residual_leak,
-        declared=known_joint_faults(scenario),
-    )
-
-
-def known_joint_faults(scenario: Scenario) -> np.ndarray:
-    """The ``joint_faults`` declarations (2n: FSJF first, LJF next; 0.0 = declared at t = 0, NaN = none)
-    of the scenario's ``fdi.known_joint_faults``."""
-    n = 3 * scenario.plant.arms
-    v = np.full(2 * n, np.nan)
-    for k in scenario.fdi.known_joint_faults:
-        v[(n if k.kind == "LJF" else 0) + 3 * (k.arm - 1) + (k.joint - 1)] = 0.0
-    return v
-
-
-def neural_model(scenario: Scenario) -> tuple:
-    """(path, model) of the neural FDI model the scenario uses (``fdi.model``, or the one shipped for its
-    arm count, method and plant profile), checked against the control period and the method
-    (:func:`coopft_drake.fdi.neural.check_model_method`)."""
-    f = resolve_fdi(scenario.fdi)
-    m = scenario.plant.arms
-    path = fdi_model_path(f, m, profile=scenario.plant.profile)
-    model = load_model(path, m)
-    check_model_period(path, model, scenario.control.period)
-    check_model_method(path, model, f.method)
-    return path, model
-
-
-def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
-    """The neural FDI with the scenario's model (:func:`neural_model`; ``model`` = an already loaded
-    ``(path, model)``), criterion, d and delta after the method's preset
-    (:func:`coopft_drake.scenario.resolve_fdi`)."""
-    f = resolve_fdi(scenario.fdi)
-    _, model = model or neural_model(scenario)
-    limit = joint_fault_limit(scenario.fdi, scenario.plant.arms)
-    return NeuralFDI(
-        model,
-        scenario.control.period,
-        f.consecutive,
-        f.zeta_threshold,
-        limit,
-        f.criterion,
-        declared=known_joint_faults(scenario),
-    )
-
-
-def kinematic_noise(scenario: Scenario, model=None) -> tuple:
-    """(sigma_q, sigma_v, source) of the kinematic FDI's noise model: the calibration on fault-free data
-    stored in the neural FDI model the run uses (``coopft train`` makes it); without a model, the
-    encoder's datasheet values (resolution and ``sensors.position_noise_std``: a bring-up default, logged
-    as such, which a calibrated deployment never uses). ``model``: an already loaded ``(path, model)``
-    of :func:`neural_model`."""
-    if neural_detector(scenario) == "mlp_rbfn":
-        path, model = model or neural_model(scenario)
-        noise = model.meta.get("kinematic_noise")
-        if noise is None:
-            raise ModelError(f"{path} holds no kinematic FDI noise calibration (retrain it with `coopft train`)")
-        return float(noise["sigma_q"]), float(noise["sigma_v"]), f"calibrated ({path})"
-    se = scenario.sensors
-    sigma_q, sigma_v = reading_noise(
-        encoder_resolution(se.encoder_counts_per_rev), se.position_noise_std, scenario.control.period
-    )
-    return sigma_q, sigma_v, "datasheet"
-
-
-def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
-    """The kinematic FDI with its noise model from :func:`kinematic_noise` (``model``: as there)."""
-    sigma_q, sigma_v, _ = kinematic_noise(scenario, model)
-    f = resolve_fdi(scenario.fdi)  # fdi.method paper: the paper's Euclidean gammas unless the scenario sets them
-    cfg = KinematicFdiConfig(sigma_q, sigma_v, f.k_detect, f.k_isolate, f.gamma_p1, f.gamma_p2, f.gamma_v1, f.gamma_v2)
-    return KinematicFDI(cp.geometry, cfg, scenario.control.period)
-
-
-def nominal_plan(scenario: Scenario) -> LoadPlan:
-    """The scenario's desired load motion: rest-to-rest quintic from the initial pose by ``trajectory.goal``."""
-    x0 = np.asarray(scenario.plant.load_initial_pose, dtype=float)
-    return quintic_plan(x0, x0 + np.asarray(scenario.trajectory.goal, dtype=float), scenario.trajectory.duration)
-
-
-def make_hybrid_controller(scenario: Scenario, cp) -> HybridController:
-    """The hybrid controller with gains designed on the controller's (possibly wrong) model."""
-    c = scenario.control
-    scale = 1.0 + c.model_error
-    load_izz = cp.load_body.default_rotational_inertia().get_moments()[2]
-    load = LoadModel(mass=scenario.plant.load_mass * scale, inertia_zz=load_izz * scale)
-    arms = [a.scaled(scale) for a in arm_inertias(cp)]
-    m_eff = load_space_inertia(cp.q0, cp.geometry, arms, load_mass_matrix(np.zeros(3), load.mass, load.inertia_zz))
-    gains = design_gains(m_eff, c.motion_omega, c.motion_zeta, c.squeeze_kf, c.squeeze_force, c.squeeze_anti_windup)
-    return HybridController(cp.geometry, gains, load, c.period)
 
 
 @dataclass(frozen=True)
@@ -218,7 +78,8 @@ def build_diagram(scenario: Scenario, lcm=None, meshcat=None) -> CoopftDiagram:
     ``faults`` are dropped: they are the servo board's business.
 
     ``meshcat`` (a pydrake Meshcat): a live top-down view of the station's ``query_object`` is added
-    (:func:`coopft_drake.simulation.visualization.add_meshcat_visualizer`); None = no visualizer system.
+    (:func:`coopft_drake.plant.meshcat.add_meshcat_visualizer`); None = no visualizer system. The
+    controller side is :func:`coopft_drake.simulation.controller_side.add_controller_side`.
     """
     builder = DiagramBuilder()
     if scenario.hardware:
@@ -228,78 +89,17 @@ def build_diagram(scenario: Scenario, lcm=None, meshcat=None) -> CoopftDiagram:
         scenario = dataclasses.replace(scenario, faults=[])
         lcm = open_lcm(scenario.lcm_url) if lcm is None else lcm
         st = make_hardware_station(scenario, lcm, add_cooperative_plant(DiagramBuilder(), scenario.plant))
+        station = builder.AddNamedSystem("station", st.diagram)
+        if meshcat is not None:
+            set_top_down(meshcat, st.cooperative.geometry)
+            add_meshcat_visualizer(builder, station.GetOutputPort("query_object"), meshcat)
     else:
-        st = make_station(scenario)
-    station = builder.AddNamedSystem("station", st.diagram)
+        st = make_station(scenario, builder=builder, meshcat=meshcat)
+        station = st.system
     cp = st.cooperative
-    if meshcat is not None:
-        from coopft_drake.simulation.visualization import add_meshcat_visualizer, set_top_down
-
-        set_top_down(meshcat, cp.geometry)
-        add_meshcat_visualizer(builder, station.GetOutputPort("query_object"), meshcat)
-    c = scenario.control
-    plan = nominal_plan(scenario)
-    detector = neural_detector(scenario)
-    declares = detector in ("mlp_rbfn", "momentum") or bool(scenario.fdi.known_joint_faults)
-    supervised = declares and scenario.reconfiguration != "none" and c.controller == "hybrid"
-    trajectory = builder.AddNamedSystem("trajectory", LoadTrajectorySource(plan, with_replan_input=supervised))
-    model = neural_model(scenario) if detector == "mlp_rbfn" else None  # loaded once, for both FDIs
-    fdi = builder.AddNamedSystem("kinematic_fdi", make_kinematic_fdi(scenario, cp, model))
-    builder.Connect(station.GetOutputPort("joint_position_measured"), fdi.GetInputPort("joint_position_measured"))
-    builder.Connect(station.GetOutputPort("joint_velocity_estimated"), fdi.GetInputPort("joint_velocity_estimated"))
-    if c.controller == "hybrid":
-        controller = builder.AddNamedSystem("controller", make_hybrid_controller(scenario, cp))
-        builder.Connect(trajectory.GetOutputPort("load_desired"), controller.GetInputPort("load_desired"))
-        builder.Connect(station.GetOutputPort("wrist_wrench_measured"), controller.GetInputPort("wrist_wrench"))
-    else:
-        bias = c.hold_bias_torque or None
-        controller = builder.AddNamedSystem("controller", JointHoldController(cp.q0, c.hold_kp, c.hold_kd, c.period, bias))
-    builder.Connect(fdi.GetOutputPort("joint_position_corrected"), controller.GetInputPort("joint_position"))
-    builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), controller.GetInputPort("joint_velocity"))
-    builder.Connect(controller.GetOutputPort("joint_torque_commanded"), station.GetInputPort("joint_torque_commanded"))
-    neural = None
-    if detector in ("mlp_rbfn", "momentum"):
-        neural = builder.AddNamedSystem(
-            "neural_fdi", make_neural_fdi(scenario, cp, model) if detector == "mlp_rbfn" else make_momentum_fdi(scenario, cp)
-        )
-        builder.Connect(fdi.GetOutputPort("joint_position_corrected"), neural.GetInputPort("joint_position"))
-        builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), neural.GetInputPort("joint_velocity"))
-        builder.Connect(station.GetOutputPort("wrist_wrench_measured"), neural.GetInputPort("wrist_wrench"))
-        builder.Connect(controller.GetOutputPort("joint_torque_commanded"), neural.GetInputPort("joint_torque_commanded"))
-        builder.Connect(neural.GetOutputPort("joint_faults"), fdi.GetInputPort("actuator_faults"))
-        builder.Connect(fdi.GetOutputPort("sensor_faults"), neural.GetInputPort("sensor_faults"))
-    known = None
-    if neural is None and scenario.fdi.known_joint_faults:
-        known = builder.AddNamedSystem("known_joint_faults", ConstantVectorSource(known_joint_faults(scenario)))
-        builder.Connect(known.get_output_port(), fdi.GetInputPort("actuator_faults"))
-    if supervised:
-        sup = builder.AddNamedSystem(
-            "supervisor",
-            Supervisor(
-                cp.geometry,
-                plan.goal,
-                plan.t0 + plan.duration,
-                c.period,
-                scenario.reconfiguration,
-                cp.joint_lower,
-                cp.joint_upper,
-                link_input=scenario.hardware,
-                active_isolation=scenario.active_isolation,
-            ),
-        )
-        builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))
-        if scenario.hardware:
-            builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))
-        builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))
-        if neural is not None:
-            builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
-            builder.Connect(sup.GetOutputPort("joint_brake_commanded"), neural.GetInputPort("joint_brake_commanded"))
-        else:  # no detector: the supervisor acts on the known faults only
-            builder.Connect(known.get_output_port(), sup.GetInputPort("joint_faults"))
-        builder.Connect(fdi.GetOutputPort("joint_position_corrected"), sup.GetInputPort("joint_position"))
-        builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), sup.GetInputPort("joint_velocity"))
-        builder.Connect(sup.GetOutputPort("controller_mode"), controller.GetInputPort("controller_mode"))
-        builder.Connect(sup.GetOutputPort("replan"), trajectory.GetInputPort("replan"))
+    side = add_controller_side(builder, station, scenario, cp)
+    c, trajectory, fdi, controller = scenario.control, side.trajectory, side.kinematic_fdi, side.controller
+    neural, sup, supervised = side.neural_fdi, side.supervisor, side.supervisor is not None
 
     # Logging. Every control-rate signal goes through two logs (each logger and hold is one more system
     # the simulator visits at every plant step, so they are grouped): what the controller side reads
