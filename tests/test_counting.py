@@ -99,3 +99,36 @@ def test_at_goal_needs_the_final_error_within_tolerance_and_no_safe_stop():
     assert not at_goal(ok | {"final_load_error": {"position": 0.001, "orientation": 0.03}})
     assert not at_goal(ok | {"reconfigurations": [{"controller": "stopped"}]})
     assert not at_goal(ok | {"final_load_error": None}) and not at_goal(ok | {"diverged": True})
+
+
+def _with(record, reconfigurations):
+    return record | {"reconfigurations": reconfigurations}
+
+
+def test_isolation_counted_from_the_confirmed_declaration():
+    """The first reconfiguration after the onset that answers a fault: an active test's corrected kind
+    counts, the FDI's first declaration does not; a cancelled declaration is no isolation."""
+    corrected = _with(
+        rec("LJF", 1, 1, 1.0, [(1.3, "FSJF", 1, 1)]),
+        [
+            {"time": 1.35, "event": "brake", "controller": "braking"},
+            {"time": 1.5, "event": "test", "controller": "testing", "outcome": "kind corrected"},
+            {"time": 1.5, "event": "locked", "controller": "locked", "fault": "LJF arm 1 joint 1"},
+        ],
+    )
+    assert not counting.is_isolated(corrected) and counting.is_isolated_confirmed(corrected)
+    assert counting.confirmed_isolation(corrected) == {"time": 1.5, "kind": "LJF", "arm": 1, "joint": 1}
+    assert counting.time_to_confirmed_isolation(corrected) == pytest.approx(0.5)
+    passive = _with(
+        rec("FSJF", 2, 3, 1.0, [(1.2, "FSJF", 2, 3)]), [{"time": 1.25, "event": "passive", "fault": "FSJF arm 2 joint 3"}]
+    )
+    cancelled = _with(
+        rec(None, detections=[(2.0, "FSJF", 1, 2)]),
+        [{"time": 2.05, "event": "brake"}, {"time": 2.5, "event": "test"}, {"time": 2.5, "event": "cancelled"}],
+    )
+    t = counting.set_table([corrected, passive, cancelled, rec("LJF", 2, 1, 1.0, [])])
+    assert (t["isolated"], t["isolated_confirmed"], t["isolation_rate_confirmed"]) == (1, 2, pytest.approx(2 / 3))
+    assert t["mean_time_to_confirmed_isolation"] == pytest.approx((0.5 + 0.25) / 2)
+    assert (t["false_alarms"], t["false_alarms_cancelled"], t["false_reconfigurations"]) == (1, 1, 0)
+    assert t["by_kind"]["LJF"]["isolated_confirmed"] == 1 and t["by_kind"]["LJF"]["mean_time_to_confirmed_isolation"] == 0.5
+    assert counting.confirmed_isolation(RECORDS[0]) is None  # no reconfigurations recorded

@@ -33,3 +33,21 @@ def test_without_the_truth_nothing_is_judged_but_this_sides_decisions_are_listed
     assert [(d["kind"], d["arm"], d["joint"]) for d in hw["detections"]] == [("JPF", 1, 2)]
     assert [r["strategy"] for r in hw["reconfigurations"]] == ["estimated_reading"]
     assert list(hw) == list(fault_fields(s, _data(onset - 0.5)))  # the same fields, in the same order
+
+
+def test_time_to_confirmed_isolation_is_the_first_switch_after_an_active_test():
+    from coopft_drake.simulation.summary import active_test_fields
+
+    s = default_scenario()  # FSJF arm 1 joint 1 at 1 s
+    data = _data(np.inf) | {"time": np.linspace(0.0, 5.0, 101)}
+    out = fault_fields(s, data)
+    assert out["time_to_confirmed_isolation"] is None and out["confirmed_isolation"] is None
+    assert out["active_test"] is None
+    rc = [
+        {"time": 1.4, "event": "brake"},
+        {"time": 1.7, "event": "test", "outcome": "confirmed"},
+        {"time": 1.7, "event": "passive", "fault": "FSJF arm 1 joint 1"},
+    ]
+    test = active_test_fields(rc, data)
+    assert (test["start"], test["end"], test["outcome"]) == (1.4, 1.7, "confirmed")
+    assert test["test_motion"] == {"position": 0.0, "orientation": 0.0}

@@ -207,30 +207,15 @@ def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog, tmp_path):
     assert s["safe_stop"] is not None and s["safe_stop"]["reason"] == StopReason.TRACKING_LOST.label
     assert "safe stop" in caplog.text
     t, v = r.log["true_time"], r.log["v_true"]
-    # every joint held by its brake (a near-rigid SAP actuator: it creeps by torque / BRAKE_KD)
-    assert np.abs(v[t > s["safe_stop"]["time"] + 0.1]).max() < 2e-5
+    # every joint held by its brake (a near-rigid SAP actuator: it creeps by torque / BRAKE_KD) once the
+    # chain's motion at the stop has died out
+    assert np.abs(v[t > s["safe_stop"]["time"] + 0.2]).max() < 2e-5
 
 
-def test_active_test_decision_finds_the_joint_whose_torque_does_not_reach_the_sensor():
-    from coopft_drake.kinematics.planar import chain_kinematics
-
-    J = chain_kinematics(Q0, G).J[0]
-    tau = np.array(L.TEST_TORQUE)
-    for dead in range(3):
-        applied = tau.copy()
-        applied[dead] = 0.0
-        dh = np.linalg.solve(J.T, applied)  # tau = J^T h for the arm with a fixed end
-        for declared in range(3):
-            j, outcome, response = checks.active_test_decision(J, dh, tau, declared)
-            assert j == dead and outcome.label == ("confirmed" if declared == dead else "re-isolated")
-            np.testing.assert_allclose(response, np.where(np.arange(3) == dead, 0.0, 1.0), atol=1e-12)
-    j, outcome, _ = checks.active_test_decision(J, np.linalg.solve(J.T, tau), tau, 1)  # every joint works
-    assert (j, outcome.label) == (1, "inconclusive")
-    j, outcome, _ = checks.active_test_decision(J, np.full(3, np.nan), tau, 2)  # no reading
-    assert (j, outcome.label) == (2, "inconclusive")
-
-
-def test_active_test_sequence_brakes_the_other_arm_and_pulses_the_declared_arm():
+def test_active_test_sequence_through_the_leaf_system():
+    """The LeafSystem keeps the test's state in its context: STOP, then C_k for the declared joint (arm 2
+    braked except joint 2, arm 1 free) with the drive on arm 1; a chain that does not move is a locked
+    joint (the test's whole logic: tests/test_active_isolation.py)."""
     sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto", active_isolation=True)
     ctx = sup.CreateDefaultContext()
     sup.GetInputPort("joint_position").FixValue(ctx, Q0)
@@ -242,29 +227,21 @@ def test_active_test_sequence_brakes_the_other_arm_and_pulses_the_declared_arm()
     assert mode.phase == Phase.TESTING and np.all(mode.test_torque == 0.0)
     assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 1.0)  # first every joint stops
     _tick(sup, ctx, 1.10)
-    assert list(sup.GetOutputPort("joint_brake_commanded").Eval(ctx)) == [1, 1, 1, 0, 0, 0]
-    _tick(sup, ctx, 1.15)  # baseline taken, test torques on arm 2
+    assert list(sup.GetOutputPort("joint_brake_commanded").Eval(ctx)) == [0, 0, 0, 1, 0, 1]
     mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
-    assert list(mode.test_torque) == [0, 0, 0, *L.TEST_TORQUE]
-    # arm 2 joint 3 transmits nothing (in world axes the sensor angle is the end-effector's)
-    from coopft_drake.kinematics.planar import chain_kinematics, rotate_wrenches
-
-    ck = chain_kinematics(Q0, G)
-    applied = np.array([L.TEST_TORQUE[0], L.TEST_TORQUE[1], 0.0])
-    h_world = np.concatenate([np.zeros(3), np.linalg.solve(ck.J[1].T, applied)])
-    sup.GetInputPort("wrist_wrench").FixValue(ctx, rotate_wrenches(h_world, -ck.ee[:, 2]))
-    _tick(sup, ctx, 1.20)
-    _tick(sup, ctx, 1.25)  # decision
+    assert np.any(mode.test_torque[:3] != 0.0) and np.all(mode.test_torque[3:] == 0.0)  # the drive, arm 1
+    _tick(sup, ctx, 1.15)  # baseline
+    np.testing.assert_array_equal(sup.state(ctx).test_q, Q0)
+    _tick(sup, ctx, 1.20)  # nothing moved: joint 2 of arm 2 is locked
     mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
-    assert mode.phase == Phase.RECONFIGURED and list(mode.status) == [0, 0, 0, 0, 0, JointStatus.PASSIVE]
-    assert np.all(sup.GetOutputPort("joint_brake_commanded").Eval(ctx) == 0.0)
+    assert mode.phase == Phase.RECONFIGURED and list(mode.status) == [0, 0, 0, 0, JointStatus.LOCKED, 0]
     events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
     assert [(e["event"], e["joint"], e["reason"]) for e in events] == [
         ("brake", 4, None),
-        ("test", 5, "re-isolated"),
-        ("passive", 5, None),
+        ("test", 4, "kind corrected"),
+        ("locked", 4, None),
     ]
-    _tick(sup, ctx, 1.30)  # the FDI's own (wrong) declaration is not taken again
+    _tick(sup, ctx, 1.25)  # the FDI's own declaration is not taken again
     assert len(decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
 
 

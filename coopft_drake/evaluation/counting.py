@@ -10,6 +10,13 @@ detected, and the counts do not depend on the order of the records.
 - false alarm: a declaration in a fault-free run (rate over the fault-free runs); declarations before
   the onset in faulty runs are counted separately (``declarations_before_onset``);
 - MTD: mean of (first declaration at or after the onset - onset) over the detected runs;
+- confirmed isolation: the first declaration the supervisor reconfigured with at or after the onset (the
+  first ``reconfigurations`` entry that answers a fault: after an active test the kind, arm and joint the
+  test confirmed or corrected, without one the FDI's declaration as switched on; a sensor fault's
+  estimated reading) names the injected kind, arm and joint; ``time_to_confirmed_isolation`` is its time
+  - onset (mean over the runs that have one). A declaration an active test cancelled is no confirmed
+  isolation; ``false_alarms_cancelled`` counts the fault-free runs where that happened and
+  ``false_reconfigurations`` those where the supervisor still reconfigured;
 - at goal: the load ends within GOAL_TOLERANCE of the pose it was finally sent to (the goal, or after an
   LJF the nearest goal reachable with the joint locked), not safe-stopped. Meaningful only when runs last
   long enough for the (replanned) motion to end (``coopft evaluate --duration``).
@@ -50,6 +57,34 @@ def is_isolated(record: dict) -> bool:
     return first is not None and (first["kind"], first["arm"], first["joint"]) == (f["kind"], f["arm"], f["joint"])
 
 
+def confirmed_isolation(record: dict) -> dict | None:
+    """{"time", "kind", "arm", "joint"} of the first reconfiguration at or after the onset (any time for a
+    fault-free run) that answers a fault (module docstring), or None."""
+    fault = record["fault"]
+    t0 = -math.inf if fault is None else fault["onset"] - ONSET_TOLERANCE
+    for r in sorted(record.get("reconfigurations") or [], key=lambda r: r["time"]):
+        if r["time"] >= t0 and r.get("fault"):
+            kind, _, arm, _, joint = r["fault"].split()
+            return {"time": r["time"], "kind": kind, "arm": int(arm), "joint": int(joint)}
+    return None
+
+
+def time_to_confirmed_isolation(record: dict) -> float | None:
+    """[s] from the onset to the confirmed isolation (None: none, or a fault-free run)."""
+    c = confirmed_isolation(record)
+    return None if c is None or record["fault"] is None else c["time"] - record["fault"]["onset"]
+
+
+def is_isolated_confirmed(record: dict) -> bool:
+    c, f = confirmed_isolation(record), record["fault"]
+    return c is not None and f is not None and (c["kind"], c["arm"], c["joint"]) == (f["kind"], f["arm"], f["joint"])
+
+
+def cancelled(record: dict) -> bool:
+    """An active test cancelled a declaration of this run (found every joint healthy)."""
+    return any(r.get("event") == "cancelled" for r in record.get("reconfigurations") or [])
+
+
 def declared_before_onset(record: dict) -> bool:
     f = record["fault"]
     return f is not None and any(d["time"] < f["onset"] - ONSET_TOLERANCE for d in record["detections"])
@@ -64,6 +99,8 @@ def rates(faulty: list, fault_free: list) -> dict:
     firsts = [first_after_onset(r) for r in faulty]
     delays = [d["time"] - r["fault"]["onset"] for r, d in zip(faulty, firsts, strict=True) if d is not None]
     n = len(faulty)
+    confirmed = sum(is_isolated_confirmed(r) for r in faulty)
+    times = [t for t in map(time_to_confirmed_isolation, faulty) if t is not None]
     return {
         "faulty_runs": n,
         "fault_free_runs": len(fault_free),
@@ -75,12 +112,19 @@ def rates(faulty: list, fault_free: list) -> dict:
         "false_alarm_rate": sum(bool(r["detections"]) for r in fault_free) / len(fault_free) if fault_free else None,
         "mtd": _mean(delays),
         "declarations_before_onset": sum(declared_before_onset(r) for r in faulty),
+        "isolated_confirmed": confirmed,
+        "isolation_rate_confirmed": confirmed / n if n else None,
+        "mean_time_to_confirmed_isolation": _mean(times),
+        "false_alarms_cancelled": sum(cancelled(r) for r in fault_free),
+        "false_reconfigurations": sum(confirmed_isolation(r) is not None for r in fault_free),
     }
 
 
 def _group_rates(records: list) -> dict:
     r = rates(records, [])
-    out = {k: r[k] for k in ("faulty_runs", "detected", "isolated", "detection_rate", "isolation_rate", "mtd")}
+    keys = ("faulty_runs", "detected", "isolated", "detection_rate", "isolation_rate", "mtd")
+    keys += ("isolated_confirmed", "isolation_rate_confirmed", "mean_time_to_confirmed_isolation")
+    out = {k: r[k] for k in keys}
     n = sum(at_goal(x) for x in records)
     return out | {"at_goal": n, "at_goal_rate": n / len(records) if records else None}
 

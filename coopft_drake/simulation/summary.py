@@ -15,6 +15,7 @@ import numpy as np
 
 from coopft_drake.control.modes import Phase, controller_mode
 from coopft_drake.control.trajectory import evaluate_plan
+from coopft_drake.evaluation.counting import confirmed_isolation
 from coopft_drake.kinematics.planar import chain_kinematics
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
@@ -215,7 +216,9 @@ def detections_from_fdi(sensor_fault_times: np.ndarray, joint_fault_times=None) 
 def supervisor_transitions(transitions) -> list:
     """summary.json ``reconfigurations`` entries from the supervisor's ``transitions`` output: each has the
     time, the law that runs from then on (``controller``: passive, locked, braking, testing, stopped), the
-    trajectory strategy, the event and, for a switch, the fault it answers (a safe stop: the reason)."""
+    trajectory strategy, the event and, for a switch, the fault it answers (a safe stop: the reason; an
+    active test: its outcome, the joint it found and ``fault_found``, the fault the switch after it answers,
+    None when it cancelled the declaration)."""
     if transitions is None:
         return []
     out, law = [], "fault_free"
@@ -232,13 +235,52 @@ def supervisor_transitions(transitions) -> list:
             entry |= {
                 "controller": "testing",
                 "outcome": tr.reason.label,
+                "reason": tr.reason.label,
                 "joint_found": f"arm {j // 3 + 1} joint {j % 3 + 1}",
             }
-        elif tr.event is Event.RELEASE:
+        elif tr.event in (Event.RELEASE, Event.CANCEL):
+            law = "fault_free" if tr.event is Event.CANCEL else law
             entry |= {"controller": law}
         else:
             entry |= {"controller": "stopped", "reason": tr.reason.label if tr.reason is not None else None}
         out.append(entry)
+    for k, entry in enumerate(out):
+        if entry["event"] == Event.TEST.label:
+            after = out[k + 1] if k + 1 < len(out) else {}
+            entry["fault_found"] = after.get("fault")
+    return out
+
+
+def active_test_fields(reconfigurations: list, data: dict) -> dict | None:
+    """The first active isolation test of the run: its start (the brake) and end (the decision) [s], its
+    outcome, and the load's largest motion [m, rad] while the brakes stop the chain (``stop_motion``: the
+    first tick, from the pose at the start) and during the test proper (``test_motion``: from the pose
+    one control period later to the decision); None without a test."""
+    test = next((r for r in reconfigurations if r.get("event") == Event.TEST.label), None)
+    if test is None:
+        return None
+    start = max(
+        (r["time"] for r in reconfigurations if r.get("event") == Event.BRAKE.label and r["time"] <= test["time"]),
+        default=test["time"],
+    )
+    out = {
+        "start": start,
+        "end": test["time"],
+        "duration": test["time"] - start,
+        "outcome": test["outcome"],
+        "stop_motion": None,
+        "test_motion": None,
+    }
+    t, pose = data["true_time"], data["load_pose_true"]
+    period = data["time"][1] - data["time"][0] if len(data["time"]) > 1 else 0.0
+    for name, t0, t1 in (("stop_motion", start, start + period), ("test_motion", start + period, test["time"])):
+        sel = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+        if np.any(sel):
+            dev = metrics.pose_difference(pose[sel], pose[np.flatnonzero(sel)[0]])
+            out[name] = {
+                "position": float(np.linalg.norm(dev[:, :2], axis=1).max()),
+                "orientation": float(np.abs(dev[:, 2]).max()),
+            }
     return out
 
 
@@ -246,7 +288,13 @@ def fault_fields(s: Scenario, data: dict, *, truth: bool = True) -> dict:
     """The fault part of the summary (SPEC §4, counting rules of SPEC §5). ``truth=False`` (no fault
     schedule on this side: a hardware run's controller) lists this side's detections and
     reconfigurations but judges nothing: ``faults_injected`` ``[]``, ``false_alarm`` false,
-    ``first_detection_delay``, ``isolated_correctly``, ``max_stray`` null."""
+    ``first_detection_delay``, ``isolated_correctly``, ``max_stray`` null.
+
+    ``time_to_confirmed_isolation`` [s]: from the onset to the first reconfiguration that answers a
+    fault (coopft_drake.evaluation.counting.confirmed_isolation: after an active test the fault it
+    confirmed or corrected; without one the FDI's declaration as switched on); null when there is none.
+    ``confirmed_isolation``: that reconfiguration's kind, arm and joint (and time), ``active_test``:
+    :func:`active_test_fields`."""
     injected = [
         {"kind": f.kind, "arm": f.arm, "joint": f.joint, "onset": f.onset, "clear": f.clear}
         | ({"mode": f.mode, "magnitude": f.magnitude} if f.kind in ("JPF", "JVF") else {})
@@ -269,13 +317,16 @@ def fault_fields(s: Scenario, data: dict, *, truth: bool = True) -> dict:
         "faults_injected": injected,
         "detections": detections,
         "first_detection_delay": None,
+        "time_to_confirmed_isolation": None,
         "isolated_correctly": None,
+        "confirmed_isolation": None,
         "false_alarm": False,
         "reconfigurations": reconfigurations,
         "safe_stop": next(
             ({"time": r["time"], "reason": r["reason"]} for r in reconfigurations if r["controller"] == "stopped"), None
         ),
         "max_stray": None,
+        "active_test": active_test_fields(reconfigurations, data) if len(data.get("time", ())) else None,
     }
     if not truth:
         return out
@@ -286,6 +337,11 @@ def fault_fields(s: Scenario, data: dict, *, truth: bool = True) -> dict:
     before = [d for d in detections if d["time"] < first.onset - 1e-9]
     after = [d for d in detections if d["time"] >= first.onset - 1e-9]
     out["false_alarm"] = bool(before)
+    record = {"fault": {"onset": first.onset}, "reconfigurations": reconfigurations}
+    confirmed = confirmed_isolation(record)
+    if confirmed is not None:
+        out["confirmed_isolation"] = confirmed
+        out["time_to_confirmed_isolation"] = confirmed["time"] - first.onset
     if after:
         d = after[0]
         out["first_detection_delay"] = d["time"] - first.onset

@@ -1,5 +1,6 @@
 """The supervisor's tests of a situation (paper §3, §5.2, §5.3): does the reconfigured law exist, which
-goal can the load still reach with a locked joint, which replanning strategy, what did an active test find.
+goal can the load still reach with a locked joint, which replanning strategy, how an active test drives the
+chain and what it found.
 
 Pure numpy functions of the chain's state; :mod:`coopft_drake.supervisor.logic` calls them at its ticks.
 """
@@ -8,7 +9,7 @@ import numpy as np
 
 from coopft_drake.control.modes import JointStatus
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
-from coopft_drake.supervisor.records import StopReason, TestOutcome
+from coopft_drake.supervisor.records import JointVerdict, StopReason, TestOutcome
 
 Q_MIN_CONDITION = 1.0e-3
 """Smallest sigma_min / sigma_max of Q(q) the passive-joint law is used with (eq 21/22 blow up as it goes
@@ -18,6 +19,18 @@ AUTO_MAX_LOAD_SPEED = 0.1
 current-velocity replan "should not be applied in cases where the velocities of the load are high").
 The campaigns' random plans (up to 4 cm per axis and 0.2 rad in 2 s or more, quintic: peak speed
 1.875 d/T) stay below it."""
+TEST_TORQUE = (1.0, 1.0, 0.5)
+"""[N m] the pulse on the tested joint, joints 1-3 of an arm (20 % of the SDF effort limits 5, 5, 2.5): large
+against the realistic breakaway friction of the joint itself (0.075, 0.075, 0.0375 N m, which takes its
+share before the chain moves) and against the wrench noise, so that a working joint's response stays
+far above TEST_RESPONSE (validation, realistic: 0.58 at the 0.5 N m tried first)."""
+DRIVE_TORQUE = (0.5, 0.5, 0.25)
+"""[N m] the largest drive torque per joint of the other arms (10 % of the effort limits): 6.7 times the
+realistic profile's breakaway friction, so the driven chain moves unless a joint is locked."""
+TEST_MOTION = 2.5e-3
+"""[rad] a chain that moved less than this along its free direction (joint space, the tested joint and
+the other arms') in the tick of a push did not move. Validation runs: a locked chain moves at most 0.6
+mrad (encoder noise, 1e-4 rad per joint, and the brakes' creep), a driven free one at least 10 mrad."""
 TEST_RESPONSE = 0.5
 """A joint whose torque reaches the wrist sensor at less than this fraction of its test torque has no
 working actuator (a working one measures about 1, a free-swinging one about 0)."""
@@ -90,18 +103,76 @@ def reconfiguration_problem(q: np.ndarray, status: np.ndarray, geometry: Coopera
     return None
 
 
-def active_test_decision(J_f: np.ndarray, dh_world: np.ndarray, tau_test, declared: int) -> tuple:
-    """Which joint of arm f lost its actuator, from one active test (see Scenario.active_isolation).
+def mobility_direction(q: np.ndarray, joint: int, geometry: CooperativeGeometry) -> np.ndarray:
+    """(n,) joint velocities of the chain's one free motion when arm a = joint // 3 is braked except
+    ``joint`` and every other arm is free, per unit velocity of ``joint``.
 
-    With the other arms braked the load is fixed, so arm f is a 3R chain with a fixed end: its joint
-    torques balance the wrist wrench exactly, tau = J_f^T h_f. The torque that reached the sensor is
-    J_f^T dh_f (dh_f: wrench change between the test sample and the baseline, world axes); each joint's
-    response is that over its test torque. Returns (joint 0-2, TestOutcome, responses (3,)): the one
-    joint below TEST_RESPONSE (CONFIRMED if it is ``declared``, else REISOLATED), or ``declared`` when
-    none or several are (INCONCLUSIVE)."""
-    response = (np.asarray(J_f).T @ np.asarray(dh_world)) / np.asarray(tau_test, dtype=float)
-    dead = np.flatnonzero(~(response >= TEST_RESPONSE))  # NaN counts as dead
-    if len(dead) != 1:
-        return int(declared), TestOutcome.INCONCLUSIVE, response
-    j = int(dead[0])
-    return j, TestOutcome.CONFIRMED if j == int(declared) else TestOutcome.REISOLATED, response
+    DOF = (unbraked joints) + 3 - 3m = 1 + 3(m - 1) + 3 - 3m = 1. The load moves with D_a[:, j] (eq 5),
+    and every other arm i follows it: D_i q̇_i = D_a[:, j] (least squares near a singular D_i)."""
+    n = len(q)
+    a, j = divmod(int(joint), 3)
+    D = chain_kinematics(q, geometry).D
+    d = np.zeros(n)
+    d[joint] = 1.0
+    for i in range(n // 3):
+        if i != a:
+            d[3 * i : 3 * i + 3] = np.linalg.lstsq(D[i], D[a][:, j], rcond=None)[0]
+    return d
+
+
+def drive_torques(d: np.ndarray, joint: int, status: np.ndarray) -> np.ndarray:
+    """(n,) the test's drive: torques on the actuated joints of the arms other than ``joint``'s that push
+    the chain along its free direction ``d`` (every term tau_j d_j >= 0): DRIVE_TORQUE with the sign of
+    d_j on every joint whose |d_j| is at least a tenth of the largest, proportionally less below. Not
+    proportional to d: a joint that cannot push (an undeclared free-swinging one) must not carry most of
+    the drive. Zero on the tested arm."""
+    n = len(d)
+    a = int(joint) // 3
+    bound = np.tile(np.asarray(DRIVE_TORQUE, dtype=float), n // 3)
+    use = np.asarray(status) == JointStatus.HEALTHY
+    use[3 * a : 3 * a + 3] = False
+    dd = np.where(use, np.asarray(d, dtype=float), 0.0)
+    peak = np.max(np.abs(dd))
+    if not (peak > 0 and np.isfinite(peak)):
+        return np.zeros(n)
+    return bound * np.clip(dd / (0.1 * peak), -1.0, 1.0)
+
+
+def test_motion(d: np.ndarray, dq: np.ndarray) -> float:
+    """[rad] how far the chain moved along its free direction ``d``: the joint displacements ``dq``
+    projected on the unit vector d / |d| (the length of the joint-space step, whichever joints take it).
+    About zero on a locked chain (the encoders' noise, ~1e-4 rad, aside), TEST_MOTION or more when it
+    was driven."""
+    d = np.asarray(d, dtype=float)
+    return float(d @ np.asarray(dq, dtype=float) / np.linalg.norm(d))
+
+
+def joint_response(J_a: np.ndarray, j: int, dh_world: np.ndarray, tau: float) -> float:
+    """The fraction of joint j's test torque that reached arm a's wrist sensor: J_a[:, j]^T dh_a / tau
+    (dh_a: wrench change between the test sample and the baseline, world axes). The links beyond j are
+    held together by their brakes, so at rest the torque balance of that part gives exactly 1 for a working
+    actuator (less by what accelerates those links when the chain moves), about 0 for a free-swinging
+    joint; NaN without a reading."""
+    return float(np.asarray(J_a)[:, int(j)] @ np.asarray(dh_world, dtype=float) / float(tau))
+
+
+def joint_verdict(drive_motion: float, pulse_motion: float | None = None, response: float | None = None) -> JointVerdict:
+    """One joint's verdict from its test: LOCKED when the drive did not move it (``drive_motion`` <
+    TEST_MOTION, the pulse is then not needed), HEALTHY when its own pulse moved the chain or reached the
+    wrist sensor (``response`` >= TEST_RESPONSE), FREE otherwise (NaN readings count as no response)."""
+    if not drive_motion >= TEST_MOTION:
+        return JointVerdict.LOCKED
+    moved = pulse_motion is not None and pulse_motion >= TEST_MOTION
+    responded = response is not None and response >= TEST_RESPONSE
+    return JointVerdict.HEALTHY if moved or responded else JointVerdict.FREE
+
+
+def test_outcome(declared: int, declared_kind: int, found: int | None, found_kind: int | None) -> TestOutcome:
+    """The test's TestOutcome: the found joint (stacked index, None: every joint healthy) and kind
+    (JointStatus.PASSIVE / LOCKED) against the declared ones."""
+    if found is None:
+        return TestOutcome.NO_FAULT
+    same_kind = int(found_kind) == int(declared_kind)
+    if int(found) == int(declared):
+        return TestOutcome.CONFIRMED if same_kind else TestOutcome.KIND_CORRECTED
+    return TestOutcome.REISOLATED if same_kind else TestOutcome.REISOLATED_OTHER_KIND

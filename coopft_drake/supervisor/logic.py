@@ -15,10 +15,15 @@ the reconfigured law exists (n_a >= k = 3, at most one locked joint per arm, Q(q
 well-conditioned); under the reconfigured law the measured load must also stay near the replanned path.
 If not, the supervisor brakes every joint for the rest of the run (a safe stop) and records why.
 
-With active isolation every FSJF declaration first goes through an active test (TEST_STEPS ticks): the
-brakes stop the chain, one other arm alone then holds the load, the declared arm gets small test torques,
-and :func:`~coopft_drake.supervisor.checks.active_test_decision` names the joint whose torque does not
-reach the wrist sensor; the switch uses that joint and the load is replanned from rest.
+With active isolation every FSJF or LJF declaration first goes through an active test
+(:mod:`coopft_drake.supervisor.active_test`): the brakes stop the chain, then each tested joint is tried
+in a one-degree-of-freedom configuration, driven by the other arms (a locked joint does not move) and by
+its own torque (a free-swinging one does nothing). The test confirms or corrects the kind, arm and joint
+(Event.TEST with a TestOutcome), then the supervisor switches with what it found (passive law for an
+FSJF, locked law for an LJF) and replans from rest; when every joint is healthy it cancels the
+declaration (Event.CANCEL: a false alarm) and resumes the law in force before (the fault-free one, or
+that of faults handled earlier), replanned from rest. Declarations that arrive during a test wait for
+its end.
 
 :func:`step` maps (state, inputs, params) to (state, outputs) without any Drake context;
 :class:`coopft_drake.supervisor.Supervisor` is the LeafSystem that keeps the state in its context.
@@ -32,28 +37,22 @@ import numpy as np
 from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode_mode
 from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state, encode_plan
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
+from coopft_drake.supervisor.active_test import advance, declared_joint, new_test, test_brakes
 from coopft_drake.supervisor.checks import (
-    active_test_decision,
     choose_strategy,
     reachable_goal_with_locked_joint,
     reconfiguration_problem,
+    test_outcome,
 )
 from coopft_drake.supervisor.records import (
     TRANSITION_FIELDS,
     TRANSITIONS_SIZE,
-    ActiveTest,
     Event,
     StopReason,
     Strategy,
     no_active_test,
 )
 
-TEST_TORQUE = (0.5, 0.5, 0.25)
-"""[N m] active isolation test torque on joints 1-3 of the tested arm (10 % of the SDF effort limits)."""
-TEST_STEPS = 4
-"""Ticks of an active test: every brake on (0: the chain stops at its joints, not through the load), then
-only one arm other than the tested one braked (1), baseline sample + test torque on (2), settle (3), test
-sample and decision (4)."""
 TRACKING_TOLERANCE = (0.03, 0.25)
 """[m, rad] under the reconfigured law, a measured load pose this far from the supervisor's own replanned
 path means the law does not fit the chain (e.g. the wrong joint was isolated): safe stop rather than
@@ -73,7 +72,7 @@ class SupervisorParams:
         nominal_end: [s] end time of the nominal plan (a replan lasts until then, REPLAN_MIN_DURATION at least).
         strategy: ``auto``, ``brake``, ``current_velocity`` (FSJF replanning, §3) or ``none`` (never switch).
         joint_lower, joint_upper: joint limits; ``auto`` checks the current-velocity plan against them.
-        active_isolation: test every FSJF declaration actively before switching.
+        active_isolation: test every FSJF / LJF declaration actively before switching.
     """
 
     geometry: CooperativeGeometry
@@ -92,7 +91,8 @@ class SupervisorState:
         phase: what the controller does (``controller_mode.phase``).
         status: (n,) JointStatus code per joint.
         test_torque: (n,) [N m] torques of an active test (zero otherwise).
-        test: ActiveTest vector (6).
+        test: ActiveTest vector (ACTIVE_TEST_SIZE).
+        test_q: (n,) joint angles at the active test's last baseline sample (zero otherwise).
         handled: (n,) 1.0 per joint whose declaration has been acted on.
         plan: the replanned load motion (None until the first replan).
         release_time: [s] when the brakes release (NaN: not braking).
@@ -105,6 +105,7 @@ class SupervisorState:
     status: np.ndarray
     test_torque: np.ndarray
     test: np.ndarray
+    test_q: np.ndarray
     handled: np.ndarray
     plan: LoadPlan | None
     release_time: float
@@ -151,6 +152,7 @@ def initial_state(num_joints: int, goal) -> SupervisorState:
         status=np.zeros(n),
         test_torque=np.zeros(n),
         test=no_active_test(),
+        test_q=np.zeros(n),
         handled=np.zeros(n),
         plan=None,
         release_time=float("nan"),
@@ -163,20 +165,13 @@ def initial_state(num_joints: int, goal) -> SupervisorState:
 def brake_command(state: SupervisorState) -> np.ndarray:
     """``joint_brake_commanded``: 1.0 per joint whose brake the supervisor wants on.
 
-    Every brake while braking, stopped, or at the first tick of an active test (the chain stops at its
-    joints, not through the load). From the test's second tick on only one arm other than the tested
-    one holds the load and every other arm is free: two braked arms would hold the load twice over (stiff
-    welds fighting with large internal forces), while a free arm whose end is fixed cannot move and, with
-    no torque, carries no wrench.
+    Every brake while braking or stopped; during an active test what the test's step wants
+    (:func:`~coopft_drake.supervisor.active_test.test_brakes`: every brake, or the tested joint's arm
+    braked except that joint and every other arm free).
     """
-    n = len(state.status)
-    brakes = np.full(n, 1.0 if state.phase in BRAKED_PHASES else 0.0)
-    test = ActiveTest(state.test)
-    if state.phase == Phase.TESTING and test.step >= 1:
-        holder = 0 if int(test.arm) != 0 else 1
-        brakes[:] = 0.0
-        brakes[3 * holder : 3 * holder + 3] = 1.0
-    return brakes
+    if state.phase == Phase.TESTING:
+        return test_brakes(state.test, state.status)
+    return np.full(len(state.status), 1.0 if state.phase in BRAKED_PHASES else 0.0)
 
 
 def supervisor_outputs(state: SupervisorState) -> SupervisorOutputs:
@@ -229,28 +224,19 @@ def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> Sup
     handled[joint] = 1.0
     s = dataclasses.replace(s, handled=handled)
     status = s.status.copy()
-    status[joint] = JointStatus.LOCKED if locked else JointStatus.PASSIVE
+    kind = JointStatus.LOCKED if locked else JointStatus.PASSIVE
+    if p.active_isolation and faults[k] > 0.0:  # brake, then test which joint is locked or free
+        # (status unchanged until then; a declaration at t = 0 is a fault known before the run, taken as it is)
+        s = _record(s, u.time, Event.BRAKE, joint, Strategy.BRAKE)
+        return dataclasses.replace(_mode(s, Phase.TESTING, status), test=new_test(joint, kind, u.time))
+    status[joint] = kind
     reason = reconfiguration_problem(u.q, status, p.geometry)
     if reason is not None:
         return _stop(s, u.time, status, reason)
     ck = chain_kinematics(u.q, p.geometry)
     x_o, v_o = ck.load_pose(), ck.load_twist(u.v)
-    if locked:  # §5.3: the nearest goal reachable with the joint locked (a second lock: stay where the load is)
-        goal = x_o
-        if np.sum(status == JointStatus.LOCKED) == 1:
-            try:
-                goal = reachable_goal_with_locked_joint(u.q, joint, s.goal, p.geometry)
-            except ValueError:
-                pass
-        s = dataclasses.replace(_mode(s, Phase.RECONFIGURED, status), goal=np.array(goal, dtype=float))
-        s = _record(s, u.time, Event.LOCKED, joint, Strategy.CURRENT_VELOCITY)
-        return _replan(s, u, p, s.goal, zero_velocity=False)
-    if p.active_isolation:  # brake, then test which joint of the declared arm is free
-        s = _record(s, u.time, Event.BRAKE, joint, Strategy.BRAKE)
-        test = ActiveTest(no_active_test())
-        test.step, test.arm, test.joint = 0.0, joint // 3, joint % 3
-        status[joint] = JointStatus.HEALTHY  # the test decides which joint
-        return dataclasses.replace(_mode(s, Phase.TESTING, status), test=np.asarray(test))
+    if locked:
+        return _switch_locked(s, u, p, status, joint, Strategy.CURRENT_VELOCITY)
     problem = None
     t = u.time
     if p.strategy == "auto" and p.joint_lower is not None:
@@ -280,30 +266,50 @@ def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarra
     ]
 
 
+def _switch_locked(s, u, p, status, joint: int, strategy: Strategy) -> SupervisorState:
+    """§5.3: the locked-joint law, the load replanned to the nearest goal reachable with ``joint`` locked
+    (a second lock: stay where the load is); from the current velocity, or from rest after a test."""
+    goal = chain_kinematics(u.q, p.geometry).load_pose()
+    if np.sum(status == JointStatus.LOCKED) == 1:
+        try:
+            goal = reachable_goal_with_locked_joint(u.q, joint, s.goal, p.geometry)
+        except ValueError:
+            pass
+    s = dataclasses.replace(_mode(s, Phase.RECONFIGURED, status), goal=np.array(goal, dtype=float))
+    s = _record(s, u.time, Event.LOCKED, joint, strategy)
+    return _replan(s, u, p, s.goal, zero_velocity=strategy is Strategy.BRAKE)
+
+
 def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
-    """One tick of an active isolation test (TEST_STEPS ticks from the declaration)."""
-    test = ActiveTest(s.test.copy())
-    tick, f, declared = int(test.step) + 1, int(test.arm), int(test.joint)
-    if tick == 2:  # baseline sample (no torque for a tick), then the test torques for a tick
-        test[3:6] = _arm_wrench(u, p.geometry, f)
-        torque = np.zeros(len(s.status))
-        torque[3 * f : 3 * f + 3] = TEST_TORQUE
-        s = _mode(s, Phase.TESTING, s.status, torque)
-    elif tick >= TEST_STEPS:
-        J_f = chain_kinematics(u.q, p.geometry).J[f]
-        j, outcome, _ = active_test_decision(J_f, _arm_wrench(u, p.geometry, f) - test[3:6], TEST_TORQUE, declared)
-        joint = 3 * f + j
-        s = _record(s, u.time, Event.TEST, joint, Strategy.BRAKE, outcome)
-        s = dataclasses.replace(s, test=no_active_test())
-        status = s.status.copy()
-        status[joint] = JointStatus.PASSIVE
-        reason = reconfiguration_problem(u.q, status, p.geometry)
-        if reason is not None:
-            return _stop(s, u.time, status, reason)
-        s = _record(_mode(s, Phase.RECONFIGURED, status), u.time, Event.PASSIVE, joint, Strategy.BRAKE)
+    """One tick of an active isolation test; at its end, the switch (or the cancellation) it calls for."""
+    test, test_q, torque, finding = advance(
+        s.test, s.test_q, s.status, u.q, lambda arm: _arm_wrench(u, p.geometry, arm), p.geometry
+    )
+    s = dataclasses.replace(_mode(s, Phase.TESTING, s.status, torque), test=test, test_q=test_q)
+    if finding is None:
+        return s
+    joint, kind = finding
+    declared = declared_joint(test)
+    declared_kind = int(round(float(test[3])))
+    outcome = test_outcome(declared, declared_kind, joint, kind)
+    s = _record(s, u.time, Event.TEST, declared if joint is None else joint, Strategy.BRAKE, outcome)
+    s = dataclasses.replace(s, test=no_active_test(), test_q=np.zeros(len(s.status)))
+    status = s.status.copy()
+    if joint is None:  # a false alarm: the law in force before (fault-free, or the one of earlier faults), from rest
+        phase = Phase.RECONFIGURED if np.any(status != JointStatus.HEALTHY) else Phase.NORMAL
+        s = _record(_mode(s, phase, status), u.time, Event.CANCEL, declared, Strategy.BRAKE)
         return _replan(s, u, p, s.goal, zero_velocity=True)
-    test.step = tick
-    return dataclasses.replace(s, test=np.asarray(test))
+    handled = s.handled.copy()
+    handled[joint] = 1.0
+    s = dataclasses.replace(s, handled=handled)
+    status[joint] = kind
+    reason = reconfiguration_problem(u.q, status, p.geometry)
+    if reason is not None:
+        return _stop(s, u.time, status, reason)
+    if kind == JointStatus.LOCKED:
+        return _switch_locked(s, u, p, status, joint, Strategy.BRAKE)
+    s = _record(_mode(s, Phase.RECONFIGURED, status), u.time, Event.PASSIVE, joint, Strategy.BRAKE)
+    return _replan(s, u, p, s.goal, zero_velocity=True)
 
 
 def _arm_wrench(u: SupervisorInputs, geometry: CooperativeGeometry, f: int) -> np.ndarray:

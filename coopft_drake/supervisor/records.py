@@ -26,12 +26,16 @@ class Event(IntEnum):
     STOP = 5
     """Safe stop: every brake on for the rest of the run (``reason``: a StopReason)."""
     TEST = 6
-    """An active isolation test decided (``joint``: the joint it found, ``reason``: a TestOutcome)."""
+    """An active isolation test decided (``joint``: the joint it found, or the declared one when it found
+    none; ``reason``: a TestOutcome)."""
+    CANCEL = 7
+    """An active test found every joint healthy: the declaration is cancelled as a false alarm and the
+    fault-free law resumes, the load replanned from rest (``joint``: the declared joint)."""
 
     @property
     def label(self) -> str:
         """The event's name in summaries (``reconfigurations[].event``)."""
-        return "stopped" if self is Event.STOP else self.name.lower()
+        return {Event.STOP: "stopped", Event.CANCEL: "cancelled"}.get(self, self.name.lower())
 
 
 class Strategy(IntEnum):
@@ -73,20 +77,70 @@ _STOP_TEXT = {
 
 
 class TestOutcome(IntEnum):
-    """``TransitionRow.reason`` of a TEST: what the active isolation test found."""
+    """``TransitionRow.reason`` of a TEST: what the active isolation test found, against the declaration."""
 
     __test__ = False  # (not a pytest test class)
 
     CONFIRMED = 0
-    """The declared joint is the one without a working actuator."""
+    """The declared joint has the declared fault (kind and joint confirmed)."""
     REISOLATED = 1
-    """Another joint of the arm is: the switch uses that one."""
+    """Another joint has a fault of the declared kind: the switch uses that joint."""
     INCONCLUSIVE = 2
-    """None or several joints look dead: the declared joint is kept."""
+    """No verdict could be reached (no reading): the declaration is kept as it is."""
+    KIND_CORRECTED = 3
+    """The declared joint has the other fault kind (an LJF declared as an FSJF or the reverse)."""
+    REISOLATED_OTHER_KIND = 4
+    """Another joint has the other fault kind: both joint and kind corrected."""
+    NO_FAULT = 5
+    """Every tested joint is healthy: the declaration is a false alarm (an Event.CANCEL follows)."""
 
     @property
     def label(self) -> str:
-        return {0: "confirmed", 1: "re-isolated", 2: "inconclusive"}[int(self)]
+        return _OUTCOME_TEXT[self]
+
+
+_OUTCOME_TEXT = {
+    TestOutcome.CONFIRMED: "confirmed",
+    TestOutcome.REISOLATED: "re-isolated",
+    TestOutcome.INCONCLUSIVE: "inconclusive",
+    TestOutcome.KIND_CORRECTED: "kind corrected",
+    TestOutcome.REISOLATED_OTHER_KIND: "re-isolated, kind corrected",
+    TestOutcome.NO_FAULT: "no fault found",
+}
+
+
+class JointVerdict(IntEnum):
+    """What the active test found for one joint (:func:`coopft_drake.supervisor.checks.joint_verdict`)."""
+
+    HEALTHY = 0
+    """It moves when driven and its own torque moves the chain / reaches the wrist sensor."""
+    FREE = 1
+    """It moves when driven, but its own torque does nothing: no working actuator (FSJF)."""
+    LOCKED = 2
+    """It does not move when driven: locked (LJF)."""
+
+
+class TestStep(IntEnum):
+    """``ActiveTest.step``: the tick of the test of one joint k of arm a (coopft_drake.supervisor.active_test).
+
+    The controller applies the torque of the mode the supervisor set one tick earlier, while the brakes
+    follow the supervisor's command within the brake delay: a push commanded at DRIVE acts during the
+    tick after it, between the DRIVE_SAMPLE baseline and the next sample."""
+
+    __test__ = False
+
+    STOP = 0
+    """Every brake on, no torque."""
+    DRIVE = 1
+    """Configuration C_k (arm a braked except k, every other arm released); the drive torques commanded."""
+    DRIVE_SAMPLE = 2
+    """C_k; baseline joint angles; the drive acts until the next tick."""
+    STOP_DRIVE = 3
+    """Every brake on again, no torque."""
+    PULSE = 4
+    """C_k; joint k's own test torque commanded."""
+    PULSE_SAMPLE = 5
+    """C_k; baseline joint angles and wrist wrench; the pulse acts until the next tick."""
 
 
 TransitionRow = namedview("TransitionRow", ["time", "event", "joint", "strategy", "reason"])
@@ -97,15 +151,20 @@ MAX_EVENTS = 16
 """Rows of the ``transitions`` output; later transitions are counted but not stored."""
 TRANSITIONS_SIZE = MAX_EVENTS * TRANSITION_FIELDS
 
-ActiveTest = namedview("ActiveTest", ["step", "arm", "joint", "baseline_fx", "baseline_fy", "baseline_mz"])
-"""The active isolation test in progress: [tick of the test (NaN: no test), tested arm, declared joint of
-that arm (0-2), baseline wrist wrench of the arm (world axes)]."""
+ActiveTest = namedview(
+    "ActiveTest",
+    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz"],
+)
+"""The active isolation test in progress: [TestStep of the joint under test (NaN: no test), declared arm,
+declared joint of that arm (0-2), declared kind (a JointStatus: PASSIVE for an FSJF, LOCKED for an LJF),
+position of the joint under test in the test order (coopft_drake.supervisor.active_test.test_order),
+time the test started [s], baseline wrist wrench of the tested joint's arm (world axes)]."""
 ACTIVE_TEST_SIZE = len(ActiveTest.get_fields())
 
 
 def no_active_test() -> np.ndarray:
     """The ActiveTest vector of "no test running"."""
-    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, 0.0])
+    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0])
 
 
 Progress = namedview("Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta"])

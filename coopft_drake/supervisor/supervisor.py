@@ -86,7 +86,7 @@ class Supervisor(LeafSystem):
         self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         # one discrete state group per record of the state (see _vectors), initially the fault-free state
         self._groups = tuple(self.DeclareDiscreteState(BasicVector(v)) for v in _vectors(initial_state(n, goal)))
-        self._mode, self._test, self._handled, self._plan, self._progress, self._events = self._groups
+        self._mode, self._test, self._test_q, self._handled, self._plan, self._progress, self._events = self._groups
         self.DeclareStateOutputPort("controller_mode", self._mode)
         self.DeclareStateOutputPort("replan", self._plan)
         self.DeclareVectorOutputPort("joint_brake_commanded", n, self._calc_brake, prerequisites_of_calc={self.xd_ticket()})
@@ -106,6 +106,7 @@ class Supervisor(LeafSystem):
             status=mode.status.copy(),
             test_torque=mode.test_torque.copy(),
             test=context.get_discrete_state(self._test).value().copy(),
+            test_q=context.get_discrete_state(self._test_q).value().copy(),
             handled=context.get_discrete_state(self._handled).value().copy(),
             plan=decode_plan(context.get_discrete_state(self._plan).value().copy()),
             release_time=float(progress.release_time),
@@ -143,14 +144,15 @@ class Supervisor(LeafSystem):
 
 
 def _vectors(s: SupervisorState) -> tuple:
-    """The state's discrete state groups: ControllerMode, ActiveTest, handled flags, PlanRecord, Progress,
-    transitions."""
+    """The state's discrete state groups: ControllerMode, ActiveTest, the test's baseline joint angles,
+    handled flags, PlanRecord, Progress, transitions."""
     progress = Progress(np.zeros(PROGRESS_SIZE))
     progress.release_time, progress.transition_count = s.release_time, s.transition_count
     progress[2:5] = s.goal
     return (
         encode_mode(s.phase, s.status, s.test_torque),
         np.array(s.test, dtype=float),
+        np.array(s.test_q, dtype=float),
         np.array(s.handled, dtype=float),
         encode_plan(s.plan),
         np.asarray(progress),

@@ -1,0 +1,151 @@
+"""The active isolation test (beyond the paper: its §7 names confirming the isolation by active tests as
+future work): after an FSJF or LJF declaration, find which joint is locked, which is free-swinging and
+which are healthy by moving the chain, before reconfiguring. Pure functions of the test's record; the
+supervisor's step (coopft_drake.supervisor.logic) owns the state and acts on the finding.
+
+Protocol, per tested joint k of arm a (one TestStep per control tick, T = 0.05 s; the controller
+applies the torque the supervisor commanded one tick earlier, the brakes follow within their delay):
+
+0. STOP: every brake on, no torque: the chain stops at its joints.
+1. DRIVE: configuration C_k: arm a braked except k, every other arm released. The closed chain then
+   has DOF = (unbraked joints) + 3 - 3m = 1 (:func:`~coopft_drake.supervisor.checks.mobility_direction`:
+   q̇ = s d, d_k = 1). The drive is commanded: the other arms' actuators push along d
+   (:func:`~coopft_drake.supervisor.checks.drive_torques`, at most DRIVE_TORQUE per joint).
+2. DRIVE_SAMPLE: baseline joint angles; the push acts for one tick. At the next tick a locked joint k
+   has kept the chain still (0 DOF): **LOCKED**, the test ends there. A free-swinging or healthy k let
+   it move (the paper's own example: try to move the joint).
+3. STOP_DRIVE: every brake on again (the chain stops within the brake delay).
+4. PULSE: C_k again; joint k's own test torque TEST_TORQUE[k] commanded, every other joint passive.
+5. PULSE_SAMPLE: baseline angles and wrist wrench; the pulse acts for one tick. A healthy joint moves
+   the chain and its torque reaches arm a's wrist sensor (J_a[:, k]^T dh_a = tau_k at rest); a
+   free-swinging one does neither: **FREE** (the test ends), else **HEALTHY** and the next joint is
+   tested from 0.
+
+Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
+found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
+be faulty are skipped (their arm cannot be driven through them: the test assumes every other joint moves).
+
+Bounds: the drive is at most DRIVE_TORQUE (10 % of the effort limits) per joint of the other arms, the
+pulse at most TEST_TORQUE (20 %) on the tested joint, each for one tick; the chain is braked before and
+after each push, so the load moves only by what one tick of such a torque gives it plus the brake delay,
+and successive joint tests push in alternating directions (:func:`push_sign`). Stated bound on the load
+motion during a test (after its first STOP tick): ACTIVE_TEST_MOTION_BOUND, 10 mm and 0.03 rad (the
+stray the issue allows). Measured over 178 (ideal) and 148 (realistic) validation tests: at most 2.8 mm /
+7.0 mrad and 5.0 mm / 13.5 mrad (summary ``active_test.test_motion``; tests/test_active_isolation.py checks
+the bound on whole-diagram runs). The STOP tick itself stops a load still moving under the fault and the
+law's last torque (``active_test.stop_motion``: at most 1.9 mm ideal, 17.7 mm realistic, with the 0.03 s
+brake delay and finite holding torque). Duration: 3 ticks (0.15 s) when the first joint tested is locked,
+6 ticks (0.3 s) per free or healthy joint tested: 0.3 s for a confirmed FSJF, at most 6 n ticks.
+"""
+
+import numpy as np
+
+from coopft_drake.control.modes import JointStatus
+from coopft_drake.kinematics.planar import CooperativeGeometry
+from coopft_drake.supervisor.checks import (
+    TEST_TORQUE,
+    drive_torques,
+    joint_response,
+    joint_verdict,
+    mobility_direction,
+    test_motion,
+)
+from coopft_drake.supervisor.records import ActiveTest, JointVerdict, TestStep, no_active_test
+
+ACTIVE_TEST_MOTION_BOUND = (1.0e-2, 0.03)
+"""[m, rad] the stated bound on the load's motion during an active test, after its first STOP tick
+(measured at most 5.0 mm / 13.5 mrad on the validation runs, see the module docstring)."""
+
+
+def new_test(joint: int, kind: int, time: float) -> np.ndarray:
+    """The ActiveTest record of a test that starts at ``time`` (STOP) after a declaration of ``joint``
+    (stacked index) of ``kind`` (JointStatus.PASSIVE: FSJF, LOCKED: LJF)."""
+    test = ActiveTest(no_active_test())
+    test.step, test.arm, test.joint, test.kind = float(TestStep.STOP), joint // 3, joint % 3, float(kind)
+    test.candidate, test.start = 0.0, float(time)
+    return np.asarray(test)
+
+
+def declared_joint(test) -> int:
+    t = ActiveTest(np.asarray(test))
+    return int(t.arm) * 3 + int(t.joint)
+
+
+def test_order(declared: int, status) -> list:
+    """The joints to test, in order: ``declared``, the other joints of its arm, then the other arms' joints
+    (only those still HEALTHY in ``status``)."""
+    n = len(status)
+    a = declared // 3
+    order = [declared] + [3 * a + k for k in range(3) if 3 * a + k != declared]
+    order += [k for k in range(n) if k // 3 != a]
+    return [k for k in order if status[k] == JointStatus.HEALTHY]
+
+
+def tested_joint(test, status) -> int:
+    """The stacked index of the joint under test."""
+    t = ActiveTest(np.asarray(test))
+    return test_order(declared_joint(test), status)[int(t.candidate)]
+
+
+def push_sign(test) -> float:
+    """+1 or -1: the pushes of successive joint tests alternate in sign, so that the load's small moves
+    do not add up over a long test."""
+    return 1.0 if int(ActiveTest(np.asarray(test)).candidate) % 2 == 0 else -1.0
+
+
+def test_brakes(test, status) -> np.ndarray:
+    """(n,) brakes the test wants: every one at STOP and STOP_DRIVE, else the configuration C_k."""
+    n = len(status)
+    step = TestStep(int(ActiveTest(np.asarray(test)).step))
+    if step in (TestStep.STOP, TestStep.STOP_DRIVE):
+        return np.ones(n)
+    k = tested_joint(test, status)
+    brakes = np.zeros(n)
+    brakes[3 * (k // 3) : 3 * (k // 3) + 3] = 1.0
+    brakes[k] = 0.0
+    return brakes
+
+
+def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) -> tuple:
+    """One tick of the test, reading the joint angles ``q`` (and, at the pulse, ``wrench(arm)``: that arm's
+    wrist wrench in world axes). Returns (test record, baseline q, torque (n,) to command, finding):
+    finding is None while the test goes on, else (joint, JointStatus of its fault), or (None, None) when
+    every joint is healthy."""
+    t = ActiveTest(np.array(test, dtype=float))
+    n = len(status)
+    step = TestStep(int(t.step))
+    k = tested_joint(test, status)
+    torque = np.zeros(n)
+    baseline_q = np.array(baseline_q, dtype=float)
+    sign = push_sign(test)
+    if step is TestStep.STOP:  # C_k, push with the other arms
+        torque = sign * drive_torques(mobility_direction(q, k, geometry), k, status)
+    elif step in (TestStep.DRIVE, TestStep.STOP_DRIVE):  # baseline before the push / the pulse
+        baseline_q = np.array(q, dtype=float)
+        torque[k] = sign * TEST_TORQUE[k % 3] if step is TestStep.STOP_DRIVE else 0.0
+    elif step is TestStep.DRIVE_SAMPLE:
+        moved = sign * test_motion(mobility_direction(baseline_q, k, geometry), np.asarray(q) - baseline_q)
+        if joint_verdict(moved) is JointVerdict.LOCKED:
+            return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
+    elif step is TestStep.PULSE:
+        baseline_q = np.array(q, dtype=float)
+        t[6:9] = wrench(k // 3)
+        torque[k] = sign * TEST_TORQUE[k % 3]
+    else:  # PULSE_SAMPLE: did joint k's own torque do anything?
+        moved = sign * test_motion(mobility_direction(baseline_q, k, geometry), np.asarray(q) - baseline_q)
+        tau_k = sign * TEST_TORQUE[k % 3]
+        response = joint_response(_arm_jacobian(q, k // 3, geometry), k % 3, wrench(k // 3) - t[6:9], tau_k)
+        if joint_verdict(np.inf, moved, response) is JointVerdict.FREE:
+            return np.asarray(t), baseline_q, torque, (k, JointStatus.PASSIVE)
+        if int(t.candidate) + 1 >= len(test_order(declared_joint(test), status)):
+            return np.asarray(t), baseline_q, torque, (None, None)
+        t.candidate, t.step = t.candidate + 1, float(TestStep.STOP)
+        return np.asarray(t), baseline_q, torque, None
+    t.step = float(step + 1)
+    return np.asarray(t), baseline_q, torque, None
+
+
+def _arm_jacobian(q, arm: int, geometry: CooperativeGeometry) -> np.ndarray:
+    from coopft_drake.kinematics.planar import chain_kinematics
+
+    return chain_kinematics(q, geometry).J[arm]

@@ -1,0 +1,206 @@
+"""Active isolation tests (issue 16 item 1): a locked, a free-swinging and a healthy joint told apart by
+moving the chain, the declaration confirmed or corrected (kind, arm, joint) before reconfiguring."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from coopft_drake.control.modes import JointStatus, Phase
+from coopft_drake.kinematics.planar import chain_kinematics, cooperative_inverse_kinematics, rotate_wrenches
+from coopft_drake.plant.cooperative import default_geometry
+from coopft_drake.scenario import PlantConfig
+from coopft_drake.supervisor import active_test, checks
+from coopft_drake.supervisor import logic as L
+from coopft_drake.supervisor.records import Event, JointVerdict, TestOutcome, TestStep, read_transitions
+
+G = default_geometry(PlantConfig())
+Q0 = cooperative_inverse_kinematics(np.zeros(3), G)
+N = 6
+PARAMS = L.SupervisorParams(G, nominal_end=3.0, strategy="auto", active_isolation=True)
+GAIN = 0.01
+"""[rad per N m] of generalized force along the free direction: the fake plant's response in one tick."""
+
+
+class FakeChain:
+    """A quasi-static stand-in for the plant: the joint ``fault_joint`` is locked (LJF: its brake grips),
+    free-swinging (FSJF: its motor gives no torque) or None. In a one-degree-of-freedom configuration
+    (one arm braked except one joint, every other arm free) the chain moves along the free direction d
+    by GAIN x (applied torque . d) per tick unless a locked joint is free in it; the wrist wrench of the
+    nearly braked arm balances its applied torques. The torque applied during a tick is what the
+    supervisor commanded at the previous one (the controller's one-tick lag)."""
+
+    def __init__(self, fault_joint, fault_kind):
+        self.q = Q0.copy()
+        self.h_world = np.zeros(N)
+        self.joint, self.kind = fault_joint, fault_kind
+        self.applied = np.zeros(N)
+        self.largest_torque = np.zeros(N)
+
+    def advance(self, brakes, commanded):
+        tau = self.applied.copy()
+        if self.kind == JointStatus.PASSIVE:
+            tau[self.joint] = 0.0
+        self.largest_torque = np.maximum(self.largest_torque, np.abs(tau))
+        free = np.flatnonzero(np.asarray(brakes) < 0.5)
+        if self.kind == JointStatus.LOCKED:
+            free = free[free != self.joint]
+        arms = {k // 3 for k in range(N) if k not in free}
+        if len(arms) == 1:
+            (a,) = arms
+            k = [j for j in free if j // 3 == a]
+            if len(k) == 1 and len(free) == 1 + 3 * (N // 3 - 1):
+                d = checks.mobility_direction(self.q, k[0], G)
+                self.q = self.q + GAIN * (tau @ d) * d
+                J = chain_kinematics(self.q, G).J[a]
+                self.h_world = np.zeros(N)
+                self.h_world[3 * a : 3 * a + 3] = np.linalg.solve(J.T, tau[3 * a : 3 * a + 3])
+        self.applied = np.asarray(commanded, dtype=float).copy()
+
+    def wrist(self):
+        return rotate_wrenches(self.h_world, -chain_kinematics(self.q, G).ee[:, 2])
+
+
+def run_test(declared, declared_kind, fault_joint=None, fault_kind=None, ticks=60, state=None):
+    """Declare ``declared`` (FSJF: JointStatus.PASSIVE, LJF: LOCKED) at 1.0 s, step the supervisor against
+    a FakeChain until it leaves TESTING; (final state, the chain, ticks spent testing)."""
+    faults = np.full(2 * N, np.nan)
+    faults[declared + (N if declared_kind == JointStatus.LOCKED else 0)] = 1.0
+    chain = FakeChain(fault_joint, fault_kind)
+    s = L.initial_state(N, [0.03, 0.02, 0.1]) if state is None else state
+    for k in range(ticks):
+        t = 1.05 + 0.05 * k
+        u = L.SupervisorInputs(t, faults, chain.q, np.zeros(N), chain.wrist())
+        s, out = L.step(s, u, PARAMS)
+        chain.advance(out.joint_brake_commanded, out.controller_mode[1 + N :])
+        if k > 0 and s.phase is not Phase.TESTING:
+            return s, chain, k
+    raise AssertionError("the test did not end")
+
+
+def _events(s):
+    return [(tr.event, tr.joint, tr.reason) for tr in read_transitions(s.transitions)]
+
+
+@pytest.mark.parametrize(
+    "declared, declared_kind, truth, outcome",
+    [
+        (0, JointStatus.LOCKED, 0, TestOutcome.CONFIRMED),
+        (1, JointStatus.PASSIVE, 1, TestOutcome.KIND_CORRECTED),  # an LJF declared as an FSJF
+        (5, JointStatus.PASSIVE, 3, TestOutcome.REISOLATED_OTHER_KIND),
+    ],
+)
+def test_a_locked_joint_is_the_one_the_drive_cannot_move(declared, declared_kind, truth, outcome):
+    s, chain, ticks = run_test(declared, declared_kind, truth, JointStatus.LOCKED)
+    assert s.phase is Phase.RECONFIGURED and s.status[truth] == JointStatus.LOCKED
+    assert np.sum(s.status != JointStatus.HEALTHY) == 1
+    assert _events(s) == [(Event.BRAKE, declared, None), (Event.TEST, truth, outcome), (Event.LOCKED, truth, None)]
+    assert ticks == 3 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))  # 3 ticks for a locked joint
+    np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
+
+
+@pytest.mark.parametrize(
+    "declared, declared_kind, truth, outcome",
+    [
+        (2, JointStatus.PASSIVE, 2, TestOutcome.CONFIRMED),
+        (4, JointStatus.LOCKED, 4, TestOutcome.KIND_CORRECTED),  # an FSJF declared as an LJF
+        (2, JointStatus.PASSIVE, 0, TestOutcome.REISOLATED),
+    ],
+)
+def test_a_free_swinging_joint_moves_when_driven_but_its_own_torque_does_nothing(declared, declared_kind, truth, outcome):
+    s, chain, ticks = run_test(declared, declared_kind, truth, JointStatus.PASSIVE)
+    assert s.phase is Phase.RECONFIGURED and s.status[truth] == JointStatus.PASSIVE
+    assert _events(s) == [(Event.BRAKE, declared, None), (Event.TEST, truth, outcome), (Event.PASSIVE, truth, None)]
+    assert ticks == 6 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))
+
+
+def test_every_joint_healthy_cancels_the_declaration_as_a_false_alarm():
+    s, chain, ticks = run_test(1, JointStatus.PASSIVE)
+    assert s.phase is Phase.NORMAL and np.all(s.status == JointStatus.HEALTHY) and s.handled[1] == 1.0
+    assert _events(s) == [(Event.BRAKE, 1, None), (Event.TEST, 1, TestOutcome.NO_FAULT), (Event.CANCEL, 1, None)]
+    assert ticks == 6 * N  # every joint tested
+    np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)
+    # the torques stayed within their bounds
+    bound = np.tile(np.maximum(checks.TEST_TORQUE, checks.DRIVE_TORQUE), N // 3)
+    assert np.all(chain.largest_torque <= bound + 1e-12) and chain.largest_torque.max() > 0
+    # the FDI's (still latched) declaration is not taken again
+    u = L.SupervisorInputs(5.0, np.where(np.arange(2 * N) == 1, 1.0, np.nan), chain.q, np.zeros(N), chain.wrist())
+    assert L.step(s, u, PARAMS)[0] is s
+
+
+def test_a_cancelled_second_declaration_keeps_the_law_of_the_first_fault():
+    """After an FSJF of arm 1 joint 1 (passive law), a spurious declaration on arm 2: the test skips the
+    known free joint, drives arm 2 through arm 1's other joints, finds nothing and goes back to the passive law."""
+    first = L.initial_state(N, [0.03, 0.02, 0.1])
+    status = np.array([JointStatus.PASSIVE, 0, 0, 0, 0, 0], dtype=float)
+    first = dataclasses.replace(first, phase=Phase.RECONFIGURED, status=status, handled=np.eye(N)[0])
+    s, chain, ticks = run_test(4, JointStatus.PASSIVE, 0, JointStatus.PASSIVE, state=first)
+    assert s.phase is Phase.RECONFIGURED and list(s.status) == list(status)
+    assert [e for e, _, _ in _events(s)] == [Event.BRAKE, Event.TEST, Event.CANCEL]
+    assert ticks == 6 * (N - 1)  # every joint but the known free one
+
+
+def test_the_test_steps_brake_the_tested_arm_except_the_joint_and_free_the_others():
+    test = active_test.new_test(4, JointStatus.PASSIVE, 1.0)  # FSJF arm 2 joint 2
+    status = np.zeros(N)
+    assert active_test.test_order(4, status) == [4, 3, 5, 0, 1, 2]
+    assert list(active_test.test_brakes(test, status)) == [1] * N  # STOP
+    test[0] = TestStep.DRIVE
+    assert list(active_test.test_brakes(test, status)) == [0, 0, 0, 1, 0, 1]
+    d = checks.mobility_direction(Q0, 4, G)
+    tau = checks.drive_torques(d, 4, status)
+    assert np.all(tau[3:] == 0.0) and tau @ d > 0  # the other arm pushes along the free direction
+    assert np.max(np.abs(tau) / np.tile(checks.DRIVE_TORQUE, 2)) == pytest.approx(1.0)
+    assert np.all(tau * d >= 0.0)
+    # every arm follows the load: D_i d_i is the same load twist for both arms
+    D = chain_kinematics(Q0, G).D
+    np.testing.assert_allclose(D[0] @ d[:3], D[1] @ d[3:], atol=1e-12)
+
+
+def test_joint_verdicts():
+    m = checks.TEST_MOTION
+    assert checks.joint_verdict(0.1 * m) is JointVerdict.LOCKED
+    assert checks.joint_verdict(float("nan")) is JointVerdict.LOCKED
+    assert checks.joint_verdict(3 * m, 0.0, 0.02) is JointVerdict.FREE
+    assert checks.joint_verdict(3 * m, 0.0, float("nan")) is JointVerdict.FREE
+    assert checks.joint_verdict(3 * m, 3 * m, 0.1) is JointVerdict.HEALTHY  # moved
+    assert checks.joint_verdict(3 * m, 0.0, 0.95) is JointVerdict.HEALTHY  # held by stiction, torque transmitted
+    J = chain_kinematics(Q0, G).J[0]
+    tau = np.array([0.0, 0.5, 0.0])
+    assert checks.joint_response(J, 1, np.linalg.solve(J.T, tau), 0.5) == pytest.approx(1.0)
+    assert TestOutcome.REISOLATED_OTHER_KIND.label == "re-isolated, kind corrected"
+    assert Event.CANCEL.label == "cancelled"
+
+
+# --- whole diagram ---
+
+
+@pytest.mark.parametrize("kind, profile", [("FSJF", "ideal"), ("LJF", "ideal"), ("LJF", "realistic")])
+def test_whole_diagram_active_test_confirms_the_kind_with_bounded_load_motion(kind, profile):
+    from coopft_drake.scenario import default_scenario
+    from coopft_drake.simulation.run import simulate
+
+    sc = default_scenario()  # Fig 3: arm 1 joint 1 at 1 s
+    sc.active_isolation, sc.duration, sc.plant.profile = True, 3.0, profile
+    sc.faults[0].kind = kind
+    s = simulate(sc, progress=False).summary
+    assert s["confirmed_isolation"] | {"time": 0} == {"time": 0, "kind": kind, "arm": 1, "joint": 1}
+    test = s["active_test"]
+    assert test["outcome"] == "confirmed"
+    assert s["time_to_confirmed_isolation"] == pytest.approx(test["end"] - 1.0)
+    assert s["time_to_confirmed_isolation"] > s["first_detection_delay"]
+    assert test["duration"] == pytest.approx(0.15 if kind == "LJF" else 0.3)
+    bound = active_test.ACTIVE_TEST_MOTION_BOUND
+    assert test["test_motion"]["position"] <= bound[0] and test["test_motion"]["orientation"] <= bound[1]
+    assert s["safe_stop"] is None and not s["diverged"]
+    switch = [r for r in s["reconfigurations"] if r.get("fault")]
+    assert switch[0]["controller"] == ("locked" if kind == "LJF" else "passive") and switch[0]["strategy"] == "brake"
+
+
+def test_a_fault_known_before_the_run_is_not_tested():
+    """fdi.known_joint_faults are declared at t = 0: the supervisor switches at once, as without tests."""
+    faults = np.full(2 * N, np.nan)
+    faults[N + 2] = 0.0  # LJF arm 1 joint 3, known
+    s, out = L.step(L.initial_state(N, [0.03, 0.02, 0.1]), L.SupervisorInputs(0.0, faults, Q0, np.zeros(N)), PARAMS)
+    assert s.phase is Phase.RECONFIGURED and s.status[2] == JointStatus.LOCKED
+    assert [e for e, _, _ in _events(s)] == [Event.LOCKED]
