@@ -8,13 +8,21 @@ import subprocess
 import sys
 from pathlib import Path
 
-from coopft_drake.cli.common import EXIT_FAILURE, EXIT_OK, bad_input, check_out, one_line, scenario_from, sigterm_as_interrupt
+from coopft_drake.cli.common import EXIT_FAILURE, EXIT_OK, bad_input, check_out, one_line, scenario_from
 from coopft_drake.fdi.neural import ModelError
 from coopft_drake.plant.models import ModelFileError
 from coopft_drake.scenario import ScenarioError
+from coopft_drake.simulation.interrupts import polled_interrupts
 
 
 def cmd_simulate(args) -> int:
+    # A Ctrl-C / SIGTERM from here on is recorded and stops the run at its next tick (never raised in the
+    # middle of anything); one while the command is already stopping is recorded too.
+    with polled_interrupts() as received:
+        return _simulate(args, received)
+
+
+def _simulate(args, received: list) -> int:
     scenario = scenario_from(args.scenario, args.set, args.scenario_name)  # bad input first, before any heavy import
     from coopft_drake.simulation.run import simulate
 
@@ -30,25 +38,26 @@ def cmd_simulate(args) -> int:
             return bad_input(why)
         print(f"coopft: Meshcat live view at {meshcat.web_url()}", file=sys.stderr, flush=True)
     before = _summary_run_id(args.out)
-    with sigterm_as_interrupt() as received:
-        try:
-            result = simulate(
-                scenario, out_dir=args.out, progress=not args.no_progress, meshcat=meshcat
-            )  # writes its outputs on an interrupt too
-        except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
-            raise
-        except KeyboardInterrupt as e:
-            print(
-                f"coopft: simulation interrupted ({str(e) or 'KeyboardInterrupt'}){_outputs_note(e, args.out, before)}",
-                file=sys.stderr,
-            )
-            return 128 + (received[0] if received else signal.SIGINT)
-        except Exception as e:
-            print(
-                f"coopft: simulation failed: {type(e).__name__}: {one_line(e)}{_outputs_note(e, args.out, before)}",
-                file=sys.stderr,
-            )
-            return EXIT_FAILURE
+    try:
+        result = simulate(
+            scenario, out_dir=args.out, progress=not args.no_progress, meshcat=meshcat
+        )  # writes its outputs on an interrupt too
+        if received:  # a signal after the last tick (while the outputs were written): they are in place
+            raise KeyboardInterrupt("" if received[0] == signal.SIGINT else signal.Signals(received[0]).name)
+    except (ScenarioError, ModelFileError, ModelError):  # bad input: exit 2 (main)
+        raise
+    except KeyboardInterrupt as e:
+        print(
+            f"coopft: simulation interrupted ({str(e) or 'KeyboardInterrupt'}){_outputs_note(e, args.out, before)}",
+            file=sys.stderr,
+        )
+        return 128 + (received[0] if received else signal.SIGINT)
+    except Exception as e:
+        print(
+            f"coopft: simulation failed: {type(e).__name__}: {one_line(e)}{_outputs_note(e, args.out, before)}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
     s = result.summary
     print(
         json.dumps(

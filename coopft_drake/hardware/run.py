@@ -48,6 +48,7 @@ from coopft_drake.hardware.messages import safe_command
 from coopft_drake.kinematics.planar import loop_closure_errors
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation.diagram import CoopftDiagram, build_diagram
+from coopft_drake.simulation.interrupts import poll
 from coopft_drake.simulation.outputs import write_outputs
 from coopft_drake.simulation.stepping import DIVERGENCE_LOOP_ERROR
 from coopft_drake.simulation.summary import (
@@ -203,6 +204,7 @@ def simulate_hardware(scenario: Scenario, out_dir=None, *, lcm=None, idle=None, 
                     log.warning("link fault at t = %.3f s (refused_by_board): %s; run stopped", t_k, detail)
                     stop_safely(k)
                     break
+                poll()  # a Ctrl-C or SIGTERM recorded by the CLI stops the run here (brakes on, outputs written)
                 simulator.AdvanceTo(t_k + after_tick)
                 status = state_output(built, "station", "link_status", context)
                 if int(status[0]) != LINK_OK:

@@ -8,6 +8,7 @@ from pydrake.systems.analysis import Simulator
 
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation.diagram import CoopftDiagram, build_diagram
+from coopft_drake.simulation.interrupts import poll
 from coopft_drake.simulation.outputs import tag_outputs, write_outputs
 from coopft_drake.simulation.stepping import (  # noqa: F401 (DIVERGENCE_*: this module's names before)
     DIVERGENCE_JOINT_SPEED,
@@ -91,6 +92,7 @@ def _advance_with_progress(simulator: Simulator, built: CoopftDiagram, duration:
     boundaries = control_tick_boundaries(built.scenario)
     with tqdm(total=duration, unit="s", desc="simulating", delay=3.0, disable=not progress, leave=False) as bar:
         for k, t in enumerate(boundaries):
+            poll()  # a Ctrl-C or SIGTERM recorded by polled_interrupts stops the run here
             simulator.AdvanceTo(t)
             if k % 10 == 0 or t >= duration:
                 bar.update(context.get_time() - bar.n)
