@@ -195,10 +195,13 @@ def test_fault_free_quality(overrides, pos_bound, rot_bound):
 
 def test_fig3_case_is_detected_and_reconfigured():
     """Paper Fig 3: FSJF at arm 1 joint 1 from t = 1 s; the supervisor replans from the current velocity
-    and switches to the passive-joint law (eq 21, 24, 28); the load still reaches its goal."""
+    and switches to the passive-joint law (eq 21, 24, 28); the load still reaches its goal. (The paper's
+    supervisor: it switches on the FDI's declaration, without an active test.)"""
     from coopft_drake.scenario import default_scenario
 
-    s = simulate(default_scenario(), progress=False).summary
+    sc = default_scenario()
+    sc.active_isolation = False
+    s = simulate(sc, progress=False).summary
     assert s["detections"][0]["kind"] == "FSJF" and (s["detections"][0]["arm"], s["detections"][0]["joint"]) == (1, 1)
     assert s["isolated_correctly"] and not s["diverged"]
     r = s["reconfigurations"][0]
@@ -213,6 +216,7 @@ def test_brake_strategy_holds_every_joint_then_replans_from_rest():
 
     sc = default_scenario()
     sc.reconfiguration = "brake"
+    sc.active_isolation = False  # the brake strategy itself, without an active test before it
     r = simulate(sc, progress=False)
     s = r.summary
     t_switch = s["reconfigurations"][0]["time"]
@@ -235,6 +239,7 @@ def test_locked_joint_is_reconfigured_to_the_nearest_reachable_goal(joint):
 
     sc = default_scenario()
     sc.faults = [FaultConfig(kind="LJF", arm=1, joint=joint, onset=1.0)]
+    sc.active_isolation = False  # the §5.3 switch on the FDI's declaration (tests/test_active_isolation.py: with a test)
     s = simulate(sc, progress=False).summary
     assert s["detections"][0]["kind"] == "LJF" and s["isolated_correctly"]
     assert s["reconfigurations"][0]["controller"] == "locked" and not s["diverged"]

@@ -69,6 +69,7 @@ def test_frozen_channel_holds_the_onset_reading():
 def _scenario(fault: FaultConfig, duration=2.0):
     s = Scenario(duration=duration)
     s.faults = [fault]
+    s.active_isolation = False  # the plant-side fault is under test here, not the supervisor's test
     return s
 
 

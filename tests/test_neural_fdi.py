@@ -300,7 +300,9 @@ def test_three_arm_model_ships_and_a_three_arm_fsjf_is_reconfigured():
 
     model = load_model(default_model_path(3), 3)
     assert model.num_arms == 3 and len(model.mlps) == 3
-    sc = load_scenario(overrides=["plant: {arms: 3}", "faults: [{kind: FSJF, arm: 2, joint: 2, onset: 1.0}]"])
+    sc = load_scenario(
+        overrides=["plant: {arms: 3}", "faults: [{kind: FSJF, arm: 2, joint: 2, onset: 1.0}]", "active_isolation: false"]
+    )
     s = simulate(sc, progress=False).summary
     assert s["isolated_correctly"] and not s["diverged"] and s["reconfigurations"][0]["controller"] == "passive"
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02

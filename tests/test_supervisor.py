@@ -199,6 +199,7 @@ def test_misisolated_fsjf_run_ends_in_a_logged_safe_stop(caplog, tmp_path):
 
     sc = default_scenario()
     sc.fdi.model = str(_swapped_model(tmp_path))
+    sc.active_isolation = False  # (an active test would correct the joint: tests/test_active_isolation.py)
     with caplog.at_level("WARNING", logger="coopft_drake"):
         r = simulate(sc, progress=False)
     s = r.summary
@@ -252,6 +253,7 @@ def test_active_isolation_repairs_a_misisolated_run(tmp_path):
 
     sc = default_scenario()
     sc.fdi.model = str(_swapped_model(tmp_path))
+    sc.active_isolation = False  # (an active test would correct the joint: tests/test_active_isolation.py)
     sc.active_isolation = True
     s = simulate(sc, progress=False).summary
     assert (s["detections"][0]["arm"], s["detections"][0]["joint"]) == (1, 3)

@@ -48,12 +48,13 @@ class Scenario:
     reconfiguration: str = choice("auto", ("auto", "brake", "current_velocity", "none"), "strategy")
     """What the supervisor does after a declared joint fault: auto, brake, current_velocity, none."""
 
-    active_isolation: bool = False
-    """Beyond the paper (its §7 future work): before switching after an FSJF, test which joint of the
-    declared arm lost its actuator. The other arms brake, the declared arm's joints are released (with
-    the load held by the braked arms the arm cannot move), a small test torque is pulsed on each of its
-    joints, and the joint whose torque does not reach the wrist F/T sensor (J_f^T dh_f) is the free one;
-    then the load is replanned from rest. Adds 0.2 s of braking to every FSJF (coopft_drake/supervisor)."""
+    active_isolation: bool = True
+    """Beyond the paper (its §7 future work): before switching after an FSJF or LJF declaration, test the
+    joints (coopft_drake/supervisor/active_test.py). Braked except one joint, the chain is driven by the
+    other arms (a locked joint does not move) and by the joint's own torque (a free-swinging one does
+    nothing); the declaration is confirmed, corrected (kind, arm, joint) or cancelled as a false alarm,
+    then the load is replanned from rest (0.15-0.3 s for the declared joint). false: switch at once on the
+    FDI's declaration (the paper's supervisor)."""
 
     replay: bool = False
     """true: ``coopft simulate`` also writes ``replay.html`` (a self-contained Meshcat recording of the
