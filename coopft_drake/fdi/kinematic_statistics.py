@@ -103,7 +103,14 @@ def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
 
 def _covariance(Da, Db, sigma2: float) -> list:
     """The 3x3 C = sigma^2 (D_a D_a^T + D_b D_b^T) on floats, from the rows of D_a and D_b."""
-    return [[sigma2 * sum(Da[i][j] * Da[k][j] + Db[i][j] * Db[k][j] for j in range(3)) for k in range(3)] for i in range(3)]
+    c = [[0.0] * 3 for _ in range(3)]
+    for i in range(3):
+        ai, bi = Da[i], Db[i]
+        for k in range(i, 3):
+            ak, bk = Da[k], Db[k]
+            v = sigma2 * (ai[0] * ak[0] + ai[1] * ak[1] + ai[2] * ak[2] + bi[0] * bk[0] + bi[1] * bk[1] + bi[2] * bk[2])
+            c[i][k] = c[k][i] = v
+    return c
 
 
 def independent_disagreement(d, Da, Db, sigma2: float) -> float:

@@ -5,7 +5,7 @@
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from coopft_drake.control.modes import Phase, controller_mode, encode_mode
+from coopft_drake.control.modes import BRAKED_PHASES, Phase, controller_mode, encode_mode
 from coopft_drake.control.trajectory import decode_plan, encode_plan
 from coopft_drake.kinematics.planar import CooperativeGeometry
 from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus
@@ -134,9 +134,24 @@ class Supervisor(LeafSystem):
         )
 
     def _calc_brake(self, context, output):
-        output.SetFromVector(brake_command(self.state(context)))
+        phase = Phase(int(context.get_discrete_state(self._mode).value()[0]))
+        if phase == Phase.TESTING:  # the test's step decides which brakes grip
+            output.SetFromVector(brake_command(self.state(context)))
+        else:
+            output.SetFromVector(np.full(output.size(), 1.0 if phase in BRAKED_PHASES else 0.0))
+
+    def _quiet(self, context) -> bool:
+        """A tick of the NORMAL phase with nothing declared and no link fault: :func:`step` changes nothing
+        then (its common tick), so it is told without building the state."""
+        if context.get_discrete_state(self._mode).value()[0] != Phase.NORMAL:
+            return False
+        if self._link is not None and self._link.HasValue(context) and LinkStatus(self._link.Eval(context)).code > 0.5:
+            return False
+        return not np.isfinite(self._faults.Eval(context)).any()
 
     def _tick(self, context, discrete_state):
+        if self._quiet(context):
+            return
         state = self.state(context)
         new, _ = step(state, self._inputs(context), self._params)
         if new is not state:
