@@ -153,14 +153,16 @@ def multi_set_specs(
     ``runs_per_class`` runs of two faults in random order, the first onset in [0.5, LATEST_ONSET] s and
     the second MULTI_GAP later; then ``fault_free`` runs. Joint faults are FSJF or LJF, sensor faults
     JPF or JVF with the Table 1 modes and magnitudes; two faults never share a joint. Runs last at least
-    MULTI_DURATION."""
+    MULTI_DURATION and declare up to two joint faults (``fdi.max_joint_faults: 2``)."""
     group, load = SETS[set_id]
     base = first_run_seed(split, seed, group)
     pairs = PROTOCOLS["multi"]
     if runs_per_class * 6 * len(pairs) + fault_free >= MAX_RUNS_PER_SET:
         raise ValueError(f"{runs_per_class} runs per class and {fault_free} fault-free: not < {MAX_RUNS_PER_SET} runs per set")
     duration = max(float(duration), MULTI_DURATION)
-    overrides = tuple(overrides)
+    # several joint faults per run are opt-in (fdi.max_joint_faults); the protocol that measures them turns
+    # them on for both arms, before the campaign's own overrides (a --set still wins)
+    overrides = (json.dumps({"fdi": {"max_joint_faults": 2}}), *overrides)
     rng = np.random.default_rng(_seed_sequence(split, seed, group, 2))
 
     def sensor_fault(kind, idx, onset, rnd):

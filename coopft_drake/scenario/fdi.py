@@ -70,10 +70,11 @@ class FdiConfig:
 
     max_joint_faults: typing.Optional[int] = None
     """How many FSJF/LJF the neural FDI declares in a run, an integer from 1 to plant.arms, at most one
-    per arm; null = the method's (default: plant.arms; paper: 1, the paper's one fault at a time). An arm
-    with a declared fault is shown to the classifier as normal so that a later fault of another arm can be
-    isolated; the MLPs serve the reconfigured laws too (trained on reconfigured operation, see
-    coopft_drake/fdi/training_runs.py)."""
+    per arm; null = 1 (the paper's one fault at a time). With more, an arm with a declared fault is shown
+    to the classifier as normal so that a later fault of another arm can be isolated, and the MLPs serve
+    the reconfigured laws (trained on reconfigured operation, coopft_drake/fdi/training_runs.py). It stays
+    opt-in: measured on single-fault runs, a working joint is still declared after about 40 % of FSJF
+    switches (docs/results.md); ``coopft evaluate --faults multi`` sets it to plant.arms."""
 
     known_joint_faults: list[KnownJointFault] = dataclasses.field(default_factory=list)
     """Joint faults known before the run (:class:`KnownJointFault`); empty = none. At most one per joint."""
@@ -156,9 +157,9 @@ model is loaded (coopft_drake.fdi.neural.check_model_method)."""
 
 def joint_fault_limit(config: FdiConfig, arms: int) -> int:
     """The number of FSJF/LJF a run's detector may declare: ``max_joint_faults`` of the resolved config,
-    null meaning one per arm."""
+    null meaning 1 (``arms``: the caller's arm count, the upper bound)."""
     value = resolve_fdi(config).max_joint_faults
-    return int(arms) if value is None else int(value)
+    return 1 if value is None else min(int(value), int(arms))
 
 
 def resolve_fdi(config: FdiConfig) -> FdiConfig:
