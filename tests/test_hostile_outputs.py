@@ -153,9 +153,15 @@ def test_a_signal_during_the_swap_is_held_back_until_the_new_set_is_in(short_run
         real(src, dst)
 
     monkeypatch.setattr(simulation_outputs, "_rename", rename)
+    # Python's own Ctrl-C handler as the one the deferral hands the signal to (other libraries loaded in
+    # the test process, e.g. Dask's, may have installed their own)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     s = dict(summary)
-    with pytest.raises(KeyboardInterrupt) as e:
-        simulation_outputs.write_outputs(d, built, s, data)
+    try:
+        with pytest.raises(KeyboardInterrupt) as e:
+            simulation_outputs.write_outputs(d, built, s, data)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert e.value.coopft_outputs == str(d)  # raised after the swap: the CLI says the outputs are written
     assert _one_set(d) == s["run_id"] != old
     assert not list(d.glob(".coopft-tmp-*"))
