@@ -1,4 +1,4 @@
-"""Held-out FSJF/LJF campaign for the neural FDI (issue 5 quality table).
+"""Held-out FSJF/LJF campaign for the neural FDI.
 
     python -m coopft_drake.evaluation.actuator_campaign --per-class 30 --fault-free 15 --load-mass 0.45 --out out/neural
 

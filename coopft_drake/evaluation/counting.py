@@ -1,4 +1,4 @@
-"""How Table 1 is counted from per-run records (SPEC §5): pure functions, no I/O.
+"""How Table 1 is counted from per-run records (docs/interface.md §4): pure functions, no I/O.
 
 A record is a dict with at least ``fault`` (None for a fault-free run, else a dict with ``kind``, ``arm``,
 ``joint``, ``onset``) and ``detections`` (the run's declarations, ``[{"time", "kind", "arm", "joint"}]``).
@@ -179,7 +179,7 @@ def detection_delays(records: list) -> dict:
 
 
 def set_table(records: list) -> dict:
-    """One set's Table 1 row (SPEC table.json fields) and its breakdowns."""
+    """One set's Table 1 row (the table.json fields of docs/interface.md §3) and its breakdowns."""
     faulty = [r for r in records if r["fault"] is not None]
     free = [r for r in records if r["fault"] is None]
     row = rates(faulty, free)

@@ -1,4 +1,4 @@
-"""Seeded campaign of JPF/JVF runs and fault-free runs for the kinematic FDI (issue 4 quality table).
+"""Seeded campaign of JPF/JVF runs and fault-free runs for the kinematic FDI.
 
     python -m coopft_drake.evaluation.sensor_campaign --faulty 240 --fault-free 200 --workers 2 --out out/sensor
 

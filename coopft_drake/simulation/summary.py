@@ -113,7 +113,7 @@ def make_summary(
     truth: bool = True,
     link_fault: dict | None = None,
 ) -> dict:
-    """The SPEC §4 summary of a run (``data``: :func:`collect_log` with the same ``truth``, plus
+    """The summary of a run (docs/interface.md §2) (``data``: :func:`collect_log` with the same ``truth``, plus
     :func:`controller_side_final_state`). ``divergence``: why the run was stopped as diverged, or None;
     ``error``: the exception that ended it, or None. ``truth=False`` (the controller side of a hardware
     run, see the module docstring) adds the link fields (``link_fault``: None or {time, kind, detail}) and
@@ -285,7 +285,7 @@ def active_test_fields(reconfigurations: list, data: dict) -> dict | None:
 
 
 def fault_fields(s: Scenario, data: dict, *, truth: bool = True) -> dict:
-    """The fault part of the summary (SPEC §4, counting rules of SPEC §5). ``truth=False`` (no fault
+    """The fault part of the summary (docs/interface.md §2, counting rules of §4). ``truth=False`` (no fault
     schedule on this side: a hardware run's controller) lists this side's detections and
     reconfigurations but judges nothing: ``faults_injected`` ``[]``, ``false_alarm`` false,
     ``first_detection_delay``, ``isolated_correctly``, ``max_stray`` null.
