@@ -117,7 +117,7 @@ def set_specs(
             for idx in range(6):
                 onset = round(float(rng.uniform(0.5, LATEST_ONSET)), 3)
                 mode = DS.balanced_choice(SENSOR_MODES, rnd, idx)
-                mag = float(np.exp(rng.uniform(np.log(0.05), np.log(0.5))) * rng.choice([-1.0, 1.0]))
+                mag = _sensor_magnitude(rng)
                 specs.append(
                     DS.RunSpec(
                         base + k,
@@ -132,10 +132,19 @@ def set_specs(
                     )
                 )
                 k += 1
-    for _ in range(fault_free):
-        specs.append(DS.RunSpec(base + k, duration, load, (-0.1, 0.1)[k % 2], 2, None, overrides=overrides))
-        k += 1
-    return specs
+    return specs + _fault_free_specs(base, k, fault_free, duration, load, overrides)
+
+
+def _sensor_magnitude(rng) -> float:
+    """A sensor fault's magnitude: log-uniform in [0.05, 0.5] (rad or rad/s), random sign."""
+    return float(np.exp(rng.uniform(np.log(0.05), np.log(0.5))) * rng.choice([-1.0, 1.0]))
+
+
+def _fault_free_specs(base: int, k: int, count: int, duration: float, load: float, overrides: tuple) -> list:
+    """``count`` fault-free runs with seeds base + k, base + k + 1, ... (the model error alternating by seed)."""
+    return [
+        DS.RunSpec(base + j, duration, load, (-0.1, 0.1)[j % 2], 2, None, overrides=overrides) for j in range(k, k + count)
+    ]
 
 
 def multi_set_specs(
@@ -166,8 +175,7 @@ def multi_set_specs(
     rng = np.random.default_rng(_seed_sequence(split, seed, group, 2))
 
     def sensor_fault(kind, idx, onset, rnd):
-        mag = float(np.exp(rng.uniform(np.log(0.05), np.log(0.5))) * rng.choice([-1.0, 1.0]))
-        return (kind, idx, onset, DS.balanced_choice(SENSOR_MODES, rnd, idx), mag)
+        return (kind, idx, onset, DS.balanced_choice(SENSOR_MODES, rnd, idx), _sensor_magnitude(rng))
 
     specs, k = [], 0
     for rnd in range(runs_per_class):
@@ -201,10 +209,7 @@ def multi_set_specs(
                     )
                 )
                 k += 1
-    for _ in range(fault_free):
-        specs.append(DS.RunSpec(base + k, duration, load, (-0.1, 0.1)[k % 2], 2, None, overrides=overrides))
-        k += 1
-    return specs
+    return specs + _fault_free_specs(base, k, fault_free, duration, load, overrides)
 
 
 def spec_fields(spec: DS.RunSpec) -> dict:

@@ -73,8 +73,8 @@ class FdiConfig:
     per arm; null = 1 (the paper's one fault at a time). With more, an arm with a declared fault is shown
     to the classifier as normal so that a later fault of another arm can be isolated, and the MLPs serve
     the reconfigured laws (trained on reconfigured operation, coopft_drake/fdi/training_runs.py). It stays
-    opt-in: measured on single-fault runs, a working joint is still declared after about 40 % of FSJF
-    switches (docs/results.md); ``coopft evaluate --faults multi`` sets it to plant.arms."""
+    opt-in: on single-fault runs a working joint is still declared after many FSJF switches (measured in
+    docs/results.md); ``coopft evaluate --faults multi`` sets it to 2."""
 
     known_joint_faults: list[KnownJointFault] = dataclasses.field(default_factory=list)
     """Joint faults known before the run (:class:`KnownJointFault`); empty = none. At most one per joint."""

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from coopft_drake.kinematics.planar import pose_difference
+
 EVENT_STYLES = {
     "onset": {"color": "k", "linestyle": ":"},
     "detection": {"color": "tab:red", "linestyle": ":"},
@@ -138,8 +140,7 @@ def plot_tracking_error(data: dict, summary: dict):
         inside = (k >= 0) & (t <= td[-1] + (td[1] - td[0] if len(td) > 1 else 0.0))
         ki = np.clip(k[inside], 0, len(td) - 1)
         want[inside] = want[inside] + xd[ki, 3:6] * (t[inside] - td[ki])[:, None]
-    d = pose - want
-    d[:, 2] = np.pi - np.mod(np.pi - d[:, 2], 2.0 * np.pi)
+    d = pose_difference(pose, want)
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 4.5))
     axes[0].plot(t, 1e3 * np.linalg.norm(d[:, :2], axis=1))
     axes[0].set_ylabel("position error [mm]")

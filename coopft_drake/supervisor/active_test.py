@@ -29,13 +29,12 @@ Bounds: the drive is at most DRIVE_TORQUE (10 % of the effort limits) per joint 
 pulse at most TEST_TORQUE (20 %) on the tested joint, each for one tick; the chain is braked before and
 after each push, so the load moves only by what one tick of such a torque gives it plus the brake delay,
 and successive joint tests push in alternating directions (:func:`push_sign`). Stated bound on the load
-motion during a test (after its first STOP tick): ACTIVE_TEST_MOTION_BOUND, 10 mm and 0.03 rad (the
-stray the issue allows). Measured over 178 (ideal) and 148 (realistic) validation tests: at most 2.8 mm /
-7.0 mrad and 5.0 mm / 13.5 mrad (summary ``active_test.test_motion``; tests/test_active_isolation.py checks
-the bound on whole-diagram runs). The STOP tick itself stops a load still moving under the fault and the
-law's last torque (``active_test.stop_motion``: at most 1.9 mm ideal, 17.7 mm realistic, with the 0.03 s
-brake delay and finite holding torque). Duration: 3 ticks (0.15 s) when the first joint tested is locked,
-6 ticks (0.3 s) per free or healthy joint tested: 0.3 s for a confirmed FSJF, at most 6 n ticks.
+motion during a test (after its first STOP tick): ACTIVE_TEST_MOTION_BOUND, 10 mm and 0.03 rad
+(summary ``active_test.test_motion``; measured in docs/results.md, checked on whole-diagram runs by
+tests/test_active_isolation.py). The STOP tick itself stops a load still moving under the fault and the
+law's last torque, within the brake delay and holding torque (``active_test.stop_motion``). Duration:
+3 ticks (0.15 s) when the first joint tested is locked, 6 ticks (0.3 s) per free or healthy joint
+tested: 0.3 s for a confirmed FSJF, at most 6 n ticks.
 """
 
 import numpy as np
@@ -54,7 +53,7 @@ from coopft_drake.supervisor.records import ActiveTest, JointVerdict, TestStep, 
 
 ACTIVE_TEST_MOTION_BOUND = (1.0e-2, 0.03)
 """[m, rad] the stated bound on the load's motion during an active test, after its first STOP tick
-(measured at most 5.0 mm / 13.5 mrad on the validation runs, see the module docstring)."""
+(module docstring; measured in docs/results.md)."""
 
 
 def new_test(joint: int, kind: int, time: float) -> np.ndarray:

@@ -23,14 +23,14 @@ TEST_TORQUE = (1.0, 1.0, 0.5)
 """[N m] the pulse on the tested joint, joints 1-3 of an arm (20 % of the SDF effort limits 5, 5, 2.5): large
 against the realistic breakaway friction of the joint itself (0.075, 0.075, 0.0375 N m, which takes its
 share before the chain moves) and against the wrench noise, so that a working joint's response stays
-far above TEST_RESPONSE (validation, realistic: 0.58 at the 0.5 N m tried first)."""
+far above TEST_RESPONSE (the margins: docs/results.md)."""
 DRIVE_TORQUE = (0.5, 0.5, 0.25)
 """[N m] the largest drive torque per joint of the other arms (10 % of the effort limits): 6.7 times the
 realistic profile's breakaway friction, so the driven chain moves unless a joint is locked."""
 TEST_MOTION = 2.5e-3
 """[rad] a chain that moved less than this along its free direction (joint space, the tested joint and
-the other arms') in the tick of a push did not move. Validation runs: a locked chain moves at most 0.6
-mrad (encoder noise, 1e-4 rad per joint, and the brakes' creep), a driven free one at least 10 mrad."""
+the other arms') in the tick of a push did not move: above encoder noise and the brakes' creep, well below
+what a driven free chain moves (the margins: docs/results.md)."""
 TEST_RESPONSE = 0.5
 """A joint whose torque reaches the wrist sensor at less than this fraction of its test torque has no
 working actuator (a working one measures about 1, a free-swinging one about 0)."""
