@@ -42,19 +42,22 @@ class FakeChain:
         if self.kind == JointStatus.PASSIVE:
             tau[self.joint] = 0.0
         self.largest_torque = np.maximum(self.largest_torque, np.abs(tau))
-        free = np.flatnonzero(np.asarray(brakes) < 0.5)
-        if self.kind == JointStatus.LOCKED:
-            free = free[free != self.joint]
-        arms = {k // 3 for k in range(N) if k not in free}
+        released = np.flatnonzero(np.asarray(brakes) < 0.5)
+        free = released[released != self.joint] if self.kind == JointStatus.LOCKED else released
+        arms = {k // 3 for k in range(N) if k not in released}  # the arms with a brake on
         if len(arms) == 1:
             (a,) = arms
-            k = [j for j in free if j // 3 == a]
-            if len(k) == 1 and len(free) == 1 + 3 * (N // 3 - 1):
+            k = [j for j in released if j // 3 == a]
+            if len(k) == 1 and len(free) == len(released) == 1 + 3 * (N // 3 - 1):
                 d = checks.mobility_direction(self.q, k[0], G)
                 self.q = self.q + GAIN * (tau @ d) * d
+            if len(k) <= 1:  # the nearly braked arm's torques reach its wrist sensor (a lock holds its own)
+                held = tau.copy()
+                if self.kind == JointStatus.LOCKED:
+                    held[self.joint] = 0.0
                 J = chain_kinematics(self.q, G).J[a]
                 self.h_world = np.zeros(N)
-                self.h_world[3 * a : 3 * a + 3] = np.linalg.solve(J.T, tau[3 * a : 3 * a + 3])
+                self.h_world[3 * a : 3 * a + 3] = np.linalg.solve(J.T, held[3 * a : 3 * a + 3])
         self.applied = np.asarray(commanded, dtype=float).copy()
 
     def wrist(self):
@@ -95,7 +98,8 @@ def test_a_locked_joint_is_the_one_the_drive_cannot_move(declared, declared_kind
     assert s.phase is Phase.RECONFIGURED and s.status[truth] == JointStatus.LOCKED
     assert np.sum(s.status != JointStatus.HEALTHY) == 1
     assert _events(s) == [(Event.BRAKE, declared, None), (Event.TEST, truth, outcome), (Event.LOCKED, truth, None)]
-    assert ticks == 3 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))  # 3 ticks for a locked joint
+    # 3 ticks for a locked joint's drive, 3 for its pulse (which reaches no sensor: its own lock holds it)
+    assert ticks == 6 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))
     np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
 
 
@@ -112,6 +116,68 @@ def test_a_free_swinging_joint_moves_when_driven_but_its_own_torque_does_nothing
     assert s.phase is Phase.RECONFIGURED and s.status[truth] == JointStatus.PASSIVE
     assert _events(s) == [(Event.BRAKE, declared, None), (Event.TEST, truth, outcome), (Event.PASSIVE, truth, None)]
     assert ticks == 6 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))
+
+
+def test_a_lock_in_the_released_arm_is_not_taken_for_the_declared_joint():
+    """An LJF of arm 1 joint 2 declared on arm 2: with arm 1 released, its lock keeps the chain still
+    when arm 2's joint 2 is driven, but that joint's pulse reaches arm 2's wrist sensor: it works and
+    the lock is elsewhere. The test goes on with arm 1 and finds joint 2 there."""
+    s, chain, ticks = run_test(4, JointStatus.LOCKED, 1, JointStatus.LOCKED)
+    assert s.phase is Phase.RECONFIGURED and s.status[1] == JointStatus.LOCKED
+    assert np.sum(s.status != JointStatus.HEALTHY) == 1
+    assert _events(s) == [(Event.BRAKE, 4, None), (Event.TEST, 1, TestOutcome.REISOLATED), (Event.LOCKED, 1, None)]
+    assert ticks == 6 + 6 + 6  # joint 4 (held, but its pulse reaches the sensor), joint 0 (healthy), joint 1
+
+
+def _hedge_run(alarm_joint, fault_joint=None, fault_kind=None, ticks=60, state=None, t0=1.05):
+    """The hedge: an alarm for ``alarm_joint`` at ``t0`` (nothing declared), then the supervisor against a
+    FakeChain until it leaves TESTING; (final state, ticks spent testing), or (state, None) when the
+    alarm started nothing."""
+    params = dataclasses.replace(PARAMS, hedge=True)
+    chain = FakeChain(fault_joint, fault_kind)
+    s = L.initial_state(N, [0.03, 0.02, 0.1]) if state is None else state
+    none = np.full(2 * N, np.nan)
+    for k in range(ticks):
+        u = L.SupervisorInputs(t0 + 0.05 * k, none, chain.q, np.zeros(N), chain.wrist(), alarm_joint=alarm_joint)
+        s, out = L.step(s, u, params)
+        if k == 0 and s.phase is not Phase.TESTING:
+            return s, None
+        chain.advance(out.joint_brake_commanded, out.controller_mode[1 + N :])
+        if k > 0 and s.phase is not Phase.TESTING:
+            return s, k
+    raise AssertionError("the test did not end")
+
+
+@pytest.mark.parametrize(
+    "alarm, truth, kind", [(2, 2, JointStatus.PASSIVE), (0, 2, JointStatus.PASSIVE), (4, 1, JointStatus.LOCKED)]
+)
+def test_the_hedge_brakes_on_an_alarm_and_its_test_declares_what_it_finds(alarm, truth, kind):
+    s, ticks = _hedge_run(alarm, truth, kind)
+    assert s.phase is Phase.RECONFIGURED and s.status[truth] == kind and np.sum(s.status != 0) == 1
+    events = _events(s)
+    assert events[:2] == [(Event.ALARM, alarm, None), (Event.BRAKE, alarm, None)]
+    assert events[2] == (Event.TEST, truth, TestOutcome.FOUND)
+    found = np.flatnonzero(np.isfinite(s.found))
+    assert list(found) == [truth + (N if kind == JointStatus.LOCKED else 0)]  # the supervisor's declaration
+
+
+def test_a_hedge_that_finds_nothing_is_undone_and_waits_before_the_next():
+    s, ticks = _hedge_run(1)
+    assert ticks == 6 * N and s.phase is Phase.NORMAL and np.all(s.status == 0) and np.all(np.isnan(s.found))
+    assert _events(s)[-2:] == [(Event.TEST, 1, TestOutcome.NO_FAULT), (Event.CANCEL, 1, None)]
+    assert s.handled[1] == 0.0  # a later declaration of that joint is still acted on
+    end = 1.05 + 0.05 * ticks
+    assert s.hedge_after == pytest.approx(end + L.HEDGE_COOLDOWN)
+    again, started = _hedge_run(1, state=s, t0=end + 0.5)  # within the cooldown: nothing
+    assert started is None and again is s
+    again, started = _hedge_run(1, state=s, t0=end + L.HEDGE_COOLDOWN + 0.05)
+    assert started is not None
+
+
+def test_without_the_hedge_an_alarm_does_nothing():
+    s0 = L.initial_state(N, [0.03, 0.02, 0.1])
+    u = L.SupervisorInputs(1.0, np.full(2 * N, np.nan), Q0, np.zeros(N), np.zeros(N), alarm_joint=2)
+    assert L.step(s0, u, PARAMS)[0] is s0
 
 
 def test_every_joint_healthy_cancels_the_declaration_as_a_false_alarm():
@@ -189,7 +255,7 @@ def test_whole_diagram_active_test_confirms_the_kind_with_bounded_load_motion(ki
     assert test["outcome"] == "confirmed"
     assert s["time_to_confirmed_isolation"] == pytest.approx(test["end"] - 1.0)
     assert s["time_to_confirmed_isolation"] > s["first_detection_delay"]
-    assert test["duration"] == pytest.approx(0.15 if kind == "LJF" else 0.3)
+    assert test["duration"] == pytest.approx(0.3)  # (an LJF: its drive and the confirming drive)
     bound = active_test.ACTIVE_TEST_MOTION_BOUND
     assert test["test_motion"]["position"] <= bound[0] and test["test_motion"]["orientation"] <= bound[1]
     assert s["safe_stop"] is None and not s["diverged"]
@@ -204,3 +270,37 @@ def test_a_fault_known_before_the_run_is_not_tested():
     s, out = L.step(L.initial_state(N, [0.03, 0.02, 0.1]), L.SupervisorInputs(0.0, faults, Q0, np.zeros(N)), PARAMS)
     assert s.phase is Phase.RECONFIGURED and s.status[2] == JointStatus.LOCKED
     assert [e for e, _, _ in _events(s)] == [Event.LOCKED]
+
+
+def test_whole_diagram_hedge_brakes_at_the_alarm_and_bounds_the_stray():
+    """The elbow FSJF that strays most without the hedge (arm 1 joint 2, onset just before a tick): with
+    it, the brakes are commanded in the tick of the detector's first vote, the test finds the joint, and
+    the load strays a fraction of what it does when the chain keeps moving until the declaration."""
+    from coopft_drake.scenario import default_scenario
+    from coopft_drake.simulation.run import simulate
+
+    runs = {}
+    for hedge in (False, True):
+        sc = default_scenario()
+        sc.duration, sc.hedge = 3.0, hedge
+        sc.faults[0].joint, sc.faults[0].onset = 2, 0.998
+        runs[hedge] = simulate(sc, progress=False).summary
+    off, on = runs[False], runs[True]
+    events = [r["event"] for r in on["reconfigurations"]]
+    assert events[:4] == ["alarm", "brake", "test", "passive"]
+    alarm, test = on["reconfigurations"][0], on["reconfigurations"][2]
+    assert test["outcome"] == "found" and test["fault_found"] == "FSJF arm 1 joint 2"
+    first_brake_off = next(r["time"] for r in off["reconfigurations"] if r["event"] == "brake")
+    assert alarm["time"] < first_brake_off  # the hedge acts before the declaration
+    assert [(d["kind"], d["arm"], d["joint"]) for d in on["detections"]] == [("FSJF", 1, 2)]  # the test's finding
+    assert on["detections"][0]["time"] == pytest.approx(test["time"])
+    assert on["max_stray"]["position"] < 0.5 * off["max_stray"]["position"]
+    assert on["completed"] and on["final_load_error"]["position"] < 5e-3
+
+
+def test_the_hedge_needs_the_active_test():
+    from coopft_drake.scenario import ScenarioError, load_scenario
+
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(overrides=["hedge: true", "active_isolation: false"])
+    assert e.value.field == "hedge"

@@ -233,7 +233,12 @@ def test_active_test_sequence_through_the_leaf_system():
     assert np.any(mode.test_torque[:3] != 0.0) and np.all(mode.test_torque[3:] == 0.0)  # the drive, arm 1
     _tick(sup, ctx, 1.15)  # baseline
     np.testing.assert_array_equal(sup.state(ctx).test_q, Q0)
-    _tick(sup, ctx, 1.20)  # nothing moved: joint 2 of arm 2 is locked
+    _tick(sup, ctx, 1.20)  # nothing moved: joint 2 of arm 2 is locked, or a joint of arm 1
+    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == Phase.TESTING
+    _tick(sup, ctx, 1.25)  # every brake again
+    _tick(sup, ctx, 1.30)  # the pulse on joint 2 of arm 2
+    assert list(sup.GetOutputPort("joint_brake_commanded").Eval(ctx)) == [0, 0, 0, 1, 0, 1]
+    _tick(sup, ctx, 1.35)  # its torque reached no sensor (zero wrench): joint 2 of arm 2 holds it
     mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
     assert mode.phase == Phase.RECONFIGURED and list(mode.status) == [0, 0, 0, 0, JointStatus.LOCKED, 0]
     events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
@@ -242,7 +247,7 @@ def test_active_test_sequence_through_the_leaf_system():
         ("test", 4, "kind corrected"),
         ("locked", 4, None),
     ]
-    _tick(sup, ctx, 1.25)  # the FDI's own declaration is not taken again
+    _tick(sup, ctx, 1.40)  # the FDI's own declaration is not taken again
     assert len(decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
 
 
@@ -349,3 +354,17 @@ def test_state_round_trips_through_the_context():
     np.testing.assert_array_equal(back.plan.coeffs, s.plan.coeffs)
     np.testing.assert_array_equal(back.transitions, s.transitions)
     assert TestOutcome(0) is TestOutcome.CONFIRMED
+
+
+def test_set_run_writes_the_goal_and_the_plan_end_into_the_context():
+    """A reused supervisor gets each run's goal and nominal end from set_run; a fresh context the
+    constructor's."""
+    sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto")
+    ctx = sup.CreateDefaultContext()
+    assert sup.run_params(ctx) == sup.params
+    sup.set_run(ctx, np.array([0.01, -0.02, 0.05]), 4.5)
+    assert sup.run_params(ctx).nominal_end == 4.5 and sup.params.nominal_end == 3.0
+    np.testing.assert_array_equal(sup.state(ctx).goal, [0.01, -0.02, 0.05])
+    assert sup.state(ctx).phase == Phase.NORMAL and np.isnan(sup.state(ctx).transitions).all()
+    fresh = sup.CreateDefaultContext()
+    assert sup.run_params(fresh).nominal_end == 3.0

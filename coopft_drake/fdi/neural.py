@@ -10,6 +10,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from coopft_drake.fdi.networks import MLP_INPUTS, MlpInference
 from coopft_drake.fdi.neural_decision import (
     CRITERIA,
+    FAULT_ALARM_SIZE,
+    FaultAlarm,
     RbfnInference,
     accumulate_residual,
     fault_criterion,
@@ -62,7 +64,12 @@ class ActuatorFdiSystem(LeafSystem):
     BRAKE_SETTLE_TICKS after, the residual is still computed and output, but no evidence accumulates and
     nothing is declared (the run counters restart). The same hold follows a newly declared sensor fault
     (the optional ``sensor_faults`` input, the kinematic FDI's declarations: the joint's readings switch to
-    estimates) and each of this detector's own declarations."""
+    estimates) and each of this detector's own declarations.
+
+    The optional ``joint_faults_found`` input (the supervisor's: faults its hedge's active tests found,
+    the ``joint_faults`` layout) is adopted: at the next tick those faults are in ``joint_faults`` with
+    the time the test found them, as if declared here (masked, counted towards ``max_faults``, and seen
+    by everything that reads the declarations)."""
 
     def __init__(
         self,
@@ -91,6 +98,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._tau = self.DeclareVectorInputPort("joint_torque_commanded", n)
         self._brake = self.DeclareVectorInputPort("joint_brake_commanded", n)
         self._sensor = self.DeclareVectorInputPort("sensor_faults", 2 * n)
+        self._found = self.DeclareVectorInputPort("joint_faults_found", 2 * n)
         # [ticks the decision is still held, sensor faults declared so far]
         self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
@@ -103,7 +111,10 @@ class ActuatorFdiSystem(LeafSystem):
         self.DeclareStateOutputPort("joint_faults", self._faults)
         self.DeclareStateOutputPort("residual", self._resid)
         self.DeclareVectorOutputPort(
-            "fault_alarm", 1, self._calc_alarm, prerequisites_of_calc={self.xd_ticket()}
+            "fault_alarm",
+            FAULT_ALARM_SIZE,
+            self._calc_alarm,
+            prerequisites_of_calc={self.xd_ticket(), self._found.ticket()},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
@@ -131,14 +142,21 @@ class ActuatorFdiSystem(LeafSystem):
         raise NotImplementedError
 
     def _calc_alarm(self, context, output):
-        """1.0 while the classifier's current run of samples votes for a fault not yet declared (the
-        first anomalous residual, before the criterion's d samples), else 0.0."""
+        """The FaultAlarm record: active while the classifier's current run of samples votes for a fault
+        that could still be declared (the joint not declared, fewer than ``max_faults`` declared: the
+        first anomalous residual, before the criterion's d samples), and the joint it votes for."""
         last, count = (int(v) for v in context.get_discrete_state(self._run).value())
         n = self._n
         joint = last if self._criterion == "joint" else (last % n if 0 <= last < 2 * n else -1)
         declared = np.isfinite(context.get_discrete_state(self._faults).value())
-        fresh = joint >= 0 and not (declared[joint] or declared[n + joint])
-        output.SetFromVector([1.0 if fresh and count >= 1 else 0.0])
+        if self._found.HasValue(context):
+            declared = declared | np.isfinite(self._found.Eval(context))
+        room = np.sum(declared) < self._max_faults
+        fresh = joint >= 0 and room and not (declared[joint] or declared[n + joint])
+        alarm = FaultAlarm(np.array([0.0, -1.0, 0.0]))
+        if fresh and count >= 1:
+            alarm.active, alarm.joint, alarm.votes = 1.0, float(joint), float(count)
+        output.SetFromVector(np.asarray(alarm))
 
     def _braked(self, context, state) -> bool:
         """True while a brake is commanded, at a newly declared sensor fault, or within BRAKE_SETTLE_TICKS
@@ -158,6 +176,13 @@ class ActuatorFdiSystem(LeafSystem):
         """Stores the residual, classifies [r (accumulated with the model's leak), zeta] and applies the
         criterion (``joint`` or the paper's per-class one); while braked (:meth:`_braked`) only stores it."""
         state.get_mutable_vector(self._resid).SetFromVector(r)
+        faults = context.get_discrete_state(self._faults).value()
+        if self._found.HasValue(context):  # adopt the supervisor's findings
+            found = self._found.Eval(context)
+            new = np.isfinite(found) & ~np.isfinite(faults)
+            if new.any():
+                faults = np.where(new, found, faults)
+                state.get_mutable_vector(self._faults).SetFromVector(faults)
         if self._braked(context, state):
             state.get_mutable_vector(self._run).SetFromVector([-1.0, 0.0])
             state.get_mutable_vector(self._acc).SetFromVector(np.zeros(self._n))
@@ -165,7 +190,6 @@ class ActuatorFdiSystem(LeafSystem):
         if self._leak:
             r = accumulate_residual(r, context.get_discrete_state(self._acc).value(), self._leak)
             state.get_mutable_vector(self._acc).SetFromVector(r)
-        faults = context.get_discrete_state(self._faults).value()
         zeta = (np.abs(qd) < self._delta).astype(float)
         masked = list(faulty_joints_arms(faults)) if self._max_faults > 1 else []
         if masked:  # a faulty arm looks normal to the classifier, so a later fault on another arm can show

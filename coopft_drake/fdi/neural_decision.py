@@ -2,8 +2,15 @@
 single-sample evaluation and the fault criteria (the paper's per-class one and the per-joint one)."""
 
 import numpy as np
+from pydrake.common.containers import namedview
 
 from coopft_drake.fdi.networks import RbfnWeights
+
+FaultAlarm = namedview("FaultAlarm", ["active", "joint", "votes"])
+"""The FSJF/LJF detector's ``fault_alarm``: [1.0 while its current run of samples votes for a fault that
+could still be declared (from the first anomalous residual, before the criterion's d samples), else 0.0;
+the stacked index of the joint voted for (-1: none); the samples in a row that voted for it (0: none)]."""
+FAULT_ALARM_SIZE = len(FaultAlarm.get_fields())
 
 
 def accumulate_residual(r: np.ndarray, previous: np.ndarray, leak: float) -> np.ndarray:

@@ -56,6 +56,14 @@ class Scenario:
     then the load is replanned from rest (0.15-0.3 s for the declared joint). false: switch at once on the
     FDI's declaration (the paper's supervisor)."""
 
+    hedge: bool = False
+    """Beyond the paper, a cautious first reaction: on the FSJF/LJF detector's first anomalous vote
+    (its ``fault_alarm``, before the d samples of a declaration) every brake grips in the same tick and
+    the active test (``active_isolation``, needed) starts at the voted joint; the fault it finds is
+    declared, and when every joint is healthy the load is replanned from rest (the hedge undone; no new
+    hedge for 1 s). It bounds how far the load strays before the switch; a false alarm costs a stop
+    and a test (0.3 s per joint tested). false: the chain keeps moving until the declaration."""
+
     replay: bool = False
     """true: ``coopft simulate`` also writes ``replay.html`` (a self-contained Meshcat recording of the
     run, seen from above: arms, load, desired load pose, wrist forces, declared faults, supervisor phase)
@@ -96,6 +104,12 @@ class Scenario:
         for i, f in enumerate(self.faults):
             f.validate(f"{join(path, 'faults')}[{i}]", self)
         check_fault_overlaps(self.faults, join(path, "faults"))
+        if self.hedge and not self.active_isolation:
+            raise ScenarioError(
+                join(path, "hedge"),
+                "true needs active_isolation: true (the hedge's test)",
+                "false, or true with active_isolation: true",
+            )
         check_lcm_url(self.lcm_url)
         self.link.validate(join(path, "link"), self)
 

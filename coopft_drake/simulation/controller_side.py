@@ -247,6 +247,7 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
                 cp.joint_upper,
                 link_input=scenario.hardware,
                 active_isolation=scenario.active_isolation,
+                hedge=scenario.hedge and neural is not None,
             ),
         )
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))
@@ -256,6 +257,9 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         if neural is not None:
             builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
             builder.Connect(sup.GetOutputPort("joint_brake_commanded"), neural.GetInputPort("joint_brake_commanded"))
+            # the hedge (scenario.hedge; else both unused): the alarm brakes, the test's finding is declared
+            builder.Connect(neural.GetOutputPort("fault_alarm"), sup.GetInputPort("fault_alarm"))
+            builder.Connect(sup.GetOutputPort("joint_faults_found"), neural.GetInputPort("joint_faults_found"))
         else:  # no detector: the supervisor acts on the known faults only
             builder.Connect(known.get_output_port(), sup.GetInputPort("joint_faults"))
         builder.Connect(fdi.GetOutputPort("joint_position_corrected"), sup.GetInputPort("joint_position"))

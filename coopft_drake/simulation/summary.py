@@ -229,7 +229,7 @@ def supervisor_transitions(transitions) -> list:
             law = "passive" if tr.event is Event.PASSIVE or law == "passive" else "locked"
             kind = "FSJF" if tr.event is Event.PASSIVE else "LJF"
             entry |= {"controller": law, "fault": f"{kind} arm {j // 3 + 1} joint {j % 3 + 1}"}
-        elif tr.event is Event.BRAKE:
+        elif tr.event in (Event.BRAKE, Event.ALARM):  # an alarm (the hedge): every brake, then a test
             entry |= {"controller": "braking"}
         elif tr.event is Event.TEST:  # active isolation: the joint the test found, and whether it moved the fault
             entry |= {

@@ -25,6 +25,14 @@ declaration (Event.CANCEL: a false alarm) and resumes the law in force before (t
 that of faults handled earlier), replanned from rest. Declarations that arrive during a test wait for
 its end.
 
+The hedge (``hedge``, beyond the paper: a cautious first reaction) acts before any declaration: on the
+FSJF/LJF detector's first anomalous vote (its ``fault_alarm``) every brake grips, in the same tick
+(:class:`~coopft_drake.supervisor.Supervisor` feeds the alarm through to ``joint_brake_commanded``), and
+an active test starts at the voted joint (Event.ALARM). A fault it finds is the supervisor's own
+declaration (TestOutcome.FOUND, ``found``: the ``joint_faults_found`` output, which the detector takes as
+declared); when every joint is healthy the hedge is undone (Event.CANCEL, the load replanned from rest)
+and no alarm starts another test for HEDGE_COOLDOWN.
+
 :func:`step` maps (state, inputs, params) to (state, outputs) without any Drake context;
 :class:`coopft_drake.supervisor.Supervisor` is the LeafSystem that keeps the state in its context.
 """
@@ -50,6 +58,7 @@ from coopft_drake.supervisor.records import (
     Event,
     StopReason,
     Strategy,
+    TestOutcome,
     no_active_test,
 )
 
@@ -61,6 +70,12 @@ REPLAN_MIN_DURATION = 1.5
 """[s] shortest replanned motion: the rest of the nominal plan, but at least this long."""
 BRAKE_HOLD = 0.2
 """[s] the brakes hold every joint after an FSJF under the brake strategy, before the replan from rest."""
+HEDGE_VOTES = 1
+"""Samples in a row the detector's alarm must have voted for one joint before the hedge brakes (the
+first vote: each later one lets a fault move the load another control period; docs/results.md)."""
+HEDGE_COOLDOWN = 1.0
+"""[s] after a hedge's test found every joint healthy, alarms start no test for this long (the residual
+models' transient after the stop and the replan from rest must not start a hedge again)."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +88,8 @@ class SupervisorParams:
         strategy: ``auto``, ``brake``, ``current_velocity`` (FSJF replanning, §3) or ``none`` (never switch).
         joint_lower, joint_upper: joint limits; ``auto`` checks the current-velocity plan against them.
         active_isolation: test every FSJF / LJF declaration actively before switching.
+        hedge: brake on the detector's first anomalous vote and test from the voted joint (needs
+            ``active_isolation``).
     """
 
     geometry: CooperativeGeometry
@@ -81,6 +98,7 @@ class SupervisorParams:
     joint_lower: np.ndarray | None = None
     joint_upper: np.ndarray | None = None
     active_isolation: bool = False
+    hedge: bool = False
 
 
 @dataclass(frozen=True)
@@ -99,6 +117,8 @@ class SupervisorState:
         goal: (3,) the load pose the load is sent to now.
         transitions: (MAX_EVENTS * TRANSITION_FIELDS,) TransitionRow records, NaN rows unused.
         transition_count: transitions so far (those beyond MAX_EVENTS are not stored).
+        found: (2n,) [s] per joint, when a hedge's test found it faulty (FSJF first, LJF next; NaN: not).
+        hedge_after: [s] alarms start no test before this time (HEDGE_COOLDOWN after a cancelled one).
     """
 
     phase: Phase
@@ -112,6 +132,8 @@ class SupervisorState:
     goal: np.ndarray
     transitions: np.ndarray
     transition_count: int
+    found: np.ndarray
+    hedge_after: float = float("-inf")
 
 
 @dataclass(frozen=True)
@@ -124,6 +146,7 @@ class SupervisorInputs:
         q, v: (n,) joint angles and velocities (after the kinematic FDI's §5.1 substitution).
         wrist_wrench: (n,) wrist sensor readings (sensor axes); needed only during an active test.
         link_fault: the servo-board link reports a fault (hardware runs).
+        alarm_joint: the joint (stacked index) the detector's ``fault_alarm`` votes for; None: no alarm.
     """
 
     time: float
@@ -132,6 +155,7 @@ class SupervisorInputs:
     v: np.ndarray
     wrist_wrench: np.ndarray | None = None
     link_fault: bool = False
+    alarm_joint: int | None = None
 
 
 @dataclass(frozen=True)
@@ -142,6 +166,7 @@ class SupervisorOutputs:
     replan: np.ndarray
     joint_brake_commanded: np.ndarray
     transitions: np.ndarray
+    joint_faults_found: np.ndarray
 
 
 def initial_state(num_joints: int, goal) -> SupervisorState:
@@ -159,6 +184,7 @@ def initial_state(num_joints: int, goal) -> SupervisorState:
         goal=np.array(goal, dtype=float),
         transitions=np.full(TRANSITIONS_SIZE, np.nan),
         transition_count=0,
+        found=np.full(2 * n, np.nan),
     )
 
 
@@ -181,6 +207,7 @@ def supervisor_outputs(state: SupervisorState) -> SupervisorOutputs:
         replan=encode_plan(state.plan),
         joint_brake_commanded=brake_command(state),
         transitions=state.transitions.copy(),
+        joint_faults_found=state.found.copy(),
     )
 
 
@@ -206,10 +233,15 @@ def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> Sup
             s = _replan(s, u, p, s.goal, zero_velocity=True)
         return s
     faults = np.asarray(u.joint_faults, dtype=float)
-    if s.phase == Phase.NORMAL and not np.isfinite(faults).any():
-        return s  # nothing declared, nothing to do (the common tick)
+    if s.phase == Phase.NORMAL and not np.isfinite(faults).any() and u.alarm_joint is None:
+        return s  # nothing declared, no alarm, nothing to do (the common tick)
     new = _new_declarations(faults, s.status, s.handled)
     if not new:
+        if hedge_wanted(s, u.alarm_joint, u.time, p):  # the hedge: stop the chain now, let the test find the fault
+            joint = int(u.alarm_joint)
+            s = _record(s, u.time, Event.ALARM, joint, Strategy.BRAKE)
+            s = _record(s, u.time, Event.BRAKE, joint, Strategy.BRAKE)
+            return dataclasses.replace(_mode(s, Phase.TESTING, s.status), test=new_test(joint, JointStatus.HEALTHY, u.time))
         if s.phase == Phase.RECONFIGURED:
             reason = reconfiguration_problem(u.q, s.status, p.geometry) if np.any(s.status == JointStatus.PASSIVE) else None
             if reason is None and _tracking_lost(s, u, p):
@@ -252,6 +284,16 @@ def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> Sup
     return _replan(_mode(s, Phase.RECONFIGURED, status), u, p, s.goal, zero_velocity=False)
 
 
+def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: SupervisorParams) -> bool:
+    """Whether an alarm for ``alarm_joint`` (None: no alarm) starts a hedge at ``time``: hedging on, the
+    law running (fault-free or reconfigured, not braking or testing), the voted joint healthy and not
+    acted on, after the cooldown."""
+    if not p.hedge or alarm_joint is None or s.phase not in (Phase.NORMAL, Phase.RECONFIGURED):
+        return False
+    j = int(alarm_joint)
+    return bool(s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5 and time >= s.hedge_after - 1e-9)
+
+
 def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray) -> list:
     """Indices into ``joint_faults`` (FSJF k, LJF n + k) of the declarations not acted on yet, earliest
     first; a joint declared twice (FSJF and LJF) counts once, by its first kind."""
@@ -291,17 +333,27 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
     joint, kind = finding
     declared = declared_joint(test)
     declared_kind = int(round(float(test[3])))
-    outcome = test_outcome(declared, declared_kind, joint, kind)
+    hedged = declared_kind == JointStatus.HEALTHY  # started by an alarm: nothing was declared
+    if hedged:
+        outcome = TestOutcome.NO_FAULT if joint is None else TestOutcome.FOUND
+    else:
+        outcome = test_outcome(declared, declared_kind, joint, kind)
     s = _record(s, u.time, Event.TEST, declared if joint is None else joint, Strategy.BRAKE, outcome)
     s = dataclasses.replace(s, test=no_active_test(), test_q=np.zeros(len(s.status)))
     status = s.status.copy()
     if joint is None:  # a false alarm: the law in force before (fault-free, or the one of earlier faults), from rest
         phase = Phase.RECONFIGURED if np.any(status != JointStatus.HEALTHY) else Phase.NORMAL
         s = _record(_mode(s, phase, status), u.time, Event.CANCEL, declared, Strategy.BRAKE)
+        if hedged:
+            s = dataclasses.replace(s, hedge_after=u.time + HEDGE_COOLDOWN)
         return _replan(s, u, p, s.goal, zero_velocity=True)
     handled = s.handled.copy()
     handled[joint] = 1.0
     s = dataclasses.replace(s, handled=handled)
+    if hedged:  # the supervisor's own declaration
+        found = s.found.copy()
+        found[joint + (len(status) if kind == JointStatus.LOCKED else 0)] = u.time
+        s = dataclasses.replace(s, found=found)
     status[joint] = kind
     reason = reconfiguration_problem(u.q, status, p.geometry)
     if reason is not None:

@@ -31,6 +31,9 @@ class Event(IntEnum):
     CANCEL = 7
     """An active test found every joint healthy: the declaration is cancelled as a false alarm and the
     fault-free law resumes, the load replanned from rest (``joint``: the declared joint)."""
+    ALARM = 8
+    """The hedge (``hedge: true``): the FSJF/LJF detector's first anomalous vote, before any declaration;
+    every brake on and an active test that starts at the voted joint (``joint``)."""
 
     @property
     def label(self) -> str:
@@ -93,6 +96,9 @@ class TestOutcome(IntEnum):
     """Another joint has the other fault kind: both joint and kind corrected."""
     NO_FAULT = 5
     """Every tested joint is healthy: the declaration is a false alarm (an Event.CANCEL follows)."""
+    FOUND = 6
+    """A test started by an alarm (Event.ALARM, no declaration) found the fault: joint and kind are the
+    test's."""
 
     @property
     def label(self) -> str:
@@ -106,6 +112,7 @@ _OUTCOME_TEXT = {
     TestOutcome.KIND_CORRECTED: "kind corrected",
     TestOutcome.REISOLATED_OTHER_KIND: "re-isolated, kind corrected",
     TestOutcome.NO_FAULT: "no fault found",
+    TestOutcome.FOUND: "found",
 }
 
 
@@ -153,23 +160,26 @@ TRANSITIONS_SIZE = MAX_EVENTS * TRANSITION_FIELDS
 
 ActiveTest = namedview(
     "ActiveTest",
-    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz"],
+    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz", "suspect"],
 )
 """The active isolation test in progress: [TestStep of the joint under test (NaN: no test), declared arm,
-declared joint of that arm (0-2), declared kind (a JointStatus: PASSIVE for an FSJF, LOCKED for an LJF),
+declared joint of that arm (0-2), declared kind (a JointStatus: PASSIVE for an FSJF, LOCKED for an LJF,
+HEALTHY for a test started by an alarm, which has no declared kind),
 position of the joint under test in the test order (coopft_drake.supervisor.active_test.test_order),
-time the test started [s], baseline wrist wrench of the tested joint's arm (world axes)]."""
+time the test started [s], baseline wrist wrench of the tested joint's arm (world axes), the joint under
+test when its drive left the chain still (stacked index, -1: otherwise)]."""
 ACTIVE_TEST_SIZE = len(ActiveTest.get_fields())
 
 
 def no_active_test() -> np.ndarray:
     """The ActiveTest vector of "no test running"."""
-    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0])
+    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, -1.0])
 
 
-Progress = namedview("Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta"])
+Progress = namedview("Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta", "hedge_after"])
 """The rest of the supervisor's state: [time the brakes release (NaN: not braking), transitions so far
-(stored or not), the goal the load is sent to now (3)]."""
+(stored or not), the goal the load is sent to now (3), time before which an alarm starts no test (the
+hedge's cooldown after a cancelled one)]."""
 PROGRESS_SIZE = len(Progress.get_fields())
 
 

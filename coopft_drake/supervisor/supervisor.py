@@ -2,19 +2,24 @@
 :func:`coopft_drake.supervisor.logic.step`, with their state kept in the context.
 """
 
+import dataclasses
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from coopft_drake.control.modes import BRAKED_PHASES, Phase, controller_mode, encode_mode
 from coopft_drake.control.trajectory import decode_plan, encode_plan
+from coopft_drake.fdi.neural_decision import FAULT_ALARM_SIZE, FaultAlarm
 from coopft_drake.kinematics.planar import CooperativeGeometry
 from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus
 from coopft_drake.supervisor.logic import (
     BRAKE_HOLD,  # noqa: F401 (tests/test_control.py reads it here)
+    HEDGE_VOTES,
     SupervisorInputs,
     SupervisorParams,
     SupervisorState,
     brake_command,
+    hedge_wanted,
     initial_state,
     step,
 )
@@ -33,12 +38,14 @@ class Supervisor(LeafSystem):
         - joint_position
         - joint_velocity
         - wrist_wrench (optional: read by active isolation tests only)
+        - fault_alarm (optional: read by the hedge only)
         - link_status (only with ``link_input=True``)
         output_ports:
         - controller_mode
         - replan
         - joint_brake_commanded
         - transitions
+        - joint_faults_found
 
     ``controller_mode`` = the ControllerMode record (coopft_drake.control.modes: phase, JointStatus of
     each joint, test torque of each joint); ``replan`` = the replanned trajectory (a PlanRecord,
@@ -47,7 +54,14 @@ class Supervisor(LeafSystem):
     station's ``joint_brake_commanded``: in simulation the brakes are inside the diagram
     (coopft_drake.plant.brakes.JointBrakes) and grip after their pneumatic delay, on hardware the
     command encoder sends it to the servo board; ``transitions`` = every transition so far (TransitionRow records, see
-    :func:`~coopft_drake.supervisor.records.decode_transitions`).
+    :func:`~coopft_drake.supervisor.records.decode_transitions`); ``joint_faults_found`` = per joint the
+    time a hedge's active test found it faulty (2n: FSJF then LJF, NaN: none; the detector's
+    ``joint_faults`` layout), wired back to the detector, which counts them as declared.
+
+    With ``hedge=True`` a ``fault_alarm`` (a FaultAlarm record: the detector's first anomalous vote and
+    its joint) that :func:`~coopft_drake.supervisor.logic.hedge_wanted` accepts brakes every joint at
+    once: ``joint_brake_commanded`` depends on that input directly, so the brakes are commanded in the
+    tick the alarm is raised, and the next update starts the active test.
 
     All state is discrete state of the context, changed only by the periodic update every ``period``:
     each tick unpacks it and the inputs, calls ``step`` and writes the new state back.
@@ -72,30 +86,50 @@ class Supervisor(LeafSystem):
         joint_upper=None,
         link_input: bool = False,
         active_isolation: bool = False,
+        hedge: bool = False,
     ):
         super().__init__()
         n = 3 * geometry.num_arms
         self._n = n
         self._params = SupervisorParams(
-            geometry, float(nominal_end), strategy, joint_lower, joint_upper, bool(active_isolation)
+            geometry, float(nominal_end), strategy, joint_lower, joint_upper, bool(active_isolation), bool(hedge)
         )
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
+        self._alarm = self.DeclareVectorInputPort("fault_alarm", FAULT_ALARM_SIZE)
         self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         # one discrete state group per record of the state (see _vectors), initially the fault-free state
         self._groups = tuple(self.DeclareDiscreteState(BasicVector(v)) for v in _vectors(initial_state(n, goal)))
-        self._mode, self._test, self._test_q, self._handled, self._plan, self._progress, self._events = self._groups
+        self._mode, self._test, self._test_q, self._handled, self._plan, self._progress, self._events, self._found = (
+            self._groups
+        )
         self.DeclareStateOutputPort("controller_mode", self._mode)
         self.DeclareStateOutputPort("replan", self._plan)
-        self.DeclareVectorOutputPort("joint_brake_commanded", n, self._calc_brake, prerequisites_of_calc={self.xd_ticket()})
+        brake_tickets = {self.xd_ticket()} | ({self._alarm.ticket(), self.time_ticket()} if hedge else set())
+        self.DeclareVectorOutputPort("joint_brake_commanded", n, self._calc_brake, prerequisites_of_calc=brake_tickets)
         self.DeclareStateOutputPort("transitions", self._events)
+        self.DeclareStateOutputPort("joint_faults_found", self._found)
+        # the nominal plan's end time: a per-run value (set_run), so a context parameter
+        self._end = self.DeclareNumericParameter(BasicVector([float(nominal_end)]))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
     @property
     def params(self) -> SupervisorParams:
+        """The construction parameters (``nominal_end``: the default; a run's is in its context)."""
         return self._params
+
+    def run_params(self, context) -> SupervisorParams:
+        """The parameters of the run in ``context`` (its nominal plan's end time)."""
+        end = float(context.get_numeric_parameter(self._end).GetAtIndex(0))
+        return self._params if end == self._params.nominal_end else dataclasses.replace(self._params, nominal_end=end)
+
+    def set_run(self, context, goal, nominal_end: float) -> None:
+        """Sets a run in ``context``: the initial state (fault-free law, the load sent to ``goal``) and the
+        nominal plan's end time ``nominal_end`` [s]. A fresh context has the constructor's."""
+        context.get_mutable_numeric_parameter(self._end).SetAtIndex(0, float(nominal_end))
+        self.write_state(initial_state(self._n, goal), context.get_mutable_discrete_state())
 
     def state(self, context) -> SupervisorState:
         """The supervisor's state in ``context`` (copies)."""
@@ -113,6 +147,8 @@ class Supervisor(LeafSystem):
             goal=np.array(progress[2:5]),
             transitions=context.get_discrete_state(self._events).value().copy(),
             transition_count=int(progress.transition_count),
+            found=context.get_discrete_state(self._found).value().copy(),
+            hedge_after=float(progress.hedge_after),
         )
 
     def write_state(self, s: SupervisorState, discrete_state) -> None:
@@ -131,12 +167,24 @@ class Supervisor(LeafSystem):
             v=self._v.Eval(context),
             wrist_wrench=self._h.Eval(context) if self._h.HasValue(context) else None,
             link_fault=link_fault,
+            alarm_joint=self._alarm_joint(context),
         )
+
+    def _alarm_joint(self, context) -> int | None:
+        """The joint the ``fault_alarm`` input votes for; None without an alarm of HEDGE_VOTES samples (or
+        without the hedge)."""
+        if not self._params.hedge or not self._alarm.HasValue(context):
+            return None
+        alarm = FaultAlarm(self._alarm.Eval(context))
+        return int(alarm.joint) if alarm.active > 0.5 and alarm.votes >= HEDGE_VOTES - 0.5 else None
 
     def _calc_brake(self, context, output):
         phase = Phase(int(context.get_discrete_state(self._mode).value()[0]))
         if phase == Phase.TESTING:  # the test's step decides which brakes grip
             output.SetFromVector(brake_command(self.state(context)))
+        elif hedge_wanted(self.state(context), self._alarm_joint(context), context.get_time(), self._params):
+            # the hedge: every brake from the alarm's own tick (the test starts at the next update)
+            output.SetFromVector(np.ones(output.size()))
         else:
             output.SetFromVector(np.full(output.size(), 1.0 if phase in BRAKED_PHASES else 0.0))
 
@@ -147,22 +195,23 @@ class Supervisor(LeafSystem):
             return False
         if self._link is not None and self._link.HasValue(context) and LinkStatus(self._link.Eval(context)).code > 0.5:
             return False
-        return not np.isfinite(self._faults.Eval(context)).any()
+        return not np.isfinite(self._faults.Eval(context)).any() and self._alarm_joint(context) is None
 
     def _tick(self, context, discrete_state):
         if self._quiet(context):
             return
         state = self.state(context)
-        new, _ = step(state, self._inputs(context), self._params)
+        new, _ = step(state, self._inputs(context), self.run_params(context))
         if new is not state:
             self.write_state(new, discrete_state)
 
 
 def _vectors(s: SupervisorState) -> tuple:
     """The state's discrete state groups: ControllerMode, ActiveTest, the test's baseline joint angles,
-    handled flags, PlanRecord, Progress, transitions."""
+    handled flags, PlanRecord, Progress, transitions, faults found by a hedge's tests."""
     progress = Progress(np.zeros(PROGRESS_SIZE))
     progress.release_time, progress.transition_count = s.release_time, s.transition_count
+    progress.hedge_after = s.hedge_after
     progress[2:5] = s.goal
     return (
         encode_mode(s.phase, s.status, s.test_torque),
@@ -172,4 +221,5 @@ def _vectors(s: SupervisorState) -> tuple:
         encode_plan(s.plan),
         np.asarray(progress),
         np.array(s.transitions, dtype=float),
+        np.array(s.found, dtype=float),
     )
