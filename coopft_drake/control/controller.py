@@ -10,7 +10,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from coopft_drake.control import hybrid, reconfigured
-from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, controller_mode, mode_size
+from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, mode_fields, mode_size
 from coopft_drake.kinematics.planar import CooperativeGeometry
 
 
@@ -50,6 +50,7 @@ class HybridController(LeafSystem):
         self._g, self._gains, self._load, self._T = geometry, gains, load, float(period)
         self._squeeze = hybrid.SqueezeReference.make(geometry, gains.squeeze_force)
         n = 3 * geometry.num_arms
+        self._n = n
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
@@ -63,6 +64,17 @@ class HybridController(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
     def _tick(self, context, discrete_state):
+        n = self._n
+        if self._mode.HasValue(context):
+            phase, status, test = mode_fields(self._mode.Eval(context))
+        else:
+            phase, status, test = Phase.NORMAL, [float(JointStatus.HEALTHY)] * n, None
+        if phase in BRAKED_PHASES:
+            # brakes hold (some) joints: no torque but the active test's, integrator frozen
+            test = np.array(test) if phase == Phase.TESTING else np.zeros(n)
+            discrete_state.get_mutable_vector(self._tau).SetFromVector(np.nan_to_num(test))
+            discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
+            return
         z = context.get_discrete_state(self._z).value()
         args = (
             self._q.Eval(context),
@@ -76,18 +88,6 @@ class HybridController(LeafSystem):
             self._T,
             self._squeeze,
         )
-        n = len(z)
-        if self._mode.HasValue(context):
-            mode = controller_mode(self._mode.Eval(context))
-            phase, status = Phase(int(mode.phase)), mode.status.tolist()
-        else:
-            mode, phase, status = None, Phase.NORMAL, [float(JointStatus.HEALTHY)] * n
-        if phase in BRAKED_PHASES:
-            # brakes hold (some) joints: no torque but the active test's, integrator frozen
-            test = mode.test_torque if phase == Phase.TESTING else np.zeros(n)
-            discrete_state.get_mutable_vector(self._tau).SetFromVector(np.nan_to_num(test))
-            discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
-            return
         passive = [i for i, st in enumerate(status) if st == JointStatus.PASSIVE]
         locked = [i for i, st in enumerate(status) if st == JointStatus.LOCKED]
         try:

@@ -72,6 +72,14 @@ def controller_mode(vector):
     return controller_mode_type((len(v) - 1) // 2)(v)
 
 
+def mode_fields(vector) -> tuple:
+    """(Phase, status (n floats), test torque (n floats)) of a ``controller_mode`` vector, as Python values:
+    what :func:`controller_mode` views, read once (the controller's tick)."""
+    v = vector.tolist() if isinstance(vector, np.ndarray) else [float(x) for x in vector]
+    n = (len(v) - 1) // 2
+    return Phase(int(v[0])), v[1 : n + 1], v[n + 1 :]
+
+
 def encode_mode(phase: Phase, status, test_torque=None) -> np.ndarray:
     """The ``controller_mode`` vector of a phase, the joint status and (TESTING only) the test torques."""
     status = np.asarray(status, dtype=float)

@@ -25,8 +25,8 @@ from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
 
 def _columns(D: np.ndarray, indices) -> np.ndarray:
     """(3, len(indices)) columns of the stacked [D_1 ... D_m] at the given stacked joint indices."""
-    stacked = np.hstack(list(D))
-    return stacked[:, list(indices)]
+    D = np.asarray(D)
+    return D.transpose(1, 0, 2).reshape(3, -1)[:, list(indices)]
 
 
 def actuated_indices(num_joints: int, passive) -> list:
@@ -56,9 +56,14 @@ def passive_joint_jacobian(D: np.ndarray, passive) -> np.ndarray:
     m = D.shape[0]
     D_a, D_p = partition_load_jacobian(D, passive)
     R_a, R_p = alternating_partition(D, passive)
-    if np.linalg.matrix_rank(R_p, tol=1e-9) < R_p.shape[1]:
+    # one SVD for the rank test and R_p^# (what np.linalg.pinv computes, with its default cutoff)
+    u, sv, vt = np.linalg.svd(R_p, full_matrices=False)
+    if np.count_nonzero(sv > 1e-9) < R_p.shape[1]:
         raise np.linalg.LinAlgError(f"R_p is rank deficient (passive joints {list(passive)}): Q(q) is undefined")
-    R_p_pinv = np.linalg.pinv(R_p)
+    large = sv > 1e-15 * np.max(sv)
+    inv = np.divide(1.0, sv, where=large, out=sv)
+    inv[~large] = 0.0
+    R_p_pinv = np.matmul(np.transpose(vt), np.multiply(inv[:, None], np.transpose(u)))
     if m % 2 == 0:
         return (D_a - D_p @ R_p_pinv @ R_a) / m  # eq 21
     return np.linalg.solve(m * np.eye(3) - D_p @ R_p_pinv, D_a - D_p @ R_p_pinv @ R_a)  # eq 22

@@ -148,8 +148,9 @@ def _substitutions(declared: np.ndarray, m: int):
     """arm -> replaced joint for arms with one declared joint; arms with more are unusable; the rest are
     the healthy references."""
     subs, unusable = {}, set()
+    flags = np.asarray(declared).tolist()
     for a in range(m):
-        js = np.flatnonzero(declared[3 * a : 3 * a + 3])
+        js = [k for k in range(3) if flags[3 * a + k]]
         if len(js) == 1:
             subs[a] = int(js[0])
         elif len(js) > 1:

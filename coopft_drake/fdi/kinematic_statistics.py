@@ -91,14 +91,17 @@ def disagreement(d: np.ndarray, J_d: np.ndarray, sigma: float, gamma: float | No
 
 
 def _mahalanobis(d: np.ndarray, C: np.ndarray) -> float:
-    """sqrt(d^T C^+ d); a plain solve when C is well conditioned (the fault-free case), else the
-    pseudo-inverse (directions pinned by substitutions have zero variance)."""
-    try:
-        if np.linalg.cond(C) < 1e8:
-            return float(np.sqrt(max(d @ np.linalg.solve(C, d), 0.0)))
-    except np.linalg.LinAlgError:
-        pass
-    return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
+    """sqrt(d^T C^+ d) for a symmetric positive semi-definite C, from one eigendecomposition: directions
+    whose variance is below 1e-9 of the largest (pinned by substitutions) drop out, as in
+    ``np.linalg.pinv(C, rcond=1e-9, hermitian=True)``; a well-conditioned C keeps every direction, so this
+    is d^T C^-1 d. A non-finite C goes through that pseudo-inverse itself."""
+    if not np.isfinite(C).all():
+        return float(np.sqrt(max(d @ np.linalg.pinv(C, rcond=1e-9, hermitian=True) @ d, 0.0)))
+    w, V = np.linalg.eigh(C)
+    a = np.abs(w)
+    keep = a > 1e-9 * a.max()
+    y = (V.T @ d)[keep]
+    return float(np.sqrt(max(float(np.sum(y * y / w[keep])), 0.0)))
 
 
 def _covariance(Da, Db, sigma2: float) -> list:
@@ -159,8 +162,9 @@ def estimate_jacobians(D: np.ndarray, substituted: dict, refs: list) -> np.ndarr
         for k in range(3):
             if k != j:
                 E[a][:, 3 * a + k] = D[a][:, k] - D[a][:, j]
+        share = (D[a][:, j] / len(refs))[:, None]
         for r in refs:
-            E[a][:, 3 * r : 3 * r + 3] += np.outer(D[a][:, j], np.ones(3)) / len(refs)
+            E[a][:, 3 * r : 3 * r + 3] += share
     return E
 
 

@@ -5,6 +5,8 @@ chain and what it found.
 Pure numpy functions of the chain's state; :mod:`coopft_drake.supervisor.logic` calls them at its ticks.
 """
 
+import math
+
 import numpy as np
 
 from coopft_drake.control.modes import JointStatus
@@ -42,30 +44,56 @@ def reachable_goal_with_locked_joint(
     """§3 / §5.3: the load pose nearest to ``goal`` that the chain can reach with joint ``locked`` held at
     its current angle: arm f = locked // 3 keeps that joint, its two others move (least squares on
     [x, y, angle_weight * theta] over them), and every other arm must reach the result (IK; raises
-    UnreachablePoseError, a ValueError, if one cannot)."""
-    from scipy.optimize import least_squares
+    UnreachablePoseError, a ValueError, if one cannot).
 
-    from coopft_drake.kinematics.planar import cooperative_inverse_kinematics, load_pose_from_arm, wrap_angle
+    Solved in one dimension: with one joint of a planar 3R arm fixed, the load position the arm reaches at
+    load angle theta is c(theta) + rho e(alpha), c(theta) = P + R(theta) u0, for a free angle alpha (P, u0,
+    rho depend on which joint is locked and its angle). For each theta the nearest such point to the goal
+    lies on the line from c(theta) to it, at squared distance (|p_goal - c(theta)| - rho)^2, which leaves
+    a cost of the angle offset delta = wrap(theta - theta_goal) alone: a grid over (-pi, pi], then a
+    zoom around its best point to 1e-12 rad. The angle returned is theta_goal + delta (the goal's branch).
+    """
+    from coopft_drake.kinematics.planar import cooperative_inverse_kinematics
 
     f, j = divmod(int(locked), 3)
-    qf = np.array(q[3 * f : 3 * f + 3], dtype=float)
-    free = [k for k in range(3) if k != j]
-    w = np.array([1.0, 1.0, angle_weight])
+    bx, by, yaw = (float(v) for v in geometry.bases[f])
+    gx, gy, beta = (float(v) for v in geometry.grasps[f])
+    L0, L1, L2 = (float(v) for v in geometry.link_lengths)
+    qj = float(q[int(locked)])
+    # u0: the part of the load position that turns with theta (link 3 and the grasp; link 2 with it when
+    # joint 3 is locked); P: the fixed centre (the elbow when joint 1 is locked); rho: the swung radius
+    ux, uy = L2 * math.cos(beta) - gx, L2 * math.sin(beta) - gy
+    px, py, rho = bx, by, L1
+    if j == 0:
+        px, py = bx + L0 * math.cos(yaw + qj), by + L0 * math.sin(yaw + qj)
+    elif j == 1:
+        rho = math.hypot(L0 + L1 * math.cos(qj), L1 * math.sin(qj))
+    else:
+        ux, uy, rho = ux + L1 * math.cos(beta - qj), uy + L1 * math.sin(beta - qj), L0
+    xg, yg, thg = (float(v) for v in goal)
+    w2 = float(angle_weight) ** 2
 
-    def pose(x):
-        qq = qf.copy()
-        qq[free] = x
-        return load_pose_from_arm(qq, geometry.bases[f], geometry.grasps[f], geometry.link_lengths)
+    def centre_offset(d):
+        c, s = np.cos(thg + d), np.sin(thg + d)
+        return xg - (px + c * ux - s * uy), yg - (py + s * ux + c * uy)
 
-    def resid(x):
-        d = pose(x) - goal
-        d[2] = wrap_angle(d[2])
-        return w * d
+    def cost(d):
+        ex, ey = centre_offset(d)
+        return (np.hypot(ex, ey) - rho) ** 2 + w2 * d * d
 
-    sol = least_squares(resid, qf[free], method="lm")
-    best = pose(sol.x)
-    cooperative_inverse_kinematics(best, geometry)  # raises UnreachablePoseError if another arm cannot follow
-    return best
+    step = 2.0 * math.pi / 1440
+    d = np.linspace(-math.pi + step, math.pi, 1440)
+    best = float(d[np.argmin(cost(d))])
+    while step > 1e-12:
+        d = np.clip(best + np.linspace(-step, step, 21), -math.pi, math.pi)
+        best = float(d[np.argmin(cost(d))])
+        step /= 10.0
+    ex, ey = (float(v) for v in centre_offset(best))
+    r = math.hypot(ex, ey)
+    k = 1.0 - rho / r if r > 0.0 else 1.0  # the goal at the centre: every point of the circle is as near
+    pose = np.array([xg - k * ex, yg - k * ey, thg + best])
+    cooperative_inverse_kinematics(pose, geometry)  # raises UnreachablePoseError if another arm cannot follow
+    return pose
 
 
 def choose_strategy(strategy: str, v_o: np.ndarray, current_velocity_plan_problem: str | None) -> str:
