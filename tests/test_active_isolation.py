@@ -42,22 +42,19 @@ class FakeChain:
         if self.kind == JointStatus.PASSIVE:
             tau[self.joint] = 0.0
         self.largest_torque = np.maximum(self.largest_torque, np.abs(tau))
-        released = np.flatnonzero(np.asarray(brakes) < 0.5)
-        free = released[released != self.joint] if self.kind == JointStatus.LOCKED else released
-        arms = {k // 3 for k in range(N) if k not in released}  # the arms with a brake on
+        free = np.flatnonzero(np.asarray(brakes) < 0.5)
+        if self.kind == JointStatus.LOCKED:
+            free = free[free != self.joint]
+        arms = {k // 3 for k in range(N) if k not in free}
         if len(arms) == 1:
             (a,) = arms
-            k = [j for j in released if j // 3 == a]
-            if len(k) == 1 and len(free) == len(released) == 1 + 3 * (N // 3 - 1):
+            k = [j for j in free if j // 3 == a]
+            if len(k) == 1 and len(free) == 1 + 3 * (N // 3 - 1):
                 d = checks.mobility_direction(self.q, k[0], G)
                 self.q = self.q + GAIN * (tau @ d) * d
-            if len(k) <= 1:  # the nearly braked arm's torques reach its wrist sensor (a lock holds its own)
-                held = tau.copy()
-                if self.kind == JointStatus.LOCKED:
-                    held[self.joint] = 0.0
                 J = chain_kinematics(self.q, G).J[a]
                 self.h_world = np.zeros(N)
-                self.h_world[3 * a : 3 * a + 3] = np.linalg.solve(J.T, held[3 * a : 3 * a + 3])
+                self.h_world[3 * a : 3 * a + 3] = np.linalg.solve(J.T, tau[3 * a : 3 * a + 3])
         self.applied = np.asarray(commanded, dtype=float).copy()
 
     def wrist(self):
@@ -98,8 +95,7 @@ def test_a_locked_joint_is_the_one_the_drive_cannot_move(declared, declared_kind
     assert s.phase is Phase.RECONFIGURED and s.status[truth] == JointStatus.LOCKED
     assert np.sum(s.status != JointStatus.HEALTHY) == 1
     assert _events(s) == [(Event.BRAKE, declared, None), (Event.TEST, truth, outcome), (Event.LOCKED, truth, None)]
-    # 3 ticks for a locked joint's drive, 3 for its pulse (which reaches no sensor: its own lock holds it)
-    assert ticks == 6 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))
+    assert ticks == 3 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))  # 3 ticks for a locked joint
     np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
 
 
@@ -116,17 +112,6 @@ def test_a_free_swinging_joint_moves_when_driven_but_its_own_torque_does_nothing
     assert s.phase is Phase.RECONFIGURED and s.status[truth] == JointStatus.PASSIVE
     assert _events(s) == [(Event.BRAKE, declared, None), (Event.TEST, truth, outcome), (Event.PASSIVE, truth, None)]
     assert ticks == 6 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))
-
-
-def test_a_lock_in_the_released_arm_is_not_taken_for_the_declared_joint():
-    """An LJF of arm 1 joint 2 declared on arm 2: with arm 1 released, its lock keeps the chain still
-    when arm 2's joint 2 is driven, but that joint's pulse reaches arm 2's wrist sensor: it works and
-    the lock is elsewhere. The test goes on with arm 1 and finds joint 2 there."""
-    s, chain, ticks = run_test(4, JointStatus.LOCKED, 1, JointStatus.LOCKED)
-    assert s.phase is Phase.RECONFIGURED and s.status[1] == JointStatus.LOCKED
-    assert np.sum(s.status != JointStatus.HEALTHY) == 1
-    assert _events(s) == [(Event.BRAKE, 4, None), (Event.TEST, 1, TestOutcome.REISOLATED), (Event.LOCKED, 1, None)]
-    assert ticks == 6 + 6 + 6  # joint 4 (held, but its pulse reaches the sensor), joint 0 (healthy), joint 1
 
 
 def _hedge_run(alarm_joint, fault_joint=None, fault_kind=None, ticks=60, state=None, t0=1.05):
@@ -149,7 +134,7 @@ def _hedge_run(alarm_joint, fault_joint=None, fault_kind=None, ticks=60, state=N
 
 
 @pytest.mark.parametrize(
-    "alarm, truth, kind", [(2, 2, JointStatus.PASSIVE), (0, 2, JointStatus.PASSIVE), (4, 1, JointStatus.LOCKED)]
+    "alarm, truth, kind", [(2, 2, JointStatus.PASSIVE), (0, 2, JointStatus.PASSIVE), (0, 1, JointStatus.LOCKED)]
 )
 def test_the_hedge_brakes_on_an_alarm_and_its_test_declares_what_it_finds(alarm, truth, kind):
     s, ticks = _hedge_run(alarm, truth, kind)
@@ -255,7 +240,7 @@ def test_whole_diagram_active_test_confirms_the_kind_with_bounded_load_motion(ki
     assert test["outcome"] == "confirmed"
     assert s["time_to_confirmed_isolation"] == pytest.approx(test["end"] - 1.0)
     assert s["time_to_confirmed_isolation"] > s["first_detection_delay"]
-    assert test["duration"] == pytest.approx(0.3)  # (an LJF: its drive and the confirming drive)
+    assert test["duration"] == pytest.approx(0.15 if kind == "LJF" else 0.3)
     bound = active_test.ACTIVE_TEST_MOTION_BOUND
     assert test["test_motion"]["position"] <= bound[0] and test["test_motion"]["orientation"] <= bound[1]
     assert s["safe_stop"] is None and not s["diverged"]

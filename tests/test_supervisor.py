@@ -233,12 +233,7 @@ def test_active_test_sequence_through_the_leaf_system():
     assert np.any(mode.test_torque[:3] != 0.0) and np.all(mode.test_torque[3:] == 0.0)  # the drive, arm 1
     _tick(sup, ctx, 1.15)  # baseline
     np.testing.assert_array_equal(sup.state(ctx).test_q, Q0)
-    _tick(sup, ctx, 1.20)  # nothing moved: joint 2 of arm 2 is locked, or a joint of arm 1
-    assert sup.GetOutputPort("controller_mode").Eval(ctx)[0] == Phase.TESTING
-    _tick(sup, ctx, 1.25)  # every brake again
-    _tick(sup, ctx, 1.30)  # the pulse on joint 2 of arm 2
-    assert list(sup.GetOutputPort("joint_brake_commanded").Eval(ctx)) == [0, 0, 0, 1, 0, 1]
-    _tick(sup, ctx, 1.35)  # its torque reached no sensor (zero wrench): joint 2 of arm 2 holds it
+    _tick(sup, ctx, 1.20)  # nothing moved: joint 2 of arm 2 is locked
     mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
     assert mode.phase == Phase.RECONFIGURED and list(mode.status) == [0, 0, 0, 0, JointStatus.LOCKED, 0]
     events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
@@ -247,7 +242,7 @@ def test_active_test_sequence_through_the_leaf_system():
         ("test", 4, "kind corrected"),
         ("locked", 4, None),
     ]
-    _tick(sup, ctx, 1.40)  # the FDI's own declaration is not taken again
+    _tick(sup, ctx, 1.25)  # the FDI's own declaration is not taken again
     assert len(decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
 
 

@@ -12,18 +12,14 @@ applies the torque the supervisor commanded one tick earlier, the brakes follow 
    q̇ = s d, d_k = 1). The drive is commanded: the other arms' actuators push along d
    (:func:`~coopft_drake.supervisor.checks.drive_torques`, at most DRIVE_TORQUE per joint).
 2. DRIVE_SAMPLE: baseline joint angles; the push acts for one tick. At the next tick a locked joint k
-   has kept the chain still (0 DOF), the paper's own example: try to move the joint. A locked joint of a
-   released arm keeps it still too, so a still chain makes k a suspect, told apart by the pulse (5). A
-   free-swinging or healthy k let the chain move.
+   has kept the chain still (0 DOF): **LOCKED**, the test ends there. A free-swinging or healthy k let
+   it move (the paper's own example: try to move the joint).
 3. STOP_DRIVE: every brake on again (the chain stops within the brake delay).
 4. PULSE: C_k again; joint k's own test torque TEST_TORQUE[k] commanded, every other joint passive.
 5. PULSE_SAMPLE: baseline angles and wrist wrench; the pulse acts for one tick. A healthy joint moves
    the chain and its torque reaches arm a's wrist sensor (J_a[:, k]^T dh_a = tau_k at rest); a
    free-swinging one does neither: **FREE** (the test ends), else **HEALTHY** and the next joint is
-   tested from 0. For a suspect (the drive left the chain still) the pulse decides the lock: a locked k
-   holds its own torque, which reaches no sensor: **LOCKED** (the test ends); when the torque reaches the
-   wrist sensor, k is healthy and the chain is held by a lock in a released arm, so the test goes on
-   with the first joint of the order on another arm.
+   tested from 0.
 
 Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
 found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
@@ -37,7 +33,8 @@ motion during a test (after its first STOP tick): ACTIVE_TEST_MOTION_BOUND, 10 m
 (summary ``active_test.test_motion``; measured in docs/results.md, checked on whole-diagram runs by
 tests/test_active_isolation.py). The STOP tick itself stops a load still moving under the fault and the
 law's last torque, within the brake delay and holding torque (``active_test.stop_motion``). Duration:
-6 ticks (0.3 s) per joint tested: 0.3 s for a confirmed FSJF or LJF, at most 6 n ticks.
+3 ticks (0.15 s) when the first joint tested is locked, 6 ticks (0.3 s) per free or healthy joint
+tested: 0.3 s for a confirmed FSJF, at most 6 n ticks.
 """
 
 import numpy as np
@@ -45,7 +42,6 @@ import numpy as np
 from coopft_drake.control.modes import JointStatus
 from coopft_drake.kinematics.planar import CooperativeGeometry
 from coopft_drake.supervisor.checks import (
-    TEST_RESPONSE,
     TEST_TORQUE,
     drive_torques,
     joint_response,
@@ -90,15 +86,6 @@ def tested_joint(test, status) -> int:
     return test_order(declared_joint(test), status)[int(t.candidate)]
 
 
-def first_on_other_arm(test, status) -> int | None:
-    """The position in the test order, after the current candidate, of the first joint not on the
-    candidate's arm; None when there is none."""
-    order = test_order(declared_joint(test), status)
-    c = int(ActiveTest(np.asarray(test)).candidate)
-    a = order[c] // 3
-    return next((i for i in range(c + 1, len(order)) if order[i] // 3 != a), None)
-
-
 def push_sign(test) -> float:
     """+1 or -1: the pushes of successive joint tests alternate in sign, so that the load's small moves
     do not add up over a long test."""
@@ -137,7 +124,8 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
         torque[k] = sign * TEST_TORQUE[k % 3] if step is TestStep.STOP_DRIVE else 0.0
     elif step is TestStep.DRIVE_SAMPLE:
         moved = sign * test_motion(mobility_direction(baseline_q, k, geometry), np.asarray(q) - baseline_q)
-        t.suspect = float(k) if joint_verdict(moved) is JointVerdict.LOCKED else -1.0
+        if joint_verdict(moved) is JointVerdict.LOCKED:
+            return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
     elif step is TestStep.PULSE:
         baseline_q = np.array(q, dtype=float)
         t[6:9] = wrench(k // 3)
@@ -146,15 +134,6 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
         moved = sign * test_motion(mobility_direction(baseline_q, k, geometry), np.asarray(q) - baseline_q)
         tau_k = sign * TEST_TORQUE[k % 3]
         response = joint_response(_arm_jacobian(q, k // 3, geometry), k % 3, wrench(k // 3) - t[6:9], tau_k)
-        if t.suspect >= 0:  # the drive left the chain still: k's lock, or one in a released arm?
-            t.suspect = -1.0
-            if not response >= TEST_RESPONSE:  # k holds its own torque: locked
-                return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
-            nxt = first_on_other_arm(t, status)  # k works: the chain is held by a released arm's lock
-            if nxt is None:
-                return np.asarray(t), baseline_q, torque, (None, None)
-            t.candidate, t.step = float(nxt), float(TestStep.STOP)
-            return np.asarray(t), baseline_q, torque, None
         if joint_verdict(np.inf, moved, response) is JointVerdict.FREE:
             return np.asarray(t), baseline_q, torque, (k, JointStatus.PASSIVE)
         if int(t.candidate) + 1 >= len(test_order(declared_joint(test), status)):

@@ -160,20 +160,19 @@ TRANSITIONS_SIZE = MAX_EVENTS * TRANSITION_FIELDS
 
 ActiveTest = namedview(
     "ActiveTest",
-    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz", "suspect"],
+    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz"],
 )
 """The active isolation test in progress: [TestStep of the joint under test (NaN: no test), declared arm,
 declared joint of that arm (0-2), declared kind (a JointStatus: PASSIVE for an FSJF, LOCKED for an LJF,
 HEALTHY for a test started by an alarm, which has no declared kind),
 position of the joint under test in the test order (coopft_drake.supervisor.active_test.test_order),
-time the test started [s], baseline wrist wrench of the tested joint's arm (world axes), the joint under
-test when its drive left the chain still (stacked index, -1: otherwise)]."""
+time the test started [s], baseline wrist wrench of the tested joint's arm (world axes)]."""
 ACTIVE_TEST_SIZE = len(ActiveTest.get_fields())
 
 
 def no_active_test() -> np.ndarray:
     """The ActiveTest vector of "no test running"."""
-    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, -1.0])
+    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0])
 
 
 Progress = namedview("Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta", "hedge_after"])
