@@ -11,12 +11,14 @@ from concurrent.futures import ProcessPoolExecutor
 
 from coopft_drake.fdi import dataset as DS
 from coopft_drake.fdi import training as TR
+from coopft_drake.simulation.reuse import process_cache
 from coopft_drake.simulation.run import simulate
 
 
 def simulate_run(spec: DS.RunSpec) -> DS.RunData:
-    """One run simulated (the neural detector off: it is what the data trains) and its record."""
-    result = simulate(spec.scenario(), progress=False)
+    """One run simulated (the neural detector off: it is what the data trains) and its record, on this
+    process's reused diagrams (coopft_drake.simulation.reuse.process_cache)."""
+    result = simulate(spec.scenario(), progress=False, reuse=process_cache())
     return DS.run_data(spec, result.log, result.summary["diverged"])
 
 

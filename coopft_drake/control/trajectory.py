@@ -197,6 +197,10 @@ class LoadTrajectorySource(LeafSystem):
     def plan_state_index(self) -> int:
         return int(self._plan)
 
+    def set_plan(self, context, plan: LoadPlan) -> None:
+        """Writes the run's nominal plan into ``context`` (its initial abstract state)."""
+        context.get_mutable_abstract_state(int(self._plan)).set_value(plan)
+
     def _calc(self, context, output):
         plan = context.get_abstract_state(self._plan).get_value()
         if self._replan is not None and self._replan.HasValue(context):

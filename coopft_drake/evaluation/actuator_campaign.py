@@ -23,6 +23,7 @@ HELD_OUT_SEED = 9_000_000
 def run_one(args) -> dict:
     spec, model, consecutive, detector, reconfiguration, overrides = args
     from coopft_drake.scenario import dump_scenario, load_scenario
+    from coopft_drake.simulation.reuse import process_cache
     from coopft_drake.simulation.run import simulate
 
     s = spec.scenario(detector=detector)
@@ -31,7 +32,7 @@ def run_one(args) -> dict:
     s.reconfiguration = reconfiguration
     s.fdi.model = model
     s.fdi.consecutive = consecutive
-    summary = simulate(s, progress=False).summary
+    summary = simulate(s, progress=False, reuse=process_cache()).summary
     keep = (
         "completed",
         "diverged",

@@ -22,15 +22,13 @@ MODES = ("bias", "frozen", "drift", "noise")
 
 def run_spec(i: int, faulty: bool, base_seed: int) -> dict:
     """The scenario overrides of run i (pure function of i and the seed)."""
-    from pydrake.systems.framework import DiagramBuilder
-
     from coopft_drake.control.trajectory import random_plan
-    from coopft_drake.plant.cooperative import add_cooperative_plant
+    from coopft_drake.plant.cooperative import joint_limits
     from coopft_drake.scenario import PlantConfig
 
     seed = base_seed + (0 if faulty else 100000) + i
     rng = np.random.default_rng([seed, 4])
-    cp = add_cooperative_plant(DiagramBuilder(), PlantConfig())
+    cp = joint_limits(PlantConfig())
     plan = random_plan(rng, np.zeros(3), cp.geometry, cp.joint_lower, cp.joint_upper, duration_range=(2.0, 3.0))
     spec = {
         "seed": seed,
@@ -60,11 +58,12 @@ def run_spec(i: int, faulty: bool, base_seed: int) -> dict:
 def run_one(args) -> dict:
     i, faulty, base_seed = args
     from coopft_drake.scenario import load_scenario
+    from coopft_drake.simulation.reuse import process_cache
     from coopft_drake.simulation.run import simulate
 
     spec = run_spec(i, faulty, base_seed)
     s = load_scenario(overrides=[json.dumps(spec)])
-    summary = simulate(s, progress=False).summary
+    summary = simulate(s, progress=False, reuse=process_cache()).summary
     return {"index": i, "faulty": faulty, "spec": spec, **{k: summary[k] for k in _KEEP}}
 
 

@@ -106,12 +106,13 @@ SUMMARY_KEEP = (
 
 def run_one(job: CampaignRun) -> dict:
     """The record of one run; a run that raises is recorded with its ``error``, not fatal."""
+    from coopft_drake.simulation.reuse import process_cache
     from coopft_drake.simulation.run import simulate
 
     base = {"set": job.set_id, "run": job.run, **spec_fields(job.spec)}
     t0 = time.perf_counter()
     try:
-        s = simulate(job.spec.scenario(detector="auto"), progress=False).summary
+        s = simulate(job.spec.scenario(detector="auto"), progress=False, reuse=process_cache()).summary
     except Exception as e:
         fields = dict.fromkeys(SUMMARY_KEEP)
         fields.update(completed=False, diverged=False, detections=[], reconfigurations=[], false_alarm=False)

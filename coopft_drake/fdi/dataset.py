@@ -79,12 +79,9 @@ class RunSpec:
         """The run's scenario: a seeded random plan and, when the plant profile spreads start poses
         (``plant.start_spread``), a seeded random start pose with the arm bases where the nominal start
         puts them; then ``overrides``."""
-        from pydrake.systems.framework import DiagramBuilder
-
         from coopft_drake.control.trajectory import random_plan
         from coopft_drake.kinematics.planar import UnreachablePoseError, cooperative_inverse_kinematics
-        from coopft_drake.plant.cooperative import add_cooperative_plant, default_geometry
-        from coopft_drake.scenario import profile_value
+        from coopft_drake.plant.cooperative import default_geometry, joint_limits
 
         base = {
             "seed": self.seed,
@@ -96,10 +93,9 @@ class RunSpec:
                 "known_joint_faults": [{"kind": k, "arm": i // 3 + 1, "joint": i % 3 + 1} for k, i in self.known_faults],
             },
         }
-        probe = load_scenario(overrides=[json.dumps(base), *self.overrides])
-        spread = np.asarray(profile_value(probe, "start_spread"), dtype=float)
+        probe, spread = _probe(json.dumps({**base, "seed": 0, "duration": 1.0}), self.overrides)
         rng = np.random.default_rng([self.seed, 5])
-        cp = add_cooperative_plant(DiagramBuilder(), probe.plant)
+        cp = joint_limits(probe.plant)
         x_nominal = np.asarray(probe.plant.load_initial_pose, dtype=float)
         x0 = x_nominal
         if np.any(spread > 0):
@@ -136,6 +132,22 @@ class RunSpec:
         if faults:
             spec["faults"] = [fault_entry(*f) for f in (*faults, *self.more_faults)]
         return load_scenario(overrides=[json.dumps(spec), *self.overrides])
+
+
+_PROBES: dict = {}
+
+
+def _probe(base: str, overrides: tuple) -> tuple:
+    """(scenario, start spread) of a run's own keys ``base`` (seed and duration blanked: nothing read from
+    the probe depends on them) and ``overrides``, loaded once per process for each distinct pair (the
+    run's scenario itself is loaded, and checked, in full)."""
+    from coopft_drake.scenario import profile_value
+
+    key = (base, tuple(overrides))
+    if key not in _PROBES:
+        probe = load_scenario(overrides=[base, *overrides])
+        _PROBES[key] = (probe, np.asarray(profile_value(probe, "start_spread"), dtype=float))
+    return _PROBES[key]
 
 
 def fault_entry(kind: str, idx: int, onset: float, mode: str = "bias", magnitude: float = 0.2) -> dict:

@@ -62,6 +62,10 @@ class ActuatorModel(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self._T, self._latency, self._update)
         self.DeclareVectorOutputPort("joint_torque_actuated", n, self._calc, prerequisites_of_calc=prereq)
 
+    def set_seed(self, context, seed: int) -> None:
+        """Writes the run's current-noise seed into ``context``."""
+        context.get_mutable_numeric_parameter(int(self._seed)).SetAtIndex(0, float(seed))
+
     def _update(self, context, discrete_state):
         q = self._x.Eval(context)[self._idx]
         if self._any_noise:

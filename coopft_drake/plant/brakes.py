@@ -19,20 +19,22 @@ schedule from its onset (the fault is the grip itself) to its clear.
 """
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+
+from coopft_drake.faults.schedule import changes_within
 
 BRAKE_KD = 1.0e6
 """[N m s/rad] damping gain of the brake (and friction) actuators: SAP treats gains this high as
 near-rigid, so a held joint creeps by about 1e-5 rad per second under a few N m."""
-ONE_SHOT_PERIOD = 1.0e9
-"""Period [s] of the lock onset/clear events: each fires once at its offset within any realistic run."""
 RELEASED_VELOCITY = 1.0e3
 """[rad/s] desired velocity of a released brake's actuator: far beyond any joint speed (the run counts
 30 rad/s as divergence), so the actuator stays saturated at its limit."""
 
 
 class JointBrakes(LeafSystem):
-    """Which brakes grip, as discrete state changed only by events (not evaluated at every plant step).
+    """Which brakes grip, as discrete state changed only when it changes (not evaluated at every plant
+    step).
 
     .. pydrake_system::
 
@@ -44,35 +46,54 @@ class JointBrakes(LeafSystem):
 
     ``brake_engaged`` (n,) is 1.0 where the brake grips. The command is latched ``delay`` after each
     control tick (the supervisor changes it only at ticks); with ``delay`` 0 it passes straight through.
-    LJF grips are one-shot events at the onsets and clears. An unconnected command input means no
-    brake is commanded.
+    The LJFs are an abstract parameter of the context (:meth:`set_locks`; default: the constructor's),
+    so one built diagram serves runs with different faults. Their grip is discrete state: an LJF with
+    its onset at 0 grips from the start; an update every ``step`` (the plant step in the station) sets
+    what the next plant step sees, an LJF from the first step after its onset up to its clear
+    (:meth:`ScheduledFault.acted_before`), changing the state only when the grip changes. ``step`` None:
+    only LJFs present from the start (no update; :meth:`set_locks` refuses others). An unconnected
+    command input means no brake is commanded.
     """
 
-    def __init__(self, locks, num_joints: int, period: float, delay: float):
+    def __init__(self, locks, num_joints: int, period: float, delay: float, step: float | None = 1.0e-3):
         """``locks``: the LJFs of the fault schedule (coopft_drake.faults.schedule.ScheduledFault: ``index``,
-        ``onset``, ``clear`` and ``active(t)``)."""
+        ``onset``, ``clear`` and ``acted_before(t)``)."""
         super().__init__()
         self._n = int(num_joints)
-        self._ljf = tuple(locks)
         self._delay = float(delay)
+        self._step = None if step is None else float(step)
         self._cmd = self.DeclareVectorInputPort("joint_brake_commanded", self._n)
+        locks = self._checked(locks)
+        self._locks = self.DeclareAbstractParameter(AbstractValue.Make(locks))
         self._latched = self.DeclareDiscreteState(np.zeros(self._n))
-        self._locked = self.DeclareDiscreteState(self.ljf_mask(0.0))
+        self._locked = self.DeclareDiscreteState(self._grips(locks, 0.0))
         prereq = {self.xd_ticket()}
         if self._delay <= 0.0:
             prereq.add(self.input_port_ticket(self._cmd.get_index()))
         else:
             self.DeclarePeriodicDiscreteUpdateEvent(float(period), self._delay, self._latch)
         self.DeclareVectorOutputPort("brake_engaged", self._n, self._calc, prerequisites_of_calc=prereq)
-        for t in sorted({f.onset for f in self._ljf} | {f.clear for f in self._ljf if f.clear is not None}):
-            if t > 0.0:
-                self.DeclarePeriodicDiscreteUpdateEvent(ONE_SHOT_PERIOD, t, self._update_ljf)
+        if self._step is not None:
+            self.DeclarePeriodicDiscreteUpdateEvent(self._step, 0.0, self._update_ljf)
 
-    def ljf_mask(self, t: float) -> np.ndarray:
-        """1.0 where an LJF grips at time t."""
+    def _checked(self, schedule) -> tuple:
+        locks = tuple(f for f in schedule if f.kind == "LJF")
+        if self._step is None and any(f.onset > 0.0 or f.clear is not None for f in locks):
+            raise ValueError("an LJF with an onset or a clear in a JointBrakes built without LJF updates (step None)")
+        return locks
+
+    def set_locks(self, context, schedule) -> None:
+        """Writes the run's LJFs (those of ``schedule``) into ``context``, a default context: the
+        parameter and the initial grip."""
+        locks = self._checked(schedule)
+        context.get_mutable_abstract_parameter(int(self._locks)).set_value(locks)
+        context.get_mutable_discrete_state(int(self._locked)).SetFromVector(self._grips(locks, 0.0))
+
+    def _grips(self, locks, t: float) -> np.ndarray:
+        """1.0 where an LJF of ``locks`` grips for a plant step at time t."""
         mask = np.zeros(self._n)
-        for f in self._ljf:
-            if f.active(t):
+        for f in locks:
+            if f.acted_before(t, from_start=True):
                 mask[f.index] = 1.0
         return mask
 
@@ -83,7 +104,12 @@ class JointBrakes(LeafSystem):
         discrete_state.get_mutable_vector(self._latched).SetFromVector(self._command(context))
 
     def _update_ljf(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._locked).SetFromVector(self.ljf_mask(context.get_time()))
+        locks = context.get_abstract_parameter(int(self._locks)).get_value()
+        t = context.get_time()
+        if not changes_within(locks, ("LJF",), t, self._step):
+            return EventStatus.DidNothing()  # (most steps: one cheap test, the state untouched)
+        discrete_state.get_mutable_vector(self._locked).SetFromVector(self._grips(locks, t + self._step))
+        return EventStatus.Succeeded()
 
     def _calc(self, context, output):
         cmd = self._command(context) if self._delay <= 0.0 else context.get_discrete_state(self._latched).value()

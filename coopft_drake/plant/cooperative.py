@@ -243,6 +243,29 @@ def add_cooperative_plant(
     )
 
 
+@dataclass(frozen=True)
+class JointLimits:
+    """What a plan or a start pose is checked against, without a plant: the plant's ``geometry`` and the
+    SDF's ``joint_lower``, ``joint_upper`` (3m,)."""
+
+    geometry: CooperativeGeometry
+    joint_lower: np.ndarray
+    joint_upper: np.ndarray
+
+
+_JOINT_LIMITS: dict = {}
+
+
+def joint_limits(config: PlantConfig) -> JointLimits:
+    """The :class:`JointLimits` of ``config``'s plant, from one plant built per distinct config in this
+    process (a run's scenario construction needs the limits, not a plant of its own)."""
+    key = repr(config)
+    if key not in _JOINT_LIMITS:
+        cp = add_cooperative_plant(DiagramBuilder(), config)
+        _JOINT_LIMITS[key] = JointLimits(cp.geometry, cp.joint_lower.copy(), cp.joint_upper.copy())
+    return _JOINT_LIMITS[key]
+
+
 def _nominal_links(text: str, realism: PlantRealism, source: str) -> list:
     """[(mass, com, izz about the centre)] of links 1-3: the SDF's, with the profile's nominal inertias and
     centres where it gives them."""

@@ -124,7 +124,7 @@ def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, mesh
         builder.Connect(torque, actuator.GetInputPort("joint_torque_commanded"))
         builder.Connect(plant.get_state_output_port(), actuator.GetInputPort("plant_state"))
         torque = actuator.GetOutputPort("joint_torque_actuated")
-    injector = builder.AddNamedSystem("fault_injector", FaultInjector(schedule, n))
+    injector = builder.AddNamedSystem("fault_injector", FaultInjector(schedule, n, step=_if_any(schedule, "FSJF", h)))
     builder.Connect(torque, injector.GetInputPort("joint_torque_commanded"))
     limits = builder.AddNamedSystem("torque_limits", Saturation(-cp.effort_limit, cp.effort_limit))
     builder.Connect(injector.GetOutputPort("joint_torque_applied"), limits.get_input_port())
@@ -143,7 +143,7 @@ def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, mesh
     builder.Connect(plant.get_state_output_port(), encoders.GetInputPort("plant_state"))
     # JPF channel before the velocity filter: the board derives velocities from the (faulty) positions.
     position_faults = builder.AddNamedSystem(
-        "position_fault_channel", SensorFaultChannel(schedule, "JPF", n, period, scenario.seed)
+        "position_fault_channel", SensorFaultChannel(schedule, "JPF", n, period, scenario.seed, _if_any(schedule, "JPF", h))
     )
     builder.Connect(encoders.GetOutputPort("position_measured"), position_faults.GetInputPort("reading"))
 
@@ -153,7 +153,7 @@ def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, mesh
     )
     builder.Connect(position_faults.GetOutputPort("reading_out"), velocity.GetInputPort("position_measured"))
     velocity_faults = builder.AddNamedSystem(
-        "velocity_fault_channel", SensorFaultChannel(schedule, "JVF", n, period, scenario.seed)
+        "velocity_fault_channel", SensorFaultChannel(schedule, "JVF", n, period, scenario.seed, _if_any(schedule, "JVF", h))
     )
     builder.Connect(velocity.GetOutputPort("velocity_estimated"), velocity_faults.GetInputPort("reading"))
 
@@ -190,6 +190,51 @@ def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, mesh
     return station
 
 
+def set_station_run(station: Station, root_context, scenario: Scenario) -> None:
+    """Writes ``scenario``'s per-run values into the station's part of ``root_context`` (a context of
+    the station diagram or of a diagram holding it): the fault schedule (FSJF injector, LJF brakes,
+    JPF/JVF channels) and the noise seeds (encoders, wrist F/T sensors, fault-channel noise, actuator
+    current noise). :func:`make_station` builds the structure; this sets a run on it, for a fresh build
+    and a reused one alike. What else the station holds (the plant and the profile's per-run draws) is
+    structure: see :func:`coopft_drake.simulation.reuse.structure_key`."""
+    schedule = schedule_from_scenario(scenario.faults)
+    diagram = station.diagram
+
+    def sub(name):
+        system = diagram.GetSubsystemByName(name)
+        return system, system.GetMyMutableContextFromRoot(root_context)
+
+    injector, ctx = sub("fault_injector")
+    injector.set_schedule(ctx, schedule)
+    brakes, ctx = sub("brakes")
+    brakes.set_locks(ctx, schedule)
+    for name in ("position_fault_channel", "velocity_fault_channel"):
+        channel, ctx = sub(name)
+        channel.set_run(ctx, schedule, scenario.seed)
+    for name in ("encoders", "wrist_ft_sensors", "actuators"):
+        if diagram.HasSubsystemNamed(name):
+            system, ctx = sub(name)
+            system.set_seed(ctx, scenario.seed)
+
+
+def fault_updates(schedule) -> tuple:
+    """Which of the station's fault systems need updates at every plant step for ``schedule``: (any
+    FSJF, any LJF with an onset after 0 or a clear, any frozen JPF, any frozen JVF). Part of the station's
+    structure: a station built for a schedule serves any other with the same flags."""
+    return (
+        any(f.kind == "FSJF" for f in schedule),
+        any(f.kind == "LJF" and (f.onset > 0.0 or f.clear is not None) for f in schedule),
+        any(f.kind == "JPF" and f.mode == "frozen" for f in schedule),
+        any(f.kind == "JVF" and f.mode == "frozen" for f in schedule),
+    )
+
+
+def _if_any(schedule, kind: str, step: float):
+    """``step`` if the fault system of ``kind`` needs its per-step update for ``schedule``
+    (:func:`fault_updates`), else None."""
+    return step if fault_updates(schedule)[("FSJF", "LJF", "JPF", "JVF").index(kind)] else None
+
+
 def _on_step(duration: float, time_step: float) -> float:
     """``duration`` rounded to a whole number of plant steps (what a discrete plant can resolve)."""
     return round(duration / time_step) * time_step
@@ -208,7 +253,7 @@ def _add_brakes_and_friction(builder: DiagramBuilder, cp: CooperativePlant, sche
     n = 3 * cp.num_arms
     brakes = builder.AddNamedSystem(
         "brakes",
-        JointBrakes([f for f in schedule if f.kind == "LJF"], n, period, delay),
+        JointBrakes(schedule, n, period, delay, step=_if_any(schedule, "LJF", cp.plant.time_step())),
     )
     builder.ExportInput(brakes.GetInputPort("joint_brake_commanded"), "joint_brake_commanded")
     engaged = brakes.GetOutputPort("brake_engaged")

@@ -50,6 +50,10 @@ class JointEncoders(LeafSystem):
     def seed_parameter_index(self) -> int:
         return int(self._seed)
 
+    def set_seed(self, context, seed: int) -> None:
+        """Writes the run's noise seed into ``context``."""
+        context.get_mutable_numeric_parameter(int(self._seed)).SetAtIndex(0, float(seed))
+
     def _read(self, context, output):
         x = self._state_in.Eval(context).tolist()
         q = [x[i] for i in self._idx_list]

@@ -277,3 +277,21 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         plan=plan,
         cooperative=cp,
     )
+
+
+def set_controller_side_run(side: ControllerSide, root_context, scenario: Scenario) -> None:
+    """Writes ``scenario``'s per-run values into the controller side's part of ``root_context``: the
+    nominal plan (the trajectory's initial abstract state) and, supervised, the goal the supervisor sends
+    the load to (its initial state) and the plan's end time.
+
+    :func:`add_controller_side` builds the structure; this sets a run on it, for a fresh build and a
+    reused one alike (``Supervisor.set_run``: its initial state and the plan end time, a context
+    parameter). The controllers and FDIs hold no per-run values apart from what
+    :func:`coopft_drake.simulation.reuse.structure_key` keeps in the key.
+    """
+    plan = nominal_plan(scenario)
+    trajectory = side.trajectory
+    trajectory.set_plan(trajectory.GetMyMutableContextFromRoot(root_context), plan)
+    sup = side.supervisor
+    if sup is not None:
+        sup.set_run(sup.GetMyMutableContextFromRoot(root_context), plan.goal, float(plan.t0 + plan.duration))

@@ -8,7 +8,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink, ZeroOrderHold
 
 from coopft_drake.plant.meshcat import add_meshcat_visualizer, set_top_down
-from coopft_drake.plant.station import STATION_OUTPUTS, Station, make_station
+from coopft_drake.plant.station import STATION_OUTPUTS, Station, make_station, set_station_run
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation.controller_side import (  # noqa: F401 (the factories' names, re-exported)
     ControllerSide,
@@ -23,6 +23,7 @@ from coopft_drake.simulation.controller_side import (  # noqa: F401 (the factori
     neural_detector,
     neural_model,
     nominal_plan,
+    set_controller_side_run,
 )
 
 CONTROL_LOG_DELAY = 1
@@ -59,6 +60,18 @@ class CoopftDiagram:
     scenario: Scenario
     loggers: dict = field(default_factory=dict)
     lcm: object = None
+    side: ControllerSide = None
+
+    def set_run(self, root_context, scenario: Scenario) -> "CoopftDiagram":
+        """Writes ``scenario``'s per-run values (fault schedule, noise seeds, plan, the supervisor's goal)
+        into ``root_context``, a default context of this diagram, and returns this diagram's handles for
+        that run (``scenario`` replaced). ``scenario`` must have this diagram's structure
+        (:func:`coopft_drake.simulation.reuse.structure_key`); a fresh build and a reused one both go
+        through here."""
+        if not self.scenario.hardware:
+            set_station_run(self.station, root_context, scenario)
+        set_controller_side_run(self.side, root_context, scenario)
+        return dataclasses.replace(self, scenario=scenario)
 
     @property
     def cooperative(self):
@@ -147,4 +160,4 @@ def build_diagram(scenario: Scenario, lcm=None, meshcat=None) -> CoopftDiagram:
     grouped_log("control", control, hold=False)
     diagram = builder.Build()
     diagram.set_name("coopft")
-    return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers, lcm=lcm)
+    return CoopftDiagram(diagram=diagram, station=st, scenario=scenario, loggers=loggers, lcm=lcm, side=side)

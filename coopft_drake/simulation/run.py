@@ -30,7 +30,7 @@ from coopft_drake.simulation.summary import (  # noqa: F401 (the log and summary
 log = logging.getLogger("coopft_drake")
 
 
-def simulate(scenario: Scenario, out_dir=None, progress: bool = True, meshcat=None) -> RunResult:
+def simulate(scenario: Scenario, out_dir=None, progress: bool = True, meshcat=None, reuse=None) -> RunResult:
     """Runs ``scenario``; writes its outputs into ``out_dir`` if given (:func:`.outputs.write_outputs`).
 
     Divergence stops the run early (``diverged: true``); an exception inside the simulation is logged,
@@ -42,6 +42,12 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True, meshcat=No
     it can be watched, and left as a recording in the viewer's Animations panel; None (the default): no
     visualizer in the diagram. ``scenario.replay`` adds replay.html and figures/animation.gif to the
     outputs, made from the logs after the run (:mod:`coopft_drake.simulation.visualization`).
+
+    ``reuse`` (a :class:`coopft_drake.simulation.reuse.DiagramCache`, e.g. ``process_cache()``): the diagram
+    comes from there (built once per structure, :func:`coopft_drake.simulation.reuse.structure_key`) and
+    the run gets a new default context of it; None (the default): a diagram is built for this run. Both
+    write the run's values through ``CoopftDiagram.set_run`` and give the same result. A run with
+    ``meshcat`` always builds its own.
     """
     if scenario.hardware:
         from coopft_drake.hardware.run import simulate_hardware
@@ -50,9 +56,13 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True, meshcat=No
             log.warning("no live Meshcat view of a hardware run (replay: true gives its replay.html)")
         return simulate_hardware(scenario, out_dir, progress=progress)
     wall0 = time.perf_counter()
-    built = build_diagram(scenario, meshcat=meshcat)
+    if reuse is not None and meshcat is None:
+        built = reuse.diagram_for(scenario)
+    else:
+        built = build_diagram(scenario, meshcat=meshcat)
     diagram = built.diagram
     simulator = Simulator(diagram)
+    built = built.set_run(simulator.get_mutable_context(), scenario)
     if meshcat is not None:
         simulator.set_target_realtime_rate(1.0)
         meshcat.StartRecording(set_visualizations_while_recording=True)

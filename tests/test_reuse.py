@@ -1,0 +1,149 @@
+"""Diagram reuse across runs (coopft_drake.simulation.reuse): a run on a reused diagram, after other and
+different runs on it, gives the same summary and the same log arrays as the run on a fresh build."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from coopft_drake.evaluation import table1_specs as T
+from coopft_drake.fdi import dataset as DS
+from coopft_drake.scenario import load_scenario
+from coopft_drake.simulation.reuse import FRESH_ENV, DiagramCache, process_cache, structure_key
+from coopft_drake.simulation.run import simulate
+
+WALL_CLOCK = ("wall_time", "realtime_rate")
+
+
+def _ideal_runs() -> list:
+    """Table 1 runs (neural detector on, supervised): two each of FSJF, LJF, JPF, JVF (the sensor faults
+    in every mode, frozen included) and fault-free, plus a run with two faults."""
+    runs = T.campaign_runs([1], "all", 1, 2, 0, 3.0, split="validation")
+    picked, count = [], {}
+    for r in runs:
+        kind = r.spec.fault[0] if r.spec.fault else None
+        if count.get(kind, 0) < (4 if kind in ("JPF", "JVF") else 2):
+            count[kind] = count.get(kind, 0) + 1
+            picked.append(r.spec.scenario(detector="auto"))
+    multi = T.campaign_runs([1], "multi", 1, 0, 0, T.MULTI_DURATION, split="validation")
+    picked.append(multi[0].spec.scenario(detector="auto"))
+    # two FSJF runs whose replans depend on the run's nominal plan end (a supervisor keeping the end time
+    # of the run it was built for gets them wrong)
+    paper = T.campaign_runs([1], "paper", 2, 0, 0, 3.0, split="validation")
+    picked += [paper[k].spec.scenario(detector="auto") for k in (2, 3)]
+    return picked
+
+
+def _realistic_runs() -> list:
+    """Realistic-profile runs, three sharing one structure (one seed: one drawn plant; an FSJF each) with
+    different faults and plans, and the fault-free one."""
+    overrides = T.run_overrides("realistic")
+    a = DS.RunSpec(2**51 + 11, 3.0, 0.45, 0.1, 2, ("FSJF", 1, 0.8), overrides=overrides).scenario(detector="auto")
+    b = load_scenario(
+        overrides=[
+            json.dumps({"trajectory": {"goal": [0.02, -0.01, 0.05], "duration": 2.5}}),
+            "faults: [{kind: FSJF, arm: 2, joint: 3, onset: 1.1}]",
+        ]
+    )
+    b = dataclasses.replace(a, trajectory=b.trajectory, faults=b.faults)
+    c = dataclasses.replace(a, faults=[dataclasses.replace(a.faults[0], onset=2.5)])
+    return [a, b, c, dataclasses.replace(a, faults=[])]
+
+
+def _strip(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in WALL_CLOCK}
+
+
+def _assert_same(fresh, reused) -> None:
+    assert _strip(reused.summary) == _strip(fresh.summary)
+    assert reused.log.keys() == fresh.log.keys()
+    for k, v in fresh.log.items():
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(reused.log[k], v, err_msg=k)
+
+
+@pytest.mark.parametrize("runs", [_ideal_runs, _realistic_runs], ids=["ideal", "realistic"])
+def test_a_run_on_a_reused_diagram_equals_its_fresh_build(runs):
+    scenarios = runs()
+    assert len({structure_key(s) for s in scenarios}) < len(scenarios)  # they share diagrams
+    fresh = [simulate(s, progress=False) for s in scenarios]
+    cache = DiagramCache()
+    for s in scenarios:  # every diagram has run the others first
+        simulate(s, progress=False, reuse=cache)
+    reused = [simulate(s, progress=False, reuse=cache) for s in reversed(scenarios)][::-1]
+    assert cache.builds == len({structure_key(s) for s in scenarios})
+    assert cache.hits == 2 * len(scenarios) - cache.builds
+    for a, b in zip(fresh, reused, strict=True):
+        _assert_same(a, b)
+    assert len({json.dumps(_strip(r.summary), sort_keys=True, default=str) for r in fresh}) == len(fresh)
+
+
+def test_the_ideal_runs_decide_what_they_should():
+    """The reused runs are real runs: the joint faults are declared, the fault-free one is quiet."""
+    scenarios = _ideal_runs()
+    cache = DiagramCache()
+    for s in scenarios:
+        summary = simulate(s, progress=False, reuse=cache).summary
+        if not s.faults:
+            assert not summary["detections"]
+        elif s.faults[0].kind in ("FSJF", "LJF") and len(s.faults) == 1:
+            assert summary["detections"], s.faults
+
+
+def test_a_scenario_of_another_structure_gets_another_diagram():
+    base = _ideal_runs()[0]
+    cache = DiagramCache()
+    first = cache.diagram_for(base)
+    other_fault = dataclasses.replace(base.faults[0], joint=base.faults[0].joint % 3 + 1, onset=1.234)
+    same = dataclasses.replace(base, seed=base.seed + 1, faults=[other_fault], duration=2.0)
+    assert cache.diagram_for(same) is first
+    others = [
+        load_scenario(overrides=["plant: {arms: 3}"]),
+        dataclasses.replace(base, fdi=dataclasses.replace(base.fdi, detector="none")),
+        dataclasses.replace(base, control=dataclasses.replace(base.control, model_error=-base.control.model_error)),
+        dataclasses.replace(base, plant=dataclasses.replace(base.plant, load_mass=0.025)),
+        dataclasses.replace(base, reconfiguration="none"),
+        dataclasses.replace(base, faults=[]),  # no FSJF: no per-step update of the fault injector
+        load_scenario(overrides=["plant: {profile: realistic}"]),
+    ]
+    diagrams = [cache.diagram_for(s) for s in others]
+    assert len({id(d) for d in [first, *diagrams]}) == len(others) + 1
+    assert len({structure_key(s) for s in [base, *others]}) == len(others) + 1
+    # the realistic profile draws its plant from the seed: another seed, another plant
+    realistic = others[-1]
+    assert structure_key(dataclasses.replace(realistic, seed=realistic.seed + 1)) != structure_key(realistic)
+    assert cache.builds == len(others) + 1 and cache.hits == 1
+
+
+def test_the_cache_keeps_at_most_its_size():
+    cache = DiagramCache(size=2)
+    scenarios = [load_scenario(overrides=[f"plant: {{load_mass: {m}}}"]) for m in (0.1, 0.2, 0.3)]
+    for s in scenarios:
+        cache.diagram_for(s)
+    assert len(cache) == 2
+    cache.diagram_for(scenarios[0])  # dropped first, so built again
+    assert cache.builds == 4
+
+
+def test_the_fresh_switch_turns_the_process_cache_off(monkeypatch):
+    monkeypatch.setenv(FRESH_ENV, "1")
+    assert process_cache() is None
+    monkeypatch.delenv(FRESH_ENV)
+    assert process_cache() is process_cache() is not None
+
+
+def test_a_fault_system_built_without_its_updates_refuses_a_fault_that_needs_them():
+    from coopft_drake.faults.channels import SensorFaultChannel
+    from coopft_drake.faults.injector import FaultInjector
+    from coopft_drake.faults.schedule import ScheduledFault
+    from coopft_drake.plant.brakes import JointBrakes
+
+    with pytest.raises(ValueError, match="FSJF"):
+        FaultInjector([ScheduledFault("FSJF", 1, 0.5)], 6, step=None)
+    brakes = JointBrakes([ScheduledFault("LJF", 1, 0.0)], 6, 0.05, 0.0, step=None)  # from the start: fine
+    with pytest.raises(ValueError, match="LJF"):
+        brakes.set_locks(brakes.CreateDefaultContext(), [ScheduledFault("LJF", 1, 0.5)])
+    channel = SensorFaultChannel([], "JPF", 6, 0.05, latch_period=None)
+    with pytest.raises(ValueError, match="frozen"):
+        channel.set_run(channel.CreateDefaultContext(), [ScheduledFault("JPF", 1, 0.5, mode="frozen")], 0)
