@@ -24,6 +24,7 @@ from coopft_drake.faults.channels import SensorFaultChannel
 from coopft_drake.faults.injector import FaultInjector
 from coopft_drake.fdi import neural
 from coopft_drake.fdi.kinematic_system import KinematicFDI
+from coopft_drake.plant.brakes import JointBrakes
 from coopft_drake.scenario import Scenario
 from coopft_drake.sensors.encoders import JointEncoders
 from coopft_drake.sensors.velocity_filter import AdaptiveVelocityFilter
@@ -43,8 +44,9 @@ CALLBACKS = [
     (JointEncoders, ["_read"]),
     (WristForceTorqueSensors, ["_read"]),
     (AdaptiveVelocityFilter, ["_calc_velocity", "_push"]),
-    (SensorFaultChannel, ["_calc"]),
-    (FaultInjector, ["_calc_torque", "_calc_locked"]),
+    (SensorFaultChannel, ["_calc", "_freeze"]),
+    (FaultInjector, ["_calc_torque", "_update_mask"]),
+    (JointBrakes, ["_calc", "_latch", "_update_ljf"]),
 ]
 
 

@@ -111,15 +111,16 @@ def train_mlp(
     net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, Y.shape[1]))
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     tr_t, val_t = torch.tensor(tr), torch.tensor(val)
+    X_tr, Y_tr, X_val, Y_val = Xt[tr_t], Yt[tr_t], Xt[val_t], Yt[val_t]  # gathered once, not per epoch
     best = (np.inf, None, 0)
     for epoch in range(epochs):
         opt.zero_grad()
-        loss = torch.mean((net(Xt[tr_t]) - Yt[tr_t]) ** 2)
+        loss = torch.mean((net(X_tr) - Y_tr) ** 2)
         loss.backward()
         opt.step()
         if epoch % 20 == 0 or epoch == epochs - 1:
             with torch.no_grad():
-                v = float(torch.mean((net(Xt[val_t]) - Yt[val_t]) ** 2))
+                v = float(torch.mean((net(X_val) - Y_val) ** 2))
             if v < best[0]:
                 best = (v, [p.detach().numpy().astype(np.float64).copy() for p in net.parameters()], epoch)
     W1, b1, W2, b2 = best[1]

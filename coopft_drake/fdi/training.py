@@ -66,6 +66,31 @@ QUIET_RELABEL = 3.0
 normal (the fault has no visible effect yet)."""
 
 
+def _train_mlp_job(job) -> tuple:
+    """One arm's MLP (networks.train_mlp) on one thread: the arms train side by side in processes."""
+    import torch
+
+    X, Y, hidden, seed, epochs = job
+    torch.set_num_threads(1)
+    return NN.train_mlp(X, Y, hidden, seed=seed, epochs=epochs)
+
+
+def _train_mlps(jobs: list, workers: int | None) -> list:
+    """The arms' MLPs, [(weights, metrics)] in arm order: each arm in its own process when there are
+    ``workers`` > 1 (the arms are independent and a 12-37-3 network gains nothing from a second thread),
+    else one after the other here."""
+    import os
+
+    workers = min(len(jobs), workers or os.cpu_count() or 1)
+    if workers <= 1:
+        return [_train_mlp_job(j) for j in jobs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(_train_mlp_job, jobs))
+
+
 def method_residual_leak(method: str, residual_leak: float | None = None) -> float:
     """The leak a method trains with: ``residual_leak`` if given, else RESIDUAL_LEAK (default) or 0
     (paper). Raises ValueError for an unknown method or a non-zero leak with the paper's method."""
@@ -157,9 +182,8 @@ def train(
         DS.save_runs(out / "mlp_runs.npz", runs_mlp)
     t_data_mlp = time.perf_counter() - t0
     mlps, mlp_metrics = [], []
-    for arm in range(arms):
-        X, Y = DS.mlp_patterns(runs_mlp, arm)
-        w, m = NN.train_mlp(X, Y, hidden, seed=seed * 100 + arm, epochs=epochs)
+    jobs = [(*DS.mlp_patterns(runs_mlp, arm), hidden, seed * 100 + arm, epochs) for arm in range(arms)]
+    for arm, (w, m) in enumerate(_train_mlps(jobs, workers)):
         mlps.append(w)
         mlp_metrics.append(m)
         log(f"MLP arm {arm + 1}: {m['patterns']} patterns, residual std {np.round(m['residual_std'], 4).tolist()} rad/s")
