@@ -132,3 +132,26 @@ def test_isolation_counted_from_the_confirmed_declaration():
     assert (t["false_alarms"], t["false_alarms_cancelled"], t["false_reconfigurations"]) == (1, 1, 0)
     assert t["by_kind"]["LJF"]["isolated_confirmed"] == 1 and t["by_kind"]["LJF"]["mean_time_to_confirmed_isolation"] == 0.5
     assert counting.confirmed_isolation(RECORDS[0]) is None  # no reconfigurations recorded
+
+
+def test_hedges_and_the_first_brake_are_counted():
+    """An alarm's brake is the run's first reaction; alarms in fault-free runs and before the onset are
+    counted apart (they are not declarations, so not false alarms)."""
+    hedge = [
+        {"time": 1.1, "event": "alarm", "controller": "braking"},
+        {"time": 1.1, "event": "brake", "controller": "braking"},
+        {"time": 1.4, "event": "test", "controller": "testing", "outcome": "found"},
+        {"time": 1.4, "event": "passive", "controller": "passive", "fault": "FSJF arm 1 joint 1"},
+    ]
+    found = _with(rec("FSJF", 1, 1, 1.0, [(1.4, "FSJF", 1, 1)]), hedge)
+    early = _with(rec("FSJF", 1, 1, 1.2, [(1.4, "FSJF", 1, 1)]), hedge)  # the alarm came before the onset
+    declared = _with(rec("LJF", 2, 1, 1.0, [(1.3, "LJF", 2, 1)]), [{"time": 1.35, "event": "brake"}])
+    quiet = _with(
+        rec(None), [{"time": 0.8, "event": "alarm"}, {"time": 0.8, "event": "brake"}, {"time": 2.6, "event": "cancelled"}]
+    )
+    assert counting.time_to_first_brake(found) == pytest.approx(0.1)
+    assert counting.time_to_first_brake(early) == 0.0  # the alarm's test was still braking at the onset
+    assert counting.time_to_first_brake(quiet) is None
+    t = counting.set_table([found, early, declared, quiet, rec(None)])
+    assert (t["hedges_fault_free"], t["hedges_before_onset"], t["false_alarms"]) == (1, 1, 0)
+    assert t["mean_time_to_first_brake"] == pytest.approx((0.1 + 0.0 + 0.35) / 3)

@@ -17,6 +17,10 @@ detected, and the counts do not depend on the order of the records.
   - onset (mean over the runs that have one). A declaration an active test cancelled is no confirmed
   isolation; ``false_alarms_cancelled`` counts the fault-free runs where that happened and
   ``false_reconfigurations`` those where the supervisor still reconfigured;
+- the hedge (``hedge: true``): ``hedges_fault_free`` counts the fault-free runs where an alarm braked the
+  chain, ``hedges_before_onset`` the faulty runs where one did before the onset; ``mean_time_to_first_brake``
+  is the mean of (first brake command at or after the onset - onset), an alarm's or a declaration's,
+  over the runs that have one (what bounds how far the load strays);
 - at goal: the load ends within GOAL_TOLERANCE of the pose it was finally sent to (the goal, or after an
   LJF the nearest goal reachable with the joint locked), not safe-stopped. Meaningful only when runs last
   long enough for the (replanned) motion to end (``coopft evaluate --duration``).
@@ -85,6 +89,34 @@ def cancelled(record: dict) -> bool:
     return any(r.get("event") == "cancelled" for r in record.get("reconfigurations") or [])
 
 
+def hedged(record: dict, before: float = math.inf) -> bool:
+    """The hedge braked on an alarm in this run (before ``before`` [s])."""
+    return any(r.get("event") == "alarm" and r["time"] < before for r in record.get("reconfigurations") or [])
+
+
+BRAKING_EVENTS = ("alarm", "brake", "test", "stopped")
+"""``reconfigurations[].event`` after which every brake is (still) commanded; any other event releases."""
+
+
+def time_to_first_brake(record: dict) -> float | None:
+    """[s] from the onset to the first brake command at or after it (an alarm's or a declaration's); 0 when
+    the chain was already braked at the onset (a hedge's test under way); None when there is none or the
+    run is fault-free."""
+    f = record["fault"]
+    if f is None:
+        return None
+    t0 = f["onset"] - ONSET_TOLERANCE
+    braked = False
+    for r in sorted(record.get("reconfigurations") or [], key=lambda r: r["time"]):
+        if r["time"] >= t0:
+            if braked:
+                return 0.0
+            if r.get("event") in ("alarm", "brake"):
+                return r["time"] - f["onset"]
+        braked = r.get("event") in BRAKING_EVENTS
+    return 0.0 if braked else None
+
+
 def declared_before_onset(record: dict) -> bool:
     f = record["fault"]
     return f is not None and any(d["time"] < f["onset"] - ONSET_TOLERANCE for d in record["detections"])
@@ -117,6 +149,9 @@ def rates(faulty: list, fault_free: list) -> dict:
         "mean_time_to_confirmed_isolation": _mean(times),
         "false_alarms_cancelled": sum(cancelled(r) for r in fault_free),
         "false_reconfigurations": sum(confirmed_isolation(r) is not None for r in fault_free),
+        "hedges_fault_free": sum(hedged(r) for r in fault_free),
+        "hedges_before_onset": sum(hedged(r, r["fault"]["onset"] - ONSET_TOLERANCE) for r in faulty),
+        "mean_time_to_first_brake": _mean([t for t in map(time_to_first_brake, faulty) if t is not None]),
     }
 
 
