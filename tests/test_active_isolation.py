@@ -289,3 +289,35 @@ def test_the_hedge_needs_the_active_test():
     with pytest.raises(ScenarioError) as e:
         load_scenario(overrides=["hedge: true", "active_isolation: false"])
     assert e.value.field == "hedge"
+
+
+def test_the_supervisor_brakes_in_the_alarm_tick_once_it_has_its_votes():
+    """joint_brake_commanded follows the fault_alarm input directly (no tick of delay) once the alarm has
+    ``hedge_votes`` votes; then the next update starts the test at the voted joint."""
+    from coopft_drake.supervisor import Supervisor
+
+    sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto", active_isolation=True, hedge=True, hedge_votes=2)
+    ctx = sup.CreateDefaultContext()
+    for name, value in (("joint_position", Q0), ("joint_velocity", np.zeros(N)), ("wrist_wrench", np.zeros(N))):
+        sup.GetInputPort(name).FixValue(ctx, value)
+    sup.GetInputPort("joint_faults").FixValue(ctx, np.full(2 * N, np.nan))
+    alarm = sup.GetInputPort("fault_alarm")
+    brakes = sup.GetOutputPort("joint_brake_commanded")
+    alarm.FixValue(ctx, [1.0, 4.0, 1.0])  # one vote: not yet
+    assert np.all(brakes.Eval(ctx) == 0.0)
+    alarm.FixValue(ctx, [1.0, 4.0, 2.0])
+    assert np.all(brakes.Eval(ctx) == 1.0)
+    ctx.SetTime(1.0)
+    ctx.SetDiscreteState(sup.EvalUniquePeriodicDiscreteUpdate(ctx))  # the next tick
+    state = sup.state(ctx)
+    assert state.phase is Phase.TESTING and active_test.declared_joint(state.test) == 4
+    assert [(tr.event, tr.joint) for tr in read_transitions(state.transitions)] == [(Event.ALARM, 4), (Event.BRAKE, 4)]
+
+
+def test_hedge_votes_must_come_before_a_declaration():
+    from coopft_drake.scenario import ScenarioError, load_scenario
+
+    assert load_scenario(overrides=["hedge: true", "hedge_votes: 3"]).hedge_votes == 3
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(overrides=["hedge: true", "hedge_votes: 4"])
+    assert e.value.field == "hedge_votes" and "fdi.consecutive - 1 = 3" in str(e.value)

@@ -2,10 +2,19 @@
 
 from dataclasses import dataclass, field
 
-from coopft_drake.scenario.checks import ScenarioError, allowed_values, check_choices, choice, finite, join, short
+from coopft_drake.scenario.checks import (
+    ScenarioError,
+    allowed_values,
+    check_choices,
+    choice,
+    finite,
+    integer_in,
+    join,
+    short,
+)
 from coopft_drake.scenario.control import ControlConfig, SensorConfig, TrajectoryConfig
 from coopft_drake.scenario.faults import FaultConfig, check_fault_overlaps
-from coopft_drake.scenario.fdi import FdiConfig
+from coopft_drake.scenario.fdi import FdiConfig, resolve_fdi
 from coopft_drake.scenario.link import LinkConfig, check_lcm_url
 from coopft_drake.scenario.plant import PlantConfig
 
@@ -64,6 +73,12 @@ class Scenario:
     hedge for 1 s). It bounds how far the load strays before the switch; a false alarm costs a stop
     and a test (0.3 s per joint tested). false: the chain keeps moving until the declaration."""
 
+    hedge_votes: int = 1
+    """With ``hedge``: the samples in a row the detector's classifier must vote for one joint before the
+    hedge brakes, from 1 (its first vote) to ``fdi.consecutive`` - 1 (a declaration comes at
+    ``fdi.consecutive``). Each more costs the load another control period of stray and saves the false
+    alarms of a noisier plant (docs/results.md, the hedge)."""
+
     replay: bool = False
     """true: ``coopft simulate`` also writes ``replay.html`` (a self-contained Meshcat recording of the
     run, seen from above: arms, load, desired load pose, wrist forces, declared faults, supervisor phase)
@@ -104,6 +119,14 @@ class Scenario:
         for i, f in enumerate(self.faults):
             f.validate(f"{join(path, 'faults')}[{i}]", self)
         check_fault_overlaps(self.faults, join(path, "faults"))
+        d = resolve_fdi(self.fdi).consecutive
+        integer_in(
+            join(path, "hedge_votes"),
+            self.hedge_votes,
+            1,
+            max(1, d - 1),
+            f"an integer from 1 to fdi.consecutive - 1 = {max(1, d - 1)}",
+        )
         if self.hedge and not self.active_isolation:
             raise ScenarioError(
                 join(path, "hedge"),

@@ -174,7 +174,6 @@ def make_hybrid_controller(scenario: Scenario, cp) -> HybridController:
     return HybridController(cp.geometry, gains, load, c.period)
 
 
-
 @dataclass
 class ControllerSide:
     """Handles to the controller side added by :func:`add_controller_side` (None: not in this diagram)."""
@@ -248,6 +247,7 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
                 link_input=scenario.hardware,
                 active_isolation=scenario.active_isolation,
                 hedge=scenario.hedge and neural is not None,
+                hedge_votes=scenario.hedge_votes,
             ),
         )
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))

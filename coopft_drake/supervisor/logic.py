@@ -70,9 +70,6 @@ REPLAN_MIN_DURATION = 1.5
 """[s] shortest replanned motion: the rest of the nominal plan, but at least this long."""
 BRAKE_HOLD = 0.2
 """[s] the brakes hold every joint after an FSJF under the brake strategy, before the replan from rest."""
-HEDGE_VOTES = 1
-"""Samples in a row the detector's alarm must have voted for one joint before the hedge brakes (the
-first vote: each later one lets a fault move the load another control period; docs/results.md)."""
 HEDGE_COOLDOWN = 1.0
 """[s] after a hedge's test found every joint healthy, alarms start no test for this long (the residual
 models' transient after the stop and the replan from rest must not start a hedge again)."""
@@ -90,6 +87,7 @@ class SupervisorParams:
         active_isolation: test every FSJF / LJF declaration actively before switching.
         hedge: brake on the detector's first anomalous vote and test from the voted joint (needs
             ``active_isolation``).
+        hedge_votes: the votes in a row for one joint an alarm needs before the hedge brakes.
     """
 
     geometry: CooperativeGeometry
@@ -99,6 +97,7 @@ class SupervisorParams:
     joint_upper: np.ndarray | None = None
     active_isolation: bool = False
     hedge: bool = False
+    hedge_votes: int = 1
 
 
 @dataclass(frozen=True)

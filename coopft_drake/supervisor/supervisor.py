@@ -14,7 +14,6 @@ from coopft_drake.kinematics.planar import CooperativeGeometry
 from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus
 from coopft_drake.supervisor.logic import (
     BRAKE_HOLD,  # noqa: F401 (tests/test_control.py reads it here)
-    HEDGE_VOTES,
     SupervisorInputs,
     SupervisorParams,
     SupervisorState,
@@ -87,12 +86,20 @@ class Supervisor(LeafSystem):
         link_input: bool = False,
         active_isolation: bool = False,
         hedge: bool = False,
+        hedge_votes: int = 1,
     ):
         super().__init__()
         n = 3 * geometry.num_arms
         self._n = n
         self._params = SupervisorParams(
-            geometry, float(nominal_end), strategy, joint_lower, joint_upper, bool(active_isolation), bool(hedge)
+            geometry,
+            float(nominal_end),
+            strategy,
+            joint_lower,
+            joint_upper,
+            bool(active_isolation),
+            bool(hedge),
+            int(hedge_votes),
         )
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
@@ -171,12 +178,12 @@ class Supervisor(LeafSystem):
         )
 
     def _alarm_joint(self, context) -> int | None:
-        """The joint the ``fault_alarm`` input votes for; None without an alarm of HEDGE_VOTES samples (or
-        without the hedge)."""
+        """The joint the ``fault_alarm`` input votes for; None without an alarm of ``hedge_votes`` samples
+        (or without the hedge)."""
         if not self._params.hedge or not self._alarm.HasValue(context):
             return None
         alarm = FaultAlarm(self._alarm.Eval(context))
-        return int(alarm.joint) if alarm.active > 0.5 and alarm.votes >= HEDGE_VOTES - 0.5 else None
+        return int(alarm.joint) if alarm.active > 0.5 and alarm.votes >= self._params.hedge_votes - 0.5 else None
 
     def _calc_brake(self, context, output):
         phase = Phase(int(context.get_discrete_state(self._mode).value()[0]))
