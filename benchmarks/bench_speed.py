@@ -108,7 +108,12 @@ def main(argv=None) -> int:
     bare_per_s = d["bare"] / SECONDS
     print(f"bare plant {1e3 * bare_per_s:.1f} ms per simulated s ({SECONDS / d['bare']:.1f}x realtime)")
     print(f"full diagram {SECONDS / d['full']:.1f}x realtime; floor {SECONDS / d['floor']:.1f}x realtime")
-    print(f"full / floor {d['full'] / d['floor']:.2f}   full / bare {d['full'] / d['bare']:.2f}   floor / bare {d['floor'] / d['bare']:.2f}")
+    ratios = {
+        "full / floor": d["full"] / d["floor"],
+        "full / bare": d["full"] / d["bare"],
+        "floor / bare": d["floor"] / d["bare"],
+    }
+    print("   ".join(f"{k} {v:.2f}" for k, v in ratios.items()))
     tables, rates = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for w in (1, 2):
