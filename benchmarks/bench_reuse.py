@@ -58,8 +58,13 @@ def scenario_before(self, detector: str = "none"):
         base["plant"]["load_initial_pose"] = [float(v) for v in x0]
         base["plant"]["base_poses"] = [[float(v) for v in b] for b in geometry.bases]
     plan = random_plan(
-        rng, x0, cp.geometry, cp.joint_lower, cp.joint_upper,
-        max_displacement=tuple(self.spread * np.array([0.04, 0.04, 0.2])), duration_range=(2.0 / self.spread, 3.5),
+        rng,
+        x0,
+        cp.geometry,
+        cp.joint_lower,
+        cp.joint_upper,
+        max_displacement=tuple(self.spread * np.array([0.04, 0.04, 0.2])),
+        duration_range=(2.0 / self.spread, 3.5),
     )
     spec = dict(base)
     spec["trajectory"] = {"goal": [float(g - s) for g, s in zip(plan.goal, x0, strict=True)], "duration": float(plan.duration)}
