@@ -189,8 +189,9 @@ class Supervisor(LeafSystem):
         phase = Phase(int(context.get_discrete_state(self._mode).value()[0]))
         if phase == Phase.TESTING:  # the test's step decides which brakes grip
             output.SetFromVector(brake_command(self.state(context)))
-        elif hedge_wanted(self.state(context), self._alarm_joint(context), context.get_time(), self._params):
-            # the hedge: every brake from the alarm's own tick (the test starts at the next update)
+        elif (alarm := self._alarm_joint(context)) is not None and hedge_wanted(
+            self.state(context), alarm, context.get_time(), self._params
+        ):  # the hedge: every brake from the alarm's own tick (the test starts at the next update)
             output.SetFromVector(np.ones(output.size()))
         else:
             output.SetFromVector(np.full(output.size(), 1.0 if phase in BRAKED_PHASES else 0.0))
