@@ -118,19 +118,7 @@ def set_specs(
                 onset = round(float(rng.uniform(0.5, LATEST_ONSET)), 3)
                 mode = DS.balanced_choice(SENSOR_MODES, rnd, idx)
                 mag = _sensor_magnitude(rng)
-                specs.append(
-                    DS.RunSpec(
-                        base + k,
-                        duration,
-                        load,
-                        DS.balanced_choice((-0.1, 0.1), rnd, idx),
-                        2,
-                        (kind, idx, onset),
-                        fault_mode=mode,
-                        fault_magnitude=mag,
-                        overrides=overrides,
-                    )
-                )
+                specs.append(_faulty_spec(base + k, duration, load, rnd, idx, (kind, idx, onset), mode, mag, overrides))
                 k += 1
     return specs + _fault_free_specs(base, k, fault_free, duration, load, overrides)
 
@@ -138,6 +126,24 @@ def set_specs(
 def _sensor_magnitude(rng) -> float:
     """A sensor fault's magnitude: log-uniform in [0.05, 0.5] (rad or rad/s), random sign."""
     return float(np.exp(rng.uniform(np.log(0.05), np.log(0.5))) * rng.choice([-1.0, 1.0]))
+
+
+def _faulty_spec(seed, duration, load, rnd, idx, fault, mode, magnitude, overrides, more=()) -> DS.RunSpec:
+    """A faulty run of a set (2 arms): the model error -10 % / +10 % balanced over the rounds ``rnd`` and
+    first-fault joints ``idx``; ``fault`` (kind, joint index, onset) with its mode and magnitude, ``more``
+    the further faults."""
+    return DS.RunSpec(
+        seed,
+        duration,
+        load,
+        DS.balanced_choice((-0.1, 0.1), rnd, idx),
+        2,
+        fault,
+        fault_mode=mode,
+        fault_magnitude=magnitude,
+        overrides=overrides,
+        more_faults=tuple(more),
+    )
 
 
 def _fault_free_specs(base: int, k: int, count: int, duration: float, load: float, overrides: tuple) -> list:
@@ -195,18 +201,7 @@ def multi_set_specs(
                     faults.append((kind, i, t, "bias", 0.2) if kind in JOINT_KINDS else sensor_fault(kind, i, t, rnd))
                 (kind, i, t, mode, mag), second = faults
                 specs.append(
-                    DS.RunSpec(
-                        base + k,
-                        duration,
-                        load,
-                        DS.balanced_choice((-0.1, 0.1), rnd, idx),
-                        2,
-                        (kind, i, t),
-                        fault_mode=mode,
-                        fault_magnitude=mag,
-                        overrides=overrides,
-                        more_faults=(second,),
-                    )
+                    _faulty_spec(base + k, duration, load, rnd, idx, (kind, i, t), mode, mag, overrides, more=(second,))
                 )
                 k += 1
     return specs + _fault_free_specs(base, k, fault_free, duration, load, overrides)

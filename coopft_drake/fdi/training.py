@@ -14,6 +14,7 @@ model so training can be repeated without re-simulating (``--data DIR``).
 """
 
 import json
+import os
 import platform
 import sys
 import time
@@ -67,23 +68,25 @@ normal (the fault has no visible effect yet)."""
 
 
 def _train_mlp_job(job) -> tuple:
-    """One arm's MLP (networks.train_mlp) on one thread: the arms train side by side in processes."""
+    """One arm's MLP (networks.train_mlp) in a worker process of its own, on one thread."""
     import torch
 
-    X, Y, hidden, seed, epochs = job
     torch.set_num_threads(1)
+    return _train_mlp(job)
+
+
+def _train_mlp(job) -> tuple:
+    X, Y, hidden, seed, epochs = job
     return NN.train_mlp(X, Y, hidden, seed=seed, epochs=epochs)
 
 
 def _train_mlps(jobs: list, workers: int | None) -> list:
     """The arms' MLPs, [(weights, metrics)] in arm order: each arm in its own process when there are
     ``workers`` > 1 (the arms are independent and a 12-37-3 network gains nothing from a second thread),
-    else one after the other here."""
-    import os
-
+    else one after the other in this process (its torch threads left as they are)."""
     workers = min(len(jobs), workers or os.cpu_count() or 1)
     if workers <= 1:
-        return [_train_mlp_job(j) for j in jobs]
+        return [_train_mlp(j) for j in jobs]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
