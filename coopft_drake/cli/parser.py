@@ -85,6 +85,20 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--fault-free", type=int, default=None, help="fault-free runs for the RBFN (default: the budget's, 20)")
     tr.add_argument("--epochs", type=int, default=8000, help="MLP training epochs (default 8000)")
     tr.add_argument(
+        "--mode-runs",
+        type=int,
+        default=None,
+        help="runs per FSJF/LJF class for per-mode MLPs (each arm's MLP while another arm's declared fault has it "
+        "under a reconfigured law; docs/results.md 'Per-mode MLPs'); default 0, or 20 with --modes-for",
+    )
+    tr.add_argument(
+        "--modes-for",
+        metavar="MODEL",
+        default=None,
+        help="add per-mode MLPs to this trained model file (its MLPs, RBFN and calibration kept) instead of training "
+        "a new model; writes OUT/model_m{m}.npz",
+    )
+    tr.add_argument(
         "--residual-leak",
         type=float,
         default=None,

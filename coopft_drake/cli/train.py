@@ -17,6 +17,10 @@ def cmd_train(args) -> int:
 
     if args.from_runs is not None:
         return _train_from_runs(args)
+    if args.mode_runs is not None and args.mode_runs < (1 if args.modes_for else 0):
+        return bad_input(f"--mode-runs must be >= {1 if args.modes_for else 0}, got {args.mode_runs}")
+    if args.modes_for is not None:
+        return _add_modes(args)
     for option, value, allowed in (
         ("--budget", args.budget, BUDGETS),
         ("--method", args.method, FDI_METHODS),
@@ -70,6 +74,7 @@ def cmd_train(args) -> int:
             epochs=args.epochs,
             residual_leak=args.residual_leak,
             period=args.period,
+            mode_runs=args.mode_runs,
             progress=not args.no_progress,
         )
     except TrainingDataError as e:
@@ -96,7 +101,53 @@ def _check_run_data(data: Path) -> str | None:
     return None
 
 
-FROM_RUNS_EXCLUDES = ("data", "set", "profile", "mlp_runs", "per_class", "fault_free")
+FROM_RUNS_EXCLUDES = ("data", "set", "profile", "mlp_runs", "per_class", "fault_free", "mode_runs", "modes_for")
+
+MODES_FOR_EXCLUDES = ("data", "from_runs", "mlp_runs", "per_class", "fault_free", "residual_leak")
+"""Options of a new model's training, refused with --modes-for (the model is given)."""
+
+
+def _add_modes(args) -> int:
+    """``coopft train --modes-for MODEL``: the model and the options checked before anything is simulated."""
+    from coopft_drake.fdi.neural_model import ModelError, load_model
+    from coopft_drake.fdi.training import check_training_overrides
+    from coopft_drake.training import add_modes
+
+    for name in MODES_FOR_EXCLUDES:
+        if getattr(args, name) not in (None, []):
+            return bad_input(f"--{name.replace('_', '-')} with --modes-for (allowed: one or the other: the model is given)")
+    try:
+        model = load_model(args.modes_for)
+    except ModelError as e:
+        return bad_input(f"--modes-for: {one_line(e)}")
+    if model.residual != "mlp" or "training" not in model.meta:
+        return bad_input(f"--modes-for: {args.modes_for} has no MLPs with a training report (allowed: a coopft train model)")
+    profile = str(model.meta.get("profile", "ideal"))
+    if args.profile not in (None, profile):
+        return bad_input(
+            f"--profile {args.profile} with --modes-for a model trained on the {profile} plant (allowed: {profile})"
+        )
+    overrides = ([json.dumps({"plant": {"profile": profile}})] if profile != "ideal" else []) + list(args.set)
+    try:
+        check_training_overrides(overrides, arms=model.num_arms, period=model.control_period, method=model.method)
+    except ScenarioError as e:
+        return bad_input(f"{'--set' if args.set else '--profile'}: {e}")
+    bad_out = check_out(args.out)
+    if bad_out is not None:
+        return bad_input(bad_out)
+    add_modes(
+        args.modes_for,
+        args.out,
+        seed=args.seed,
+        workers=args.workers,
+        overrides=overrides,
+        per_class=20 if args.mode_runs is None else args.mode_runs,
+        epochs=args.epochs,
+        progress=not args.no_progress,
+    )
+    return EXIT_OK
+
+
 """Options that choose or make simulated data, refused with --from-runs (the runs are the data)."""
 
 

@@ -217,6 +217,46 @@ def mlp_patterns(runs, arm: int):
     return np.vstack(X), np.vstack(Y)
 
 
+def reconfiguration_time(spec: RunSpec, summary: dict) -> float | None:
+    """When a run's controller side switched to the reconfigured law of the run's own fault (its first
+    ``passive`` / ``locked`` transition, for the injected kind and joint), or None (no switch, or a
+    switch for another joint: the samples after it are not of the fault's mode)."""
+    if spec.fault is None:
+        return None
+    kind, idx, _ = spec.fault
+    name = f"{kind} arm {idx // 3 + 1} joint {idx % 3 + 1}"
+    for e in summary.get("reconfigurations", ()):
+        if e.get("event") in ("passive", "locked"):
+            return float(e["time"]) if e.get("fault") == name else None
+    return None
+
+
+def mode_patterns(runs, kind: str, index: int, arm: int):
+    """Eq 10 patterns (as :func:`mlp_patterns`) of ``arm`` while another arm works with the fault
+    (``kind``, stacked joint ``index``) declared: every tick after the run's switch to the fault's law
+    (``summary["reconfigured_at"]``, :func:`reconfiguration_time`) of the runs with that fault, and
+    every tick of the runs where it is a known fault from the start."""
+    sl = slice(3 * arm, 3 * arm + 3)
+    X, Y = [], []
+    for r in runs:
+        if r.diverged:
+            continue
+        if r.spec.fault is not None and (r.spec.fault[0], r.spec.fault[1]) == (kind, index) and not r.spec.known_faults:
+            switched = r.summary.get("reconfigured_at")
+            if switched is None:
+                continue
+            ok = r.time[:-1] > switched + 1e-9
+        elif r.spec.fault is None and r.spec.known_faults == ((kind, index),):
+            ok = np.ones(len(r.time) - 1, dtype=bool)
+        else:
+            continue
+        X.append(np.hstack([r.q[:-1, sl], r.qd[:-1, sl], r.h[:-1, sl], r.tau[:-1, sl]])[ok])
+        Y.append(r.qd[1:, sl][ok])
+    if not X:
+        return np.zeros((0, 12)), np.zeros((0, 3))
+    return np.vstack(X), np.vstack(Y)
+
+
 def residual_features(run: RunData, mlps, zeta_threshold: float, leak: float = 0.0):
     """Per tick k >= 1: residual r = q̇_k - MLP(tick k - 1) (eq 12), accumulated with ``leak`` (see
     coopft_drake.fdi.neural.accumulate_residual; 0 = the paper's raw residual) and zeta_k = |q̇_k| < delta.
@@ -261,6 +301,7 @@ def save_runs(path, runs) -> None:
                 "overrides": list(s.overrides),
                 "known_faults": [list(f) for f in s.known_faults],
                 "diverged": r.diverged,
+                "reconfigured_at": r.summary.get("reconfigured_at"),
             }
         )
     np.savez_compressed(path, meta=json.dumps(meta), **arrays)
@@ -285,7 +326,12 @@ def load_runs(path) -> list:
                 known_faults=tuple((str(k), int(i)) for k, i in mt.get("known_faults", ())),
             )
             runs.append(
-                RunData(spec, *(d[f"r{k}_{n}"] for n in ("time", "q", "qd", "h", "tau", "labels")), diverged=mt["diverged"])
+                RunData(
+                    spec,
+                    *(d[f"r{k}_{n}"] for n in ("time", "q", "qd", "h", "tau", "labels")),
+                    diverged=mt["diverged"],
+                    summary={"reconfigured_at": mt.get("reconfigured_at")},
+                )
             )
     return runs
 

@@ -240,8 +240,10 @@ class NeuralFDI(ActuatorFdiSystem):
     on the class (``criterion="paper"``, :func:`fault_criterion`). Inputs are the readings after the
     kinematic FDI (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the
     paper's) and one per arm: once an arm has a declared fault, its residuals and zeta are shown to the
-    classifier as normal (zero) so that a later fault of another arm can still be isolated.
-    ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN while none);
+    classifier as normal (zero) so that a later fault of another arm can still be isolated, and each
+    other arm is predicted by the model's MLP for that mode, its residual scaled by the mode's ratio
+    (coopft_drake.fdi.neural_model.ModeMlp; an arm the model has no mode MLP for keeps its fault-free
+    one). ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN while none);
     ``residual`` (3m) the last residual (Fig 5).
     """
 
@@ -260,6 +262,11 @@ class NeuralFDI(ActuatorFdiSystem):
             n, model.rbfn, period, consecutive, zeta_threshold, max_faults, criterion, model.residual_leak, declared
         )
         self._mlps = [MlpInference(w) for w in model.mlps]
+        self._modes = {}  # (FSJF/LJF column of joint_faults, arm) -> (MlpInference, residual scale)
+        if self._max_faults > 1:  # with one fault per run no later fault is looked for under a reconfigured law
+            for mode in model.modes:
+                column = mode.index + (0 if mode.kind == "FSJF" else n)
+                self._modes[(column, mode.arm)] = (MlpInference(mode.weights), np.asarray(mode.scale, dtype=float))
         self._x = np.zeros(MLP_INPUTS)  # scratch
         self._prev = self.DeclareDiscreteState(3 * n + 1)  # [q, q̇, h] of the previous sample, valid flag
 
@@ -272,8 +279,26 @@ class NeuralFDI(ActuatorFdiSystem):
             return
         tau = self._tau.Eval(context)
         r = np.empty(n)
+        modes = self._arm_modes(context) if self._modes else {}
         for i, mlp in enumerate(self._mlps):
             sl = slice(3 * i, 3 * i + 3)
             self._x[0:3], self._x[3:6], self._x[6:9], self._x[9:12] = prev[sl], prev[n:][sl], prev[2 * n :][sl], tau[sl]
-            r[sl] = qd[sl] - mlp(self._x)
+            if i in modes:
+                mode_mlp, scale = modes[i]
+                r[sl] = (qd[sl] - mode_mlp(self._x)) * scale
+            else:
+                r[sl] = qd[sl] - mlp(self._x)
         self._decide(context, state, r, qd)
+
+    def _arm_modes(self, context) -> dict:
+        """arm -> (MLP, residual scale) of the mode it works in: the earliest declared fault (own
+        declaration, adopted finding or known fault) of another arm for which the model has a mode MLP;
+        arms without one use their fault-free MLP."""
+        faults = context.get_discrete_state(self._faults).value()
+        declared = sorted((t, c) for c, t in enumerate(faults) if np.isfinite(t))
+        chosen = {}
+        for _, column in declared:
+            for arm in range(len(self._mlps)):
+                if arm not in chosen and (column, arm) in self._modes:
+                    chosen[arm] = self._modes[(column, arm)]
+        return chosen

@@ -3,7 +3,7 @@ check a run relies on, and which file a scenario's detector loads."""
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +19,42 @@ class ModelError(ValueError):
     """A neural FDI model file is missing, corrupt, or made for another system."""
 
 
+JOINT_FAULT_KINDS = ("FSJF", "LJF")
+
+
+@dataclass
+class ModeMlp:
+    """The residual model (eq 10-12) of one arm while another arm's declared joint fault has it working
+    under a reconfigured law (§5.2 / §5.3): the arm's own MLP for that mode, and the per-joint ratio
+    (<= 1) of the fault-free residual spread to this mode's, which brings the mode's residual back to the
+    scale the RBFN learned.
+
+    Why per mode: the MLP's inputs [q_i, q̇_i, h_i, tau_i] hold the wrist wrench at the sample only; under
+    a reconfigured law the wrench changes within the period in ways the fault-free data never showed,
+    so the fault-free MLP's one-step prediction of the healthy arm fails there (docs/results.md, "Several
+    faults per run")."""
+
+    kind: str
+    """The declared fault's kind: FSJF or LJF."""
+    index: int
+    """The declared fault's stacked joint index (on another arm than ``arm``)."""
+    arm: int
+    """The arm (0-based) this MLP predicts."""
+    weights: MlpWeights
+    scale: np.ndarray
+    """(3,) in (0, 1]: the residual of this mode is multiplied by it before the classifier."""
+
+
 @dataclass
 class NeuralFdiModel:
-    """Per-arm MLPs, the RBFN, and how they were made."""
+    """Per-arm MLPs, the RBFN, the per-mode MLPs (possibly none), and how they were made."""
 
     mlps: list
     rbfn: RbfnWeights
     meta: dict
+    modes: list = field(default_factory=list)
+    """:class:`ModeMlp` entries, at most one per (kind, index, arm); a mode without one uses the arm's
+    fault-free MLP."""
 
     @property
     def num_arms(self) -> int:
@@ -61,7 +90,12 @@ def save_model(path, model: NeuralFdiModel) -> None:
     for k in ("centres", "widths", "W", "r_std"):
         arrays[f"rbfn_{k}"] = getattr(model.rbfn, k)
     arrays["rbfn_zeta_scale"] = np.array(model.rbfn.zeta_scale)
+    for k, mode in enumerate(model.modes):
+        for key in _MLP_KEYS:
+            arrays[f"mode{k}_{key}"] = getattr(mode.weights, key)
+        arrays[f"mode{k}_scale"] = np.asarray(mode.scale, dtype=float)
     meta = {**model.meta, "format": MODEL_FORMAT, "num_arms": model.num_arms, "residual": model.residual}
+    meta["modes"] = [{"kind": m.kind, "index": int(m.index), "arm": int(m.arm)} for m in model.modes]
     np.savez_compressed(path, meta=json.dumps(meta), **arrays)
 
 
@@ -72,10 +106,12 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
     inconsistent hidden sizes would crash the first tick): every array present, numeric, of
     the shape the layout gives (per MLP: W1 (H, 12), b1 (H,), W2 (3, H), b2 (3,), x_mean / x_std (12,),
     y_mean / y_std (3,); RBFN: centres (K, 6m), widths (K,), W (K + 1, 6m + 1), r_std (3m,), zeta_scale a
-    scalar), every value finite, the divisors (x_std, y_std, widths, r_std) > 0; and the metadata the
-    detector reads: num_arms an integer >= 1, residual mlp or momentum, control_period a positive finite
-    number, residual_leak in [0, 1), method a known one, kinematic_noise (if present) an object with
-    positive finite sigma_q and sigma_v. The message names the array or the key."""
+    scalar; per mode MLP the MLP's arrays and scale (3,) in (0, 1]), every value finite, the divisors
+    (x_std, y_std, widths, r_std) > 0; and the metadata the detector reads: num_arms an integer >= 1,
+    residual mlp or momentum, control_period a positive finite number, residual_leak in [0, 1), method a
+    known one, kinematic_noise (if present) an object with positive finite sigma_q and sigma_v, modes (if
+    present) a list of {kind FSJF/LJF, index a joint, arm another arm than the joint's}, one per (kind,
+    index, arm). The message names the array or the key."""
     path = Path(path)
     if not path.is_file():
         if path.parent == default_model_path(2).parent and path.name.startswith(("paper_", "default_realistic_")):
@@ -101,7 +137,9 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
             _check_meta(path, meta)
             m = meta["num_arms"]
             n_mlps = 0 if meta.get("residual", "mlp") == "momentum" else m
+            modes = _check_modes(path, meta, m)
             names = [f"mlp{i}_{k}" for i in range(n_mlps) for k in _MLP_KEYS] + [f"rbfn_{k}" for k in _RBFN_KEYS]
+            names += [f"mode{i}_{k}" for i in range(len(modes)) for k in (*_MLP_KEYS, "scale")]
             arrays = {name: _numeric_array(path, d, name) for name in names}
     except ModelError:
         raise
@@ -111,12 +149,18 @@ def load_model(path, num_arms: int | None = None) -> NeuralFdiModel:
         raise ModelError(
             f"{path} was trained for {m} arms, the scenario has {num_arms} (train one with `coopft train --arms {num_arms}`)"
         )
-    _check_layout(path, arrays, n_mlps, m)
+    _check_layout(path, arrays, n_mlps, m, len(modes))
     mlps = [MlpWeights(*(arrays[f"mlp{i}_{k}"] for k in _MLP_KEYS)) for i in range(n_mlps)]
     rbfn = RbfnWeights(
         *(arrays[f"rbfn_{k}"] for k in ("centres", "widths", "W", "r_std")), float(arrays["rbfn_zeta_scale"].reshape(()))
     )
-    return NeuralFdiModel(mlps, rbfn, meta)
+    mode_mlps = [
+        ModeMlp(
+            e["kind"], e["index"], e["arm"], MlpWeights(*(arrays[f"mode{i}_{k}"] for k in _MLP_KEYS)), arrays[f"mode{i}_scale"]
+        )
+        for i, e in enumerate(modes)
+    ]
+    return NeuralFdiModel(mlps, rbfn, meta, mode_mlps)
 
 
 _RBFN_KEYS = ("centres", "widths", "W", "r_std", "zeta_scale")
@@ -155,6 +199,29 @@ def _check_meta(path, meta: dict) -> None:
             raise ModelError(f"{path}: metadata 'kinematic_noise.{k}' is {noise.get(k)!r}, expected a positive finite number")
 
 
+def _check_modes(path, meta: dict, arms: int) -> list:
+    """The ``modes`` metadata (absent: none), checked entry by entry (ModelError naming the entry)."""
+    modes = meta.get("modes", [])
+    if not isinstance(modes, list):
+        raise ModelError(f"{path}: metadata 'modes' is {modes!r}, expected a list")
+    seen = set()
+    for i, e in enumerate(modes):
+        where = f"{path}: metadata 'modes[{i}]'"
+        if not isinstance(e, dict) or e.get("kind") not in JOINT_FAULT_KINDS:
+            raise ModelError(f"{where} is {e!r}, expected an object with kind one of {', '.join(JOINT_FAULT_KINDS)}")
+        for key, high in (("index", 3 * arms), ("arm", arms)):
+            v = e.get(key)
+            if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < high):
+                raise ModelError(f"{where}.{key} is {v!r}, expected an integer in [0, {high})")
+        if e["index"] // 3 == e["arm"]:
+            raise ModelError(f"{where}: arm {e['arm']} is the arm of the declared joint {e['index']}, expected another arm")
+        key = (e["kind"], e["index"], e["arm"])
+        if key in seen:
+            raise ModelError(f"{where}: a second entry for {key}")
+        seen.add(key)
+    return modes
+
+
 def _numeric_array(path, d, name: str) -> np.ndarray:
     if name not in d.files:
         raise ModelError(f"{path}: array {name!r} is missing")
@@ -164,25 +231,26 @@ def _numeric_array(path, d, name: str) -> np.ndarray:
     return np.array(a, dtype=float)
 
 
-def _check_layout(path, arrays: dict, n_mlps: int, arms: int) -> None:
+def _check_layout(path, arrays: dict, n_mlps: int, arms: int, n_modes: int = 0) -> None:
     """Every array's shape against the network layout (H hidden units per MLP, K RBFN centres, n = 3 m
-    joints), every value finite, the divisors positive: ModelError naming the array."""
+    joints), every value finite, the divisors positive, the mode scales in (0, 1]: ModelError naming the
+    array."""
     n = 3 * arms
-    hidden = arrays["mlp0_W1"].shape[0] if n_mlps and arrays["mlp0_W1"].ndim == 2 else None
     k = arrays["rbfn_centres"].shape[0] if arrays["rbfn_centres"].ndim == 2 else None
     want = {}
-    for i in range(n_mlps):
-        h = arrays[f"mlp{i}_W1"].shape[0] if arrays[f"mlp{i}_W1"].ndim == 2 else hidden
+    for prefix in [f"mlp{i}" for i in range(n_mlps)] + [f"mode{i}" for i in range(n_modes)]:
+        h = arrays[f"{prefix}_W1"].shape[0] if arrays[f"{prefix}_W1"].ndim == 2 else None
         want |= {
-            f"mlp{i}_W1": ((h, MLP_INPUTS), f"(H, {MLP_INPUTS})"),
-            f"mlp{i}_b1": ((h,), "(H,) with H the rows of W1"),
-            f"mlp{i}_W2": ((3, h), "(3, H) with H the rows of W1"),
-            f"mlp{i}_b2": ((3,), "(3,)"),
-            f"mlp{i}_x_mean": ((MLP_INPUTS,), f"({MLP_INPUTS},)"),
-            f"mlp{i}_x_std": ((MLP_INPUTS,), f"({MLP_INPUTS},)"),
-            f"mlp{i}_y_mean": ((3,), "(3,)"),
-            f"mlp{i}_y_std": ((3,), "(3,)"),
+            f"{prefix}_W1": ((h, MLP_INPUTS), f"(H, {MLP_INPUTS})"),
+            f"{prefix}_b1": ((h,), "(H,) with H the rows of W1"),
+            f"{prefix}_W2": ((3, h), "(3, H) with H the rows of W1"),
+            f"{prefix}_b2": ((3,), "(3,)"),
+            f"{prefix}_x_mean": ((MLP_INPUTS,), f"({MLP_INPUTS},)"),
+            f"{prefix}_x_std": ((MLP_INPUTS,), f"({MLP_INPUTS},)"),
+            f"{prefix}_y_mean": ((3,), "(3,)"),
+            f"{prefix}_y_std": ((3,), "(3,)"),
         }
+    want |= {f"mode{i}_scale": ((3,), "(3,)") for i in range(n_modes)}
     want |= {
         "rbfn_centres": ((k, 2 * n), f"(K, {2 * n}) for {arms} arms"),
         "rbfn_widths": ((k,), "(K,) with K the rows of rbfn_centres"),
@@ -201,6 +269,8 @@ def _check_layout(path, arrays: dict, n_mlps: int, arms: int) -> None:
             raise ModelError(f"{path}: array {name!r} holds {bad} non-finite values (NaN or inf)")
         if name.endswith(_POSITIVE) and not np.all(a > 0):
             raise ModelError(f"{path}: array {name!r} holds values <= 0 (it divides: expected > 0)")
+        if name.endswith("_scale") and name.startswith("mode") and not np.all((a > 0) & (a <= 1)):
+            raise ModelError(f"{path}: array {name!r} holds values outside (0, 1] (a residual scale)")
 
 
 def default_model_path(num_arms: int, residual: str = "mlp", method: str = "default", profile: str = "ideal") -> Path:

@@ -1,0 +1,79 @@
+"""The per-mode MLPs of a neural FDI model (coopft_drake.fdi.neural_model.ModeMlp): fitted on mode runs.
+
+A mode is one declared joint fault (kind, stacked joint index) and the reconfigured law it brings; the
+arms without the fault then work in that mode. For each mode and each such arm, an MLP of the same
+layout as the fault-free one (eq 10-11) is fitted on that arm's samples after the switch to the fault's
+law (coopft_drake.fdi.dataset.mode_patterns), and the residual scale is the ratio, per joint and at most
+1, of the fault-free MLP's validation residual spread to the mode MLP's residual rms on held-out runs (HOLDOUT of the
+mode's runs, whole runs: samples of one run are correlated, so a random split of samples would flatter
+the fit): the RBFN, trained on fault-free residual scales, then sees a healthy arm in the mode at the
+scale it learned.
+
+The runs are simulated by the layer above (coopft_drake.training); this module fits what they give.
+"""
+
+import numpy as np
+
+from coopft_drake.fdi import dataset as DS
+from coopft_drake.fdi.neural_model import JOINT_FAULT_KINDS, ModeMlp, NeuralFdiModel
+from coopft_drake.fdi.training import _train_mlps
+
+HOLDOUT = 0.2
+"""Share of each mode's runs (whole runs) kept out of its MLP's fit to measure the mode's residual spread."""
+MIN_MODE_PATTERNS = 200
+"""A mode with fewer samples of an arm than this keeps that arm's fault-free MLP (too little to fit 12-H-3)."""
+
+
+def _rms(residual: np.ndarray) -> np.ndarray:
+    """(3,) root mean square of residuals (N, 3): their spread and any bias (a mode the fault-free MLP
+    mispredicts by an offset has a small std but a large rms)."""
+    return np.sqrt(np.mean(np.square(residual), axis=0))
+
+
+def mode_scale(fault_free_std, mode_std) -> np.ndarray:
+    """(3,) residual scale of a mode: fault-free residual std / the mode's, per joint, at most 1."""
+    ff, md = np.asarray(fault_free_std, dtype=float), np.asarray(mode_std, dtype=float)
+    return np.minimum(1.0, ff / np.maximum(md, 1e-12))
+
+
+def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, epochs: int = 8000, workers=None, log=print):
+    """(list of ModeMlp, list of per-mode metrics) fitted on ``runs`` (mode runs and known-fault runs,
+    RunData with ``summary["reconfigured_at"]``). ``model`` gives the arm count and the fault-free MLPs'
+    validation residual std (its training report); a (mode, arm) with fewer than MIN_MODE_PATTERNS
+    samples, or whose mode MLP predicts its held-out runs no better (mean residual rms) than the
+    fault-free MLP, keeps the fault-free MLP; both are reported."""
+    arms = model.num_arms
+    ff_std = [np.asarray(m["residual_std"], dtype=float) for m in model.meta["training"]["mlp"]]
+    keys, jobs, metrics = [], [], []
+    for kind in JOINT_FAULT_KINDS:
+        for index in range(3 * arms):
+            for arm in range(arms):
+                if arm == index // 3:
+                    continue
+                mine = [r for r in runs if DS.mode_patterns([r], kind, index, arm)[0].shape[0]]
+                held = mine[len(mine) - int(round(HOLDOUT * len(mine))) :]
+                X, Y = DS.mode_patterns(mine[: len(mine) - len(held)], kind, index, arm)
+                if len(X) < MIN_MODE_PATTERNS or not held:
+                    metrics.append({"kind": kind, "index": index, "arm": arm, "patterns": int(len(X)), "skipped": True})
+                    continue
+                keys.append((kind, index, arm, DS.mode_patterns(held, kind, index, arm), len(held)))
+                jobs.append((X, Y, hidden, seed * 100 + 1000 + len(jobs), epochs))
+    modes = []
+    for (kind, index, arm, (Xh, Yh), n_held), (w, m) in zip(keys, _train_mlps(jobs, workers), strict=True):
+        held_std = _rms(Yh - w.predict(Xh))
+        general_std = _rms(Yh - model.mlps[arm].predict(Xh))
+        entry = {"kind": kind, "index": index, "arm": arm, **m, "held_out_runs": n_held}
+        entry |= {"held_out_residual_rms": held_std.tolist(), "held_out_residual_rms_fault_free_mlp": general_std.tolist()}
+        if np.mean(held_std) >= np.mean(general_std):  # the fault-free MLP predicts this mode as well: it stays
+            metrics.append(entry | {"kept": False})
+            log(f"mode {kind} arm {index // 3 + 1} joint {index % 3 + 1}, arm {arm + 1}: the fault-free MLP does as well")
+            continue
+        scale = mode_scale(ff_std[arm], held_std)
+        modes.append(ModeMlp(kind, index, arm, w, scale))
+        metrics.append(entry | {"kept": True, "scale": scale.tolist()})
+        log(
+            f"mode MLP {kind} arm {index // 3 + 1} joint {index % 3 + 1}, arm {arm + 1}: {m['patterns']} patterns, "
+            f"residual rms on {n_held} held-out runs {np.round(held_std, 4).tolist()} rad/s, "
+            f"scale {np.round(scale, 2).tolist()}"
+        )
+    return modes, metrics
