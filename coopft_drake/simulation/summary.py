@@ -90,15 +90,17 @@ def _desired_pose(built: CoopftDiagram, out: dict, times: np.ndarray) -> np.ndar
     if s.control.controller != "hybrid":
         return np.tile(np.asarray(s.plant.load_initial_pose, dtype=float), (len(times), 1))
     plan = nominal_plan(s)
-    want = np.array([evaluate_plan(plan, t)[0] for t in times]).reshape(-1, 3)
+    want = np.zeros((len(times), 3))
     td, xd = out["load_desired_time"], out["load_desired"][:, :3]
+    inside = np.zeros(len(times), dtype=bool)
     if len(td):
         k = np.searchsorted(td, times + 1e-9) - 1
         inside = (k >= 0) & (times <= td[-1] + 1e-9)
         want[inside] = xd[k[inside]]
-        replanned = np.abs(xd[-1] - evaluate_plan(plan, td[-1])[0]).max() > 1e-9
-        if replanned:  # after the log ends, hold the replanned goal rather than the nominal one
-            want[~inside & (times > td[-1])] = xd[-1]
+    outside = np.flatnonzero(~inside)  # before the first logged tick and after the last: the plan itself
+    want[outside] = np.array([evaluate_plan(plan, t)[0] for t in times[outside]]).reshape(-1, 3)
+    if len(td) and np.abs(xd[-1] - evaluate_plan(plan, td[-1])[0]).max() > 1e-9:
+        want[~inside & (times > td[-1])] = xd[-1]  # replanned: after the log ends, hold the replanned goal
     return want
 
 
