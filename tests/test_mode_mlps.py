@@ -7,30 +7,23 @@ import sys
 
 import numpy as np
 import pytest
+from test_neural_fdi import _tiny_mlp, _tiny_model
 
 from coopft_drake.fdi import dataset as DS
 from coopft_drake.fdi import networks as NN
 from coopft_drake.fdi.mode_training import fit_modes, mode_scale
-from coopft_drake.fdi.neural import ModelError, NeuralFDI, NeuralFdiModel, load_model, save_model
+from coopft_drake.fdi.neural import ModelError, NeuralFDI, load_model, save_model
 from coopft_drake.fdi.neural_model import ModeMlp
 
 
 def _mlp(rng, hidden=5):
-    return NN.MlpWeights(
-        rng.normal(size=(hidden, 12)),
-        rng.normal(size=hidden),
-        rng.normal(size=(3, hidden)),
-        rng.normal(size=3),
-        rng.normal(size=12),
-        rng.uniform(0.5, 2, 12),
-        rng.normal(size=3),
-        rng.uniform(0.5, 2, 3),
-    )
+    return _tiny_mlp(rng, hidden)
 
 
 def _model(rng, modes=()):
-    rbfn = NN.RbfnWeights(rng.normal(size=(7, 12)), rng.uniform(0.5, 2, 7), rng.normal(size=(8, 13)), np.ones(6))
-    return NeuralFdiModel([_mlp(rng), _mlp(rng)], rbfn, {"note": "test"}, list(modes))
+    model = _tiny_model(seed=int(rng.integers(1 << 30)))
+    model.modes = list(modes)
+    return model
 
 
 def test_model_file_round_trip_with_modes_and_bad_modes(tmp_path):

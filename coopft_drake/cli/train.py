@@ -11,7 +11,7 @@ from coopft_drake.scenario import ScenarioError
 
 def cmd_train(args) -> int:
     from coopft_drake.fdi.networks import TrainingDataError
-    from coopft_drake.fdi.training import BUDGETS, check_training_overrides
+    from coopft_drake.fdi.training import BUDGETS
     from coopft_drake.scenario import FDI_METHODS, PLANT_PROFILES
     from coopft_drake.training import train
 
@@ -51,13 +51,9 @@ def cmd_train(args) -> int:
     overrides = ([json.dumps({"plant": {"profile": args.profile}})] if args.profile else []) + list(args.set)
     if args.data is not None and overrides:
         return bad_input("--set/--profile with --data: the reused runs keep their own scenario (allowed: one or the other)")
-    try:  # before any simulation: a bad override names its field
-        check_training_overrides(overrides, arms=args.arms, period=args.period, method=args.method)
-    except ScenarioError as e:
-        return bad_input(f"{'--set' if args.set else '--profile'}: {e}")
-    bad_out = check_out(args.out)
-    if bad_out is not None:
-        return bad_input(bad_out)
+    bad = _bad_overrides_or_out(args, overrides, args.arms, args.period, args.method)
+    if bad is not None:
+        return bad
     try:
         train(
             args.out,
@@ -81,6 +77,19 @@ def cmd_train(args) -> int:
         print(f"coopft: training stopped: {e}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
+
+
+def _bad_overrides_or_out(args, overrides, arms: int, period: float, method: str) -> int | None:
+    """Exit code 2 (its line printed) for an override a training run refuses or an unwritable --out;
+    None when both are fine. Checked before any simulation."""
+    from coopft_drake.fdi.training import check_training_overrides
+
+    try:
+        check_training_overrides(overrides, arms=arms, period=period, method=method)
+    except ScenarioError as e:
+        return bad_input(f"{'--set' if args.set else '--profile'}: {e}")
+    bad_out = check_out(args.out)
+    return None if bad_out is None else bad_input(bad_out)
 
 
 def _check_run_data(data: Path) -> str | None:
@@ -110,7 +119,6 @@ MODES_FOR_EXCLUDES = ("data", "from_runs", "mlp_runs", "per_class", "fault_free"
 def _add_modes(args) -> int:
     """``coopft train --modes-for MODEL``: the model and the options checked before anything is simulated."""
     from coopft_drake.fdi.neural_model import ModelError, load_model
-    from coopft_drake.fdi.training import check_training_overrides
     from coopft_drake.training import add_modes
 
     for name in MODES_FOR_EXCLUDES:
@@ -128,13 +136,9 @@ def _add_modes(args) -> int:
             f"--profile {args.profile} with --modes-for a model trained on the {profile} plant (allowed: {profile})"
         )
     overrides = ([json.dumps({"plant": {"profile": profile}})] if profile != "ideal" else []) + list(args.set)
-    try:
-        check_training_overrides(overrides, arms=model.num_arms, period=model.control_period, method=model.method)
-    except ScenarioError as e:
-        return bad_input(f"{'--set' if args.set else '--profile'}: {e}")
-    bad_out = check_out(args.out)
-    if bad_out is not None:
-        return bad_input(bad_out)
+    bad = _bad_overrides_or_out(args, overrides, model.num_arms, model.control_period, model.method)
+    if bad is not None:
+        return bad
     add_modes(
         args.modes_for,
         args.out,
