@@ -62,7 +62,7 @@ def add_modes(
     overrides=(),
     per_class: int | None = None,
     hidden: int = 37,
-    epochs: int = 8000,
+    epochs: int = 2000,
     period: float | None = None,
     data_dir=None,
     progress: bool = True,

@@ -83,7 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--per-class", type=int, default=None, help="runs per FSJF/LJF class for the RBFN (default: the budget's, 30 / 20)"
     )
     tr.add_argument("--fault-free", type=int, default=None, help="fault-free runs for the RBFN (default: the budget's, 20)")
-    tr.add_argument("--epochs", type=int, default=8000, help="MLP training epochs (default 8000)")
+    tr.add_argument(
+        "--epochs", type=int, default=2000, help="MLP training epochs: full-batch L-BFGS iterations (default 2000)"
+    )
     tr.add_argument(
         "--mode-runs",
         type=int,

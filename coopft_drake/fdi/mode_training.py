@@ -36,7 +36,7 @@ def mode_scale(fault_free_std, mode_std) -> np.ndarray:
     return np.minimum(1.0, ff / np.maximum(md, 1e-12))
 
 
-def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, epochs: int = 8000, workers=None, log=print):
+def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, epochs: int = 2000, workers=None, log=print):
     """(list of ModeMlp, list of per-mode metrics) fitted on ``runs`` (mode runs and known-fault runs,
     RunData with ``summary["reconfigured_at"]``). ``model`` gives the arm count and the fault-free MLPs'
     validation residual std (its training report); a (mode, arm) with fewer than MIN_MODE_PATTERNS

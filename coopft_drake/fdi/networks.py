@@ -1,7 +1,7 @@
 """The paper's neural FDI networks (§4.2, eq 10–12): per-arm MLPs and the RBFN classifier.
 
-Training uses torch (MLP) and numpy (Kohonen SOM, least squares); inference is plain numpy on
-preallocated buffers, so the per-tick path allocates nothing and needs no torch.
+Training uses torch (MLP: full-batch L-BFGS, :func:`train_mlp`) and numpy (Kohonen SOM, least squares);
+inference is plain numpy on preallocated buffers, so the per-tick path allocates nothing and needs no torch.
 
 - MLP i maps [q_i, q̇_i, h_i, tau_i] at tick k (12 inputs) to q̇_i at tick k + 1 (3 outputs), eq 10–11;
   the residual is r_i = measured - predicted (eq 12). Inputs and outputs are normalised with the
@@ -81,20 +81,120 @@ class MlpInference:
         return self._y
 
 
+class _FullBatchMse:
+    """Loss and gradient of a one-hidden-layer tanh MLP on the full training batch, by hand, for torch.optim.LBFGS.
+
+    The parameters (W1, b1, W2, b2) are float32 tensors; calling the object writes the gradient of
+    mean((MLP(X) - Y)^2) + weight_decay / 2 * ||params||^2 into their ``.grad`` and returns that loss.
+    Every large intermediate lives in a buffer allocated once: a fresh (N, h) temporary per call costs
+    more (page faults) than the arithmetic. tanh(a) is computed as 2 sigmoid(2a) - 1 (the same function
+    to float32 rounding; torch's CPU tanh is ~10x slower than its sigmoid)."""
+
+    def __init__(self, params, X, Y, weight_decay: float):
+        import torch
+
+        self.params, self.X, self.Y, self.weight_decay = params, X, Y, weight_decay
+        n, hidden = len(X), params[0].shape[0]
+        self._z = torch.empty(n, hidden)
+        self._d = torch.empty(n, hidden)
+        self._s = torch.empty(n, hidden)
+        self._e = torch.empty(n, Y.shape[1])
+        for p in params:
+            p.grad = torch.zeros_like(p)
+
+    @staticmethod
+    def hidden_layer(W1, b1, X, out=None):
+        import torch
+
+        Z = torch.addmm(b1, X, W1.T, out=out)
+        return torch.sigmoid_(Z.mul_(2.0)).mul_(2.0).sub_(1.0)
+
+    def __call__(self):
+        import torch
+
+        with torch.no_grad():
+            W1, b1, W2, b2 = self.params
+            Z = self.hidden_layer(W1, b1, self.X, out=self._z)
+            E = torch.addmm(b2, Z, W2.T, out=self._e).sub_(self.Y)
+            n = E.numel()
+            loss = torch.dot(E.view(-1), E.view(-1)) / n
+            G = E.mul_(2.0 / n)  # d loss / d output
+            D = torch.mm(G, W2, out=self._d)
+            D.addcmul_(D, torch.mul(Z, Z, out=self._s), value=-1.0)  # d loss / d (W1 x + b1) = (G W2) (1 - Z^2)
+            torch.mm(D.T, self.X, out=W1.grad)
+            torch.sum(D, 0, out=b1.grad)
+            torch.mm(G.T, Z, out=W2.grad)
+            torch.sum(G, 0, out=b2.grad)
+            penalty = 0.0
+            for p in self.params:
+                p.grad.add_(p, alpha=self.weight_decay)
+                penalty = penalty + torch.dot(p.view(-1), p.view(-1))
+            return loss + 0.5 * self.weight_decay * penalty
+
+    def mse(self, X, Y) -> float:
+        """Mean squared error of the current parameters on (X, Y), the penalty left out."""
+        import torch
+
+        with torch.no_grad():
+            W1, b1, W2, b2 = self.params
+            return float(torch.mean((torch.addmm(b2, self.hidden_layer(W1, b1, X), W2.T) - Y) ** 2))
+
+
+def _lbfgs_fit(loss: _FullBatchMse, X_val, Y_val, epochs: int, history: int, check_every: int) -> tuple:
+    """(validation MSE, [W1, b1, W2, b2] as float64 arrays, epochs done) of the best validation check of an
+    L-BFGS minimisation of ``loss`` from its parameters' current values (see :func:`train_mlp`)."""
+    import torch
+
+    params = loss.params
+    opt = torch.optim.LBFGS(
+        params, lr=1.0, history_size=history, tolerance_grad=0.0, tolerance_change=0.0, line_search_fn="strong_wolfe"
+    )
+    best = (np.inf, None, 0)
+    done = 0
+    while done < epochs:
+        chunk = min(check_every, epochs - done)
+        opt.param_groups[0].update(max_iter=chunk, max_eval=chunk * 5 // 4 + 1)
+        opt.step(loss)
+        if opt.state[params[0]].get("n_iter", 0) == done:
+            break  # no iteration made progress: a zero gradient
+        done = opt.state[params[0]]["n_iter"]
+        v = loss.mse(X_val, Y_val)
+        if v < best[0]:
+            best = (v, [p.numpy().astype(np.float64) for p in params], done)
+    if best[1] is None:  # no check (epochs < 1 or a zero gradient at once) or none finite: the current weights
+        best = (loss.mse(X_val, Y_val), [p.numpy().astype(np.float64) for p in params], done)
+    return best
+
+
 def train_mlp(
     X: np.ndarray,
     Y: np.ndarray,
     hidden: int = 37,
     *,
     seed: int = 0,
-    epochs: int = 3000,
-    lr: float = 3e-3,
+    epochs: int = 2000,
     weight_decay: float = 1e-5,
     validation_fraction: float = 0.15,
+    history: int = 100,
+    check_every: int = 20,
 ) -> tuple:
-    """Trains one arm's MLP (eq 10-11) with Adam on the full batch; returns (weights, metrics).
+    """Trains one arm's MLP (eq 10-11) on the full batch with L-BFGS; returns (weights, metrics).
 
-    The weights of the epoch with the lowest validation loss are kept (early stopping)."""
+    The loss is the mean squared error of the normalised outputs plus ``weight_decay`` / 2 times the
+    squared norm of all parameters, minimised in float32 by torch.optim.LBFGS (strong-Wolfe line search,
+    ``history`` correction pairs) from a uniform +-1/sqrt(fan_in) start drawn from ``seed`` (which also
+    draws the validation split). An epoch is one L-BFGS iteration: a quasi-Newton step whose line search
+    evaluates loss and gradient on the whole training set about 1.1 times on average (on the default
+    recipe's data, 2000 iterations reach a lower validation loss than 8000 full-batch Adam steps did, in
+    about a sixth of the time).
+
+    Early stopping: the validation loss is checked every ``check_every`` epochs and after the last, and
+    the weights of the check with the lowest one are kept; ``metrics["best_epoch"]`` is the number of
+    epochs done at that check. Training ends early if an iteration cannot make progress (zero gradient).
+
+    The fit runs on one torch thread (the process's setting is restored after): a network this small
+    gains nothing from a second one, and with the other core busy the threads' hand-offs made it ~10x
+    slower."""
     import torch
 
     check_training_data("MLP", X, Y)
@@ -105,24 +205,20 @@ def train_mlp(
     val, tr = order[:n_val], order[n_val:]
     x_mean, x_std = X[tr].mean(0), X[tr].std(0) + 1e-9
     y_mean, y_std = Y[tr].mean(0), Y[tr].std(0) + 1e-9
-    torch.manual_seed(seed)
-    Xt = torch.tensor((X - x_mean) / x_std, dtype=torch.float32)
-    Yt = torch.tensor((Y - y_mean) / y_std, dtype=torch.float32)
-    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, Y.shape[1]))
-    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
-    tr_t, val_t = torch.tensor(tr), torch.tensor(val)
-    X_tr, Y_tr, X_val, Y_val = Xt[tr_t], Yt[tr_t], Xt[val_t], Yt[val_t]  # gathered once, not per epoch
-    best = (np.inf, None, 0)
-    for epoch in range(epochs):
-        opt.zero_grad()
-        loss = torch.mean((net(X_tr) - Y_tr) ** 2)
-        loss.backward()
-        opt.step()
-        if epoch % 20 == 0 or epoch == epochs - 1:
-            with torch.no_grad():
-                v = float(torch.mean((net(X_val) - Y_val) ** 2))
-            if v < best[0]:
-                best = (v, [p.detach().numpy().astype(np.float64).copy() for p in net.parameters()], epoch)
+    Xn, Yn = (X - x_mean) / x_std, (Y - y_mean) / y_std
+    X_tr, Y_tr, X_val, Y_val = (torch.tensor(a, dtype=torch.float32) for a in (Xn[tr], Yn[tr], Xn[val], Yn[val]))
+    shapes = ((hidden, X.shape[1]), (hidden,), (Y.shape[1], hidden), (Y.shape[1],))
+    fan_in = (X.shape[1], X.shape[1], hidden, hidden)
+    params = [
+        torch.tensor(rng.uniform(-1.0, 1.0, shape) / np.sqrt(f), dtype=torch.float32)
+        for shape, f in zip(shapes, fan_in, strict=True)
+    ]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        best = _lbfgs_fit(_FullBatchMse(params, X_tr, Y_tr, weight_decay), X_val, Y_val, epochs, history, check_every)
+    finally:
+        torch.set_num_threads(threads)
     W1, b1, W2, b2 = best[1]
     w = MlpWeights(W1, b1, W2, b2, x_mean, x_std, y_mean, y_std)
     resid = Y - w.predict(X)
@@ -142,6 +238,19 @@ faulty joint reaches 10-30 std within a few samples; with zeta in {0, 1} unscale
 all but ignore it, and zeta is what tells a locked joint (at rest) from a free-swinging one."""
 
 
+def squared_distances(U: np.ndarray, C: np.ndarray, rows: int = 256) -> np.ndarray:
+    """(N, K) squared Euclidean distances of the rows of U (N, d) to those of C (K, d).
+
+    The same numbers, bit for bit, as ``((U[:, None, :] - C[None, :, :]) ** 2).sum(-1)``, evaluated ``rows``
+    rows at a time: the (N, K, d) temporary of the one-shot broadcast (330 MB for the default RBFN's
+    patterns and 225 centres) is allocated and page-faulted anew on every call, which made the SOM's
+    epochs up to 3x slower."""
+    out = np.empty((len(U), len(C)), dtype=np.result_type(U, C))
+    for i in range(0, len(U), rows):
+        np.sum((U[i : i + rows, None, :] - C[None, :, :]) ** 2, axis=-1, out=out[i : i + rows])
+    return out
+
+
 @dataclass
 class RbfnWeights:
     """RBFN: phi_c = exp(-||u - c||^2 / (2 s_c^2)); outputs = [phi, 1] @ W; u = [r / r_std, s zeta]."""
@@ -155,8 +264,7 @@ class RbfnWeights:
     def outputs(self, R: np.ndarray, Z: np.ndarray) -> np.ndarray:
         """Batch outputs (N, classes) for residuals R (N, 3m) and indicators Z (N, 3m)."""
         U = np.hstack([R / self.r_std, self.zeta_scale * Z])
-        d2 = ((U[:, None, :] - self.centres[None, :, :]) ** 2).sum(-1)
-        Phi = np.exp(-d2 / (2.0 * self.widths**2))
+        Phi = np.exp(-squared_distances(U, self.centres) / (2.0 * self.widths**2))
         return np.hstack([Phi, np.ones((len(U), 1))]) @ self.W
 
 
@@ -178,7 +286,7 @@ def kohonen_som(
     grid_d2 = ((coords[:, None, :] - coords[None, :, :]) ** 2).sum(-1)
     for e in range(epochs):
         sigma = sigma0 * (sigma_end / sigma0) ** (e / max(epochs - 1, 1))
-        bmu = np.argmin(((U[:, None, :] - W[None, :, :]) ** 2).sum(-1), axis=1)
+        bmu = np.argmin(squared_distances(U, W), axis=1)
         H = np.exp(-grid_d2 / (2.0 * sigma**2))  # (k, k) neighbourhood between prototypes
         weights = H[:, bmu]  # (k, N)
         W = (weights @ U) / (weights.sum(axis=1, keepdims=True) + 1e-12)
@@ -205,7 +313,7 @@ def train_rbfn(
     np.fill_diagonal(d, np.inf)
     widths = np.sort(d, axis=1)[:, :2].mean(axis=1)
     widths = np.maximum(widths, 1e-3)
-    Phi = np.exp(-((U[:, None, :] - C[None, :, :]) ** 2).sum(-1) / (2.0 * widths**2))
+    Phi = np.exp(-squared_distances(U, C) / (2.0 * widths**2))
     A = np.hstack([Phi, np.ones((len(U), 1))])
     T = np.zeros((len(U), num_classes))
     T[np.arange(len(U)), labels] = 1.0

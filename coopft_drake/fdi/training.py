@@ -67,23 +67,16 @@ QUIET_RELABEL = 3.0
 normal (the fault has no visible effect yet)."""
 
 
-def _train_mlp_job(job) -> tuple:
-    """One arm's MLP (networks.train_mlp) in a worker process of its own, on one thread."""
-    import torch
-
-    torch.set_num_threads(1)
-    return _train_mlp(job)
-
-
 def _train_mlp(job) -> tuple:
+    """One arm's MLP: networks.train_mlp, ``epochs`` full-batch L-BFGS iterations on one torch thread."""
     X, Y, hidden, seed, epochs = job
     return NN.train_mlp(X, Y, hidden, seed=seed, epochs=epochs)
 
 
 def _train_mlps(jobs: list, workers: int | None) -> list:
     """The arms' MLPs, [(weights, metrics)] in arm order: each arm in its own process when there are
-    ``workers`` > 1 (the arms are independent and a 12-37-3 network gains nothing from a second thread),
-    else one after the other in this process (its torch threads left as they are)."""
+    ``workers`` > 1 (the arms are independent and each fit uses one thread), else one after the other in
+    this process."""
     workers = min(len(jobs), workers or os.cpu_count() or 1)
     if workers <= 1:
         return [_train_mlp(j) for j in jobs]
@@ -91,7 +84,7 @@ def _train_mlps(jobs: list, workers: int | None) -> list:
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(_train_mlp_job, jobs))
+        return list(pool.map(_train_mlp, jobs))
 
 
 def method_residual_leak(method: str, residual_leak: float | None = None) -> float:
@@ -122,7 +115,7 @@ def train(
     per_class: int | None = None,
     fault_free: int | None = None,
     hidden: int = 37,
-    epochs: int = 8000,
+    epochs: int = 2000,
     grid=(15, 15),
     zeta_threshold: float = 4e-3,
     residual_leak: float | None = None,
@@ -139,7 +132,8 @@ def train(
     ``budget`` "default" | "paper" (:data:`BUDGETS`; explicit ``mlp_runs``, ``per_class``, ``fault_free``
     win), ``method`` "default" | "paper" (the residual leak: :func:`method_residual_leak`), ``overrides``
     scenario YAML texts applied to every run (checked first: :func:`check_training_overrides`). With
-    ``data_dir`` the runs saved there are reused as they are (their own overrides).
+    ``data_dir`` the runs saved there are reused as they are (their own overrides). ``hidden`` and ``epochs``
+    are each arm's MLP's (coopft_drake.fdi.networks.train_mlp: an epoch is one full-batch L-BFGS iteration).
 
     With ``runs`` (recorded RunData, e.g. coopft_drake.recorded_runs; ``plant`` the PlantConfig they were
     recorded on) nothing is simulated: the MLPs learn the fault-free ticks of every run (those before a
