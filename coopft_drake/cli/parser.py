@@ -98,7 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="MODEL",
         default=None,
         help="add per-mode MLPs to this trained model file (its MLPs, RBFN and calibration kept) instead of training "
-        "a new model; writes OUT/model_m{m}.npz",
+        "a new model; the runs use the model's arm count, control period, method and plant profile; writes "
+        "OUT/model_m{m}.npz",
     )
     tr.add_argument(
         "--residual-leak",
