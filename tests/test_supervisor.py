@@ -363,3 +363,42 @@ def test_set_run_writes_the_goal_and_the_plan_end_into_the_context():
     assert sup.state(ctx).phase == Phase.NORMAL and np.isnan(sup.state(ctx).transitions).all()
     fresh = sup.CreateDefaultContext()
     assert sup.run_params(fresh).nominal_end == 3.0
+
+
+def test_step_a_joint_faster_than_its_velocity_limit_is_a_safe_stop_whatever_was_declared():
+    """Two free joints no detector declared run the chain away: a measured speed above a joint's velocity
+    limit, the measured chain closed, brakes everything (StopReason.SPEED_LIMIT), in the fault-free phase
+    and after a switch; below the limit, with the measured chain open, and with strategy none (never
+    act), nothing happens."""
+    params = L.SupervisorParams(G, nominal_end=3.0, strategy="current_velocity", velocity_limit=np.full(6, 6.0))
+    s0 = L.initial_state(6, [0.03, 0.02, 0.1])
+    fast = np.array([0.0, 0.0, 0.0, 0.0, -6.5, 0.0])
+    switched = L.step(s0, _inputs(1.05, {2: 1.0}), params)[0]
+    for s, declared in ((s0, {}), (switched, {2: 1.0})):
+        stopped, out = L.step(s, L.SupervisorInputs(1.2, _inputs(1.2, declared).joint_faults, Q0, fast), params)
+        assert stopped.phase is Phase.STOPPED and np.all(out.joint_brake_commanded == 1.0)
+        assert StopReason(_rows(stopped)[-1].reason) is StopReason.SPEED_LIMIT
+    slow = L.SupervisorInputs(1.2, np.full(12, np.nan), Q0, 0.9 * fast)
+    assert L.step(s0, slow, params)[0] is s0
+    # a position sensor's step opens the measured chain and looks fast to the velocity filter: not a runaway
+    torn = L.SupervisorInputs(1.2, np.full(12, np.nan), Q0 + np.array([0.3, 0, 0, 0, 0, 0]), fast)
+    assert L.step(s0, torn, params)[0] is s0
+    never = L.SupervisorParams(G, nominal_end=3.0, strategy="none", velocity_limit=np.full(6, 6.0))
+    assert L.step(s0, L.SupervisorInputs(1.2, np.full(12, np.nan), Q0, fast), never)[0] is s0
+
+
+def test_the_leaf_systems_quiet_tick_still_watches_the_speed():
+    """A NORMAL tick with nothing declared skips the step function, but not the speed check."""
+    sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto", velocity_limit=np.full(6, 6.0))
+    ctx = sup.CreateDefaultContext()
+    sup.GetInputPort("joint_position").FixValue(ctx, Q0)
+    sup.GetInputPort("wrist_wrench").FixValue(ctx, np.zeros(6))
+    sup.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
+    _declare(sup, ctx, {})
+    _tick(sup, ctx, 1.0)
+    assert controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx)).phase == Phase.NORMAL
+    sup.GetInputPort("joint_velocity").FixValue(ctx, np.array([7.0, 0, 0, 0, 0, 0]))
+    _tick(sup, ctx, 1.05)
+    assert controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx)).phase == Phase.STOPPED
+    events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+    assert events[-1]["event"] == "stopped" and events[-1]["reason"] == StopReason.SPEED_LIMIT.label

@@ -92,7 +92,7 @@ class CooperativePlant:
         joints: per arm, its three revolute joints.
         position_indices: (3m,) index of each stacked joint angle in the plant's q (arm-major order).
         q0: (3m,) initial joint angles closing the loop.
-        joint_lower, joint_upper, effort_limit: (3m,) limits from the SDF.
+        joint_lower, joint_upper, effort_limit, velocity_limit: (3m,) limits from the SDF.
         motor_actuators: per stacked joint, its motor (the SDF's actuator; fed ``actuation``).
         brake_actuators: per stacked joint, its brake: a pair of PD-controlled actuators with half the
             holding torque each (coopft_drake/plant/brakes.py).
@@ -117,6 +117,7 @@ class CooperativePlant:
     joint_lower: np.ndarray
     joint_upper: np.ndarray
     effort_limit: np.ndarray
+    velocity_limit: np.ndarray
     motor_actuators: list
     brake_actuators: list
     friction_actuators: list
@@ -234,6 +235,7 @@ def add_cooperative_plant(
         joint_lower=np.array([j.position_lower_limit() for j in flat]),
         joint_upper=np.array([j.position_upper_limit() for j in flat]),
         effort_limit=np.array([a.effort_limit() for a in motors]),
+        velocity_limit=np.array([j.velocity_upper_limits()[0] for j in flat]),
         motor_actuators=motors,
         brake_actuators=brakes,
         friction_actuators=friction,

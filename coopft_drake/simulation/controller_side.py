@@ -248,6 +248,7 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
                 active_isolation=scenario.active_isolation,
                 hedge=scenario.hedge and neural is not None,
                 hedge_votes=scenario.hedge_votes,
+                velocity_limit=cp.velocity_limit,
             ),
         )
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))

@@ -44,7 +44,7 @@ import numpy as np
 
 from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode_mode
 from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state, encode_plan
-from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
+from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, loop_closure_errors
 from coopft_drake.supervisor.active_test import advance, declared_joint, new_test, test_brakes
 from coopft_drake.supervisor.checks import (
     choose_strategy,
@@ -88,6 +88,9 @@ class SupervisorParams:
         hedge: brake on the detector's first anomalous vote and test from the voted joint (needs
             ``active_isolation``).
         hedge_votes: the votes in a row for one joint an alarm needs before the hedge brakes.
+        velocity_limit: (n,) [rad/s] the joints' velocity limits: a measured speed above one, while the
+            measured chain closes (:func:`over_speed`), is a safe stop (StopReason.SPEED_LIMIT) whatever was
+            declared; None: no such check.
     """
 
     geometry: CooperativeGeometry
@@ -98,6 +101,22 @@ class SupervisorParams:
     active_isolation: bool = False
     hedge: bool = False
     hedge_votes: int = 1
+    velocity_limit: np.ndarray | None = None
+
+
+CLOSED_CHAIN_TOLERANCE = 5e-3
+"""[m] the speed watchdog (:func:`over_speed`) acts only while the measured joint angles close the chain
+this well: a position sensor fault's step (a JPF bias of 0.05-0.5 rad opens the measured chain by 1-10
+cm) also looks like a fast joint to the velocity filter for a tick or two, and is the kinematic FDI's to
+declare."""
+
+
+def over_speed(v, q, p: SupervisorParams) -> bool:
+    """A measured joint speed above its velocity limit while the measured chain still closes: the chain
+    is running away (e.g. two free joints no detector declared), and nothing but the brakes can help."""
+    if p.velocity_limit is None or not np.any(np.abs(np.asarray(v, dtype=float)) > p.velocity_limit):
+        return False
+    return bool(loop_closure_errors(np.asarray(q, dtype=float), p.geometry).max() < CLOSED_CHAIN_TOLERANCE)
 
 
 @dataclass(frozen=True)
@@ -217,6 +236,16 @@ def step(state: SupervisorState, inputs: SupervisorInputs, params: SupervisorPar
 
 
 def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
+    """The tick's decision (:func:`_decide_law`), then the speed watchdog: a chain still moving with a
+    joint over its velocity limit is stopped, unless the tick stopped it already for a reason that says
+    more (link fault, tracking lost, too few actuated joints) or the strategy is ``none``."""
+    new = _decide_law(s, u, p)
+    if new.phase != Phase.STOPPED and p.strategy != "none" and over_speed(u.v, u.q, p):
+        return _stop(new, u.time, new.status, StopReason.SPEED_LIMIT)
+    return new
+
+
+def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
     if s.phase == Phase.STOPPED:
         return s
     if u.link_fault:  # the board's readings are no longer trustworthy

@@ -63,6 +63,7 @@ class StopReason(IntEnum):
     Q_ILL_CONDITIONED = 3
     TRACKING_LOST = 4
     LINK_FAULT = 5
+    SPEED_LIMIT = 6
 
     @property
     def label(self) -> str:
@@ -76,6 +77,7 @@ _STOP_TEXT = {
     StopReason.Q_ILL_CONDITIONED: "Q(q) ill-conditioned (R_p of eq 21/22 near rank deficiency)",
     StopReason.TRACKING_LOST: "load tracking lost under the reconfigured law (a misisolated joint?)",
     StopReason.LINK_FAULT: "servo-board link fault (hardware runs)",
+    StopReason.SPEED_LIMIT: "a measured joint speed above the joint's velocity limit (a fault no detector declared?)",
 }
 
 

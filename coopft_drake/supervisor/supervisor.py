@@ -20,6 +20,7 @@ from coopft_drake.supervisor.logic import (
     brake_command,
     hedge_wanted,
     initial_state,
+    over_speed,
     step,
 )
 from coopft_drake.supervisor.records import PROGRESS_SIZE, Progress
@@ -72,6 +73,12 @@ class Supervisor(LeafSystem):
     (``LinkStatus.code`` > 0, see :mod:`coopft_drake.supervisor.link_status`) is a safe stop (every brake
     on for good, StopReason.LINK_FAULT) at the tick it is reported, whatever the phase; the hardware run
     loop (coopft_drake/hardware/run.py) then logs why and ends the run.
+
+    With ``velocity_limit`` (n,) (the joints' limits; the station's SDF values in a built diagram) a
+    measured ``joint_velocity`` above a joint's limit, while the measured joint angles close the chain
+    (:func:`~coopft_drake.supervisor.logic.over_speed`), is a safe stop too (StopReason.SPEED_LIMIT), at
+    any tick and whatever was declared, except with strategy ``none``: a chain running away through
+    faults no detector declared is braked before it tears.
     """
 
     def __init__(
@@ -87,6 +94,7 @@ class Supervisor(LeafSystem):
         active_isolation: bool = False,
         hedge: bool = False,
         hedge_votes: int = 1,
+        velocity_limit=None,
     ):
         super().__init__()
         n = 3 * geometry.num_arms
@@ -100,6 +108,7 @@ class Supervisor(LeafSystem):
             bool(active_isolation),
             bool(hedge),
             int(hedge_votes),
+            None if velocity_limit is None else np.asarray(velocity_limit, dtype=float).reshape(n),
         )
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
@@ -202,6 +211,8 @@ class Supervisor(LeafSystem):
         if context.get_discrete_state(self._mode).value()[0] != Phase.NORMAL:
             return False
         if self._link is not None and self._link.HasValue(context) and LinkStatus(self._link.Eval(context)).code > 0.5:
+            return False
+        if self._params.strategy != "none" and over_speed(self._v.Eval(context), self._q.Eval(context), self._params):
             return False
         return not np.isfinite(self._faults.Eval(context)).any() and self._alarm_joint(context) is None
 
