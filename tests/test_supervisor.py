@@ -402,3 +402,20 @@ def test_the_leaf_systems_quiet_tick_still_watches_the_speed():
     assert controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx)).phase == Phase.STOPPED
     events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
     assert events[-1]["event"] == "stopped" and events[-1]["reason"] == StopReason.SPEED_LIMIT.label
+
+
+def test_the_speed_watchdog_stops_a_test_and_yields_to_a_link_fault():
+    """Over the limit during an active test the chain is stopped too; a link fault in the same tick is
+    the reason recorded (the tick's own decision comes first)."""
+    params = L.SupervisorParams(G, nominal_end=3.0, strategy="auto", active_isolation=True, velocity_limit=np.full(6, 6.0))
+    s0 = L.initial_state(6, [0.03, 0.02, 0.1])
+    testing = L.step(s0, _inputs(1.05, {4: 1.0}), params)[0]
+    assert testing.phase is Phase.TESTING
+    fast = np.array([7.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    u = L.SupervisorInputs(1.1, _inputs(1.1, {4: 1.0}).joint_faults, Q0, fast, wrist_wrench=np.zeros(6))
+    stopped = L.step(testing, u, params)[0]
+    assert stopped.phase is Phase.STOPPED and StopReason(_rows(stopped)[-1].reason) is StopReason.SPEED_LIMIT
+    assert np.all(stopped.test_torque == 0.0)
+    u = L.SupervisorInputs(1.1, np.full(12, np.nan), Q0, fast, link_fault=True)
+    linked = L.step(s0, u, params)[0]
+    assert [StopReason(r.reason) for r in _rows(linked)] == [StopReason.LINK_FAULT]

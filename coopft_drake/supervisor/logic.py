@@ -108,7 +108,8 @@ CLOSED_CHAIN_TOLERANCE = 5e-3
 """[m] the speed watchdog (:func:`over_speed`) acts only while the measured joint angles close the chain
 this well: a position sensor fault's step (a JPF bias of 0.05-0.5 rad opens the measured chain by 1-10
 cm) also looks like a fast joint to the velocity filter for a tick or two, and is the kinematic FDI's to
-declare."""
+declare. (A step small enough to keep the chain within it, about 0.01-0.025 rad, reads as fast only at
+control periods of a few ms.)"""
 
 
 def over_speed(v, q, p: SupervisorParams) -> bool:

@@ -77,8 +77,10 @@ class Supervisor(LeafSystem):
     With ``velocity_limit`` (n,) (the joints' limits; the station's SDF values in a built diagram) a
     measured ``joint_velocity`` above a joint's limit, while the measured joint angles close the chain
     (:func:`~coopft_drake.supervisor.logic.over_speed`), is a safe stop too (StopReason.SPEED_LIMIT), at
-    any tick and whatever was declared, except with strategy ``none``: a chain running away through
-    faults no detector declared is braked before it tears.
+    any tick and in any phase (braking and testing included) whatever was declared, except with strategy
+    ``none``: a chain running away through faults no detector declared is braked before it tears. A
+    velocity reading that passes the limit because its sensor fails (a JVF of several rad/s, before the
+    kinematic FDI isolates it) stops the run too: an implausible reading is a reason to stop as well.
     """
 
     def __init__(
@@ -206,8 +208,9 @@ class Supervisor(LeafSystem):
             output.SetFromVector(np.full(output.size(), 1.0 if phase in BRAKED_PHASES else 0.0))
 
     def _quiet(self, context) -> bool:
-        """A tick of the NORMAL phase with nothing declared and no link fault: :func:`step` changes nothing
-        then (its common tick), so it is told without building the state."""
+        """A tick of the NORMAL phase with nothing declared, no link fault and no joint over its speed
+        limit: :func:`step` changes nothing then (its common tick), so it is told without building the
+        state."""
         if context.get_discrete_state(self._mode).value()[0] != Phase.NORMAL:
             return False
         if self._link is not None and self._link.HasValue(context) and LinkStatus(self._link.Eval(context)).code > 0.5:
