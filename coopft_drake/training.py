@@ -17,13 +17,14 @@ from coopft_drake.simulation.run import simulate
 
 
 def simulate_run(spec: DS.RunSpec) -> DS.RunData:
-    """One run simulated and its record (with ``summary["reconfigured_at"]``,
-    coopft_drake.fdi.dataset.reconfiguration_time), on this process's reused diagrams
+    """One run simulated and its record (with ``summary["reconfigured_at"]`` and ``["reconfigured_until"]``,
+    coopft_drake.fdi.dataset.reconfiguration_window), on this process's reused diagrams
     (coopft_drake.simulation.reuse.process_cache). The neural detector is off (it is what the data
-    trains) unless the spec's overrides turn it on (the mode runs: coopft_drake.fdi.mode_models)."""
+    trains) unless the spec's overrides turn it on (the mode runs: coopft_drake.fdi.mode_training)."""
     result = simulate(spec.scenario(), progress=False, reuse=process_cache())
     run = DS.run_data(spec, result.log, result.summary["diverged"])
-    run.summary["reconfigured_at"] = DS.reconfiguration_time(spec, result.summary)
+    window = DS.reconfiguration_window(spec, result.summary)
+    run.summary["reconfigured_at"], run.summary["reconfigured_until"] = window if window else (None, None)
     return run
 
 

@@ -94,27 +94,53 @@ def _run(fault, known=(), switched=None, n=20, seed=0):
     return DS.RunData(spec, t, *data, np.zeros(n, dtype=int), summary={"reconfigured_at": switched})
 
 
-def test_mode_data_is_the_other_arms_ticks_after_the_switch_to_the_faults_law():
+def test_mode_data_is_the_other_arms_ticks_the_detector_judges_under_the_faults_law():
     summary = {
         "reconfigurations": [
             {"time": 0.3, "event": "brake"},
             {"time": 0.6, "event": "passive", "fault": "FSJF arm 1 joint 2"},
+            {"time": 1.5, "event": "brake"},
         ]
     }
     spec = DS.RunSpec(0, 1.0, fault=("FSJF", 1, 0.2))
-    assert DS.reconfiguration_time(spec, summary) == 0.6
-    assert DS.reconfiguration_time(DS.RunSpec(0, 1.0, fault=("FSJF", 2, 0.2)), summary) is None  # another joint's law
-    assert DS.reconfiguration_time(DS.RunSpec(0, 1.0), summary) is None
-    switched = _run(("FSJF", 1, 0.2), switched=0.6)
+    assert DS.reconfiguration_window(spec, summary) == (0.6, 1.5)
+    assert DS.reconfiguration_window(spec, {"reconfigurations": summary["reconfigurations"][:2]}) == (0.6, None)
+    assert DS.reconfiguration_window(DS.RunSpec(0, 1.0, fault=("FSJF", 2, 0.2)), summary) is None  # another joint's law
+    assert DS.reconfiguration_window(DS.RunSpec(0, 1.0), summary) is None
+    switched = _run(("FSJF", 1, 0.2), switched=0.6, n=40)
+    switched.summary["reconfigured_until"] = 1.5
     X, Y = DS.mode_patterns([switched], "FSJF", 1, 1)
-    after = switched.time[:-1] > 0.6 + 1e-9
-    assert len(X) == after.sum() == 6
-    np.testing.assert_array_equal(X[:, 0:3], switched.q[:-1][after][:, 3:6])
-    np.testing.assert_array_equal(Y, switched.qd[1:][after][:, 3:6])
+    t = switched.time
+    # after the brakes' settle ticks (the detector holds for them), tick k + 1 before the next brake
+    ok = (t[:-1] > 0.6 + (DS.MODE_SETTLE_TICKS - 0.5) * 0.05) & (t[1:] < 1.5 - 1e-9)
+    assert len(X) == ok.sum() == 9  # ticks 1.0 ... 1.4
+    np.testing.assert_array_equal(X[:, 0:3], switched.q[:-1][ok][:, 3:6])
+    np.testing.assert_array_equal(Y, switched.qd[1:][ok][:, 3:6])
     known = _run(None, known=(("FSJF", 1),))
     assert len(DS.mode_patterns([known], "FSJF", 1, 1)[0]) == 19  # every tick of a known-fault run
     for other in (_run(("FSJF", 1, 0.2), switched=None), _run(("LJF", 1, 0.2), switched=0.6), _run(None)):
         assert len(DS.mode_patterns([other], "FSJF", 1, 1)[0]) == 0
+    pre = DS.pre_onset_patterns([switched], 0)[0]
+    assert len(pre) == 3  # ticks 0, 0.05, 0.1: tick k + 1 before the onset at 0.2
+
+
+def test_the_mode_follows_the_earliest_declared_fault_in_either_column():
+    """FSJF declarations are columns 0..n-1 of joint_faults, LJF ones n..2n-1; the earliest declared fault
+    with a mode MLP for an arm decides that arm's MLP."""
+    rng = np.random.default_rng(3)
+    ljf = ModeMlp("LJF", 2, 1, _mlp(rng), np.ones(3))
+    fsjf = ModeMlp("FSJF", 0, 1, _mlp(rng), np.ones(3))
+    fdi = NeuralFDI(_model(rng, [ljf, fsjf]), 0.05, max_faults=2)
+    ctx = fdi.CreateDefaultContext()
+    faults = np.full(12, np.nan)
+    faults[6 + 2] = 0.7  # LJF arm 1 joint 3 first
+    faults[0] = 0.9  # then FSJF arm 1 joint 1
+    ctx.get_mutable_discrete_state(fdi._faults).SetFromVector(faults)
+    chosen = fdi._arm_modes(ctx)
+    assert set(chosen) == {1} and chosen[1][0]._w is ljf.weights
+    faults[6 + 2] = 1.1  # now the FSJF came first
+    ctx.get_mutable_discrete_state(fdi._faults).SetFromVector(faults)
+    assert fdi._arm_modes(ctx)[1][0]._w is fsjf.weights
 
 
 def test_mode_scale_is_the_fault_free_spread_over_the_modes_at_most_one():
@@ -122,28 +148,30 @@ def test_mode_scale_is_the_fault_free_spread_over_the_modes_at_most_one():
 
 
 def test_fit_keeps_a_mode_mlp_only_where_it_beats_the_fault_free_one_on_held_out_runs():
-    """Arm 2 in mode (FSJF, joint 0) follows another map than its fault-free MLP: a mode MLP is fitted and
-    kept, with the scale of its held-out spread; in mode (LJF, joint 0) arm 2 follows the fault-free MLP's
-    own map, so the fault-free MLP stays."""
+    """Before the onset arm 2 follows its fault-free MLP (noise 0.01 rad/s). After it, in mode (FSJF,
+    joint 0), it follows another map: a mode MLP is fitted and kept, scaled by the fault-free rms before
+    the onsets over its held-out rms. In mode (LJF, joint 0) it keeps following the fault-free MLP, so
+    that MLP stays."""
     rng = np.random.default_rng(2)
     general = _mlp(rng)
     model = _model(rng)
     model.mlps[1] = general
-    model.meta["training"] = {"mlp": [{"residual_std": [0.01] * 3}, {"residual_std": [0.01] * 3}]}
     shift = NN.MlpWeights(**{**general.__dict__, "b2": general.b2 + 3.0})
     runs = []
     for k in range(10):
         for kind, truth in (("FSJF", shift), ("LJF", general)):
-            r = _run((kind, 0, 0.1), switched=0.1, n=60, seed=100 * k + len(kind))
-            for k in range(59):  # q̇ of tick k + 1 from tick k's [q, q̇, h, tau], as the MLPs see it
-                x = np.concatenate([r.q[k, 3:6], r.qd[k, 3:6], r.h[k, 3:6], r.tau[k, 3:6]])
-                r.qd[k + 1, 3:6] = truth.predict(x[None])[0] + 0.01 * rng.normal(size=3)
+            r = _run((kind, 0, 0.5), switched=0.5, n=60, seed=100 * k + len(kind))
+            for j in range(59):  # q̇ of tick j + 1 from tick j's [q, q̇, h, tau], as the MLPs see it
+                x = np.concatenate([r.q[j, 3:6], r.qd[j, 3:6], r.h[j, 3:6], r.tau[j, 3:6]])
+                law = general if r.time[j + 1] < 0.5 else truth
+                r.qd[j + 1, 3:6] = law.predict(x[None])[0] + 0.01 * rng.normal(size=3)
             runs.append(r)
     modes, metrics = fit_modes(model, runs, hidden=8, epochs=1500, workers=1, log=lambda *_: None)
     assert [(m.kind, m.index, m.arm) for m in modes] == [("FSJF", 0, 1)]
     kept = {(e["kind"], e["index"]): e for e in metrics if e["arm"] == 1 and e["index"] == 0}
     assert kept[("FSJF", 0)]["kept"] and not kept[("LJF", 0)]["kept"]
-    np.testing.assert_allclose(modes[0].scale, mode_scale([0.01] * 3, kept[("FSJF", 0)]["held_out_residual_rms"]))
+    held = np.asarray(kept[("FSJF", 0)]["held_out_residual_rms"])
+    np.testing.assert_allclose(modes[0].scale, np.minimum(1.0, 0.01 / held), rtol=0.25)
     assert all(e.get("skipped") for e in metrics if e["index"] != 0)  # no data for the other modes
 
 
@@ -169,6 +197,9 @@ def test_modes_for_adds_mode_mlps_to_a_model_and_bad_options_exit_2(tmp_path):
         (["--mode-runs", "0"], "--mode-runs"),
         (["--per-class", "3"], "--per-class"),
         (["--profile", "realistic"], "--profile"),
+        (["--epochs", "0"], "--epochs"),
+        (["--seed", "-1"], "--seed"),
+        (["--arms", "3"], "--arms"),
     ):
         r = subprocess.run([*cmd, "--out", str(tmp_path / "x"), *extra], capture_output=True, text=True)
         assert r.returncode == 2 and field in r.stderr, (extra, r.stderr)

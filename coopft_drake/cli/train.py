@@ -111,9 +111,12 @@ def _check_run_data(data: Path) -> str | None:
 
 
 FROM_RUNS_EXCLUDES = ("data", "set", "profile", "mlp_runs", "per_class", "fault_free", "mode_runs", "modes_for")
+"""Options that choose or make simulated data, refused with --from-runs (the runs are the data)."""
 
 MODES_FOR_EXCLUDES = ("data", "from_runs", "mlp_runs", "per_class", "fault_free", "residual_leak")
 """Options of a new model's training, refused with --modes-for (the model is given)."""
+MODES_FOR_FROM_MODEL = {"arms": 2, "period": 0.05, "method": "default", "budget": "default"}
+"""Options --modes-for takes from the model file: refused when set to anything but their default."""
 
 
 def _add_modes(args) -> int:
@@ -124,6 +127,12 @@ def _add_modes(args) -> int:
     for name in MODES_FOR_EXCLUDES:
         if getattr(args, name) not in (None, []):
             return bad_input(f"--{name.replace('_', '-')} with --modes-for (allowed: one or the other: the model is given)")
+    for name, default in MODES_FOR_FROM_MODEL.items():
+        if getattr(args, name) != default:
+            return bad_input(f"--{name} with --modes-for (allowed: none: the model's own is used)")
+    for option, value, low in (("--seed", args.seed, 0), ("--epochs", args.epochs, 1), ("--workers", args.workers, 1)):
+        if value is not None and value < low:
+            return bad_input(f"{option} must be >= {low}, got {value}")
     try:
         model = load_model(args.modes_for)
     except ModelError as e:
@@ -139,20 +148,23 @@ def _add_modes(args) -> int:
     bad = _bad_overrides_or_out(args, overrides, model.num_arms, model.control_period, model.method)
     if bad is not None:
         return bad
-    add_modes(
-        args.modes_for,
-        args.out,
-        seed=args.seed,
-        workers=args.workers,
-        overrides=overrides,
-        per_class=20 if args.mode_runs is None else args.mode_runs,
-        epochs=args.epochs,
-        progress=not args.no_progress,
-    )
+    from coopft_drake.fdi.networks import TrainingDataError
+
+    try:
+        add_modes(
+            args.modes_for,
+            args.out,
+            seed=args.seed,
+            workers=args.workers,
+            overrides=overrides,
+            per_class=20 if args.mode_runs is None else args.mode_runs,
+            epochs=args.epochs,
+            progress=not args.no_progress,
+        )
+    except TrainingDataError as e:
+        print(f"coopft: training stopped: {one_line(e)}", file=sys.stderr)
+        return EXIT_FAILURE
     return EXIT_OK
-
-
-"""Options that choose or make simulated data, refused with --from-runs (the runs are the data)."""
 
 
 def _train_from_runs(args) -> int:

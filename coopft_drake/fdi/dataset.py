@@ -198,63 +198,97 @@ def run_data(spec: RunSpec, log: dict, diverged: bool) -> RunData:
     )
 
 
+def arm_patterns(run: RunData, arm: int, ok=None) -> tuple:
+    """Eq 10 patterns of one arm of one run: X = [q_i, q̇_i, h_i, tau_i] at tick k, Y = q̇_i at tick k + 1,
+    for the k where ``ok`` (N - 1,) holds (all by default)."""
+    sl = slice(3 * arm, 3 * arm + 3)
+    X = np.hstack([run.q[:-1, sl], run.qd[:-1, sl], run.h[:-1, sl], run.tau[:-1, sl]])
+    Y = run.qd[1:, sl]
+    return (X, Y) if ok is None else (X[ok], Y[ok])
+
+
+def _stacked(pairs) -> tuple:
+    pairs = list(pairs)
+    if not pairs:
+        return np.zeros((0, 12)), np.zeros((0, 3))
+    return np.vstack([x for x, _ in pairs]), np.vstack([y for _, y in pairs])
+
+
 def mlp_patterns(runs, arm: int):
-    """Eq 10 patterns of one arm: X = [q_i, q̇_i, h_i, tau_i] at tick k, Y = q̇_i at tick k + 1.
+    """Eq 10 patterns of one arm (:func:`arm_patterns`) over ``runs``.
 
     Only fault-free ticks of the arm are used: both k and k + 1 labelled normal, or every tick of a run
     whose only faults are known ones of other arms (the arm then works under a reconfigured law)."""
-    sl = slice(3 * arm, 3 * arm + 3)
-    X, Y = [], []
+    pairs = []
     for r in runs:
         normal = r.labels == class_index(None, 0, r.spec.arms)
         if r.spec.known_faults and r.spec.fault is None and all(i // 3 != arm for _, i in r.spec.known_faults):
             normal = np.ones_like(normal, dtype=bool)
         elif r.spec.known_faults:
             normal = np.zeros_like(normal, dtype=bool)
-        ok = normal[:-1] & normal[1:]
-        X.append(np.hstack([r.q[:-1, sl], r.qd[:-1, sl], r.h[:-1, sl], r.tau[:-1, sl]])[ok])
-        Y.append(r.qd[1:, sl][ok])
-    return np.vstack(X), np.vstack(Y)
+        pairs.append(arm_patterns(r, arm, normal[:-1] & normal[1:]))
+    return _stacked(pairs)
 
 
-def reconfiguration_time(spec: RunSpec, summary: dict) -> float | None:
-    """When a run's controller side switched to the reconfigured law of the run's own fault (its first
-    ``passive`` / ``locked`` transition, for the injected kind and joint), or None (no switch, or a
-    switch for another joint: the samples after it are not of the fault's mode)."""
+MODE_SETTLE_TICKS = 8
+"""Ticks after a switch that the mode data leaves out: the brakes release at the switch, and the
+detector holds its decision for coopft_drake.fdi.neural.BRAKE_SETTLE_TICKS (7) ticks after a braked one,
+so it judges the mode from the eighth tick on."""
+
+
+def reconfiguration_window(spec: RunSpec, summary: dict) -> tuple | None:
+    """(from, until) [s] of a run's operation under the reconfigured law of its own fault: from its first
+    ``passive`` / ``locked`` transition, for the injected kind and joint, until the next ``brake`` or
+    ``stopped`` (None: the end of the run); None when the run never switched, or switched for another
+    joint (the samples after it are not of the fault's mode)."""
     if spec.fault is None:
         return None
     kind, idx, _ = spec.fault
     name = f"{kind} arm {idx // 3 + 1} joint {idx % 3 + 1}"
-    for e in summary.get("reconfigurations", ()):
+    events = list(summary.get("reconfigurations", ()))
+    for k, e in enumerate(events):
         if e.get("event") in ("passive", "locked"):
-            return float(e["time"]) if e.get("fault") == name else None
+            if e.get("fault") != name:
+                return None
+            later = [float(x["time"]) for x in events[k + 1 :] if x.get("event") in ("brake", "stopped")]
+            return float(e["time"]), (later[0] if later else None)
     return None
 
 
 def mode_patterns(runs, kind: str, index: int, arm: int):
-    """Eq 10 patterns (as :func:`mlp_patterns`) of ``arm`` while another arm works with the fault
-    (``kind``, stacked joint ``index``) declared: every tick after the run's switch to the fault's law
-    (``summary["reconfigured_at"]``, :func:`reconfiguration_time`) of the runs with that fault, and
+    """Eq 10 patterns (:func:`arm_patterns`) of ``arm`` while another arm works with the fault (``kind``,
+    stacked joint ``index``) declared: the ticks the detector judges under the fault's law in the runs with
+    that fault (``summary["reconfigured_at"]`` / ``["reconfigured_until"]``, :func:`reconfiguration_window`;
+    the first MODE_SETTLE_TICKS after the switch left out, tick k + 1 before the next brake or stop), and
     every tick of the runs where it is a known fault from the start."""
-    sl = slice(3 * arm, 3 * arm + 3)
-    X, Y = [], []
+    pairs = []
     for r in runs:
         if r.diverged:
             continue
         if r.spec.fault is not None and (r.spec.fault[0], r.spec.fault[1]) == (kind, index) and not r.spec.known_faults:
-            switched = r.summary.get("reconfigured_at")
+            switched, until = r.summary.get("reconfigured_at"), r.summary.get("reconfigured_until")
             if switched is None:
                 continue
-            ok = r.time[:-1] > switched + 1e-9
+            t = r.time
+            ok = t[:-1] > switched + (MODE_SETTLE_TICKS - 0.5) * r.spec.period
+            if until is not None:
+                ok &= t[1:] < until - 1e-9
+            pairs.append(arm_patterns(r, arm, ok))
         elif r.spec.fault is None and r.spec.known_faults == ((kind, index),):
-            ok = np.ones(len(r.time) - 1, dtype=bool)
-        else:
+            pairs.append(arm_patterns(r, arm))
+    return _stacked(pairs)
+
+
+def pre_onset_patterns(runs, arm: int):
+    """Eq 10 patterns of ``arm`` before each run's fault (tick k + 1 before the onset; runs without a
+    fault: every tick): fault-free operation in the same runs as a mode's data."""
+    pairs = []
+    for r in runs:
+        if r.diverged:
             continue
-        X.append(np.hstack([r.q[:-1, sl], r.qd[:-1, sl], r.h[:-1, sl], r.tau[:-1, sl]])[ok])
-        Y.append(r.qd[1:, sl][ok])
-    if not X:
-        return np.zeros((0, 12)), np.zeros((0, 3))
-    return np.vstack(X), np.vstack(Y)
+        onset = r.spec.fault[2] if r.spec.fault is not None else np.inf
+        pairs.append(arm_patterns(r, arm, r.time[1:] < onset - 1e-9))
+    return _stacked(pairs)
 
 
 def residual_features(run: RunData, mlps, zeta_threshold: float, leak: float = 0.0):
@@ -268,7 +302,7 @@ def residual_features(run: RunData, mlps, zeta_threshold: float, leak: float = 0
     R = np.zeros((len(run.time) - 1, 3 * m))
     for i in range(m):
         sl = slice(3 * i, 3 * i + 3)
-        X = np.hstack([run.q[:-1, sl], run.qd[:-1, sl], run.h[:-1, sl], run.tau[:-1, sl]])
+        X = arm_patterns(run, i)[0]
         R[:, sl] = run.qd[1:, sl] - mlps[i].predict(X)
     if leak:
         acc = np.zeros(3 * m)
@@ -302,6 +336,7 @@ def save_runs(path, runs) -> None:
                 "known_faults": [list(f) for f in s.known_faults],
                 "diverged": r.diverged,
                 "reconfigured_at": r.summary.get("reconfigured_at"),
+                "reconfigured_until": r.summary.get("reconfigured_until"),
             }
         )
     np.savez_compressed(path, meta=json.dumps(meta), **arrays)
@@ -330,7 +365,7 @@ def load_runs(path) -> list:
                     spec,
                     *(d[f"r{k}_{n}"] for n in ("time", "q", "qd", "h", "tau", "labels")),
                     diverged=mt["diverged"],
-                    summary={"reconfigured_at": mt.get("reconfigured_at")},
+                    summary={"reconfigured_at": mt.get("reconfigured_at"), "reconfigured_until": mt.get("reconfigured_until")},
                 )
             )
     return runs

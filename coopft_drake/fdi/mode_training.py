@@ -2,12 +2,14 @@
 
 A mode is one declared joint fault (kind, stacked joint index) and the reconfigured law it brings; the
 arms without the fault then work in that mode. For each mode and each such arm, an MLP of the same
-layout as the fault-free one (eq 10-11) is fitted on that arm's samples after the switch to the fault's
-law (coopft_drake.fdi.dataset.mode_patterns), and the residual scale is the ratio, per joint and at most
-1, of the fault-free MLP's validation residual spread to the mode MLP's residual rms on held-out runs (HOLDOUT of the
-mode's runs, whole runs: samples of one run are correlated, so a random split of samples would flatter
-the fit): the RBFN, trained on fault-free residual scales, then sees a healthy arm in the mode at the
-scale it learned.
+layout as the fault-free one (eq 10-11) is fitted on that arm's samples under the fault's law, those the
+detector judges (coopft_drake.fdi.dataset.mode_patterns). HOLDOUT of the mode's runs (whole runs: samples
+of one run are correlated, so a random split of samples would flatter the fit) are kept out of the fit,
+and on them the mode MLP must predict the mode better (residual rms) than the fault-free MLP, or the arm
+keeps the fault-free MLP. The residual scale is the ratio, per joint and at most 1, of the fault-free
+MLP's residual rms on the fault-free part of the same runs (before each fault's onset) to the mode MLP's
+on the held-out runs: the same statistic on both sides, so a healthy arm in the mode reaches the RBFN at
+the scale of fault-free operation.
 
 The runs are simulated by the layer above (coopft_drake.training); this module fits what they give.
 """
@@ -20,6 +22,8 @@ from coopft_drake.fdi.training import _train_mlps
 
 HOLDOUT = 0.2
 """Share of each mode's runs (whole runs) kept out of its MLP's fit to measure the mode's residual spread."""
+MODE_SEED_OFFSET = 1000
+"""The mode MLPs' fit seeds follow the arms' own (seed * 100 + arm) at this offset, one per fit."""
 MIN_MODE_PATTERNS = 200
 """A mode with fewer samples of an arm than this keeps that arm's fault-free MLP (too little to fit 12-H-3)."""
 
@@ -30,20 +34,29 @@ def _rms(residual: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.square(residual), axis=0))
 
 
-def mode_scale(fault_free_std, mode_std) -> np.ndarray:
-    """(3,) residual scale of a mode: fault-free residual std / the mode's, per joint, at most 1."""
-    ff, md = np.asarray(fault_free_std, dtype=float), np.asarray(mode_std, dtype=float)
+def _fault_free_rms(model: NeuralFdiModel, runs, arm: int) -> np.ndarray:
+    """(3,) the fault-free MLP's residual rms on the fault-free part of ``runs`` (before each onset); the
+    training report's validation std where the runs have none."""
+    X, Y = DS.pre_onset_patterns(runs, arm)
+    if len(X) == 0:
+        return np.asarray(model.meta["training"]["mlp"][arm]["residual_std"], dtype=float)
+    return _rms(Y - model.mlps[arm].predict(X))
+
+
+def mode_scale(fault_free, mode) -> np.ndarray:
+    """(3,) residual scale of a mode: the fault-free residual spread over the mode's, per joint, at most 1."""
+    ff, md = np.asarray(fault_free, dtype=float), np.asarray(mode, dtype=float)
     return np.minimum(1.0, ff / np.maximum(md, 1e-12))
 
 
 def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, epochs: int = 2000, workers=None, log=print):
     """(list of ModeMlp, list of per-mode metrics) fitted on ``runs`` (mode runs and known-fault runs,
-    RunData with ``summary["reconfigured_at"]``). ``model`` gives the arm count and the fault-free MLPs'
-    validation residual std (its training report); a (mode, arm) with fewer than MIN_MODE_PATTERNS
+    RunData with ``summary["reconfigured_at"]`` / ``["reconfigured_until"]``). ``model`` gives the arm
+    count and the fault-free MLPs; a (mode, arm) with fewer than MIN_MODE_PATTERNS
     samples, or whose mode MLP predicts its held-out runs no better (mean residual rms) than the
     fault-free MLP, keeps the fault-free MLP; both are reported."""
     arms = model.num_arms
-    ff_std = [np.asarray(m["residual_std"], dtype=float) for m in model.meta["training"]["mlp"]]
+    ff_rms = [_fault_free_rms(model, runs, a) for a in range(arms)]
     keys, jobs, metrics = [], [], []
     for kind in JOINT_FAULT_KINDS:
         for index in range(3 * arms):
@@ -57,7 +70,7 @@ def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, e
                     metrics.append({"kind": kind, "index": index, "arm": arm, "patterns": int(len(X)), "skipped": True})
                     continue
                 keys.append((kind, index, arm, DS.mode_patterns(held, kind, index, arm), len(held)))
-                jobs.append((X, Y, hidden, seed * 100 + 1000 + len(jobs), epochs))
+                jobs.append((X, Y, hidden, seed * 100 + MODE_SEED_OFFSET + len(jobs), epochs))
     modes = []
     for (kind, index, arm, (Xh, Yh), n_held), (w, m) in zip(keys, _train_mlps(jobs, workers), strict=True):
         held_std = _rms(Yh - w.predict(Xh))
@@ -68,7 +81,7 @@ def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, e
             metrics.append(entry | {"kept": False})
             log(f"mode {kind} arm {index // 3 + 1} joint {index % 3 + 1}, arm {arm + 1}: the fault-free MLP does as well")
             continue
-        scale = mode_scale(ff_std[arm], held_std)
+        scale = mode_scale(ff_rms[arm], held_std)
         modes.append(ModeMlp(kind, index, arm, w, scale))
         metrics.append(entry | {"kept": True, "scale": scale.tolist()})
         log(
