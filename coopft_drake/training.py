@@ -76,7 +76,8 @@ def add_modes(
     (coopft_drake.fdi.training_runs.mode_specs: ``per_class`` runs per FSJF/LJF class, default the
     budget's) run the model at ``model_path`` as their detector; with ``data_dir`` its ``mode_runs.npz``
     is reused instead. ``overrides``: scenario YAML texts of every run (the plant profile the model was
-    trained on, e.g.)."""
+    trained on, e.g.; the model file does not record the ``--set`` texts of its own training, so a model
+    trained with some must be given them again here)."""
     import json
     import time
 

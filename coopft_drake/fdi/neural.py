@@ -293,7 +293,9 @@ class NeuralFDI(ActuatorFdiSystem):
     def _arm_modes(self, context) -> dict:
         """arm -> (MLP, residual scale) of the mode it works in: the earliest declared fault (own
         declaration, adopted finding or known fault) of another arm for which the model has a mode MLP;
-        arms without one use their fault-free MLP."""
+        arms without one use their fault-free MLP. (The detector's own declaration stands even where the
+        supervisor's active test corrected its kind or joint or cancelled it: only a hedge's findings come
+        back to the detector, so the mode may then be that of a law that is not running.)"""
         faults = context.get_discrete_state(self._faults).value()
         declared = sorted((t, c) for c, t in enumerate(faults) if np.isfinite(t))
         chosen = {}
