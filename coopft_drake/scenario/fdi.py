@@ -73,10 +73,10 @@ class FdiConfig:
     per arm; null = 1 (the paper's one fault at a time). With more, an arm with a declared fault is shown
     to the classifier as normal so that a later fault of another arm can be isolated, and the MLPs serve
     the reconfigured laws (trained on reconfigured operation, coopft_drake/fdi/training_runs.py; a model
-    with per-mode MLPs, ``coopft train --mode-runs N`` or ``--modes-for MODEL``, predicts each arm with the
-    MLP of the mode it works in). It stays opt-in: on single-fault runs a working joint is still declared
-    after many FSJF switches, fewer with per-mode MLPs (measured in docs/results.md); ``coopft evaluate
-    --faults multi`` sets it to 2."""
+    with per-mode MLPs, as the shipped default models are or as ``coopft train --mode-runs N`` /
+    ``--modes-for MODEL`` make one, predicts each arm with the MLP of the mode it works in). It stays
+    opt-in: on single-fault runs a working joint is still declared after some FSJF switches (measured in
+    docs/results.md); ``coopft evaluate --faults multi`` sets it to 2."""
 
     known_joint_faults: list[KnownJointFault] = dataclasses.field(default_factory=list)
     """Joint faults known before the run (:class:`KnownJointFault`); empty = none. At most one per joint."""
