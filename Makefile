@@ -34,6 +34,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_realism.py
 	$(BIN)/python benchmarks/bench_reuse.py ideal 2
 	$(BIN)/python benchmarks/bench_speed.py
+	$(BIN)/python benchmarks/bench_run_phases.py
 
 # The committed rendering of the default scenario's diagram (tests/test_cli.py checks it is current).
 diagrams: $(STAMP)
