@@ -12,6 +12,7 @@ from pathlib import Path
 
 from coopft_drake.fdi import dataset as DS
 from coopft_drake.fdi import training as TR
+from coopft_drake.fdi.training_runs import MODE_RUNS_PER_CLASS, mode_specs
 from coopft_drake.simulation.reuse import process_cache
 from coopft_drake.simulation.run import simulate
 
@@ -39,17 +40,15 @@ def generate(specs, workers: int | None = None, progress: bool = True, desc: str
         return list(tqdm(pool.map(simulate_run, specs, chunksize=2), total=len(specs), desc=desc, disable=not progress))
 
 
-def train(out_dir, *, mode_runs: int | None = None, **options) -> dict:
+def train(out_dir, *, mode_runs: int = 0, **options) -> dict:
     """coopft_drake.fdi.training.train (same options) with the runs it needs simulated by :func:`generate`,
-    then, with ``mode_runs`` per FSJF/LJF class (default: the budget's
-    :attr:`coopft_drake.fdi.training_runs.Budget.mode_per_class`, 0 in both budgets), the per-mode MLPs
-    added to the model it wrote (:func:`add_modes`)."""
+    then, with ``mode_runs`` > 0 runs per FSJF/LJF class, the per-mode MLPs added to the model it wrote
+    (:func:`add_modes`)."""
     report = TR.train(out_dir, generate=generate, **options)
-    per_class = TR.BUDGETS[options.get("budget", "default")].mode_per_class if mode_runs is None else int(mode_runs)
-    if per_class > 0:
-        keep = ("seed", "workers", "budget", "overrides", "hidden", "epochs", "period", "data_dir", "progress", "log")
+    if mode_runs:
+        keep = ("seed", "workers", "overrides", "hidden", "epochs", "period", "data_dir", "progress", "log")
         path = Path(out_dir) / f"model_m{options.get('arms', 2)}.npz"
-        report = add_modes(path, out_dir, per_class=per_class, **{k: v for k, v in options.items() if k in keep})
+        report = add_modes(path, out_dir, per_class=int(mode_runs), **{k: v for k, v in options.items() if k in keep})
     return report
 
 
@@ -59,9 +58,8 @@ def add_modes(
     *,
     seed: int = 0,
     workers: int | None = None,
-    budget: str = "default",
     overrides=(),
-    per_class: int | None = None,
+    per_class: int = MODE_RUNS_PER_CLASS,
     hidden: int = 37,
     epochs: int = 2000,
     period: float | None = None,
@@ -73,8 +71,8 @@ def add_modes(
     result as ``out_dir/model_m{m}.npz`` (the fault-free MLPs, the RBFN and the calibration unchanged),
     with the mode runs in ``out_dir/mode_runs.npz`` and the report in ``out_dir/report.json`` (its
     ``modes`` entry; a report already there, from the same training, is extended). The mode runs
-    (coopft_drake.fdi.training_runs.mode_specs: ``per_class`` runs per FSJF/LJF class, default the
-    budget's) run the model at ``model_path`` as their detector; with ``data_dir`` its ``mode_runs.npz``
+    (coopft_drake.fdi.training_runs.mode_specs: ``per_class`` runs per FSJF/LJF class) run the model at
+    ``model_path`` as their detector; with ``data_dir`` its ``mode_runs.npz``
     is reused instead. ``overrides``: scenario YAML texts of every run (the plant profile the model was
     trained on, e.g.; the model file does not record the ``--set`` texts of its own training, so a model
     trained with some must be given them again here)."""
@@ -83,7 +81,6 @@ def add_modes(
 
     from coopft_drake.fdi.mode_training import fit_modes
     from coopft_drake.fdi.neural_model import load_model, save_model
-    from coopft_drake.fdi.training_runs import mode_specs
 
     t0 = time.perf_counter()
     model_path, out = Path(model_path).resolve(), Path(out_dir)
@@ -98,7 +95,6 @@ def add_modes(
             model_path,
             arms=model.num_arms,
             period=model.control_period if period is None else period,
-            budget=budget,
             method=model.method,
             overrides=overrides,
             per_class=per_class,
@@ -115,7 +111,7 @@ def add_modes(
         "source_model": str(model_path),
         "runs": len(runs),
         "runs_switched": switched,
-        "per_class": per_class if per_class is not None else TR.BUDGETS[budget].mode_per_class,
+        "per_class": per_class,
         "wall_time": time.perf_counter() - t0,
         "mlps": metrics,
     }

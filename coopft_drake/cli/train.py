@@ -70,7 +70,7 @@ def cmd_train(args) -> int:
             epochs=args.epochs,
             residual_leak=args.residual_leak,
             period=args.period,
-            mode_runs=args.mode_runs,
+            mode_runs=args.mode_runs or 0,
             progress=not args.no_progress,
         )
     except TrainingDataError as e:
@@ -122,6 +122,7 @@ MODES_FOR_FROM_MODEL = {"arms": 2, "period": 0.05, "method": "default", "budget"
 def _add_modes(args) -> int:
     """``coopft train --modes-for MODEL``: the model and the options checked before anything is simulated."""
     from coopft_drake.fdi.neural_model import ModelError, load_model
+    from coopft_drake.fdi.training_runs import MODE_RUNS_PER_CLASS
     from coopft_drake.training import add_modes
 
     for name in MODES_FOR_EXCLUDES:
@@ -157,7 +158,7 @@ def _add_modes(args) -> int:
             seed=args.seed,
             workers=args.workers,
             overrides=overrides,
-            per_class=20 if args.mode_runs is None else args.mode_runs,
+            per_class=MODE_RUNS_PER_CLASS if args.mode_runs is None else args.mode_runs,
             epochs=args.epochs,
             progress=not args.no_progress,
         )

@@ -207,7 +207,8 @@ def arm_patterns(run: RunData, arm: int, ok=None) -> tuple:
     return (X, Y) if ok is None else (X[ok], Y[ok])
 
 
-def _stacked(pairs) -> tuple:
+def stack_patterns(pairs) -> tuple:
+    """(X, Y) of (X, Y) pattern pairs stacked (empty: (0, 12) and (0, 3))."""
     pairs = list(pairs)
     if not pairs:
         return np.zeros((0, 12)), np.zeros((0, 3))
@@ -227,7 +228,7 @@ def mlp_patterns(runs, arm: int):
         elif r.spec.known_faults:
             normal = np.zeros_like(normal, dtype=bool)
         pairs.append(arm_patterns(r, arm, normal[:-1] & normal[1:]))
-    return _stacked(pairs)
+    return stack_patterns(pairs)
 
 
 MODE_SETTLE_TICKS = 8
@@ -276,7 +277,7 @@ def mode_patterns(runs, kind: str, index: int, arm: int):
             pairs.append(arm_patterns(r, arm, ok))
         elif r.spec.fault is None and r.spec.known_faults == ((kind, index),):
             pairs.append(arm_patterns(r, arm))
-    return _stacked(pairs)
+    return stack_patterns(pairs)
 
 
 def pre_onset_patterns(runs, arm: int):
@@ -288,7 +289,7 @@ def pre_onset_patterns(runs, arm: int):
             continue
         onset = r.spec.fault[2] if r.spec.fault is not None else np.inf
         pairs.append(arm_patterns(r, arm, r.time[1:] < onset - 1e-9))
-    return _stacked(pairs)
+    return stack_patterns(pairs)
 
 
 def residual_features(run: RunData, mlps, zeta_threshold: float, leak: float = 0.0):

@@ -63,30 +63,30 @@ def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, e
             for arm in range(arms):
                 if arm == index // 3:
                     continue
-                mine = [r for r in runs if DS.mode_patterns([r], kind, index, arm)[0].shape[0]]
-                held = mine[len(mine) - int(round(HOLDOUT * len(mine))) :]
-                X, Y = DS.mode_patterns(mine[: len(mine) - len(held)], kind, index, arm)
-                if len(X) < MIN_MODE_PATTERNS or not held:
+                per_run = [p for p in (DS.mode_patterns([r], kind, index, arm) for r in runs) if len(p[0])]
+                n_held = int(round(HOLDOUT * len(per_run)))
+                X, Y = DS.stack_patterns(per_run[: len(per_run) - n_held])
+                if len(X) < MIN_MODE_PATTERNS or not n_held:
                     metrics.append({"kind": kind, "index": index, "arm": arm, "patterns": int(len(X)), "skipped": True})
                     continue
-                keys.append((kind, index, arm, DS.mode_patterns(held, kind, index, arm), len(held)))
+                keys.append((kind, index, arm, DS.stack_patterns(per_run[len(per_run) - n_held :]), n_held))
                 jobs.append((X, Y, hidden, seed * 100 + MODE_SEED_OFFSET + len(jobs), epochs))
     modes = []
     for (kind, index, arm, (Xh, Yh), n_held), (w, m) in zip(keys, _train_mlps(jobs, workers), strict=True):
-        held_std = _rms(Yh - w.predict(Xh))
-        general_std = _rms(Yh - model.mlps[arm].predict(Xh))
+        held_rms = _rms(Yh - w.predict(Xh))
+        general_rms = _rms(Yh - model.mlps[arm].predict(Xh))
         entry = {"kind": kind, "index": index, "arm": arm, **m, "held_out_runs": n_held}
-        entry |= {"held_out_residual_rms": held_std.tolist(), "held_out_residual_rms_fault_free_mlp": general_std.tolist()}
-        if np.mean(held_std) >= np.mean(general_std):  # the fault-free MLP predicts this mode as well: it stays
+        entry |= {"held_out_residual_rms": held_rms.tolist(), "held_out_residual_rms_fault_free_mlp": general_rms.tolist()}
+        if np.mean(held_rms) >= np.mean(general_rms):  # the fault-free MLP predicts this mode as well: it stays
             metrics.append(entry | {"kept": False})
             log(f"mode {kind} arm {index // 3 + 1} joint {index % 3 + 1}, arm {arm + 1}: the fault-free MLP does as well")
             continue
-        scale = mode_scale(ff_rms[arm], held_std)
+        scale = mode_scale(ff_rms[arm], held_rms)
         modes.append(ModeMlp(kind, index, arm, w, scale))
         metrics.append(entry | {"kept": True, "scale": scale.tolist()})
         log(
             f"mode MLP {kind} arm {index // 3 + 1} joint {index % 3 + 1}, arm {arm + 1}: {m['patterns']} patterns, "
-            f"residual rms on {n_held} held-out runs {np.round(held_std, 4).tolist()} rad/s, "
+            f"residual rms on {n_held} held-out runs {np.round(held_rms, 4).tolist()} rad/s, "
             f"scale {np.round(scale, 2).tolist()}"
         )
     return modes, metrics

@@ -280,14 +280,13 @@ class NeuralFDI(ActuatorFdiSystem):
         tau = self._tau.Eval(context)
         r = np.empty(n)
         modes = self._arm_modes(context) if self._modes else {}
-        for i, mlp in enumerate(self._mlps):
+        for i, fault_free in enumerate(self._mlps):
             sl = slice(3 * i, 3 * i + 3)
             self._x[0:3], self._x[3:6], self._x[6:9], self._x[9:12] = prev[sl], prev[n:][sl], prev[2 * n :][sl], tau[sl]
-            if i in modes:
-                mode_mlp, scale = modes[i]
-                r[sl] = (qd[sl] - mode_mlp(self._x)) * scale
-            else:
-                r[sl] = qd[sl] - mlp(self._x)
+            mlp, scale = modes.get(i, (fault_free, None))
+            r[sl] = qd[sl] - mlp(self._x)
+            if scale is not None:
+                r[sl] *= scale
         self._decide(context, state, r, qd)
 
     def _arm_modes(self, context) -> dict:

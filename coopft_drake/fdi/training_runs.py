@@ -51,15 +51,6 @@ class Budget:
     """MLP runs per known FSJF/LJF class (each joint, each kind) under the reconfigured law from the
     start: the healthy arms' samples teach the MLPs the reconfigured operation, in which a later fault must
     still be detected (0: the paper's fault-free data only)."""
-    mode_per_class: int = 0
-    """Mode runs per FSJF/LJF class (each joint, each kind) for the per-mode MLPs
-    (coopft_drake.fdi.neural_model.ModeMlp): the fault at a random onset, declared by the model just
-    trained, the supervisor's reconfiguration; the other arms' samples after the switch train their MLP
-    for that mode (0: no mode MLPs, the fault-free MLPs serve every mode; ``coopft train --mode-runs N``
-    asks for them: they halve the spurious second declarations after a single fault but did not raise the
-    second-fault detection, docs/results.md "Per-mode MLPs")."""
-    mode_duration: float = 5.0
-    """[s] per mode run (onsets in [0.5, 1.5] s, so about 3 s after the switch)."""
 
 
 BUDGETS = {
@@ -91,31 +82,33 @@ def run_overrides(method: str = "default", overrides=()) -> tuple:
     return (*((json.dumps({"fdi": {"method": "paper"}}),) if method == "paper" else ()), *(str(t) for t in overrides))
 
 
+MODE_RUNS_PER_CLASS = 20
+"""Mode runs per FSJF/LJF class (each joint, each kind) for the per-mode MLPs
+(coopft_drake.fdi.neural_model.ModeMlp) unless asked otherwise (``coopft train --mode-runs N``)."""
+MODE_DURATION = 5.0
+"""[s] per mode run (onsets in [0.5, 1.5] s, so about 3 s after the switch)."""
+
+
 def mode_specs(
     seed: int,
     model_path,
     *,
     arms: int = 2,
     period: float = 0.05,
-    budget: str = "default",
     method: str = "default",
     overrides=(),
-    per_class: int | None = None,
+    per_class: int = MODE_RUNS_PER_CLASS,
 ) -> list:
-    """The mode runs of a training (:attr:`Budget.mode_per_class` unless ``per_class`` is given): FSJF and
-    LJF at every joint, onsets uniform in [0.5, 1.5] s, the model error balanced over -10 % / +10 %, and the
-    detector on with the model at ``model_path`` (one joint fault per run: the switch to the fault's law is
-    what the runs are for)."""
-    if budget not in BUDGETS:
-        raise ValueError(f"budget {budget!r} (allowed: {', '.join(BUDGETS)})")
-    b = BUDGETS[budget]
-    per_class = b.mode_per_class if per_class is None else per_class
+    """The mode runs of a per-mode MLP fit: ``per_class`` runs per FSJF/LJF class (every joint, each
+    kind), onsets uniform in [0.5, 1.5] s, the model error balanced over -10 % / +10 %, and the detector
+    on with the model at ``model_path`` (one joint fault per run: the switch to the fault's law is what the
+    runs are for)."""
     detector = json.dumps({"fdi": {"detector": "auto", "model": str(model_path), "max_joint_faults": 1}})
     texts = (*run_overrides(method, overrides), detector)
     base = 1_000_000 + 10_000 * seed + 700_000
     return [
         dataclasses.replace(sp, period=period, overrides=texts)
-        for sp in DS.fault_specs(base, per_class, 0, arms=arms, duration=b.mode_duration)
+        for sp in DS.fault_specs(base, per_class, 0, arms=arms, duration=MODE_DURATION)
     ]
 
 

@@ -112,12 +112,17 @@ declare. (A step small enough to keep the chain within it, about 0.01-0.025 rad,
 control periods of a few ms.)"""
 
 
+def fast_joint(v, p: SupervisorParams) -> bool:
+    """A measured joint speed above its velocity limit (never with ``velocity_limit`` None)."""
+    return p.velocity_limit is not None and bool(np.any(np.abs(np.asarray(v, dtype=float)) > p.velocity_limit))
+
+
 def over_speed(v, q, p: SupervisorParams) -> bool:
     """A measured joint speed above its velocity limit while the measured chain still closes: the chain
     is running away (e.g. two free joints no detector declared), and nothing but the brakes can help."""
-    if p.velocity_limit is None or not np.any(np.abs(np.asarray(v, dtype=float)) > p.velocity_limit):
-        return False
-    return bool(loop_closure_errors(np.asarray(q, dtype=float), p.geometry).max() < CLOSED_CHAIN_TOLERANCE)
+    return fast_joint(v, p) and bool(
+        loop_closure_errors(np.asarray(q, dtype=float), p.geometry).max() < CLOSED_CHAIN_TOLERANCE
+    )
 
 
 @dataclass(frozen=True)

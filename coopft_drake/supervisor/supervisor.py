@@ -18,9 +18,9 @@ from coopft_drake.supervisor.logic import (
     SupervisorParams,
     SupervisorState,
     brake_command,
+    fast_joint,
     hedge_wanted,
     initial_state,
-    over_speed,
     step,
 )
 from coopft_drake.supervisor.records import PROGRESS_SIZE, Progress
@@ -215,8 +215,8 @@ class Supervisor(LeafSystem):
             return False
         if self._link is not None and self._link.HasValue(context) and LinkStatus(self._link.Eval(context)).code > 0.5:
             return False
-        if self._params.strategy != "none" and over_speed(self._v.Eval(context), self._q.Eval(context), self._params):
-            return False
+        if self._params.strategy != "none" and fast_joint(self._v.Eval(context), self._params):
+            return False  # (step decides whether the chain is running away: over_speed)
         return not np.isfinite(self._faults.Eval(context)).any() and self._alarm_joint(context) is None
 
     def _tick(self, context, discrete_state):
