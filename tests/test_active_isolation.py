@@ -223,6 +223,32 @@ def test_joint_verdicts():
     assert Event.CANCEL.label == "cancelled"
 
 
+def test_a_cancelled_later_declaration_keeps_the_law_of_the_earlier_fault():
+    """summary.json's ``controller`` after a test that cancels a second declaration is the law of the
+    first fault (passive), not the fault-free one; after a cancelled first declaration it is fault_free."""
+    from coopft_drake.simulation.summary import supervisor_transitions
+    from coopft_drake.supervisor.records import Strategy
+
+    s = L.initial_state(N, np.zeros(3))
+    s = L._record(s, 1.0, Event.BRAKE, 1, Strategy.BRAKE)
+    s = L._record(s, 1.3, Event.TEST, 1, Strategy.BRAKE, TestOutcome.NO_FAULT)
+    s = L._record(s, 1.3, Event.CANCEL, 1, Strategy.BRAKE)
+    s = L._record(s, 1.5, Event.PASSIVE, 1, Strategy.BRAKE)
+    s = L._record(s, 2.0, Event.BRAKE, 3, Strategy.BRAKE)
+    s = L._record(s, 3.5, Event.TEST, 3, Strategy.BRAKE, TestOutcome.NO_FAULT)
+    s = L._record(s, 3.5, Event.CANCEL, 3, Strategy.BRAKE)
+    laws = [(e["event"], e["controller"]) for e in supervisor_transitions(s.transitions)]
+    assert laws == [
+        ("brake", "braking"),
+        ("test", "testing"),
+        ("cancelled", "fault_free"),
+        ("passive", "passive"),
+        ("brake", "braking"),
+        ("test", "testing"),
+        ("cancelled", "passive"),
+    ]
+
+
 # --- whole diagram ---
 
 

@@ -124,6 +124,45 @@ def test_decision_needs_d_consecutive_wins(criterion, speed, declared):
     assert faults[declared] == pytest.approx(0.2) and np.isnan(np.delete(faults, declared)).all()
 
 
+@pytest.mark.parametrize("criterion, speed, declared", [("paper", 0.0, 4), ("joint", 0.0, 6 + 4), ("joint", 0.1, 4)])
+def test_a_later_fault_needs_consecutive_after_fault_wins(criterion, speed, declared):
+    """With a joint fault of arm 1 known (declared at t = 0) and max_faults = 2, the RBFN voting for arm 2
+    joint 2 every sample declares it at the 8th residual (consecutive_after_fault = 8), not at the 4th;
+    by the joint criterion its kind is judged on the last d = 8 samples of zeta."""
+    model = _tiny_model()
+    model.rbfn.W[:] = 0.0
+    model.rbfn.W[-1, 4] = 1.0  # bias row -> class 4 (FSJF arm 2 joint 2) always wins
+    known = np.full(12, np.nan)
+    known[0] = 0.0  # FSJF arm 1 joint 1, known from the start
+    fdi = NeuralFDI(model, 0.05, consecutive=4, criterion=criterion, max_faults=2, declared=known, consecutive_after_fault=8)
+    assert fdi.consecutive_after_fault == 8
+    ctx = fdi.CreateDefaultContext()
+    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
+        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, speed))
+    sim = Simulator(fdi, ctx)
+    sim.AdvanceTo(0.36)  # seven residuals (ticks 0.05 .. 0.35)
+    assert np.isfinite(fdi.GetOutputPort("joint_faults").Eval(ctx)).sum() == 1
+    sim.AdvanceTo(0.41)  # the eighth
+    faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
+    assert faults[declared] == pytest.approx(0.4) and faults[0] == 0.0
+    assert np.isfinite(faults).sum() == 2
+
+
+def test_joint_criterion_judges_the_kind_on_the_last_d_samples():
+    """A zeta buffer longer than d (a detector whose d grows after a fault): the kind comes from the last
+    d samples only. Over the six samples [moving, moving, at rest x 4] with d = 6, zeta holds in 4 of 6:
+    LJF (the whole 8-sample buffer, padded with zeros at the run's start, would say 4 of 8: FSJF)."""
+    from coopft_drake.fdi.neural import joint_criterion
+
+    faults = np.full(12, np.nan)
+    last, count, zrun, f = -1, 0, np.zeros(8), None
+    for i, z in enumerate([0, 0, 1, 1, 1, 1]):
+        last, count, zrun, f = joint_criterion(4, np.full(6, float(z)), last, count, zrun, faults, 6, 0.05 * i)
+    assert len(zrun) == 8 and f is not None
+    assert f[6 + 4] == pytest.approx(0.25) and np.isnan(f[4])
+
+
 def test_joint_criterion_survives_kind_flicker():
     """The RBFN alternating FSJF j / LJF j keeps the joint's count going (the per-class count restarts)."""
     from coopft_drake.fdi.neural import fault_criterion, joint_criterion

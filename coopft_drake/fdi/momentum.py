@@ -97,9 +97,21 @@ class MomentumFDI(ActuatorFdiSystem):
         criterion: str = "joint",
         residual_leak: float = 0.0,
         declared=None,
+        consecutive_after_fault: int | None = None,
     ):
         n = 3 * geometry.num_arms
-        super().__init__(n, rbfn, period, consecutive, zeta_threshold, max_faults, criterion, residual_leak, declared)
+        super().__init__(
+            n,
+            rbfn,
+            period,
+            consecutive,
+            zeta_threshold,
+            max_faults,
+            criterion,
+            residual_leak,
+            declared,
+            consecutive_after_fault,
+        )
         self._g, self._arms, self._K = geometry, arms, float(gain)
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]
         self._prev_qd_state = self.DeclareDiscreteState(3 * n)  # previous q, q̇, h (their rate needs tau read now)

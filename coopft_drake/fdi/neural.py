@@ -82,6 +82,7 @@ class ActuatorFdiSystem(LeafSystem):
         criterion: str | None = "joint",
         residual_leak: float = 0.0,
         declared=None,
+        consecutive_after_fault: int | None = None,
     ):
         super().__init__()
         n = int(num_joints)
@@ -91,6 +92,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._max_faults, self._criterion, self._leak = int(max_faults), criterion, float(residual_leak)
         self._n, self._T = n, float(period)
         self._d, self._delta = int(consecutive), float(zeta_threshold)
+        self._d_after = self._d if consecutive_after_fault is None else int(consecutive_after_fault)
         self._rbfn = RbfnInference(rbfn)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
@@ -102,7 +104,8 @@ class ActuatorFdiSystem(LeafSystem):
         # [ticks the decision is still held, sensor faults declared so far]
         self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
-        self._zeta_run = self.DeclareDiscreteState(int(consecutive))  # joint criterion: zeta of the run's joint
+        # joint criterion: zeta of the run's joint over the last max(d, d after a fault) samples
+        self._zeta_run = self.DeclareDiscreteState(max(self._d, self._d_after))
         self._acc = self.DeclareDiscreteState(n)  # the accumulated residual (accumulate_residual)
         # declaration time per joint (FSJF first, LJF next), NaN while none; ``declared``: known at the start
         initial = np.full(2 * n, np.nan) if declared is None else np.asarray(declared, dtype=float).reshape(2 * n)
@@ -132,6 +135,11 @@ class ActuatorFdiSystem(LeafSystem):
     def consecutive(self) -> int:
         """d of the criterion."""
         return self._d
+
+    @property
+    def consecutive_after_fault(self) -> int:
+        """d of the criterion once a joint fault is declared (own, adopted or known)."""
+        return self._d_after
 
     @property
     def zeta_threshold(self) -> float:
@@ -199,14 +207,13 @@ class ActuatorFdiSystem(LeafSystem):
         k = int(self._rbfn(r, zeta).argmax())
         last, count = context.get_discrete_state(self._run).value().tolist()
         t = context.get_time()
+        d = self._d_after if masked else self._d
         if self._criterion == "joint":
             zrun = context.get_discrete_state(self._zeta_run).value()
-            k, count, zrun, declared = joint_criterion(
-                k, zeta, int(last), int(count), zrun, faults, self._d, t, self._max_faults
-            )
+            k, count, zrun, declared = joint_criterion(k, zeta, int(last), int(count), zrun, faults, d, t, self._max_faults)
             state.get_mutable_vector(self._zeta_run).SetFromVector(zrun)
         else:
-            count, declared = fault_criterion(k, int(last), int(count), faults, self._d, t, self._max_faults)
+            count, declared = fault_criterion(k, int(last), int(count), faults, d, t, self._max_faults)
         state.get_mutable_vector(self._run).SetFromVector([k, count])
         if declared is not None:
             state.get_mutable_vector(self._faults).SetFromVector(declared)
@@ -256,10 +263,20 @@ class NeuralFDI(ActuatorFdiSystem):
         max_faults: int = 1,
         criterion: str | None = "joint",
         declared=None,
+        consecutive_after_fault: int | None = None,
     ):
         n = 3 * model.num_arms
         super().__init__(
-            n, model.rbfn, period, consecutive, zeta_threshold, max_faults, criterion, model.residual_leak, declared
+            n,
+            model.rbfn,
+            period,
+            consecutive,
+            zeta_threshold,
+            max_faults,
+            criterion,
+            model.residual_leak,
+            declared,
+            consecutive_after_fault,
         )
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._modes = {}  # (FSJF/LJF column of joint_faults, arm) -> (MlpInference, residual scale)

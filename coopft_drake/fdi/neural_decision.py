@@ -39,21 +39,23 @@ def joint_criterion(
     samples, else FSJF. The RBFN often alternates between the two kinds of the right joint while it is
     certain of the joint, which resets the per-class count; a locked joint's encoder stops, a free-swinging
     one moves with the chain. ``zeta_run`` (d,) holds zeta of the current joint over the current run,
-    newest last. Returns (last joint, count, zeta_run, faults or None); joint -1 = normal won.
+    newest last; it may be longer than ``d`` (a detector whose d changes within a run), and the kind is
+    judged on its last ``d`` entries. Returns (last joint, count, zeta_run, faults or None); joint -1 =
+    normal won.
     """
-    n = len(faults) // 2
+    n, size = len(faults) // 2, len(zeta_run)
     if k >= 2 * n:
-        return -1, 0, np.zeros(d), None
+        return -1, 0, np.zeros(size), None
     j = k % n
     if j == last:
         count += 1
         zeta_run = np.append(zeta_run[1:], zeta[j])
     else:
-        count, zeta_run = 1, np.append(np.zeros(d - 1), zeta[j])
+        count, zeta_run = 1, np.append(np.zeros(size - 1), zeta[j])
     full = np.sum(np.isfinite(faults)) >= max_faults
     if count >= d and not full and j not in faulty_joints_arms(faults):
         f = faults.copy()
-        f[j + (n if zeta_run.mean() > 0.5 else 0)] = t
+        f[j + (n if zeta_run[size - d :].mean() > 0.5 else 0)] = t
         return j, count, zeta_run, f
     return j, count, zeta_run, None
 

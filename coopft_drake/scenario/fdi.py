@@ -62,6 +62,12 @@ class FdiConfig:
     """d of the fault criterion, an integer >= 1: a fault is declared when d consecutive samples agree
     (paper: d = 4; both methods)."""
 
+    consecutive_after_fault: typing.Optional[int] = None
+    """d of the fault criterion once a joint fault is declared (own declaration, active-test finding or
+    known fault), an integer >= 1; null = ``consecutive``. Only matters with ``max_joint_faults`` >= 2: a
+    working arm under a reconfigured law has a wider residual spread than the fault-free data the
+    classifier learned, so a later fault needs more samples in a row to be declared."""
+
     criterion: typing.Optional[str] = choice(None, ("joint", "paper"), "value", null="the method's")
     """What the d samples must agree on; null = the method's (default: joint; paper: paper). joint: one
     joint's FSJF or LJF output wins d samples in a row, and the kind is LJF if the joint was at rest (zeta)
@@ -116,6 +122,8 @@ class FdiConfig:
         """Raises ScenarioError naming the first bad field under ``path`` (``scenario``: the arm count)."""
         check_choices(self, path)
         integer_in(join(path, "consecutive"), self.consecutive, 1)
+        if self.consecutive_after_fault is not None:
+            integer_in(join(path, "consecutive_after_fault"), self.consecutive_after_fault, 1)
         arms = scenario.plant.arms
         if self.max_joint_faults is not None:
             integer_in(

@@ -85,6 +85,7 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
         criterion=resolve_fdi(scenario.fdi).criterion,
         residual_leak=model.residual_leak,
         declared=known_joint_faults(scenario),
+        consecutive_after_fault=scenario.fdi.consecutive_after_fault,
     )
 
 
@@ -126,6 +127,7 @@ def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
         limit,
         f.criterion,
         declared=known_joint_faults(scenario),
+        consecutive_after_fault=f.consecutive_after_fault,
     )
 
 

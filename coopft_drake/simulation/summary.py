@@ -240,8 +240,7 @@ def supervisor_transitions(transitions) -> list:
                 "reason": tr.reason.label,
                 "joint_found": f"arm {j // 3 + 1} joint {j % 3 + 1}",
             }
-        elif tr.event in (Event.RELEASE, Event.CANCEL):
-            law = "fault_free" if tr.event is Event.CANCEL else law
+        elif tr.event in (Event.RELEASE, Event.CANCEL):  # a cancelled declaration: the law before it again
             entry |= {"controller": law}
         else:
             entry |= {"controller": "stopped", "reason": tr.reason.label if tr.reason is not None else None}
