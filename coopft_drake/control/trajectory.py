@@ -15,7 +15,7 @@ from pydrake.systems.framework import LeafSystem
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     UnreachablePoseError,
-    arm_jacobian,
+    arm_kinematics_terms,
     cooperative_inverse_kinematics,
 )
 
@@ -127,22 +127,30 @@ def check_plan_feasible(
     elbows=None,
 ) -> str | None:
     """None if every arm can follow ``plan``; else why not (unreachable, a joint within ``limit_margin``
-    rad of a limit, or an arm Jacobian's smallest singular value below ``min_singular_value`` m)."""
-    for t in np.linspace(plan.t0, plan.t0 + plan.duration, samples):
+    rad of a limit, or an arm Jacobian's smallest singular value below ``min_singular_value`` m), the
+    first problem in time (at one sample: reach, then limits, then arm by arm the singular values)."""
+    lower = np.asarray(joint_lower) + limit_margin
+    upper = np.asarray(joint_upper) - limit_margin
+    times = np.linspace(plan.t0, plan.t0 + plan.duration, samples)
+    jacobians, stop = [], None  # the samples' [J_i rows 0, 1] up to the first reach or limit problem
+    for t in times:
         x = evaluate_plan(plan, t)[0]
         try:
             q = cooperative_inverse_kinematics(x, geometry, elbows)
         except UnreachablePoseError as e:
-            return str(e)
-        if np.any(q < np.asarray(joint_lower) + limit_margin) or np.any(q > np.asarray(joint_upper) - limit_margin):
-            return f"a joint comes within {limit_margin} rad of its limit at t = {t:.2f} s"
-        for i in range(geometry.num_arms):
-            sv = np.linalg.svd(
-                arm_jacobian(q[3 * i : 3 * i + 3], geometry.bases[i], geometry.link_lengths)[:2, :], compute_uv=False
-            )
-            if sv.min() < min_singular_value:
-                return f"arm {i + 1} comes near a singular configuration at t = {t:.2f} s"
-    return None
+            stop = str(e)
+            break
+        if np.any(q < lower) or np.any(q > upper):
+            stop = f"a joint comes within {limit_margin} rad of its limit at t = {t:.2f} s"
+            break
+        jacobians.extend(term[2:4] for term in arm_kinematics_terms(q, geometry))
+    if jacobians:  # every 2x3 J_i in one batched SVD (the same LAPACK call per matrix)
+        smallest = np.linalg.svd(np.array(jacobians), compute_uv=False).min(axis=1)
+        low = np.flatnonzero(smallest < min_singular_value)
+        if low.size:
+            k, i = divmod(int(low[0]), geometry.num_arms)
+            return f"arm {i + 1} comes near a singular configuration at t = {times[k]:.2f} s"
+    return stop
 
 
 def random_plan(

@@ -8,6 +8,8 @@ tick (the class layout of :func:`class_index`). Simulating the runs is the job o
 (coopft_drake.training.simulate_run, generate); this module holds what is computed from the records.
 """
 
+import copy
+import dataclasses
 import json
 from dataclasses import dataclass, field
 
@@ -93,7 +95,7 @@ class RunSpec:
                 "known_joint_faults": [{"kind": k, "arm": i // 3 + 1, "joint": i % 3 + 1} for k, i in self.known_faults],
             },
         }
-        probe, spread = _probe(json.dumps({**base, "seed": 0, "duration": 1.0}), self.overrides)
+        probe, spread, own_values_kept = _probe(json.dumps({**base, "seed": 0, "duration": 1.0}), self.overrides)
         rng = np.random.default_rng([self.seed, 5])
         cp = joint_limits(probe.plant)
         x_nominal = np.asarray(probe.plant.load_initial_pose, dtype=float)
@@ -131,23 +133,51 @@ class RunSpec:
         faults += [(k, i, 0.0) for k, i in self.known_faults]
         if faults:
             spec["faults"] = [fault_entry(*f) for f in (*faults, *self.more_faults)]
+        if own_values_kept:
+            return _scenario_from_probe(probe, spec)
         return load_scenario(overrides=[json.dumps(spec), *self.overrides])
 
 
 _PROBES: dict = {}
 
+_PER_RUN_PATHS = ("seed", "duration", "trajectory", "faults", "plant.load_initial_pose", "plant.base_poses")
+"""The keys of a run's scenario that differ between the runs sharing a probe (everything else the run
+sets is in the probe's ``base``)."""
+
 
 def _probe(base: str, overrides: tuple) -> tuple:
-    """(scenario, start spread) of a run's own keys ``base`` (seed and duration blanked: nothing read from
-    the probe depends on them) and ``overrides``, loaded once per process for each distinct pair (the
-    run's scenario itself is loaded, and checked, in full)."""
-    from coopft_drake.scenario import profile_value
+    """(scenario, start spread, whether ``overrides`` leave every key of _PER_RUN_PATHS alone) of a run's
+    own keys ``base`` (seed and duration blanked: nothing read from the probe depends on them) and
+    ``overrides``, loaded once per process for each distinct pair."""
+    from coopft_drake.scenario import override_paths, profile_value
 
     key = (base, tuple(overrides))
     if key not in _PROBES:
         probe = load_scenario(overrides=[base, *overrides])
-        _PROBES[key] = (probe, np.asarray(profile_value(probe, "start_spread"), dtype=float))
+        touched = set().union(*(override_paths(text) for text in overrides))
+        kept = not any(p in touched or any(t.startswith(p + ".") for t in touched) for p in _PER_RUN_PATHS)
+        _PROBES[key] = (probe, np.asarray(profile_value(probe, "start_spread"), dtype=float), kept)
     return _PROBES[key]
+
+
+def _scenario_from_probe(probe: Scenario, spec: dict) -> Scenario:
+    """What ``load_scenario(overrides=[json.dumps(spec), *overrides])`` gives when the overrides set none
+    of _PER_RUN_PATHS: the probe (``spec``'s other keys, then the overrides) with the run's values of those
+    keys written in, type-checked and validated the same way, without the YAML text round trip (a third
+    of a campaign run's set-up). ``spec``: the run's keys as RunSpec.scenario builds them."""
+    from coopft_drake.scenario import FaultConfig, check_document
+
+    own = {k: spec[k] for k in ("seed", "duration", "trajectory", "faults") if k in spec}
+    plant = {k: spec["plant"][k] for k in ("load_initial_pose", "base_poses") if k in spec["plant"]}
+    check_document({**own, "plant": plant}, Scenario)
+    s = copy.deepcopy(probe)  # the probe serves every run of its kind
+    s.seed, s.duration = own["seed"], own["duration"]
+    s.trajectory = dataclasses.replace(s.trajectory, **own["trajectory"])
+    s.faults = [FaultConfig(**f) for f in own.get("faults", [])]
+    if plant:
+        s.plant = dataclasses.replace(s.plant, **plant)
+    s.validate()
+    return s
 
 
 def fault_entry(kind: str, idx: int, onset: float, mode: str = "bias", magnitude: float = 0.2) -> dict:

@@ -258,14 +258,16 @@ def cooperative_inverse_kinematics(x_o: np.ndarray, geometry: CooperativeGeometr
 
 def loop_closure_errors(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndarray:
     """(m-1,) distance [m] between each arm i >= 2's end-effector and its grasp point on the load as
-    placed by arm 1 (arm 1 carries the load in the kinematic tree, the others close the loop)."""
-    qs = split_arms(q, geometry.num_arms)
-    x_o = load_pose_from_arm(qs[0], geometry.bases[0], geometry.grasps[0], geometry.link_lengths)
+    placed by arm 1 (arm 1 carries the load in the kinematic tree, the others close the loop). From
+    :func:`arm_kinematics_terms` on Python floats (the run loop checks it at every control tick)."""
+    terms = arm_kinematics_terms(q, geometry)
+    xo, yo, tho = terms[0][1]  # phi_1 (eq 4)
+    grasps = geometry._float_rows[1]
     errs = []
     for i in range(1, geometry.num_arms):
-        ee = arm_forward_kinematics(qs[i], geometry.bases[i], geometry.link_lengths)
-        want = end_effector_pose_from_load(x_o, geometry.grasps[i])
-        errs.append(np.linalg.norm(ee[:2] - want[:2]))
+        ee = terms[i][0]
+        gx, gy = _rotate_point(tho, grasps[i])  # the grasp point of arm i on the load placed by arm 1
+        errs.append(math.hypot(ee[0] - (xo + gx), ee[1] - (yo + gy)))
     return np.array(errs)
 
 

@@ -51,6 +51,7 @@ from coopft_drake.scenario.loading import (
     default_scenario,
     dump_scenario,
     load_scenario,
+    override_paths,
     shipped_scenario_text,
     shipped_scenarios,
 )
@@ -115,6 +116,7 @@ __all__ = [
     "default_scenario",
     "dump_scenario",
     "load_scenario",
+    "override_paths",
     "profile_value",
     "resolve_fdi",
     "joint_fault_limit",

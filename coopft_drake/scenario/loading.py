@@ -86,6 +86,25 @@ def load_scenario(filename: typing.Union[str, Path, None] = None, overrides: typ
     return scenario
 
 
+def override_paths(text: str, source: str = "override") -> set:
+    """The dotted paths of the keys an override text sets (``plant.arms``, ``faults``: a list counts as a
+    whole), read and checked as :func:`load_scenario` reads it."""
+    raw = _parse_yaml(text, source)
+    if raw is None:
+        return set()
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, "the document must be a mapping of scenario keys", _schema_keys(Scenario))
+    check_document(raw, Scenario)
+
+    def paths(doc: dict, prefix: str):
+        for key, value in doc.items():
+            yield prefix + key
+            if isinstance(value, dict):
+                yield from paths(value, f"{prefix}{key}.")
+
+    return set(paths(raw, ""))
+
+
 def dump_scenario(s: Scenario) -> str:
     """The scenario as YAML (every field, defaults included), e.g. to record next to a run's outputs."""
     return yaml_dump_typed(s)

@@ -58,10 +58,16 @@ def end_fit_slopes(rows: list, period: float, band: float) -> list:
         for w in range(2, depth + 1):
             bw = back[w - 1]
             # window w is admissible when every intermediate sample lies within the band of the end-fit line
-            if all(abs(back[j - 1] - j * bw / w) <= band for j in range(1, w)):
-                best = w
-            else:
-                break  # windows grow from 1 and stop at the first inadmissible one
+            # (NaN is outside it); windows grow from 1 and stop at the first inadmissible one. A plain loop,
+            # not all() over a generator: this runs for every joint at every tick.
+            admissible = True
+            for j in range(1, w):
+                if not abs(back[j - 1] - j * bw / w) <= band:
+                    admissible = False
+                    break
+            if not admissible:
+                break
+            best = w
         out.append(back[best - 1] / (best * period))
     return out
 

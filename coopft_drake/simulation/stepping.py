@@ -1,6 +1,8 @@
 """What a run loop over the simulated plant shares (the in-process run and the servo board): where it
 stops between control ticks, and when the true plant state counts as diverged."""
 
+import math
+
 import numpy as np
 
 from coopft_drake.kinematics.planar import loop_closure_errors
@@ -18,12 +20,12 @@ def plant_divergence(built, root_context) -> str | None:
     cp = built.cooperative
     plant = cp.plant
     nq = plant.num_positions()
-    x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(root_context))
-    if not np.all(np.isfinite(x)):
+    x = plant.get_state_output_port().Eval(plant.GetMyContextFromRoot(root_context)).tolist()
+    if not all(map(math.isfinite, x)):  # (Python floats: this runs at every control tick)
         return "non-finite plant state"
-    if np.abs(x[nq:]).max() > DIVERGENCE_JOINT_SPEED:
+    if max(map(abs, x[nq:])) > DIVERGENCE_JOINT_SPEED:
         return f"joint speed above {DIVERGENCE_JOINT_SPEED} rad/s"
-    if loop_closure_errors(cp.stacked_positions(x[:nq]), cp.geometry).max() > DIVERGENCE_LOOP_ERROR:
+    if loop_closure_errors([x[i] for i in cp.position_indices.tolist()], cp.geometry).max() > DIVERGENCE_LOOP_ERROR:
         return f"loop-closure error above {DIVERGENCE_LOOP_ERROR} m"
     return None
 

@@ -16,7 +16,7 @@ import numpy as np
 from coopft_drake.control.modes import Phase, controller_mode
 from coopft_drake.control.trajectory import evaluate_plan
 from coopft_drake.evaluation.counting import confirmed_isolation
-from coopft_drake.kinematics.planar import chain_kinematics
+from coopft_drake.kinematics.planar import arm_kinematics_terms, mean_load_pose
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation import metrics
 from coopft_drake.simulation.diagram import CONTROL_LOG_DELAY, CoopftDiagram, nominal_plan
@@ -73,7 +73,8 @@ def collect_log(built: CoopftDiagram, context, *, truth: bool = True) -> dict:
     out["squeeze_force"] = metrics.squeeze_force_magnitude(out["squeeze_wrench"], cp.num_arms)
     out["time"] = out["joint_position_measured_time"]
     # What the controller estimated: the load pose from the measured joints (mean over the arms, eq 4).
-    out["load_pose_measured"] = np.array([chain_kinematics(q, cp.geometry).load_pose() for q in q_at]).reshape(-1, 3)
+    phi = ([term[1] for term in arm_kinematics_terms(q, cp.geometry)] for q in q_at)  # eq 4 of every arm
+    out["load_pose_measured"] = np.array([mean_load_pose(p) for p in phi]).reshape(-1, 3)
     if not truth:  # the figures plot "true" against desired: here the encoders' view stands in for the truth
         out["true_time"] = out["time"]
         out["q_true"] = q_at
