@@ -191,6 +191,32 @@ def test_a_cancelled_second_declaration_keeps_the_law_of_the_first_fault():
     assert ticks == 6 * (N - 1)  # every joint but the known free one
 
 
+def test_a_known_locked_joint_leaves_the_other_arm_untestable():
+    """With arm 1 joint 2 locked (a handled LJF), arm 2's configurations have no free motion (DOF = 1 + 2 +
+    3 - 6 = 0): its joints are not testable, arm 1's other joints still are."""
+    status = np.array([0, JointStatus.LOCKED, 0, 0, 0, 0], dtype=float)
+    assert [active_test.testable(k, status) for k in range(N)] == [True, True, True, False, False, False]
+    assert active_test.test_order(0, status) == [0, 2]
+    assert active_test.test_order(4, status) == [0, 2]
+    passive = np.array([0, JointStatus.PASSIVE, 0, 0, 0, 0], dtype=float)  # a free joint leaves the motion
+    assert all(active_test.testable(k, passive) for k in range(N))
+
+
+@pytest.mark.parametrize("kind, event", [(JointStatus.PASSIVE, Event.PASSIVE), (JointStatus.LOCKED, Event.LOCKED)])
+def test_a_declaration_the_test_cannot_check_is_taken_as_it_is(kind, event):
+    """After an LJF of arm 1 joint 2 (locked law), a declaration on arm 2 is not tested (the drive could
+    not move the chain and a healthy joint would read as locked): the supervisor switches to its law."""
+    first = L.initial_state(N, [0.03, 0.02, 0.1])
+    status = np.array([0, JointStatus.LOCKED, 0, 0, 0, 0], dtype=float)
+    first = dataclasses.replace(first, phase=Phase.RECONFIGURED, status=status, handled=np.eye(N)[1])
+    faults = np.full(2 * N, np.nan)
+    faults[N + 1] = 0.5
+    faults[5 + (N if kind == JointStatus.LOCKED else 0)] = 2.0
+    s, _ = L.step(first, L.SupervisorInputs(2.05, faults, Q0, np.zeros(N), np.zeros(N)), PARAMS)
+    assert s.phase is not Phase.TESTING
+    assert [e for e, _, _ in _events(s)] == [event] and s.status[5] == kind and s.status[1] == JointStatus.LOCKED
+
+
 def test_the_test_steps_brake_the_tested_arm_except_the_joint_and_free_the_others():
     test = active_test.new_test(4, JointStatus.PASSIVE, 1.0)  # FSJF arm 2 joint 2
     status = np.zeros(N)

@@ -23,7 +23,9 @@ applies the torque the supervisor commanded one tick earlier, the brakes follow 
 
 Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
 found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
-be faulty are skipped (their arm cannot be driven through them: the test assumes every other joint moves).
+be faulty are skipped (their arm cannot be driven through them: the test assumes every other joint moves),
+and so are the joints of an arm whose configuration a known locked joint of another arm leaves without a
+free motion (:func:`testable`; the supervisor takes a declaration of such a joint as it is, untested).
 
 Bounds: the drive is at most DRIVE_TORQUE (10 % of the effort limits) per joint of the other arms, the
 pulse at most TEST_TORQUE (20 %) on the tested joint, each for one tick; the chain is braked before and
@@ -70,14 +72,23 @@ def declared_joint(test) -> int:
     return int(t.arm) * 3 + int(t.joint)
 
 
+def testable(joint: int, status) -> bool:
+    """Whether ``joint`` can be tested: its configuration C_k (its arm braked except it, every other arm
+    released) must leave the chain one free motion, DOF = 1 + (free joints of the other arms) + 3 - 3m
+    >= 1, so no joint of another arm may be locked (a known LJF grips whatever the test commands). In a
+    chain without that motion the drive moves nothing and a healthy joint would read as locked."""
+    a = int(joint) // 3
+    return not any(int(st) == JointStatus.LOCKED for k, st in enumerate(status) if k // 3 != a)
+
+
 def test_order(declared: int, status) -> list:
     """The joints to test, in order: ``declared``, the other joints of its arm, then the other arms' joints
-    (only those still HEALTHY in ``status``)."""
+    (only those still HEALTHY in ``status`` and :func:`testable`)."""
     n = len(status)
     a = declared // 3
     order = [declared] + [3 * a + k for k in range(3) if 3 * a + k != declared]
     order += [k for k in range(n) if k // 3 != a]
-    return [k for k in order if status[k] == JointStatus.HEALTHY]
+    return [k for k in order if status[k] == JointStatus.HEALTHY and testable(k, status)]
 
 
 def tested_joint(test, status) -> int:

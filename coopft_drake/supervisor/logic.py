@@ -45,7 +45,7 @@ import numpy as np
 from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode_mode
 from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state, encode_plan
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, loop_closure_errors
-from coopft_drake.supervisor.active_test import advance, declared_joint, new_test, test_brakes
+from coopft_drake.supervisor.active_test import advance, declared_joint, new_test, test_brakes, testable
 from coopft_drake.supervisor.checks import (
     choose_strategy,
     reachable_goal_with_locked_joint,
@@ -291,8 +291,9 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
     s = dataclasses.replace(s, handled=handled)
     status = s.status.copy()
     kind = JointStatus.LOCKED if locked else JointStatus.PASSIVE
-    if p.active_isolation and faults[k] > 0.0:  # brake, then test which joint is locked or free
-        # (status unchanged until then; a declaration at t = 0 is a fault known before the run, taken as it is)
+    if p.active_isolation and faults[k] > 0.0 and testable(joint, s.status):  # brake, then test which joint
+        # is locked or free (status unchanged until then; a declaration at t = 0 is a fault known before the
+        # run, and one a known locked joint of another arm leaves untestable, is taken as it is)
         s = _record(s, u.time, Event.BRAKE, joint, Strategy.BRAKE)
         return dataclasses.replace(_mode(s, Phase.TESTING, status), test=new_test(joint, kind, u.time))
     status[joint] = kind
@@ -325,7 +326,9 @@ def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: Su
     if not p.hedge or alarm_joint is None or s.phase not in (Phase.NORMAL, Phase.RECONFIGURED):
         return False
     j = int(alarm_joint)
-    return bool(s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5 and time >= s.hedge_after - 1e-9)
+    return bool(
+        s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5 and time >= s.hedge_after - 1e-9 and testable(j, s.status)
+    )
 
 
 def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray) -> list:
