@@ -312,14 +312,16 @@ def test_a_fault_known_before_the_run_is_not_tested():
 def test_whole_diagram_hedge_brakes_at_the_alarm_and_bounds_the_stray():
     """The elbow FSJF that strays most without the hedge (arm 1 joint 2, onset just before a tick): with
     it, the brakes are commanded in the tick of the detector's first vote, the test finds the joint, and
-    the load strays a fraction of what it does when the chain keeps moving until the declaration."""
+    the load strays a fraction of what it does when the chain keeps moving until the declaration. (One
+    joint fault per run: with more allowed, the hedge also acts on the other arm's alarms under the
+    passive law, and its test of the five healthy joints outlasts this 3 s run; docs/results.md.)"""
     from coopft_drake.scenario import default_scenario
     from coopft_drake.simulation.run import simulate
 
     runs = {}
     for hedge in (False, True):
         sc = default_scenario()
-        sc.duration, sc.hedge = 3.0, hedge
+        sc.duration, sc.hedge, sc.fdi.max_joint_faults = 3.0, hedge, 1
         sc.faults[0].joint, sc.faults[0].onset = 2, 0.998
         runs[hedge] = simulate(sc, progress=False).summary
     off, on = runs[False], runs[True]

@@ -101,9 +101,11 @@ def test_known_joint_faults_are_validated_and_reconfigure_at_the_start():
     assert summary["completed"] and not summary["diverged"]
 
 
-def test_several_joint_faults_are_opt_in_and_the_multi_protocol_turns_them_on():
-    assert joint_fault_limit(load_scenario().fdi, 2) == 1
-    assert joint_fault_limit(load_scenario(overrides=["plant: {arms: 3}", "fdi: {max_joint_faults: 3}"]).fdi, 3) == 3
+def test_one_joint_fault_per_arm_by_default_one_per_run_for_the_paper_method():
+    assert joint_fault_limit(load_scenario().fdi, 2) == 2
+    assert joint_fault_limit(load_scenario(overrides=["plant: {arms: 3}"]).fdi, 3) == 3
+    assert joint_fault_limit(load_scenario(overrides=["fdi: {max_joint_faults: 1}"]).fdi, 2) == 1
+    assert joint_fault_limit(load_scenario(overrides=["plant: {arms: 3}", "fdi: {max_joint_faults: 2}"]).fdi, 3) == 2
     assert joint_fault_limit(load_scenario(overrides=["fdi: {method: paper}"]).fdi, 2) == 1
     spec = set_specs(1, "multi", 1, 1, seed=0, duration=3.0, split="validation")[0]
     assert joint_fault_limit(spec.scenario().fdi, 2) == 2

@@ -175,8 +175,8 @@ def multi_set_specs(
     if runs_per_class * 6 * len(pairs) + fault_free >= MAX_RUNS_PER_SET:
         raise ValueError(f"{runs_per_class} runs per class and {fault_free} fault-free: not < {MAX_RUNS_PER_SET} runs per set")
     duration = max(float(duration), MULTI_DURATION)
-    # several joint faults per run are opt-in (fdi.max_joint_faults); the protocol that measures them turns
-    # them on for both arms, before the campaign's own overrides (a --set still wins)
+    # two joint faults per run whatever the arm count and the method's preset (fdi.max_joint_faults),
+    # before the campaign's own overrides (a --set still wins)
     overrides = (json.dumps({"fdi": {"max_joint_faults": 2}}), *overrides)
     rng = np.random.default_rng(_seed_sequence(split, seed, group, 2))
 

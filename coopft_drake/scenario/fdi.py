@@ -76,13 +76,14 @@ class FdiConfig:
 
     max_joint_faults: typing.Optional[int] = None
     """How many FSJF/LJF the neural FDI declares in a run, an integer from 1 to plant.arms, at most one
-    per arm; null = 1 (the paper's one fault at a time). With more, an arm with a declared fault is shown
-    to the classifier as normal so that a later fault of another arm can be isolated, and the MLPs serve
-    the reconfigured laws (trained on reconfigured operation, coopft_drake/fdi/training_runs.py; a model
-    with per-mode MLPs, as the shipped default models are or as ``coopft train --mode-runs N`` /
-    ``--modes-for MODEL`` make one, predicts each arm with the MLP of the mode it works in). It stays
-    opt-in: on single-fault runs a working joint is still declared after some FSJF switches (measured in
-    docs/results.md); ``coopft evaluate --faults multi`` sets it to 2."""
+    per arm; null = plant.arms (one per arm: a later fault of another arm is still detected, isolated and
+    reconfigured; method paper: 1, the paper's one fault at a time). An arm with a declared fault is
+    shown to the classifier as normal so that a later fault of another arm can be isolated, and each
+    other arm is predicted by the model's MLP of the mode it works in where the model has one (the
+    shipped default models carry them; ``coopft train --mode-runs N`` / ``--modes-for MODEL``). A later
+    declaration that is spurious costs a pause, not the task: the active test finds every joint healthy
+    and cancels it (measured in docs/results.md, "Several faults per run by default"). 1 restores one
+    fault per run."""
 
     known_joint_faults: list[KnownJointFault] = dataclasses.field(default_factory=list)
     """Joint faults known before the run (:class:`KnownJointFault`); empty = none. At most one per joint."""
@@ -166,10 +167,11 @@ model is loaded (coopft_drake.fdi.neural.check_model_method)."""
 
 
 def joint_fault_limit(config: FdiConfig, arms: int) -> int:
-    """The number of FSJF/LJF a run's detector may declare: ``max_joint_faults`` of the resolved config,
-    null meaning 1 (``arms``: the caller's arm count, the upper bound)."""
+    """The number of FSJF/LJF a run's detector may declare: ``max_joint_faults`` of the resolved config
+    (the paper method's preset: 1), null meaning ``arms`` (the caller's arm count, also the upper bound:
+    one per arm)."""
     value = resolve_fdi(config).max_joint_faults
-    return 1 if value is None else min(int(value), int(arms))
+    return int(arms) if value is None else min(int(value), int(arms))
 
 
 def resolve_fdi(config: FdiConfig) -> FdiConfig:
