@@ -374,4 +374,6 @@ def test_hedge_votes_must_come_before_a_declaration():
     assert load_scenario(overrides=["hedge: true", "hedge_votes: 3"]).hedge_votes == 3
     with pytest.raises(ScenarioError) as e:
         load_scenario(overrides=["hedge: true", "hedge_votes: 4"])
-    assert e.value.field == "hedge_votes" and "fdi.consecutive - 1 = 3" in str(e.value)
+    assert e.value.field == "hedge_votes" and "fdi.consecutive_after_fault) - 1 = 3" in str(e.value)
+    with pytest.raises(ScenarioError, match=r"- 1 = 1"):  # a later declaration at d = 2 would come first
+        load_scenario(overrides=["hedge: true", "hedge_votes: 2", "fdi: {consecutive_after_fault: 2}"])

@@ -101,11 +101,26 @@ def test_known_joint_faults_are_validated_and_reconfigure_at_the_start():
     assert summary["completed"] and not summary["diverged"]
 
 
-def test_one_joint_fault_per_arm_by_default_one_per_run_for_the_paper_method():
-    assert joint_fault_limit(load_scenario().fdi, 2) == 2
-    assert joint_fault_limit(load_scenario(overrides=["plant: {arms: 3}"]).fdi, 3) == 3
-    assert joint_fault_limit(load_scenario(overrides=["fdi: {max_joint_faults: 1}"]).fdi, 2) == 1
+def test_one_joint_fault_per_arm_by_default_with_a_per_mode_model():
+    """null: one per arm when the model carries per-mode MLPs (the shipped default two-arm models), else
+    one per run (the shipped three-arm model, the momentum baseline); the paper method: one per run."""
+    from coopft_drake.simulation.controller_side import make_momentum_fdi, make_neural_fdi
+
+    assert joint_fault_limit(load_scenario().fdi, 2, model_modes=True) == 2
+    assert joint_fault_limit(load_scenario().fdi, 2) == 1
+    assert joint_fault_limit(load_scenario(overrides=["plant: {arms: 3}"]).fdi, 3, model_modes=True) == 3
+    assert joint_fault_limit(load_scenario(overrides=["fdi: {max_joint_faults: 1}"]).fdi, 2, model_modes=True) == 1
     assert joint_fault_limit(load_scenario(overrides=["plant: {arms: 3}", "fdi: {max_joint_faults: 2}"]).fdi, 3) == 2
+    assert make_neural_fdi(load_scenario())._max_faults == 2
+    assert make_neural_fdi(load_scenario(overrides=["plant: {profile: realistic}"]))._max_faults == 2
+    assert make_neural_fdi(load_scenario(overrides=["plant: {arms: 3}"]))._max_faults == 1  # no per-mode MLPs
+    assert make_neural_fdi(load_scenario(overrides=["fdi: {method: paper}"]))._max_faults == 1
+    from pydrake.systems.framework import DiagramBuilder
+
+    from coopft_drake.plant.cooperative import add_cooperative_plant
+
+    cp = add_cooperative_plant(DiagramBuilder(), load_scenario().plant)
+    assert make_momentum_fdi(load_scenario(), cp)._max_faults == 1
     assert joint_fault_limit(load_scenario(overrides=["fdi: {method: paper}"]).fdi, 2) == 1
     spec = set_specs(1, "multi", 1, 1, seed=0, duration=3.0, split="validation")[0]
     assert joint_fault_limit(spec.scenario().fdi, 2) == 2

@@ -149,6 +149,20 @@ def test_a_later_fault_needs_consecutive_after_fault_wins(criterion, speed, decl
     assert np.isfinite(faults).sum() == 2
 
 
+def test_the_first_fault_still_needs_d_wins_with_consecutive_after_fault():
+    """consecutive_after_fault only applies once a joint fault is declared: the first comes at d = 4."""
+    model = _tiny_model()
+    model.rbfn.W[:] = 0.0
+    model.rbfn.W[-1, 4] = 1.0
+    fdi = NeuralFDI(model, 0.05, consecutive=4, max_faults=2, consecutive_after_fault=8)
+    ctx = fdi.CreateDefaultContext()
+    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
+        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, 0.1))
+    Simulator(fdi, ctx).AdvanceTo(0.21)  # the fourth residual
+    assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(0.2)
+
+
 def test_joint_criterion_judges_the_kind_on_the_last_d_samples():
     """A zeta buffer longer than d (a detector whose d grows after a fault): the kind comes from the last
     d samples only. Over the six samples [moving, moving, at rest x 4] with d = 6, zeta holds in 4 of 6:
@@ -161,6 +175,8 @@ def test_joint_criterion_judges_the_kind_on_the_last_d_samples():
         last, count, zrun, f = joint_criterion(4, np.full(6, float(z)), last, count, zrun, faults, 6, 0.05 * i)
     assert len(zrun) == 8 and f is not None
     assert f[6 + 4] == pytest.approx(0.25) and np.isnan(f[4])
+    with pytest.raises(ValueError, match="cannot judge d = 9"):
+        joint_criterion(4, np.zeros(6), -1, 0, np.zeros(8), faults, 9, 0.0)
 
 
 def test_joint_criterion_survives_kind_flicker():

@@ -42,11 +42,25 @@ def _full_load(spec: DS.RunSpec, detector: str = "none"):
         DS.RunSpec(seed=8, arms=3, fault=("FSJF", 7, 1.0)),
     ],
 )
-def test_run_scenario_without_yaml_is_the_loaded_one(spec):
-    fast = spec.scenario("auto")
-    assert DS._PROBES  # the fast path served it
+def test_run_scenario_without_yaml_is_the_loaded_one(spec, monkeypatch):
+    spec.scenario("auto")  # the probe, loaded once
+    with monkeypatch.context() as m:  # from here on the fast path must serve it: no YAML load at all
+        m.setattr(DS, "load_scenario", lambda *a, **k: pytest.fail("the run's scenario was loaded from YAML"))
+        fast = spec.scenario("auto")
     assert fast == _full_load(spec, "auto")
+    assert type(fast.duration) is float and type(fast.seed) is int
     assert dump_scenario(fast) == dump_scenario(_full_load(spec, "auto"))
+
+
+def test_a_run_key_the_probe_does_not_hold_is_refused():
+    probe = DS.RunSpec(seed=3, duration=3.0).scenario()
+    base = {"plant": {"arms": 2}, "fdi": {"detector": "none"}}
+    spec = {"seed": 3, "duration": 3.0, "trajectory": {"goal": [0, 0, 0], "duration": 2.0}, **base}
+    DS._scenario_from_probe(probe, spec, base)
+    with pytest.raises(ValueError, match="run key 'plant.load_mass'"):
+        DS._scenario_from_probe(probe, {**spec, "plant": {"arms": 2, "load_mass": 0.1}}, base)
+    with pytest.raises(ValueError, match="run key 'hedge'"):
+        DS._scenario_from_probe(probe, {**spec, "hedge": True}, base)
 
 
 def test_overrides_that_set_a_run_value_take_the_yaml_path():

@@ -95,7 +95,8 @@ class RunSpec:
                 "known_joint_faults": [{"kind": k, "arm": i // 3 + 1, "joint": i % 3 + 1} for k, i in self.known_faults],
             },
         }
-        probe, spread, own_values_kept = _probe(json.dumps({**base, "seed": 0, "duration": 1.0}), self.overrides)
+        probe_text = json.dumps({**base, "seed": 0, "duration": 1.0})
+        probe, spread, own_values_kept = _probe(probe_text, self.overrides)
         rng = np.random.default_rng([self.seed, 5])
         cp = joint_limits(probe.plant)
         x_nominal = np.asarray(probe.plant.load_initial_pose, dtype=float)
@@ -134,7 +135,7 @@ class RunSpec:
         if faults:
             spec["faults"] = [fault_entry(*f) for f in (*faults, *self.more_faults)]
         if own_values_kept:
-            return _scenario_from_probe(probe, spec)
+            return _scenario_from_probe(probe, spec, json.loads(probe_text))
         return load_scenario(overrides=[json.dumps(spec), *self.overrides])
 
 
@@ -160,18 +161,29 @@ def _probe(base: str, overrides: tuple) -> tuple:
     return _PROBES[key]
 
 
-def _scenario_from_probe(probe: Scenario, spec: dict) -> Scenario:
+def _scenario_from_probe(probe: Scenario, spec: dict, base: dict) -> Scenario:
     """What ``load_scenario(overrides=[json.dumps(spec), *overrides])`` gives when the overrides set none
-    of _PER_RUN_PATHS: the probe (``spec``'s other keys, then the overrides) with the run's values of those
-    keys written in, type-checked and validated the same way, without the YAML text round trip (a third
-    of a campaign run's set-up). ``spec``: the run's keys as RunSpec.scenario builds them."""
+    of _PER_RUN_PATHS: the probe (``base``, the run's keys the probe was loaded from, then the overrides)
+    with the run's values of those keys written in, type-checked and validated the same way, without the
+    YAML text round trip. ``spec``: the run's keys as RunSpec.scenario builds them; a key that is neither
+    in ``base`` nor one of _PER_RUN_PATHS is an error (the probe would not hold it)."""
     from coopft_drake.scenario import FaultConfig, check_document
 
-    own = {k: spec[k] for k in ("seed", "duration", "trajectory", "faults") if k in spec}
-    plant = {k: spec["plant"][k] for k in ("load_initial_pose", "base_poses") if k in spec["plant"]}
+    top = [p for p in _PER_RUN_PATHS if "." not in p]
+    nested = [tuple(p.split(".")) for p in _PER_RUN_PATHS if "." in p]
+    for key, value in spec.items():  # every other key must be the probe's, or this copy would drop it
+        if key in top:
+            continue
+        items = value.items() if isinstance(value, dict) else [(None, value)]
+        for sub, v in items:
+            if (key, sub) not in nested and v != (base.get(key) if sub is None else base.get(key, {}).get(sub)):
+                name = key if sub is None else f"{key}.{sub}"
+                raise ValueError(f"run key {name!r} is neither the probe's nor a per-run key ({', '.join(_PER_RUN_PATHS)})")
+    own = {k: spec[k] for k in top if k in spec}
+    plant = {sub: spec["plant"][sub] for outer, sub in nested if outer == "plant" and sub in spec["plant"]}
     check_document({**own, "plant": plant}, Scenario)
     s = copy.deepcopy(probe)  # the probe serves every run of its kind
-    s.seed, s.duration = own["seed"], own["duration"]
+    s.seed, s.duration = int(own["seed"]), float(own["duration"])
     s.trajectory = dataclasses.replace(s.trajectory, **own["trajectory"])
     s.faults = [FaultConfig(**f) for f in own.get("faults", [])]
     if plant:

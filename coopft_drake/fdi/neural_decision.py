@@ -44,6 +44,8 @@ def joint_criterion(
     normal won.
     """
     n, size = len(faults) // 2, len(zeta_run)
+    if size < d:
+        raise ValueError(f"a zeta buffer of {size} samples cannot judge d = {d}")
     if k >= 2 * n:
         return -1, 0, np.zeros(size), None
     j = k % n

@@ -104,8 +104,14 @@ def load_pose_from_end_effector(ee_pose: np.ndarray, grasp: np.ndarray) -> np.nd
 
 def end_effector_pose_from_load(x_o: np.ndarray, grasp: np.ndarray) -> np.ndarray:
     """End-effector pose of the arm holding grasp ``grasp`` of a load at pose ``x_o``."""
-    p = x_o[:2] + rot2(x_o[2]) @ grasp[:2]
-    return np.array([p[0], p[1], x_o[2] + grasp[2]])
+    return np.array(grasp_pose(_floats(x_o), _floats(grasp)))
+
+
+def grasp_pose(x_o, grasp) -> tuple:
+    """:func:`end_effector_pose_from_load` on Python floats: (x, y, theta) of grasp (gx, gy, gtheta) on a
+    load at (xo, yo, theta_o): the grasp offset rotated by theta_o, the angles added."""
+    gx, gy = _rotate_point(x_o[2], grasp)
+    return x_o[0] + gx, x_o[1] + gy, x_o[2] + grasp[2]
 
 
 def load_pose_from_arm(q_i: np.ndarray, base: np.ndarray, grasp: np.ndarray, link_lengths=UARM2_LINK_LENGTHS) -> np.ndarray:
@@ -261,13 +267,12 @@ def loop_closure_errors(q: np.ndarray, geometry: CooperativeGeometry) -> np.ndar
     placed by arm 1 (arm 1 carries the load in the kinematic tree, the others close the loop). From
     :func:`arm_kinematics_terms` on Python floats (the run loop checks it at every control tick)."""
     terms = arm_kinematics_terms(q, geometry)
-    xo, yo, tho = terms[0][1]  # phi_1 (eq 4)
+    x_o = terms[0][1]  # phi_1 (eq 4)
     grasps = geometry._float_rows[1]
     errs = []
     for i in range(1, geometry.num_arms):
-        ee = terms[i][0]
-        gx, gy = _rotate_point(tho, grasps[i])  # the grasp point of arm i on the load placed by arm 1
-        errs.append(math.hypot(ee[0] - (xo + gx), ee[1] - (yo + gy)))
+        ee, want = terms[i][0], grasp_pose(x_o, grasps[i])  # arm i's end-effector, its grasp on that load
+        errs.append(math.hypot(ee[0] - want[0], ee[1] - want[1]))
     return np.array(errs)
 
 

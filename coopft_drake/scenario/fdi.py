@@ -76,14 +76,16 @@ class FdiConfig:
 
     max_joint_faults: typing.Optional[int] = None
     """How many FSJF/LJF the neural FDI declares in a run, an integer from 1 to plant.arms, at most one
-    per arm; null = plant.arms (one per arm: a later fault of another arm is still detected, isolated and
-    reconfigured; method paper: 1, the paper's one fault at a time). An arm with a declared fault is
-    shown to the classifier as normal so that a later fault of another arm can be isolated, and each
-    other arm is predicted by the model's MLP of the mode it works in where the model has one (the
-    shipped default models carry them; ``coopft train --mode-runs N`` / ``--modes-for MODEL``). A later
-    declaration that is spurious costs a pause, not the task: the active test finds every joint healthy
-    and cancels it (measured in docs/results.md, "Several faults per run by default"). 1 restores one
-    fault per run."""
+    per arm; null = plant.arms (one per arm) when the model carries per-mode MLPs, as the shipped default
+    two-arm models do (``coopft train --mode-runs N`` / ``--modes-for MODEL`` add them), else 1 (the
+    shipped three-arm model, the momentum baseline, a model trained without them; method paper: 1, the
+    paper's one fault at a time). An arm with a declared fault is shown to the classifier as normal so
+    that a later fault of another arm can be isolated, and each other arm is predicted by the model's MLP
+    of the mode it works in. A spurious later declaration is tested and cancelled, which costs a pause of
+    about 1.5 s, not the task (measured in docs/results.md, "Several faults per run by default"), with
+    two exceptions. After an LJF, the other arm's joints cannot be tested, so a declaration there is
+    taken as it is. And the detector keeps a declaration the test cancelled, so that arm gets no further
+    declaration. 1 restores one fault per run."""
 
     known_joint_faults: list[KnownJointFault] = dataclasses.field(default_factory=list)
     """Joint faults known before the run (:class:`KnownJointFault`); empty = none. At most one per joint."""
@@ -166,12 +168,14 @@ FDI_METHOD_PRESETS = {
 model is loaded (coopft_drake.fdi.neural.check_model_method)."""
 
 
-def joint_fault_limit(config: FdiConfig, arms: int) -> int:
+def joint_fault_limit(config: FdiConfig, arms: int, model_modes: bool = False) -> int:
     """The number of FSJF/LJF a run's detector may declare: ``max_joint_faults`` of the resolved config
-    (the paper method's preset: 1), null meaning ``arms`` (the caller's arm count, also the upper bound:
-    one per arm)."""
+    (the paper method's preset: 1), at most ``arms`` (the caller's arm count: one per arm); null meaning
+    ``arms`` when the detector's model carries per-mode MLPs (``model_modes``), else 1."""
     value = resolve_fdi(config).max_joint_faults
-    return int(arms) if value is None else min(int(value), int(arms))
+    if value is None:
+        return int(arms) if model_modes else 1
+    return min(int(value), int(arms))
 
 
 def resolve_fdi(config: FdiConfig) -> FdiConfig:

@@ -71,12 +71,17 @@ class Scenario:
     the active test (``active_isolation``, needed) starts at the voted joint; the fault it finds is
     declared, and when every joint is healthy the load is replanned from rest (the hedge undone; no new
     hedge for 1 s). It bounds how far the load strays before the switch; a false alarm costs a stop
-    and a test (0.3 s per joint tested). false: the chain keeps moving until the declaration."""
+    and a test (0.3 s per joint tested). With several joint faults per run (``fdi.max_joint_faults``) it
+    also acts on alarms under a reconfigured law, where the healthy arm's residuals are noisier (measured
+    in docs/results.md, the hedge); an alarm at a joint the test cannot drive (an arm whose configuration
+    a known locked joint of another arm leaves without a free motion) starts no hedge. false: the chain
+    keeps moving until the declaration."""
 
     hedge_votes: int = 1
     """With ``hedge``: the samples in a row the detector's classifier must vote for one joint before the
     hedge brakes, from 1 (its first vote) to ``fdi.consecutive`` - 1 (a declaration comes at
-    ``fdi.consecutive``). Each more costs the load another control period of stray and saves the false
+    ``fdi.consecutive``, and at ``fdi.consecutive_after_fault`` after a joint fault: the smaller of the
+    two bounds it). Each more costs the load another control period of stray and saves the false
     alarms of a noisier plant (docs/results.md, the hedge)."""
 
     replay: bool = False
@@ -119,13 +124,14 @@ class Scenario:
         for i, f in enumerate(self.faults):
             f.validate(f"{join(path, 'faults')}[{i}]", self)
         check_fault_overlaps(self.faults, join(path, "faults"))
-        d = resolve_fdi(self.fdi).consecutive
+        f = resolve_fdi(self.fdi)
+        d = f.consecutive if f.consecutive_after_fault is None else min(f.consecutive, f.consecutive_after_fault)
         integer_in(
             join(path, "hedge_votes"),
             self.hedge_votes,
             1,
             max(1, d - 1),
-            f"an integer from 1 to fdi.consecutive - 1 = {max(1, d - 1)}",
+            f"an integer from 1 to min(fdi.consecutive, fdi.consecutive_after_fault) - 1 = {max(1, d - 1)}",
         )
         if self.hedge and not self.active_isolation:
             raise ScenarioError(

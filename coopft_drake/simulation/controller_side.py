@@ -74,18 +74,19 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
     model = load_model(path, scenario.plant.arms)
     check_model_period(path, model, scenario.control.period)
     arms = [a.scaled(1.0 + scenario.control.model_error) for a in arm_inertias(cp)]
+    f = resolve_fdi(scenario.fdi)
     return MomentumFDI(
         cp.geometry,
         arms,
         model.rbfn,
         scenario.control.period,
-        scenario.fdi.consecutive,
-        scenario.fdi.zeta_threshold,
+        f.consecutive,
+        f.zeta_threshold,
         max_faults=joint_fault_limit(scenario.fdi, scenario.plant.arms),
-        criterion=resolve_fdi(scenario.fdi).criterion,
+        criterion=f.criterion,
         residual_leak=model.residual_leak,
         declared=known_joint_faults(scenario),
-        consecutive_after_fault=scenario.fdi.consecutive_after_fault,
+        consecutive_after_fault=f.consecutive_after_fault,
     )
 
 
@@ -118,7 +119,7 @@ def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
     (:func:`coopft_drake.scenario.resolve_fdi`)."""
     f = resolve_fdi(scenario.fdi)
     _, model = model or neural_model(scenario)
-    limit = joint_fault_limit(scenario.fdi, scenario.plant.arms)
+    limit = joint_fault_limit(scenario.fdi, scenario.plant.arms, model_modes=bool(model.modes))
     return NeuralFDI(
         model,
         scenario.control.period,
