@@ -291,9 +291,9 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
     s = dataclasses.replace(s, handled=handled)
     status = s.status.copy()
     kind = JointStatus.LOCKED if locked else JointStatus.PASSIVE
-    if p.active_isolation and faults[k] > 0.0 and testable(joint, s.status):  # brake, then test which joint
-        # is locked or free (status unchanged until then; a declaration at t = 0 is a fault known before the
-        # run, and one a known locked joint of another arm leaves untestable, is taken as it is)
+    # brake, then test which joint is locked or free; a fault known before the run (declared at t = 0) or
+    # one the test cannot drive (:func:`testable`) is taken as it is
+    if p.active_isolation and faults[k] > 0.0 and testable(joint, s.status):
         s = _record(s, u.time, Event.BRAKE, joint, Strategy.BRAKE)
         return dataclasses.replace(_mode(s, Phase.TESTING, status), test=new_test(joint, kind, u.time))
     status[joint] = kind
@@ -326,9 +326,8 @@ def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: Su
     if not p.hedge or alarm_joint is None or s.phase not in (Phase.NORMAL, Phase.RECONFIGURED):
         return False
     j = int(alarm_joint)
-    return bool(
-        s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5 and time >= s.hedge_after - 1e-9 and testable(j, s.status)
-    )
+    fresh = s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5
+    return bool(fresh and time >= s.hedge_after - 1e-9 and testable(j, s.status))
 
 
 def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray) -> list:
