@@ -180,15 +180,16 @@ def test_every_joint_healthy_cancels_the_declaration_as_a_false_alarm():
 
 
 def test_a_cancelled_second_declaration_keeps_the_law_of_the_first_fault():
-    """After an FSJF of arm 1 joint 1 (passive law), a spurious declaration on arm 2: the test skips the
-    known free joint, drives arm 2 through arm 1's other joints, finds nothing and goes back to the passive law."""
+    """After an FSJF of arm 1 joint 1 (passive law), a spurious declaration on arm 2: the test drives arm
+    2's joints through arm 1's other joints, finds nothing (arm 1, with its known fault, is not tested)
+    and goes back to the passive law."""
     first = L.initial_state(N, [0.03, 0.02, 0.1])
     status = np.array([JointStatus.PASSIVE, 0, 0, 0, 0, 0], dtype=float)
     first = dataclasses.replace(first, phase=Phase.RECONFIGURED, status=status, handled=np.eye(N)[0])
     s, chain, ticks = run_test(4, JointStatus.PASSIVE, 0, JointStatus.PASSIVE, state=first)
     assert s.phase is Phase.RECONFIGURED and list(s.status) == list(status)
     assert [e for e, _, _ in _events(s)] == [Event.BRAKE, Event.TEST, Event.CANCEL]
-    assert ticks == 6 * (N - 1)  # every joint but the known free one
+    assert ticks == 6 * 3  # arm 2's three joints
 
 
 def test_a_known_locked_joint_leaves_the_other_arm_untestable():
@@ -197,7 +198,8 @@ def test_a_known_locked_joint_leaves_the_other_arm_untestable():
     status = np.array([0, JointStatus.LOCKED, 0, 0, 0, 0], dtype=float)
     assert [active_test.testable(k, status) for k in range(N)] == [True, True, True, False, False, False]
     assert active_test.test_order(0, status) == [0, 2]
-    assert active_test.test_order(4, status) == [0, 2]
+    assert active_test.test_order(4, status) == []  # arm 2 untestable, arm 1 has its known fault
+    assert active_test.test_order(3, np.array([JointStatus.PASSIVE, 0, 0, 0, 0, 0])) == [3, 4, 5]
     passive = np.array([0, JointStatus.PASSIVE, 0, 0, 0, 0], dtype=float)  # a free joint leaves the motion
     assert all(active_test.testable(k, passive) for k in range(N))
 

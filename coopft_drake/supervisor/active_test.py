@@ -24,8 +24,9 @@ applies the torque the supervisor commanded one tick earlier, the brakes follow 
 Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
 found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
 be faulty are skipped (their arm cannot be driven through them: the test assumes every other joint moves),
-and so are the joints of an arm whose configuration a known locked joint of another arm leaves without a
-free motion (:func:`testable`; the supervisor takes a declaration of such a joint as it is, untested).
+and so are the other joints of their arm (the detector masks that arm, so a later declaration says nothing
+about it) and the joints of an arm whose configuration a known locked joint of another arm leaves without
+a free motion (:func:`testable`; the supervisor takes a declaration of such a joint as it is, untested).
 
 Bounds: the drive is at most DRIVE_TORQUE (10 % of the effort limits) per joint of the other arms, the
 pulse at most TEST_TORQUE (20 %) on the tested joint, each for one tick; the chain is braked before and
@@ -82,12 +83,15 @@ def testable(joint: int, status) -> bool:
 
 
 def test_order(declared: int, status) -> list:
-    """The joints to test, in order: ``declared``, the other joints of its arm, then the other arms' joints
-    (only those still HEALTHY in ``status`` and :func:`testable`)."""
+    """The joints to test, in order: ``declared``, the other joints of its arm, then the joints of the
+    other arms without a known fault (only those still HEALTHY in ``status`` and :func:`testable`). An arm
+    with a known fault is left out: the detector shows it to its classifier as normal, so a declaration
+    elsewhere carries no evidence about it."""
     n = len(status)
     a = declared // 3
+    faulty = {k // 3 for k in range(n) if int(status[k]) != JointStatus.HEALTHY}
     order = [declared] + [3 * a + k for k in range(3) if 3 * a + k != declared]
-    order += [k for k in range(n) if k // 3 != a]
+    order += [k for k in range(n) if k // 3 != a and k // 3 not in faulty]
     return [k for k in order if status[k] == JointStatus.HEALTHY and testable(k, status)]
 
 
