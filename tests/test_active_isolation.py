@@ -167,16 +167,20 @@ def test_without_the_hedge_an_alarm_does_nothing():
 
 def test_every_joint_healthy_cancels_the_declaration_as_a_false_alarm():
     s, chain, ticks = run_test(1, JointStatus.PASSIVE)
-    assert s.phase is Phase.NORMAL and np.all(s.status == JointStatus.HEALTHY) and s.handled[1] == 1.0
+    assert s.phase is Phase.NORMAL and np.all(s.status == JointStatus.HEALTHY) and s.handled[1] == 0.0
+    assert s.cancelled[1] == pytest.approx(1.05 + 0.05 * ticks) and np.isnan(np.delete(s.cancelled, 1)).all()
     assert _events(s) == [(Event.BRAKE, 1, None), (Event.TEST, 1, TestOutcome.NO_FAULT), (Event.CANCEL, 1, None)]
     assert ticks == 6 * N  # every joint tested
     np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)
     # the torques stayed within their bounds
     bound = np.tile(np.maximum(checks.TEST_TORQUE, checks.DRIVE_TORQUE), N // 3)
     assert np.all(chain.largest_torque <= bound + 1e-12) and chain.largest_torque.max() > 0
-    # the FDI's (still latched) declaration is not taken again
+    # the FDI's (still latched) declaration is not taken again, a later one of the same joint is
     u = L.SupervisorInputs(5.0, np.where(np.arange(2 * N) == 1, 1.0, np.nan), chain.q, np.zeros(N), chain.wrist())
     assert L.step(s, u, PARAMS)[0] is s
+    np.testing.assert_array_equal(L.step(s, u, PARAMS)[1].joint_faults_cancelled, s.cancelled)
+    u = L.SupervisorInputs(5.0, np.where(np.arange(2 * N) == N + 1, 4.9, np.nan), chain.q, np.zeros(N), chain.wrist())
+    assert L.step(s, u, PARAMS)[0].phase is Phase.TESTING
 
 
 def test_a_cancelled_second_declaration_keeps_the_law_of_the_first_fault():

@@ -149,6 +149,35 @@ def test_a_later_fault_needs_consecutive_after_fault_wins(criterion, speed, decl
     assert np.isfinite(faults).sum() == 2
 
 
+def test_a_declaration_the_supervisor_cancelled_is_withdrawn_but_kept_on_record():
+    """joint_faults_cancelled: the FSJF of arm 2 joint 2 declared at 0.2 s and cancelled at 0.3 s stays in
+    joint_faults (the record), but no longer fills the detector (its alarm is live again); the same
+    column is not declared again, the joint's other kind is (the joint at rest: LJF)."""
+    model = _tiny_model()
+    model.rbfn.W[:] = 0.0
+    model.rbfn.W[-1, 4] = 1.0  # class 4 (FSJF arm 2 joint 2) always wins
+    fdi = NeuralFDI(model, 0.05, consecutive=4, max_faults=1)
+    ctx = fdi.CreateDefaultContext()
+    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
+        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, 0.1))
+    sim = Simulator(fdi, ctx)
+    sim.AdvanceTo(0.21)
+    assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(0.2)
+    assert fdi.GetOutputPort("fault_alarm").Eval(ctx)[0] == 0.0  # full: one fault per run
+    cancelled = np.full(12, np.nan)
+    cancelled[4] = 0.3
+    fdi.GetInputPort("joint_faults_cancelled").FixValue(ctx, cancelled)
+    sim.AdvanceTo(0.81)  # moving: class 4 keeps winning, its column stays as it was
+    faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
+    assert faults[4] == pytest.approx(0.2) and np.isfinite(faults).sum() == 1
+    assert fdi.GetOutputPort("fault_alarm").Eval(ctx)[0] == 1.0  # room again, the joint watched
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))  # now at rest: the LJF column
+    sim.AdvanceTo(1.21)
+    faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
+    assert faults[4] == pytest.approx(0.2) and np.isfinite(faults[6 + 4]) and faults[6 + 4] > 0.8
+
+
 def test_the_first_fault_still_needs_d_wins_with_consecutive_after_fault():
     """consecutive_after_fault only applies once a joint fault is declared: the first comes at d = 4."""
     model = _tiny_model()

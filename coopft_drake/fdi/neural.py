@@ -66,6 +66,12 @@ class ActuatorFdiSystem(LeafSystem):
     (the optional ``sensor_faults`` input, the kinematic FDI's declarations: the joint's readings switch to
     estimates) and each of this detector's own declarations.
 
+    The optional ``joint_faults_cancelled`` input (the supervisor's: per column, when its active test
+    found every joint healthy after this detector's declaration there) withdraws those declarations:
+    they stay in ``joint_faults`` (the record of what was declared, which the summary reads) but no
+    longer mask their arm, count towards ``max_faults`` or select a mode MLP, and a cancelled column is
+    not declared again (the joint's other kind and the arm's other joints can be).
+
     The optional ``joint_faults_found`` input (the supervisor's: faults its hedge's active tests found,
     the ``joint_faults`` layout) is adopted: at the next tick those faults are in ``joint_faults`` with
     the time the test found them, as if declared here (masked, counted towards ``max_faults``, and seen
@@ -101,6 +107,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._brake = self.DeclareVectorInputPort("joint_brake_commanded", n)
         self._sensor = self.DeclareVectorInputPort("sensor_faults", 2 * n)
         self._found = self.DeclareVectorInputPort("joint_faults_found", 2 * n)
+        self._cancelled = self.DeclareVectorInputPort("joint_faults_cancelled", 2 * n)
         # [ticks the decision is still held, sensor faults declared so far]
         self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
@@ -117,7 +124,7 @@ class ActuatorFdiSystem(LeafSystem):
             "fault_alarm",
             FAULT_ALARM_SIZE,
             self._calc_alarm,
-            prerequisites_of_calc={self.xd_ticket(), self._found.ticket()},
+            prerequisites_of_calc={self.xd_ticket(), self._found.ticket(), self._cancelled.ticket()},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
@@ -156,7 +163,7 @@ class ActuatorFdiSystem(LeafSystem):
         last, count = (int(v) for v in context.get_discrete_state(self._run).value())
         n = self._n
         joint = last if self._criterion == "joint" else (last % n if 0 <= last < 2 * n else -1)
-        declared = np.isfinite(context.get_discrete_state(self._faults).value())
+        declared = np.isfinite(self._active(context, context.get_discrete_state(self._faults).value()))
         if self._found.HasValue(context):
             declared = declared | np.isfinite(self._found.Eval(context))
         room = np.sum(declared) < self._max_faults
@@ -165,6 +172,16 @@ class ActuatorFdiSystem(LeafSystem):
         if fresh and count >= 1:
             alarm.active, alarm.joint, alarm.votes = 1.0, float(joint), float(count)
         output.SetFromVector(np.asarray(alarm))
+
+    def _active(self, context, faults: np.ndarray) -> np.ndarray:
+        """``faults`` (the declaration record) without the declarations the supervisor's tests cancelled
+        (the optional ``joint_faults_cancelled`` input: a column declared no later than its cancellation):
+        what masks arms, counts towards ``max_faults`` and selects the mode MLPs."""
+        if not self._cancelled.HasValue(context):
+            return faults
+        cancelled = self._cancelled.Eval(context)
+        gone = np.isfinite(cancelled) & np.isfinite(faults) & (faults <= cancelled + 1e-9)
+        return np.where(gone, np.nan, faults) if gone.any() else faults
 
     def _braked(self, context, state) -> bool:
         """True while a brake is commanded, at a newly declared sensor fault, or within BRAKE_SETTLE_TICKS
@@ -199,6 +216,7 @@ class ActuatorFdiSystem(LeafSystem):
             r = accumulate_residual(r, context.get_discrete_state(self._acc).value(), self._leak)
             state.get_mutable_vector(self._acc).SetFromVector(r)
         zeta = (np.abs(qd) < self._delta).astype(float)
+        record, faults = faults, self._active(context, faults)
         masked = list(faulty_joints_arms(faults)) if self._max_faults > 1 else []
         if masked:  # a faulty arm looks normal to the classifier, so a later fault on another arm can show
             r = r.copy()
@@ -215,8 +233,9 @@ class ActuatorFdiSystem(LeafSystem):
         else:
             count, declared = fault_criterion(k, int(last), int(count), faults, d, t, self._max_faults)
         state.get_mutable_vector(self._run).SetFromVector([k, count])
-        if declared is not None:
-            state.get_mutable_vector(self._faults).SetFromVector(declared)
+        new = np.isfinite(declared) & ~np.isfinite(faults) if declared is not None else None
+        if new is not None and not np.isfinite(record[new]).any():  # (a cancelled column is not declared again)
+            state.get_mutable_vector(self._faults).SetFromVector(np.where(new, declared, record))
             held = context.get_discrete_state(self._held).value()
             state.get_mutable_vector(self._held).SetFromVector([BRAKE_SETTLE_TICKS, held[1]])
 
@@ -234,6 +253,8 @@ class NeuralFDI(ActuatorFdiSystem):
         - joint_torque_commanded
         - joint_brake_commanded (optional)
         - sensor_faults (optional)
+        - joint_faults_found (optional)
+        - joint_faults_cancelled (optional)
         output_ports:
         - joint_faults
         - residual
@@ -312,7 +333,7 @@ class NeuralFDI(ActuatorFdiSystem):
         arms without one use their fault-free MLP. (The detector's own declaration stands even where the
         supervisor's active test corrected its kind or joint or cancelled it: only a hedge's findings come
         back to the detector, so the mode may then be that of a law that is not running.)"""
-        faults = context.get_discrete_state(self._faults).value()
+        faults = self._active(context, context.get_discrete_state(self._faults).value())
         declared = sorted((t, c) for c, t in enumerate(faults) if np.isfinite(t))
         chosen = {}
         for _, column in declared:

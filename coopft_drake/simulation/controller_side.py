@@ -264,6 +264,8 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
             # the hedge (scenario.hedge; else both unused): the alarm brakes, the test's finding is declared
             builder.Connect(neural.GetOutputPort("fault_alarm"), sup.GetInputPort("fault_alarm"))
             builder.Connect(sup.GetOutputPort("joint_faults_found"), neural.GetInputPort("joint_faults_found"))
+            # a declaration the supervisor's test cancelled is withdrawn (its arm watched again)
+            builder.Connect(sup.GetOutputPort("joint_faults_cancelled"), neural.GetInputPort("joint_faults_cancelled"))
         else:  # no detector: the supervisor acts on the known faults only
             builder.Connect(known.get_output_port(), sup.GetInputPort("joint_faults"))
         builder.Connect(fdi.GetOutputPort("joint_position_corrected"), sup.GetInputPort("joint_position"))

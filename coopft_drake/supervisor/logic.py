@@ -21,9 +21,9 @@ in a one-degree-of-freedom configuration, driven by the other arms (a locked joi
 its own torque (a free-swinging one does nothing). The test confirms or corrects the kind, arm and joint
 (Event.TEST with a TestOutcome), then the supervisor switches with what it found (passive law for an
 FSJF, locked law for an LJF) and replans from rest; when every joint is healthy it cancels the
-declaration (Event.CANCEL: a false alarm) and resumes the law in force before (the fault-free one, or
-that of faults handled earlier), replanned from rest. Declarations that arrive during a test wait for
-its end.
+declaration (Event.CANCEL: a false alarm, ``cancelled``: the ``joint_faults_cancelled`` output, which
+the detector withdraws) and resumes the law in force before (the fault-free one, or that of faults
+handled earlier), replanned from rest. Declarations that arrive during a test wait for its end.
 
 The hedge (``hedge``, beyond the paper: a cautious first reaction) acts before any declaration: on the
 FSJF/LJF detector's first anomalous vote (its ``fault_alarm``) every brake grips, in the same tick
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode_mode
-from coopft_drake.control.trajectory import LoadPlan, cubic_plan_from_state, encode_plan
+from coopft_drake.control.trajectory import cubic_plan_from_state, encode_plan
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, loop_closure_errors
 from coopft_drake.supervisor.active_test import advance, declared_joint, new_test, test_brakes, testable
 from coopft_drake.supervisor.checks import (
@@ -54,13 +54,27 @@ from coopft_drake.supervisor.checks import (
 )
 from coopft_drake.supervisor.records import (
     TRANSITION_FIELDS,
-    TRANSITIONS_SIZE,
     Event,
     StopReason,
     Strategy,
     TestOutcome,
     no_active_test,
 )
+from coopft_drake.supervisor.state import SupervisorInputs, SupervisorOutputs, SupervisorState, initial_state
+
+__all__ = [  # the pure step's interface (its records live in coopft_drake.supervisor.state)
+    "SupervisorInputs",
+    "SupervisorOutputs",
+    "SupervisorParams",
+    "SupervisorState",
+    "brake_command",
+    "hedge_wanted",
+    "initial_state",
+    "over_speed",
+    "fast_joint",
+    "step",
+    "supervisor_outputs",
+]
 
 TRACKING_TOLERANCE = (0.03, 0.25)
 """[m, rad] under the reconfigured law, a measured load pose this far from the supervisor's own replanned
@@ -125,93 +139,6 @@ def over_speed(v, q, p: SupervisorParams) -> bool:
     )
 
 
-@dataclass(frozen=True)
-class SupervisorState:
-    """Everything the supervisor remembers between ticks (treated as immutable: :func:`step` copies).
-
-    Attributes:
-        phase: what the controller does (``controller_mode.phase``).
-        status: (n,) JointStatus code per joint.
-        test_torque: (n,) [N m] torques of an active test (zero otherwise).
-        test: ActiveTest vector (ACTIVE_TEST_SIZE).
-        test_q: (n,) joint angles at the active test's last baseline sample (zero otherwise).
-        handled: (n,) 1.0 per joint whose declaration has been acted on.
-        plan: the replanned load motion (None until the first replan).
-        release_time: [s] when the brakes release (NaN: not braking).
-        goal: (3,) the load pose the load is sent to now.
-        transitions: (MAX_EVENTS * TRANSITION_FIELDS,) TransitionRow records, NaN rows unused.
-        transition_count: transitions so far (those beyond MAX_EVENTS are not stored).
-        found: (2n,) [s] per joint, when a hedge's test found it faulty (FSJF first, LJF next; NaN: not).
-        hedge_after: [s] alarms start no test before this time (HEDGE_COOLDOWN after a cancelled one).
-    """
-
-    phase: Phase
-    status: np.ndarray
-    test_torque: np.ndarray
-    test: np.ndarray
-    test_q: np.ndarray
-    handled: np.ndarray
-    plan: LoadPlan | None
-    release_time: float
-    goal: np.ndarray
-    transitions: np.ndarray
-    transition_count: int
-    found: np.ndarray
-    hedge_after: float = float("-inf")
-
-
-@dataclass(frozen=True)
-class SupervisorInputs:
-    """What the supervisor reads at a tick.
-
-    Attributes:
-        time: [s].
-        joint_faults: (2n,) the neural FDI's declaration time per joint, FSJF then LJF (NaN: none).
-        q, v: (n,) joint angles and velocities (after the kinematic FDI's §5.1 substitution).
-        wrist_wrench: (n,) wrist sensor readings (sensor axes); needed only during an active test.
-        link_fault: the servo-board link reports a fault (hardware runs).
-        alarm_joint: the joint (stacked index) the detector's ``fault_alarm`` votes for; None: no alarm.
-    """
-
-    time: float
-    joint_faults: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    wrist_wrench: np.ndarray | None = None
-    link_fault: bool = False
-    alarm_joint: int | None = None
-
-
-@dataclass(frozen=True)
-class SupervisorOutputs:
-    """The supervisor's output ports, all functions of its state."""
-
-    controller_mode: np.ndarray
-    replan: np.ndarray
-    joint_brake_commanded: np.ndarray
-    transitions: np.ndarray
-    joint_faults_found: np.ndarray
-
-
-def initial_state(num_joints: int, goal) -> SupervisorState:
-    """Fault-free law, every joint healthy, no replan, the load sent to ``goal``."""
-    n = int(num_joints)
-    return SupervisorState(
-        phase=Phase.NORMAL,
-        status=np.zeros(n),
-        test_torque=np.zeros(n),
-        test=no_active_test(),
-        test_q=np.zeros(n),
-        handled=np.zeros(n),
-        plan=None,
-        release_time=float("nan"),
-        goal=np.array(goal, dtype=float),
-        transitions=np.full(TRANSITIONS_SIZE, np.nan),
-        transition_count=0,
-        found=np.full(2 * n, np.nan),
-    )
-
-
 def brake_command(state: SupervisorState) -> np.ndarray:
     """``joint_brake_commanded``: 1.0 per joint whose brake the supervisor wants on.
 
@@ -232,6 +159,7 @@ def supervisor_outputs(state: SupervisorState) -> SupervisorOutputs:
         joint_brake_commanded=brake_command(state),
         transitions=state.transitions.copy(),
         joint_faults_found=state.found.copy(),
+        joint_faults_cancelled=state.cancelled.copy(),
     )
 
 
@@ -269,7 +197,7 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
     faults = np.asarray(u.joint_faults, dtype=float)
     if s.phase == Phase.NORMAL and not np.isfinite(faults).any() and u.alarm_joint is None:
         return s  # nothing declared, no alarm, nothing to do (the common tick)
-    new = _new_declarations(faults, s.status, s.handled)
+    new = _new_declarations(faults, s.status, s.handled, s.cancelled)
     if not new:
         if hedge_wanted(s, u.alarm_joint, u.time, p):  # the hedge: stop the chain now, let the test find the fault
             joint = int(u.alarm_joint)
@@ -330,11 +258,14 @@ def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: Su
     return bool(fresh and time >= s.hedge_after - 1e-9 and testable(j, s.status))
 
 
-def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray) -> list:
+def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray, cancelled=None) -> list:
     """Indices into ``joint_faults`` (FSJF k, LJF n + k) of the declarations not acted on yet, earliest
-    first; a joint declared twice (FSJF and LJF) counts once, by its first kind."""
+    first; a joint declared twice (FSJF and LJF) counts once, by its first kind; a declaration a test
+    cancelled (its time not after ``cancelled`` of its column) is not new."""
     n = len(status)
     times = np.where(np.isfinite(faults), faults, np.inf)
+    if cancelled is not None:
+        times[np.asarray(faults) <= np.asarray(cancelled) + 1e-9] = np.inf
     for k in range(n):
         times[k + (n if times[k] <= times[k + n] else 0)] = np.inf
     return [
@@ -382,6 +313,11 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
         s = _record(_mode(s, phase, status), u.time, Event.CANCEL, declared, Strategy.BRAKE)
         if hedged:
             s = dataclasses.replace(s, hedge_after=u.time + HEDGE_COOLDOWN)
+        else:  # the detector withdraws its declaration; a later one of the joint is acted on again
+            cancelled, handled = s.cancelled.copy(), s.handled.copy()
+            cancelled[declared + (len(status) if declared_kind == JointStatus.LOCKED else 0)] = u.time
+            handled[declared] = 0.0
+            s = dataclasses.replace(s, cancelled=cancelled, handled=handled)
         return _replan(s, u, p, s.goal, zero_velocity=True)
     handled = s.handled.copy()
     handled[joint] = 1.0

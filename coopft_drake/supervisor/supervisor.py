@@ -46,6 +46,7 @@ class Supervisor(LeafSystem):
         - joint_brake_commanded
         - transitions
         - joint_faults_found
+        - joint_faults_cancelled
 
     ``controller_mode`` = the ControllerMode record (coopft_drake.control.modes: phase, JointStatus of
     each joint, test torque of each joint); ``replan`` = the replanned trajectory (a PlanRecord,
@@ -56,7 +57,9 @@ class Supervisor(LeafSystem):
     command encoder sends it to the servo board; ``transitions`` = every transition so far (TransitionRow records, see
     :func:`~coopft_drake.supervisor.records.decode_transitions`); ``joint_faults_found`` = per joint the
     time a hedge's active test found it faulty (2n: FSJF then LJF, NaN: none; the detector's
-    ``joint_faults`` layout), wired back to the detector, which counts them as declared.
+    ``joint_faults`` layout), wired back to the detector, which counts them as declared;
+    ``joint_faults_cancelled`` = per FSJF/LJF column the time a test found every joint healthy after the
+    detector's declaration there (NaN: never), wired back to the detector, which withdraws it.
 
     With ``hedge=True`` a ``fault_alarm`` (a FaultAlarm record: the detector's first anomalous vote and
     its joint) that :func:`~coopft_drake.supervisor.logic.hedge_wanted` accepts brakes every joint at
@@ -120,15 +123,15 @@ class Supervisor(LeafSystem):
         self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         # one discrete state group per record of the state (see _vectors), initially the fault-free state
         self._groups = tuple(self.DeclareDiscreteState(BasicVector(v)) for v in _vectors(initial_state(n, goal)))
-        self._mode, self._test, self._test_q, self._handled, self._plan, self._progress, self._events, self._found = (
-            self._groups
-        )
+        (self._mode, self._test, self._test_q, self._handled, self._plan, self._progress) = self._groups[:6]
+        self._events, self._found, self._cancelled = self._groups[6:]
         self.DeclareStateOutputPort("controller_mode", self._mode)
         self.DeclareStateOutputPort("replan", self._plan)
         brake_tickets = {self.xd_ticket()} | ({self._alarm.ticket(), self.time_ticket()} if hedge else set())
         self.DeclareVectorOutputPort("joint_brake_commanded", n, self._calc_brake, prerequisites_of_calc=brake_tickets)
         self.DeclareStateOutputPort("transitions", self._events)
         self.DeclareStateOutputPort("joint_faults_found", self._found)
+        self.DeclareStateOutputPort("joint_faults_cancelled", self._cancelled)
         # the nominal plan's end time: a per-run value (set_run), so a context parameter
         self._end = self.DeclareNumericParameter(BasicVector([float(nominal_end)]))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
@@ -166,6 +169,7 @@ class Supervisor(LeafSystem):
             transitions=context.get_discrete_state(self._events).value().copy(),
             transition_count=int(progress.transition_count),
             found=context.get_discrete_state(self._found).value().copy(),
+            cancelled=context.get_discrete_state(self._cancelled).value().copy(),
             hedge_after=float(progress.hedge_after),
         )
 
@@ -230,7 +234,8 @@ class Supervisor(LeafSystem):
 
 def _vectors(s: SupervisorState) -> tuple:
     """The state's discrete state groups: ControllerMode, ActiveTest, the test's baseline joint angles,
-    handled flags, PlanRecord, Progress, transitions, faults found by a hedge's tests."""
+    handled flags, PlanRecord, Progress, transitions, faults found by a hedge's tests, declarations
+    cancelled by a test."""
     progress = Progress(np.zeros(PROGRESS_SIZE))
     progress.release_time, progress.transition_count = s.release_time, s.transition_count
     progress.hedge_after = s.hedge_after
@@ -244,4 +249,5 @@ def _vectors(s: SupervisorState) -> tuple:
         np.asarray(progress),
         np.array(s.transitions, dtype=float),
         np.array(s.found, dtype=float),
+        np.array(s.cancelled, dtype=float),
     )
