@@ -149,6 +149,7 @@ def test_the_hedge_brakes_on_an_alarm_and_its_test_declares_what_it_finds(alarm,
 def test_a_hedge_that_finds_nothing_is_undone_and_waits_before_the_next():
     s, ticks = _hedge_run(1)
     assert ticks == 6 * N and s.phase is Phase.NORMAL and np.all(s.status == 0) and np.all(np.isnan(s.found))
+    assert np.all(np.isnan(s.cancelled))  # nothing was declared: nothing for the detector to withdraw
     assert _events(s)[-2:] == [(Event.TEST, 1, TestOutcome.NO_FAULT), (Event.CANCEL, 1, None)]
     assert s.handled[1] == 0.0  # a later declaration of that joint is still acted on
     end = 1.05 + 0.05 * ticks
@@ -163,6 +164,14 @@ def test_without_the_hedge_an_alarm_does_nothing():
     s0 = L.initial_state(N, [0.03, 0.02, 0.1])
     u = L.SupervisorInputs(1.0, np.full(2 * N, np.nan), Q0, np.zeros(N), np.zeros(N), alarm_joint=2)
     assert L.step(s0, u, PARAMS)[0] is s0
+
+
+@pytest.mark.parametrize("kind", [JointStatus.PASSIVE, JointStatus.LOCKED])
+def test_a_cancelled_declaration_is_published_in_its_own_column(kind):
+    s, _, ticks = run_test(1, kind)
+    column = 1 + (N if kind == JointStatus.LOCKED else 0)
+    assert s.cancelled[column] == pytest.approx(1.05 + 0.05 * ticks) and np.isnan(np.delete(s.cancelled, column)).all()
+    assert s.hedge_after == pytest.approx(s.cancelled[column] + L.HEDGE_COOLDOWN)  # no hedge on it at once
 
 
 def test_every_joint_healthy_cancels_the_declaration_as_a_false_alarm():

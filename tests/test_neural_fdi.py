@@ -171,11 +171,44 @@ def test_a_declaration_the_supervisor_cancelled_is_withdrawn_but_kept_on_record(
     sim.AdvanceTo(0.81)  # moving: class 4 keeps winning, its column stays as it was
     faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
     assert faults[4] == pytest.approx(0.2) and np.isfinite(faults).sum() == 1
-    assert fdi.GetOutputPort("fault_alarm").Eval(ctx)[0] == 1.0  # room again, the joint watched
+    assert fdi.GetOutputPort("fault_alarm").Eval(ctx)[0] == 0.0  # no alarm for the column the test cleared
+    assert np.isnan(fdi.GetOutputPort("joint_faults_in_force").Eval(ctx)).all()  # the kinematic FDI's view
     fdi.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))  # now at rest: the LJF column
     sim.AdvanceTo(1.21)
     faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
     assert faults[4] == pytest.approx(0.2) and np.isfinite(faults[6 + 4]) and faults[6 + 4] > 0.8
+
+
+def test_a_withdrawn_declaration_unmasks_its_arm_and_restores_d():
+    """Two faults allowed, d = 4 and 8 after a fault: arm 2 joint 2 declared at 0.2 s and cancelled at
+    0.3 s; a vote for arm 1 joint 1 from then on is declared at its 4th counted sample (no fault in force:
+    d = 4, nothing masked), as a first fault would be. A finding of the supervisor's on the withdrawn column is
+    adopted over the withdrawn time."""
+    model = _tiny_model()
+    model.rbfn.W[:] = 0.0
+    model.rbfn.W[-1, 4] = 1.0
+    fdi = NeuralFDI(model, 0.05, consecutive=4, max_faults=2, consecutive_after_fault=8)
+    ctx = fdi.CreateDefaultContext()
+    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
+        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, 0.1))
+    sim = Simulator(fdi, ctx)
+    sim.AdvanceTo(0.21)
+    cancelled = np.full(12, np.nan)
+    cancelled[4] = 0.3
+    fdi.GetInputPort("joint_faults_cancelled").FixValue(ctx, cancelled)
+    model.rbfn.W[-1, 4], model.rbfn.W[-1, 0] = 0.0, 1.0  # now class 0 (FSJF arm 1 joint 1) wins
+    # the detector holds its decision for BRAKE_SETTLE_TICKS after its own declaration (0.25 .. 0.55 s),
+    # then votes at 0.60 .. 0.75: the fourth declares (with arm 2 still masked, d = 8: at 0.95 s)
+    sim.AdvanceTo(0.76)
+    faults = fdi.GetOutputPort("joint_faults").Eval(ctx)
+    assert faults[0] == pytest.approx(0.75) and faults[4] == pytest.approx(0.2)
+    found = np.full(12, np.nan)
+    found[4] = 0.9
+    fdi.GetInputPort("joint_faults_found").FixValue(ctx, found)
+    sim.AdvanceTo(1.01)
+    assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(0.9)
+    assert fdi.GetOutputPort("joint_faults_in_force").Eval(ctx)[4] == pytest.approx(0.9)
 
 
 def test_the_first_fault_still_needs_d_wins_with_consecutive_after_fault():

@@ -70,7 +70,9 @@ class ActuatorFdiSystem(LeafSystem):
     found every joint healthy after this detector's declaration there) withdraws those declarations:
     they stay in ``joint_faults`` (the record of what was declared, which the summary reads) but no
     longer mask their arm, count towards ``max_faults`` or select a mode MLP, and a cancelled column is
-    not declared again (the joint's other kind and the arm's other joints can be).
+    not declared again nor alarmed on (the joint's other kind and the arm's other joints can be).
+    ``joint_faults_in_force`` is ``joint_faults`` without them: what the kinematic FDI takes as the
+    faulty joints.
 
     The optional ``joint_faults_found`` input (the supervisor's: faults its hedge's active tests found,
     the ``joint_faults`` layout) is adopted: at the next tick those faults are in ``joint_faults`` with
@@ -119,6 +121,12 @@ class ActuatorFdiSystem(LeafSystem):
         self._faults = self.DeclareDiscreteState(BasicVector(initial))
         self._resid = self.DeclareDiscreteState(n)
         self.DeclareStateOutputPort("joint_faults", self._faults)
+        self.DeclareVectorOutputPort(
+            "joint_faults_in_force",
+            2 * n,
+            self._calc_in_force,
+            prerequisites_of_calc={self.xd_ticket(), self._cancelled.ticket()},
+        )
         self.DeclareStateOutputPort("residual", self._resid)
         self.DeclareVectorOutputPort(
             "fault_alarm",
@@ -163,15 +171,21 @@ class ActuatorFdiSystem(LeafSystem):
         last, count = (int(v) for v in context.get_discrete_state(self._run).value())
         n = self._n
         joint = last if self._criterion == "joint" else (last % n if 0 <= last < 2 * n else -1)
-        declared = np.isfinite(self._active(context, context.get_discrete_state(self._faults).value()))
+        record = context.get_discrete_state(self._faults).value()
+        active = self._active(context, record)
+        declared = np.isfinite(active)
         if self._found.HasValue(context):
             declared = declared | np.isfinite(self._found.Eval(context))
+        refused = np.isfinite(record) & ~np.isfinite(active)  # withdrawn: the supervisor tested the joint
         room = np.sum(declared) < self._max_faults
-        fresh = joint >= 0 and room and not (declared[joint] or declared[n + joint])
+        fresh = joint >= 0 and room and not (declared[joint] or declared[n + joint] or refused[joint] or refused[n + joint])
         alarm = FaultAlarm(np.array([0.0, -1.0, 0.0]))
         if fresh and count >= 1:
             alarm.active, alarm.joint, alarm.votes = 1.0, float(joint), float(count)
         output.SetFromVector(np.asarray(alarm))
+
+    def _calc_in_force(self, context, output):
+        output.SetFromVector(self._active(context, context.get_discrete_state(self._faults).value()))
 
     def _active(self, context, faults: np.ndarray) -> np.ndarray:
         """``faults`` (the declaration record) without the declarations the supervisor's tests cancelled
@@ -202,9 +216,9 @@ class ActuatorFdiSystem(LeafSystem):
         criterion (``joint`` or the paper's per-class one); while braked (:meth:`_braked`) only stores it."""
         state.get_mutable_vector(self._resid).SetFromVector(r)
         faults = context.get_discrete_state(self._faults).value()
-        if self._found.HasValue(context):  # adopt the supervisor's findings
+        if self._found.HasValue(context):  # adopt the supervisor's findings (also over a withdrawn declaration)
             found = self._found.Eval(context)
-            new = np.isfinite(found) & ~np.isfinite(faults)
+            new = np.isfinite(found) & ~np.isfinite(self._active(context, faults))
             if new.any():
                 faults = np.where(new, found, faults)
                 state.get_mutable_vector(self._faults).SetFromVector(faults)
@@ -257,6 +271,7 @@ class NeuralFDI(ActuatorFdiSystem):
         - joint_faults_cancelled (optional)
         output_ports:
         - joint_faults
+        - joint_faults_in_force
         - residual
         - fault_alarm
 
@@ -330,9 +345,9 @@ class NeuralFDI(ActuatorFdiSystem):
     def _arm_modes(self, context) -> dict:
         """arm -> (MLP, residual scale) of the mode it works in: the earliest declared fault (own
         declaration, adopted finding or known fault) of another arm for which the model has a mode MLP;
-        arms without one use their fault-free MLP. (The detector's own declaration stands even where the
-        supervisor's active test corrected its kind or joint or cancelled it: only a hedge's findings come
-        back to the detector, so the mode may then be that of a law that is not running.)"""
+        arms without one use their fault-free MLP; a declaration the supervisor cancelled selects none.
+        (The detector's own declaration stands where the supervisor's active test corrected its kind or
+        joint: the mode may then be that of a law that is not running.)"""
         faults = self._active(context, context.get_discrete_state(self._faults).value())
         declared = sorted((t, c) for c, t in enumerate(faults) if np.isfinite(t))
         chosen = {}

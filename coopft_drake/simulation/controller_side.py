@@ -230,7 +230,7 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         builder.Connect(fdi.GetOutputPort("joint_velocity_corrected"), neural.GetInputPort("joint_velocity"))
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), neural.GetInputPort("wrist_wrench"))
         builder.Connect(controller.GetOutputPort("joint_torque_commanded"), neural.GetInputPort("joint_torque_commanded"))
-        builder.Connect(neural.GetOutputPort("joint_faults"), fdi.GetInputPort("actuator_faults"))
+        builder.Connect(neural.GetOutputPort("joint_faults_in_force"), fdi.GetInputPort("actuator_faults"))
         builder.Connect(fdi.GetOutputPort("sensor_faults"), neural.GetInputPort("sensor_faults"))
     known = None
     if neural is None and scenario.fdi.known_joint_faults:
@@ -264,7 +264,7 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
             # the hedge (scenario.hedge; else both unused): the alarm brakes, the test's finding is declared
             builder.Connect(neural.GetOutputPort("fault_alarm"), sup.GetInputPort("fault_alarm"))
             builder.Connect(sup.GetOutputPort("joint_faults_found"), neural.GetInputPort("joint_faults_found"))
-            # a declaration the supervisor's test cancelled is withdrawn (its arm watched again)
+            # a declaration the supervisor's test cancelled is withdrawn (its arm watched again, by both FDIs)
             builder.Connect(sup.GetOutputPort("joint_faults_cancelled"), neural.GetInputPort("joint_faults_cancelled"))
         else:  # no detector: the supervisor acts on the known faults only
             builder.Connect(known.get_output_port(), sup.GetInputPort("joint_faults"))

@@ -60,21 +60,8 @@ from coopft_drake.supervisor.records import (
     TestOutcome,
     no_active_test,
 )
-from coopft_drake.supervisor.state import SupervisorInputs, SupervisorOutputs, SupervisorState, initial_state
-
-__all__ = [  # the pure step's interface (its records live in coopft_drake.supervisor.state)
-    "SupervisorInputs",
-    "SupervisorOutputs",
-    "SupervisorParams",
-    "SupervisorState",
-    "brake_command",
-    "hedge_wanted",
-    "initial_state",
-    "over_speed",
-    "fast_joint",
-    "step",
-    "supervisor_outputs",
-]
+from coopft_drake.supervisor.state import SupervisorInputs, SupervisorOutputs, SupervisorState
+from coopft_drake.supervisor.state import initial_state as initial_state  # (re-exported with the step)
 
 TRACKING_TOLERANCE = (0.03, 0.25)
 """[m, rad] under the reconfigured law, a measured load pose this far from the supervisor's own replanned
@@ -85,8 +72,9 @@ REPLAN_MIN_DURATION = 1.5
 BRAKE_HOLD = 0.2
 """[s] the brakes hold every joint after an FSJF under the brake strategy, before the replan from rest."""
 HEDGE_COOLDOWN = 1.0
-"""[s] after a hedge's test found every joint healthy, alarms start no test for this long (the residual
-models' transient after the stop and the replan from rest must not start a hedge again)."""
+"""[s] after a test found every joint healthy (a hedge's or a declaration's), alarms start no test for
+this long (the residual models' transient after the stop and the replan from rest must not start a hedge
+again)."""
 
 
 @dataclass(frozen=True)
@@ -311,9 +299,8 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
     if joint is None:  # a false alarm: the law in force before (fault-free, or the one of earlier faults), from rest
         phase = Phase.RECONFIGURED if np.any(status != JointStatus.HEALTHY) else Phase.NORMAL
         s = _record(_mode(s, phase, status), u.time, Event.CANCEL, declared, Strategy.BRAKE)
-        if hedged:
-            s = dataclasses.replace(s, hedge_after=u.time + HEDGE_COOLDOWN)
-        else:  # the detector withdraws its declaration; a later one of the joint is acted on again
+        s = dataclasses.replace(s, hedge_after=u.time + HEDGE_COOLDOWN)
+        if not hedged:  # the detector withdraws its declaration; a later one of the joint is acted on again
             cancelled, handled = s.cancelled.copy(), s.handled.copy()
             cancelled[declared + (len(status) if declared_kind == JointStatus.LOCKED else 0)] = u.time
             handled[declared] = 0.0
