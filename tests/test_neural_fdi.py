@@ -124,22 +124,31 @@ def test_decision_needs_d_consecutive_wins(criterion, speed, declared):
     assert faults[declared] == pytest.approx(0.2) and np.isnan(np.delete(faults, declared)).all()
 
 
+def _class_4_detector(speed, **kwargs):
+    """(model, NeuralFDI, context) of a tiny model whose RBFN always votes class 4 (FSJF arm 2 joint 2),
+    every joint moving at ``speed`` [rad/s], the other inputs zero."""
+    model = _tiny_model()
+    model.rbfn.W[:] = 0.0
+    model.rbfn.W[-1, 4] = 1.0
+    fdi = NeuralFDI(model, 0.05, **kwargs)
+    ctx = fdi.CreateDefaultContext()
+    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
+        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, speed))
+    return model, fdi, ctx
+
+
 @pytest.mark.parametrize("criterion, speed, declared", [("paper", 0.0, 4), ("joint", 0.0, 6 + 4), ("joint", 0.1, 4)])
 def test_a_later_fault_needs_consecutive_after_fault_wins(criterion, speed, declared):
     """With a joint fault of arm 1 known (declared at t = 0) and max_faults = 2, the RBFN voting for arm 2
     joint 2 every sample declares it at the 8th residual (consecutive_after_fault = 8), not at the 4th;
     by the joint criterion its kind is judged on the last d = 8 samples of zeta."""
-    model = _tiny_model()
-    model.rbfn.W[:] = 0.0
-    model.rbfn.W[-1, 4] = 1.0  # bias row -> class 4 (FSJF arm 2 joint 2) always wins
     known = np.full(12, np.nan)
     known[0] = 0.0  # FSJF arm 1 joint 1, known from the start
-    fdi = NeuralFDI(model, 0.05, consecutive=4, criterion=criterion, max_faults=2, declared=known, consecutive_after_fault=8)
+    _, fdi, ctx = _class_4_detector(
+        speed, consecutive=4, criterion=criterion, max_faults=2, declared=known, consecutive_after_fault=8
+    )
     assert fdi.consecutive_after_fault == 8
-    ctx = fdi.CreateDefaultContext()
-    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
-        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
-    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, speed))
     sim = Simulator(fdi, ctx)
     sim.AdvanceTo(0.36)  # seven residuals (ticks 0.05 .. 0.35)
     assert np.isfinite(fdi.GetOutputPort("joint_faults").Eval(ctx)).sum() == 1
@@ -153,14 +162,7 @@ def test_a_declaration_the_supervisor_cancelled_is_withdrawn_but_kept_on_record(
     """joint_faults_cancelled: the FSJF of arm 2 joint 2 declared at 0.2 s and cancelled at 0.3 s stays in
     joint_faults (the record), but no longer fills the detector (its alarm is live again); the same
     column is not declared again, the joint's other kind is (the joint at rest: LJF)."""
-    model = _tiny_model()
-    model.rbfn.W[:] = 0.0
-    model.rbfn.W[-1, 4] = 1.0  # class 4 (FSJF arm 2 joint 2) always wins
-    fdi = NeuralFDI(model, 0.05, consecutive=4, max_faults=1)
-    ctx = fdi.CreateDefaultContext()
-    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
-        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
-    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, 0.1))
+    _, fdi, ctx = _class_4_detector(0.1, consecutive=4, max_faults=1)
     sim = Simulator(fdi, ctx)
     sim.AdvanceTo(0.21)
     assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(0.2)
@@ -184,14 +186,7 @@ def test_a_withdrawn_declaration_unmasks_its_arm_and_restores_d():
     0.3 s; a vote for arm 1 joint 1 from then on is declared at its 4th counted sample (no fault in force:
     d = 4, nothing masked), as a first fault would be. A finding of the supervisor's on the withdrawn column is
     adopted over the withdrawn time."""
-    model = _tiny_model()
-    model.rbfn.W[:] = 0.0
-    model.rbfn.W[-1, 4] = 1.0
-    fdi = NeuralFDI(model, 0.05, consecutive=4, max_faults=2, consecutive_after_fault=8)
-    ctx = fdi.CreateDefaultContext()
-    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
-        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
-    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, 0.1))
+    model, fdi, ctx = _class_4_detector(0.1, consecutive=4, max_faults=2, consecutive_after_fault=8)
     sim = Simulator(fdi, ctx)
     sim.AdvanceTo(0.21)
     cancelled = np.full(12, np.nan)
@@ -213,14 +208,7 @@ def test_a_withdrawn_declaration_unmasks_its_arm_and_restores_d():
 
 def test_the_first_fault_still_needs_d_wins_with_consecutive_after_fault():
     """consecutive_after_fault only applies once a joint fault is declared: the first comes at d = 4."""
-    model = _tiny_model()
-    model.rbfn.W[:] = 0.0
-    model.rbfn.W[-1, 4] = 1.0
-    fdi = NeuralFDI(model, 0.05, consecutive=4, max_faults=2, consecutive_after_fault=8)
-    ctx = fdi.CreateDefaultContext()
-    for name in ("joint_position", "wrist_wrench", "joint_torque_commanded"):
-        fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
-    fdi.GetInputPort("joint_velocity").FixValue(ctx, np.full(6, 0.1))
+    _, fdi, ctx = _class_4_detector(0.1, consecutive=4, max_faults=2, consecutive_after_fault=8)
     Simulator(fdi, ctx).AdvanceTo(0.21)  # the fourth residual
     assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(0.2)
 
