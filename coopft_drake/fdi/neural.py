@@ -16,6 +16,7 @@ from coopft_drake.fdi.neural_decision import (
     accumulate_residual,
     fault_criterion,
     faulty_joints_arms,
+    in_force,
     joint_criterion,
 )
 from coopft_drake.fdi.neural_model import (
@@ -191,11 +192,7 @@ class ActuatorFdiSystem(LeafSystem):
         """``faults`` (the declaration record) without the declarations the supervisor's tests cancelled
         (the optional ``joint_faults_cancelled`` input: a column declared no later than its cancellation):
         what masks arms, counts towards ``max_faults`` and selects the mode MLPs."""
-        if not self._cancelled.HasValue(context):
-            return faults
-        cancelled = self._cancelled.Eval(context)
-        gone = np.isfinite(cancelled) & np.isfinite(faults) & (faults <= cancelled + 1e-9)
-        return np.where(gone, np.nan, faults) if gone.any() else faults
+        return in_force(faults, self._cancelled.Eval(context) if self._cancelled.HasValue(context) else None)
 
     def _braked(self, context, state) -> bool:
         """True while a brake is commanded, at a newly declared sensor fault, or within BRAKE_SETTLE_TICKS
@@ -215,13 +212,14 @@ class ActuatorFdiSystem(LeafSystem):
         """Stores the residual, classifies [r (accumulated with the model's leak), zeta] and applies the
         criterion (``joint`` or the paper's per-class one); while braked (:meth:`_braked`) only stores it."""
         state.get_mutable_vector(self._resid).SetFromVector(r)
-        faults = context.get_discrete_state(self._faults).value()
+        record = context.get_discrete_state(self._faults).value()
+        faults = self._active(context, record)  # the declarations in force
         if self._found.HasValue(context):  # adopt the supervisor's findings (also over a withdrawn declaration)
             found = self._found.Eval(context)
-            new = np.isfinite(found) & ~np.isfinite(self._active(context, faults))
+            new = np.isfinite(found) & ~np.isfinite(faults)
             if new.any():
-                faults = np.where(new, found, faults)
-                state.get_mutable_vector(self._faults).SetFromVector(faults)
+                record, faults = np.where(new, found, record), np.where(new, found, faults)
+                state.get_mutable_vector(self._faults).SetFromVector(record)
         if self._braked(context, state):
             state.get_mutable_vector(self._run).SetFromVector([-1.0, 0.0])
             state.get_mutable_vector(self._acc).SetFromVector(np.zeros(self._n))
@@ -230,7 +228,6 @@ class ActuatorFdiSystem(LeafSystem):
             r = accumulate_residual(r, context.get_discrete_state(self._acc).value(), self._leak)
             state.get_mutable_vector(self._acc).SetFromVector(r)
         zeta = (np.abs(qd) < self._delta).astype(float)
-        record, faults = faults, self._active(context, faults)
         masked = list(faulty_joints_arms(faults)) if self._max_faults > 1 else []
         if masked:  # a faulty arm looks normal to the classifier, so a later fault on another arm can show
             r = r.copy()

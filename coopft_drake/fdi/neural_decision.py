@@ -108,6 +108,17 @@ def fault_criterion(k: int, last: int, count: int, faults: np.ndarray, d: int, t
     return count, None
 
 
+def in_force(faults: np.ndarray, cancelled) -> np.ndarray:
+    """The declarations (``joint_faults`` layout: time per FSJF/LJF column, NaN none) still in force: a
+    column declared no later than its time in ``cancelled`` (the supervisor's active test found every
+    joint healthy after it; NaN: never) is withdrawn (NaN). ``cancelled`` None: every one stands."""
+    faults = np.asarray(faults, dtype=float)
+    if cancelled is None:
+        return faults
+    gone = np.isfinite(faults) & (faults <= np.asarray(cancelled, dtype=float) + 1e-9)  # (NaN compares False)
+    return np.where(gone, np.nan, faults) if gone.any() else faults
+
+
 def faulty_joints_arms(faults: np.ndarray) -> set:
     """Stacked indices of every joint on an arm that already has a declared fault (FSJF or LJF)."""
     n = len(faults) // 2

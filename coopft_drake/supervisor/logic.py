@@ -44,6 +44,7 @@ import numpy as np
 
 from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode_mode
 from coopft_drake.control.trajectory import cubic_plan_from_state, encode_plan
+from coopft_drake.fdi.neural_decision import in_force
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, loop_closure_errors
 from coopft_drake.supervisor.active_test import advance, declared_joint, new_test, test_brakes, testable
 from coopft_drake.supervisor.checks import (
@@ -251,9 +252,8 @@ def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarra
     first; a joint declared twice (FSJF and LJF) counts once, by its first kind; a declaration a test
     cancelled (its time not after ``cancelled`` of its column) is not new."""
     n = len(status)
+    faults = in_force(faults, cancelled)
     times = np.where(np.isfinite(faults), faults, np.inf)
-    if cancelled is not None:
-        times[np.asarray(faults) <= np.asarray(cancelled) + 1e-9] = np.inf
     for k in range(n):
         times[k + (n if times[k] <= times[k + n] else 0)] = np.inf
     return [
