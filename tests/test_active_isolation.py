@@ -12,7 +12,7 @@ from coopft_drake.plant.cooperative import default_geometry
 from coopft_drake.scenario import PlantConfig
 from coopft_drake.supervisor import active_test, checks
 from coopft_drake.supervisor import logic as L
-from coopft_drake.supervisor.records import Event, JointVerdict, TestOutcome, TestStep, read_transitions
+from coopft_drake.supervisor.records import Event, JointVerdict, StopReason, TestOutcome, TestStep, read_transitions
 
 G = default_geometry(PlantConfig())
 Q0 = cooperative_inverse_kinematics(np.zeros(3), G)
@@ -392,3 +392,94 @@ def test_hedge_votes_must_come_before_a_declaration():
     assert e.value.field == "hedge_votes" and "fdi.consecutive_after_fault) - 1 = 3" in str(e.value)
     with pytest.raises(ScenarioError, match=r"- 1 = 1"):  # a later declaration at d = 2 would come first
         load_scenario(overrides=["hedge: true", "hedge_votes: 2", "fdi: {consecutive_after_fault: 2}"])
+
+
+def _lost_tracking(status, chain, ticks=60, velocity=None, params=PARAMS):
+    """A reconfigured law for the known faults ``status`` whose replanned path runs 4 cm from where the
+    load is (tracking lost), stepped against ``chain`` from 2.0 s until the supervisor leaves TESTING;
+    (final state, ticks)."""
+    from coopft_drake.control.trajectory import cubic_plan_from_state
+
+    s = L.initial_state(N, [0.03, 0.02, 0.1])
+    x = chain_kinematics(Q0, G).load_pose()
+    plan = cubic_plan_from_state(x + [0.04, 0.0, 0.0], np.zeros(3), x + [0.04, 0.0, 0.0], 1.5, 1.9)
+    status = np.asarray(status, dtype=float)
+    s = dataclasses.replace(s, phase=Phase.RECONFIGURED, status=status, handled=(status != 0).astype(float), plan=plan)
+    none = np.full(2 * N, np.nan)
+    for k in range(ticks):
+        v = np.zeros(N) if velocity is None or k > 0 else velocity
+        s, out = L.step(s, L.SupervisorInputs(2.0 + 0.05 * k, none, chain.q, v, chain.wrist()), params)
+        if k == 0 and s.phase is not Phase.TESTING:
+            return s, 0
+        chain.advance(out.joint_brake_commanded, out.controller_mode[1 + N :])
+        if k > 0 and s.phase is not Phase.TESTING:
+            return s, k
+    raise AssertionError("the search did not end")
+
+
+def test_lost_tracking_under_a_reconfigured_law_searches_for_a_second_free_joint():
+    """After an FSJF of arm 1 joint 1 (passive law), a second free joint nobody declared (arm 2 joint 2)
+    runs the load off its path: every brake grips and a test searches the joints of arm 2, the arm without
+    a known fault; it finds the free joint (the supervisor's own declaration) and the law takes both."""
+    status = [JointStatus.PASSIVE, 0, 0, 0, 0, 0]
+    s, ticks = _lost_tracking(status, FakeChain(4, JointStatus.PASSIVE))
+    assert _events(s) == [
+        (Event.SEARCH, 3, StopReason.TRACKING_LOST),
+        (Event.BRAKE, 3, None),
+        (Event.TEST, 4, TestOutcome.FOUND),
+        (Event.PASSIVE, 4, None),
+    ]
+    assert s.phase is Phase.RECONFIGURED and list(s.status) == [JointStatus.PASSIVE, 0, 0, 0, JointStatus.PASSIVE, 0]
+    assert list(np.flatnonzero(np.isfinite(s.found))) == [4]  # published for the detector
+    assert ticks == 12  # arm 2 joint 1 healthy (6 ticks), joint 2 free (6 ticks)
+    np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
+
+
+def test_a_search_that_finds_no_fault_ends_in_the_safe_stop_for_lost_tracking():
+    s, ticks = _lost_tracking([JointStatus.PASSIVE, 0, 0, 0, 0, 0], FakeChain(None, None))
+    assert s.phase is Phase.STOPPED and ticks == 18  # the three joints of arm 2 tested
+    assert _events(s)[-2:] == [(Event.TEST, 3, TestOutcome.NO_FAULT), (Event.STOP, None, StopReason.TRACKING_LOST)]
+    assert np.all(np.isnan(s.found)) and np.all(np.isnan(s.cancelled))
+
+
+def test_lost_tracking_is_a_safe_stop_at_once_without_a_joint_to_test_or_without_active_isolation():
+    both_locked = [JointStatus.LOCKED, 0, 0, JointStatus.LOCKED, 0, 0]  # a lock on each arm: no free motion
+    assert active_test.search_start(np.asarray(both_locked, dtype=float)) is None
+    s, _ = _lost_tracking(both_locked, FakeChain(None, None))
+    assert s.phase is Phase.STOPPED and _events(s) == [(Event.STOP, None, StopReason.TRACKING_LOST)]
+    passive = dataclasses.replace(PARAMS, active_isolation=False)
+    s, _ = _lost_tracking([JointStatus.PASSIVE, 0, 0, 0, 0, 0], FakeChain(4, JointStatus.PASSIVE), params=passive)
+    assert s.phase is Phase.STOPPED and _events(s) == [(Event.STOP, None, StopReason.TRACKING_LOST)]
+
+
+def test_a_search_starts_at_the_voted_joint_else_on_an_arm_without_a_known_fault():
+    status = np.array([JointStatus.PASSIVE, 0, 0, 0, 0, 0], dtype=float)
+    assert active_test.search_start(status) == 3
+    assert active_test.search_start(status, alarm_joint=5) == 5
+    assert active_test.search_start(status, alarm_joint=0) == 3  # a known fault is not searched again
+    locked = np.array([0, 0, 0, JointStatus.LOCKED, 0, 0], dtype=float)
+    assert active_test.search_start(locked) == 4  # arm 1 cannot move while arm 2 holds a lock
+
+
+def test_the_speed_watchdog_waits_while_every_brake_grips():
+    """A chain running away when tracking is lost: the search's first tick commands every brake (what a
+    stop would), so the watchdog lets the test begin; a joint still too fast once the test releases
+    joints is a safe stop."""
+    params = dataclasses.replace(PARAMS, velocity_limit=np.full(N, 6.0))
+    fast = np.array([0.0, 0.0, 0.0, 0.0, 7.0, 0.0])
+    s, ticks = _lost_tracking(
+        [JointStatus.PASSIVE, 0, 0, 0, 0, 0], FakeChain(4, JointStatus.PASSIVE), velocity=fast, params=params
+    )
+    assert s.phase is Phase.RECONFIGURED and _events(s)[2] == (Event.TEST, 4, TestOutcome.FOUND)
+    u = L.SupervisorInputs(3.0, np.full(2 * N, np.nan), Q0, fast, np.zeros(N))
+    testing = L.step(
+        L.initial_state(N, [0.03, 0.02, 0.1]),
+        dataclasses.replace(u, joint_faults=np.where(np.arange(2 * N) == 1, 2.9, np.nan), v=np.zeros(N)),
+        params,
+    )[0]
+    assert testing.phase is Phase.TESTING
+    stopped = L.step(testing, u, params)[0]  # the DRIVE tick releases joints: the watchdog acts
+    assert (
+        stopped.phase is Phase.STOPPED
+        and StopReason(read_transitions(stopped.transitions)[-1].reason) is StopReason.SPEED_LIMIT
+    )

@@ -94,7 +94,7 @@ def hedged(record: dict, before: float = math.inf) -> bool:
     return any(r.get("event") == "alarm" and r["time"] < before for r in record.get("reconfigurations") or [])
 
 
-BRAKING_EVENTS = ("alarm", "brake", "test", "stopped")
+BRAKING_EVENTS = ("alarm", "search", "brake", "test", "stopped")
 """``reconfigurations[].event`` after which every brake is (still) commanded; any other event releases."""
 
 

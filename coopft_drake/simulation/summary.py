@@ -234,6 +234,8 @@ def supervisor_transitions(transitions) -> list:
             entry |= {"controller": law, "fault": f"{kind} arm {j // 3 + 1} joint {j % 3 + 1}"}
         elif tr.event in (Event.BRAKE, Event.ALARM):  # an alarm (the hedge): every brake, then a test
             entry |= {"controller": "braking"}
+        elif tr.event is Event.SEARCH:  # lost tracking: every brake, then a test for a further fault
+            entry |= {"controller": "braking", "reason": tr.reason.label if tr.reason is not None else None}
         elif tr.event is Event.TEST:  # active isolation: the joint the test found, and whether it moved the fault
             entry |= {
                 "controller": "testing",

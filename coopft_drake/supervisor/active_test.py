@@ -21,6 +21,10 @@ applies the torque the supervisor commanded one tick earlier, the brakes follow 
    free-swinging one does neither: **FREE** (the test ends), else **HEALTHY** and the next joint is
    tested from 0.
 
+A test can also start with nothing declared: at the hedge's alarm (from the voted joint) or when the
+load's tracking is lost under a reconfigured law (from :func:`search_start`); its finding is then the
+supervisor's own declaration (:class:`~coopft_drake.supervisor.records.TestOrigin`).
+
 Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
 found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
 be faulty are skipped (their arm cannot be driven through them: the test assumes every other joint moves),
@@ -52,20 +56,38 @@ from coopft_drake.supervisor.checks import (
     mobility_direction,
     test_motion,
 )
-from coopft_drake.supervisor.records import ActiveTest, JointVerdict, TestStep, no_active_test
+from coopft_drake.supervisor.records import ActiveTest, JointVerdict, TestOrigin, TestStep, no_active_test
 
 ACTIVE_TEST_MOTION_BOUND = (1.0e-2, 0.03)
 """[m, rad] the stated bound on the load's motion during an active test, after its first STOP tick
 (module docstring; measured in docs/results.md)."""
 
 
-def new_test(joint: int, kind: int, time: float) -> np.ndarray:
-    """The ActiveTest record of a test that starts at ``time`` (STOP) after a declaration of ``joint``
-    (stacked index) of ``kind`` (JointStatus.PASSIVE: FSJF, LOCKED: LJF)."""
+def new_test(joint: int, kind: int, time: float, origin: TestOrigin = TestOrigin.DECLARATION) -> np.ndarray:
+    """The ActiveTest record of a test that starts at ``time`` (STOP) at ``joint`` (stacked index): after a
+    declaration of ``kind`` (JointStatus.PASSIVE: FSJF, LOCKED: LJF), or, with ``kind`` HEALTHY, after an
+    alarm or lost tracking (``origin``)."""
     test = ActiveTest(no_active_test())
     test.step, test.arm, test.joint, test.kind = float(TestStep.STOP), joint // 3, joint % 3, float(kind)
-    test.candidate, test.start = 0.0, float(time)
+    test.candidate, test.start, test.origin = 0.0, float(time), float(origin)
     return np.asarray(test)
+
+
+def test_origin(test) -> TestOrigin:
+    return TestOrigin(int(ActiveTest(np.asarray(test)).origin))
+
+
+def search_start(status, alarm_joint: int | None = None) -> int | None:
+    """Where a search for an undeclared fault (lost tracking under a reconfigured law) starts: the joint the
+    detector votes for (``alarm_joint``), else the first joint of an arm without a known fault, else the
+    first joint left; only joints still HEALTHY and :func:`testable`. None: nothing can be tested."""
+    n = len(status)
+    ok = [k for k in range(n) if int(status[k]) == JointStatus.HEALTHY and testable(k, status)]
+    if alarm_joint is not None and int(alarm_joint) in ok:
+        return int(alarm_joint)
+    faulty = {k // 3 for k in range(n) if int(status[k]) != JointStatus.HEALTHY}
+    clean = [k for k in ok if k // 3 not in faulty]
+    return (clean or ok or [None])[0]
 
 
 def declared_joint(test) -> int:

@@ -13,7 +13,11 @@ passive / locked joints the controller accounts for. Before every switch, and at
 passive joint is in the set, :func:`~coopft_drake.supervisor.checks.reconfiguration_problem` checks that
 the reconfigured law exists (n_a >= k = 3, at most one locked joint per arm, Q(q) of eq 21/22
 well-conditioned); under the reconfigured law the measured load must also stay near the replanned path.
-If not, the supervisor brakes every joint for the rest of the run (a safe stop) and records why.
+If not, the supervisor brakes every joint for the rest of the run (a safe stop) and records why. One
+exception: with active isolation, lost tracking first starts a search (Event.SEARCH): every brake grips
+and an active test looks among the joints not known faulty for a further fault no detector declared yet
+(a second free-swinging joint lets the load run away within the detector's d samples). A fault it finds
+is the supervisor's own declaration, as the hedge's is; when it finds none, the safe stop follows.
 
 With active isolation every FSJF or LJF declaration first goes through an active test
 (:mod:`coopft_drake.supervisor.active_test`): the brakes stop the chain, then each tested joint is tried
@@ -46,7 +50,15 @@ from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode
 from coopft_drake.control.trajectory import cubic_plan_from_state, encode_plan
 from coopft_drake.fdi.neural_decision import in_force
 from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, loop_closure_errors
-from coopft_drake.supervisor.active_test import advance, declared_joint, new_test, test_brakes, testable
+from coopft_drake.supervisor.active_test import (
+    advance,
+    declared_joint,
+    new_test,
+    search_start,
+    test_brakes,
+    test_origin,
+    testable,
+)
 from coopft_drake.supervisor.checks import (
     choose_strategy,
     reachable_goal_with_locked_joint,
@@ -55,9 +67,11 @@ from coopft_drake.supervisor.checks import (
 )
 from coopft_drake.supervisor.records import (
     TRANSITION_FIELDS,
+    ActiveTest,
     Event,
     StopReason,
     Strategy,
+    TestOrigin,
     TestOutcome,
     no_active_test,
 )
@@ -161,11 +175,15 @@ def step(state: SupervisorState, inputs: SupervisorInputs, params: SupervisorPar
 def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
     """The tick's decision (:func:`_decide_law`), then the speed watchdog: a chain still moving with a
     joint over its velocity limit is stopped, unless the tick stopped it already for a reason that says
-    more (link fault, tracking lost, too few actuated joints) or the strategy is ``none``."""
+    more (link fault, tracking lost, too few actuated joints), the decision commands every brake already
+    (braking, or the first tick of an active test: what a stop would command, and the test may still find
+    the cause) or the strategy is ``none``."""
     new = _decide_law(s, u, p)
-    if new.phase != Phase.STOPPED and p.strategy != "none" and over_speed(u.v, u.q, p):
-        return _stop(new, u.time, new.status, StopReason.SPEED_LIMIT)
-    return new
+    if new.phase == Phase.STOPPED or p.strategy == "none" or not over_speed(u.v, u.q, p):
+        return new
+    if bool(np.all(brake_command(new) > 0.5)):
+        return new
+    return _stop(new, u.time, new.status, StopReason.SPEED_LIMIT)
 
 
 def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
@@ -192,10 +210,18 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
             joint = int(u.alarm_joint)
             s = _record(s, u.time, Event.ALARM, joint, Strategy.BRAKE)
             s = _record(s, u.time, Event.BRAKE, joint, Strategy.BRAKE)
-            return dataclasses.replace(_mode(s, Phase.TESTING, s.status), test=new_test(joint, JointStatus.HEALTHY, u.time))
+            return dataclasses.replace(
+                _mode(s, Phase.TESTING, s.status), test=new_test(joint, JointStatus.HEALTHY, u.time, TestOrigin.ALARM)
+            )
         if s.phase == Phase.RECONFIGURED:
             reason = reconfiguration_problem(u.q, s.status, p.geometry) if np.any(s.status == JointStatus.PASSIVE) else None
             if reason is None and _tracking_lost(s, u, p):
+                start = search_start(s.status, u.alarm_joint) if p.active_isolation else None
+                if start is not None:  # a further fault no detector declared yet? brake and look for it
+                    s = _record(s, u.time, Event.SEARCH, start, Strategy.BRAKE, StopReason.TRACKING_LOST)
+                    s = _record(s, u.time, Event.BRAKE, start, Strategy.BRAKE)
+                    test = new_test(start, JointStatus.HEALTHY, u.time, TestOrigin.TRACKING)
+                    return dataclasses.replace(_mode(s, Phase.TESTING, s.status), test=test)
                 reason = StopReason.TRACKING_LOST
             if reason is not None:  # Q(q) changes as the chain moves; the tracking shows whether the law fits
                 return _stop(s, u.time, s.status, reason)
@@ -287,8 +313,9 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
         return s
     joint, kind = finding
     declared = declared_joint(test)
-    declared_kind = int(round(float(test[3])))
-    hedged = declared_kind == JointStatus.HEALTHY  # started by an alarm: nothing was declared
+    declared_kind = int(round(float(ActiveTest(np.asarray(test)).kind)))
+    origin = test_origin(test)
+    hedged = origin is not TestOrigin.DECLARATION  # started by an alarm or lost tracking: nothing was declared
     if hedged:
         outcome = TestOutcome.NO_FAULT if joint is None else TestOutcome.FOUND
     else:
@@ -296,6 +323,8 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
     s = _record(s, u.time, Event.TEST, declared if joint is None else joint, Strategy.BRAKE, outcome)
     s = dataclasses.replace(s, test=no_active_test(), test_q=np.zeros(len(s.status)))
     status = s.status.copy()
+    if joint is None and origin is TestOrigin.TRACKING:  # no further fault: the law itself does not fit
+        return _stop(s, u.time, status, StopReason.TRACKING_LOST)
     if joint is None:  # a false alarm: the law in force before (fault-free, or the one of earlier faults), from rest
         phase = Phase.RECONFIGURED if np.any(status != JointStatus.HEALTHY) else Phase.NORMAL
         s = _record(_mode(s, phase, status), u.time, Event.CANCEL, declared, Strategy.BRAKE)

@@ -34,6 +34,11 @@ class Event(IntEnum):
     ALARM = 8
     """The hedge (``hedge: true``): the FSJF/LJF detector's first anomalous vote, before any declaration;
     every brake on and an active test that starts at the voted joint (``joint``)."""
+    SEARCH = 9
+    """Load tracking lost under a reconfigured law (``reason``: StopReason.TRACKING_LOST), with active
+    isolation on: every brake on and an active test that searches the joints not known faulty for a
+    further fault, starting at ``joint``. A fault it finds is the supervisor's own declaration
+    (TestOutcome.FOUND); when it finds none, the safe stop for the lost tracking follows."""
 
     @property
     def label(self) -> str:
@@ -99,8 +104,8 @@ class TestOutcome(IntEnum):
     NO_FAULT = 5
     """Every tested joint is healthy: the declaration is a false alarm (an Event.CANCEL follows)."""
     FOUND = 6
-    """A test started by an alarm (Event.ALARM, no declaration) found the fault: joint and kind are the
-    test's."""
+    """A test started by an alarm (Event.ALARM) or by lost tracking (Event.SEARCH), with nothing
+    declared, found the fault: joint and kind are the test's."""
 
     @property
     def label(self) -> str:
@@ -116,6 +121,20 @@ _OUTCOME_TEXT = {
     TestOutcome.NO_FAULT: "no fault found",
     TestOutcome.FOUND: "found",
 }
+
+
+class TestOrigin(IntEnum):
+    """``ActiveTest.origin``: what started an active isolation test."""
+
+    __test__ = False
+
+    DECLARATION = 0
+    """The FSJF/LJF detector's declaration: the test confirms or corrects it."""
+    ALARM = 1
+    """The hedge's alarm (Event.ALARM): nothing declared; a fault found is the supervisor's own."""
+    TRACKING = 2
+    """Lost tracking under a reconfigured law (Event.SEARCH): nothing declared; a fault found is the
+    supervisor's own, none found ends in a safe stop."""
 
 
 class JointVerdict(IntEnum):
@@ -162,19 +181,19 @@ TRANSITIONS_SIZE = MAX_EVENTS * TRANSITION_FIELDS
 
 ActiveTest = namedview(
     "ActiveTest",
-    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz"],
+    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz", "origin"],
 )
 """The active isolation test in progress: [TestStep of the joint under test (NaN: no test), declared arm,
 declared joint of that arm (0-2), declared kind (a JointStatus: PASSIVE for an FSJF, LOCKED for an LJF,
-HEALTHY for a test started by an alarm, which has no declared kind),
-position of the joint under test in the test order (coopft_drake.supervisor.active_test.test_order),
-time the test started [s], baseline wrist wrench of the tested joint's arm (world axes)]."""
+HEALTHY for a test nothing declared: started by an alarm or by lost tracking), position of the joint
+under test in the test order (coopft_drake.supervisor.active_test.test_order), time the test started [s],
+baseline wrist wrench of the tested joint's arm (world axes), what started the test (a TestOrigin)]."""
 ACTIVE_TEST_SIZE = len(ActiveTest.get_fields())
 
 
 def no_active_test() -> np.ndarray:
     """The ActiveTest vector of "no test running"."""
-    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0])
+    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, float(TestOrigin.DECLARATION)])
 
 
 Progress = namedview("Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta", "hedge_after"])
