@@ -173,3 +173,28 @@ def test_a_fault_set_no_law_fits_ends_in_a_logged_safe_stop_with_every_output(tm
     assert summary["completed"] and not summary["diverged"]
     for name in ("summary.json", "log.npz", "log.parquet", "transitions.parquet", "scenario.yaml"):
         assert (tmp_path / name).is_file(), name
+
+
+def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stopped(tmp_path):
+    """evaluation.fault_motion on a small multi campaign: one row per run whose fault of the rank is of the
+    kind, with the campaign's own per-rank outcome and the motion of the run without that fault (the
+    earlier fault kept); a bad option exits 2."""
+    import json
+
+    from coopft_drake.evaluation import fault_motion as FM
+    from coopft_drake.evaluation.table1 import evaluate
+
+    out = tmp_path / "multi"
+    evaluate(out, sets=(1,), protocol="multi", runs_per_class=1, fault_free=0, duration=3.0, split="validation", workers=1)
+    records = [json.loads(p.read_text())["record"] for p in sorted((out / "runs" / "set1").glob("run*.json"))]
+    second_ljf = [r for r in records if r["faults"][1]["kind"] == "LJF"]
+    rows = FM.fault_motion(out, "LJF", 1, rank=1, window=3.0)
+    assert len(rows) == len(second_ljf) > 0
+    for (detected, isolated, motion), r in zip(rows, second_ljf, strict=True):
+        o = MC.rank_outcome(r, 1)
+        assert (detected, isolated) == (o["detected"], o["isolated"]) and 0.0 <= motion < 1.0
+    first_fsjf = [r for r in records if r["faults"][0]["kind"] == "FSJF"]
+    assert len(FM.fault_motion(out, "FSJF", 1, rank=0)) == len(first_fsjf)
+    with pytest.raises(SystemExit) as e:
+        FM.main([str(out), "LJF", "--sets", "one"])
+    assert e.value.code == 2

@@ -1,10 +1,14 @@
 """How observable each campaign fault was: the motion its joint would have made without the fault.
 
-For every FSJF or LJF run of a finished campaign (set 1), the run is simulated again without its fault,
-and the peak-to-peak true angle of the faulty joint over [onset, onset + WINDOW] is binned against
-whether the campaign detected and isolated the fault. A locked joint that the plan would barely have
-moved changes nothing the sensors can see. Run:
-``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR LJF`` (DIR: a `coopft evaluate` output).
+For every FSJF or LJF run of a finished campaign, the run is simulated again without its fault, and the
+peak-to-peak true angle of the faulty joint over [onset, onset + window] is binned against whether the
+campaign detected and isolated the fault. A locked joint that the plan would barely have moved changes
+nothing the sensors can see. Protocol ``multi``: the fault of the given rank (``--rank second``) is the
+one left out; the earlier fault stays, with the run's detectors and supervisor (its reconfiguration is
+part of the motion), and detection and isolation are counted per rank
+(:func:`coopft_drake.evaluation.multi_counting.rank_outcome`). Run:
+``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR LJF [--sets 1,2,3] [--rank second]
+[--window S]`` (DIR: a `coopft evaluate` output).
 """
 
 import argparse
@@ -23,8 +27,10 @@ BINS = (0.0, 0.005, 0.02, 0.05, float("inf"))
 """[rad] bin edges of that motion."""
 
 
-def fault_motion(campaign_dir, kind: str, set_id: int = 1) -> list:
-    """[(detected, isolated, motion rad)] for the ``kind`` runs of set ``set_id`` of a campaign."""
+def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW) -> list:
+    """[(detected, isolated, motion rad)] for the runs of set ``set_id`` of a campaign whose fault of rank
+    ``rank`` (0: the first or only one) is of ``kind``."""
+    from coopft_drake.evaluation.multi_counting import rank_outcome
     from coopft_drake.simulation.run import simulate
 
     d = Path(campaign_dir)
@@ -42,15 +48,25 @@ def fault_motion(campaign_dir, kind: str, set_id: int = 1) -> list:
     )
     rows = []
     for job in runs:
-        if job.spec.fault is None or job.spec.fault[0] != kind:
+        spec = job.spec
+        faults = [] if spec.fault is None else [spec.fault, *spec.more_faults]
+        if len(faults) <= rank or faults[rank][0] != kind:
             continue
         record = json.loads((d / "runs" / f"set{job.set_id}" / f"run{job.run:04d}.json").read_text())["record"]
-        scenario = job.spec.scenario(detector="none")
-        onset, idx = scenario.faults[0].onset, job.spec.fault[1]
-        log = simulate(dataclasses.replace(scenario, faults=[]), progress=False).log
+        if rank == 0:
+            scenario = spec.scenario(detector="none")
+            kept = []
+            outcome = (first_after_onset(record) is not None, is_isolated(record))
+        else:  # the earlier faults and their handling stay
+            scenario = spec.scenario(detector="auto")
+            kept = [f for f in scenario.faults if (f.kind, f.onset) != (kind, faults[rank][2])]
+            o = rank_outcome(record, rank)
+            outcome = (o["detected"], o["isolated"])
+        onset, idx = faults[rank][2], faults[rank][1]
+        log = simulate(dataclasses.replace(scenario, faults=kept), progress=False).log
         t, q = log["true_time"], log["q_true"][:, idx]
-        sel = (t >= onset) & (t <= onset + WINDOW)
-        rows.append((first_after_onset(record) is not None, is_isolated(record), float(np.ptp(q[sel]))))
+        sel = (t >= onset) & (t <= onset + window)
+        rows.append((*outcome, float(np.ptp(q[sel]))))
     return rows
 
 
@@ -58,15 +74,26 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("campaign_dir")
     ap.add_argument("kind", choices=("FSJF", "LJF"))
+    ap.add_argument("--sets", default="1", help="comma-separated set numbers (default 1)")
+    ap.add_argument("--rank", choices=("first", "second"), default="first", help="the fault's rank (protocol multi)")
+    ap.add_argument("--window", type=float, default=WINDOW, help=f"[s] after the onset (default {WINDOW:g})")
     args = ap.parse_args(argv)
-    rows = np.array(fault_motion(args.campaign_dir, args.kind), dtype=float).reshape(-1, 3)
-    print(f"{args.kind}: {len(rows)} runs of set 1")
+    try:
+        sets = [int(x) for x in args.sets.split(",")]
+    except ValueError:
+        ap.error(f"--sets {args.sets!r}: comma-separated set numbers (e.g. 1,2,3)")
+    if not args.window > 0.0:
+        ap.error(f"--window {args.window}: a positive number of seconds")
+    rank = ("first", "second").index(args.rank)
+    rows = [r for s in sets for r in fault_motion(args.campaign_dir, args.kind, s, rank, args.window)]
+    rows = np.array(rows, dtype=float).reshape(-1, 3)
+    print(f"{args.kind} ({args.rank} fault): {len(rows)} runs of sets {args.sets}")
     for lo, hi in zip(BINS[:-1], BINS[1:], strict=True):
         m = (rows[:, 2] >= lo) & (rows[:, 2] < hi)
         if m.any():
             print(
-                f"  fault-free motion over {WINDOW:g} s after the onset in [{lo:g}, {hi:g}) rad: {int(m.sum())} runs, "
-                f"detected {rows[m, 0].mean():.2f}, isolated {rows[m, 1].mean():.2f}"
+                f"  fault-free motion over {args.window:g} s after the onset in [{lo:g}, {hi:g}) rad: {int(m.sum())} "
+                f"runs, detected {rows[m, 0].mean():.2f}, isolated {rows[m, 1].mean():.2f}"
             )
 
 
