@@ -483,3 +483,31 @@ def test_the_speed_watchdog_waits_while_every_brake_grips():
         stopped.phase is Phase.STOPPED
         and StopReason(read_transitions(stopped.transitions)[-1].reason) is StopReason.SPEED_LIMIT
     )
+
+
+@pytest.mark.parametrize(
+    "declared, declared_kind, truth, kind",
+    [
+        (2, JointStatus.PASSIVE, 0, JointStatus.PASSIVE),  # re-isolated
+        (1, JointStatus.PASSIVE, 1, JointStatus.LOCKED),  # kind corrected
+        (5, JointStatus.PASSIVE, 3, JointStatus.LOCKED),  # both
+    ],
+)
+def test_a_corrected_declaration_is_published_as_the_supervisors_own_and_the_declared_column_withdrawn(
+    declared, declared_kind, truth, kind
+):
+    """The detector then masks the right arm and predicts with the MLP of the law that runs; a later
+    declaration of a joint the test found healthy is acted on again."""
+    s, _, ticks = run_test(declared, declared_kind, truth, kind)
+    t_end = 1.05 + 0.05 * ticks
+    col = lambda j, k: j + (N if k == JointStatus.LOCKED else 0)  # noqa: E731
+    assert list(np.flatnonzero(np.isfinite(s.found))) == [col(truth, kind)] and s.found[col(truth, kind)] == pytest.approx(
+        t_end
+    )
+    assert list(np.flatnonzero(np.isfinite(s.cancelled))) == [col(declared, declared_kind)]
+    assert s.handled[truth] == 1.0 and s.handled[declared] == (1.0 if truth == declared else 0.0)
+
+
+def test_a_confirmed_declaration_publishes_nothing_more():
+    s, _, _ = run_test(2, JointStatus.PASSIVE, 2, JointStatus.PASSIVE)
+    assert np.all(np.isnan(s.found)) and np.all(np.isnan(s.cancelled))

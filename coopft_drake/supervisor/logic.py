@@ -24,7 +24,9 @@ With active isolation every FSJF or LJF declaration first goes through an active
 in a one-degree-of-freedom configuration, driven by the other arms (a locked joint does not move) and by
 its own torque (a free-swinging one does nothing). The test confirms or corrects the kind, arm and joint
 (Event.TEST with a TestOutcome), then the supervisor switches with what it found (passive law for an
-FSJF, locked law for an LJF) and replans from rest; when every joint is healthy it cancels the
+FSJF, locked law for an LJF) and replans from rest; a corrected declaration is withdrawn (``cancelled``)
+and the fault found published in its place (``found``), so that the detector masks the right arm and
+predicts with the MLP of the law that runs; when every joint is healthy it cancels the
 declaration (Event.CANCEL: a false alarm, ``cancelled``: the ``joint_faults_cancelled`` output, which
 the detector withdraws) and resumes the law in force before (the fault-free one, or that of faults
 handled earlier), replanned from rest. Declarations that arrive during a test wait for its end.
@@ -335,13 +337,16 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
             handled[declared] = 0.0
             s = dataclasses.replace(s, cancelled=cancelled, handled=handled)
         return _replan(s, u, p, s.goal, zero_velocity=True)
-    handled = s.handled.copy()
+    n = len(status)
+    handled, found, cancelled = s.handled.copy(), s.found.copy(), s.cancelled.copy()
+    corrected = not hedged and (joint, kind) != (declared, declared_kind)
+    if hedged or corrected:  # the supervisor's own declaration (a corrected one replaces the detector's)
+        found[joint + (n if kind == JointStatus.LOCKED else 0)] = u.time
+    if corrected:  # the declared column is withdrawn; a later declaration of a joint found healthy counts again
+        cancelled[declared + (n if declared_kind == JointStatus.LOCKED else 0)] = u.time
+        handled[declared] = 0.0
     handled[joint] = 1.0
-    s = dataclasses.replace(s, handled=handled)
-    if hedged:  # the supervisor's own declaration
-        found = s.found.copy()
-        found[joint + (len(status) if kind == JointStatus.LOCKED else 0)] = u.time
-        s = dataclasses.replace(s, found=found)
+    s = dataclasses.replace(s, handled=handled, found=found, cancelled=cancelled)
     status[joint] = kind
     reason = reconfiguration_problem(u.q, status, p.geometry)
     if reason is not None:

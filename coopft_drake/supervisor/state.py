@@ -26,10 +26,12 @@ class SupervisorState:
         goal: (3,) the load pose the load is sent to now.
         transitions: (MAX_EVENTS * TRANSITION_FIELDS,) TransitionRow records, NaN rows unused.
         transition_count: transitions so far (those beyond MAX_EVENTS are not stored).
-        found: (2n,) [s] per joint, when a hedge's test found it faulty (FSJF first, LJF next; NaN: not).
+        found: (2n,) [s] per joint, when a test found it faulty where the detector had not declared it
+            (FSJF first, LJF next; NaN: not): a hedge's or a search's finding, or the fault a test found
+            instead of the declared one.
         cancelled: (2n,) [s] per FSJF/LJF column, when a test found every joint healthy after the
-            detector's declaration there (NaN: never): the detector withdraws it, and only a declaration
-            made after that time is acted on.
+            detector's declaration there, or another fault than the declared one (NaN: never): the
+            detector withdraws it, and only a declaration made after that time is acted on.
         hedge_after: [s] alarms start no test before this time (HEDGE_COOLDOWN after a cancelled one).
     """
 
