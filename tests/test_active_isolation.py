@@ -463,8 +463,8 @@ def test_a_search_starts_at_the_voted_joint_else_on_an_arm_without_a_known_fault
 
 def test_the_speed_watchdog_waits_while_every_brake_grips():
     """A chain running away when tracking is lost: the search's first tick commands every brake (what a
-    stop would), so the watchdog lets the test begin; a joint still too fast once the test releases
-    joints is a safe stop."""
+    stop would), and the speed read in the tick after covers the interval the brakes gripped in, so the
+    watchdog lets the test begin; a joint still too fast after a tick with joints released is a safe stop."""
     params = dataclasses.replace(PARAMS, velocity_limit=np.full(N, 6.0))
     fast = np.array([0.0, 0.0, 0.0, 0.0, 7.0, 0.0])
     s, ticks = _lost_tracking(
@@ -478,7 +478,9 @@ def test_the_speed_watchdog_waits_while_every_brake_grips():
         params,
     )[0]
     assert testing.phase is Phase.TESTING
-    stopped = L.step(testing, u, params)[0]  # the DRIVE tick releases joints: the watchdog acts
+    driving = L.step(testing, u, params)[0]  # the reading covers the STOP tick
+    assert driving.phase is Phase.TESTING
+    stopped = L.step(driving, dataclasses.replace(u, time=3.05), params)[0]  # joints were released: it acts
     assert (
         stopped.phase is Phase.STOPPED
         and StopReason(read_transitions(stopped.transitions)[-1].reason) is StopReason.SPEED_LIMIT

@@ -1,5 +1,7 @@
 """Supervisor (issue 6): switching, brakes, several faults, safe stops; the controller's brake phase."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -405,15 +407,18 @@ def test_the_leaf_systems_quiet_tick_still_watches_the_speed():
 
 
 def test_the_speed_watchdog_stops_a_test_and_yields_to_a_link_fault():
-    """Over the limit during an active test the chain is stopped too; a link fault in the same tick is
-    the reason recorded (the tick's own decision comes first)."""
+    """Over the limit during an active test the chain is stopped too, once the speed read covers an
+    interval in which not every brake was commanded (the test's first STOP is what a stop would command);
+    a link fault in the same tick is the reason recorded (the tick's own decision comes first)."""
     params = L.SupervisorParams(G, nominal_end=3.0, strategy="auto", active_isolation=True, velocity_limit=np.full(6, 6.0))
     s0 = L.initial_state(6, [0.03, 0.02, 0.1])
     testing = L.step(s0, _inputs(1.05, {4: 1.0}), params)[0]
     assert testing.phase is Phase.TESTING
     fast = np.array([7.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     u = L.SupervisorInputs(1.1, _inputs(1.1, {4: 1.0}).joint_faults, Q0, fast, wrist_wrench=np.zeros(6))
-    stopped = L.step(testing, u, params)[0]
+    driving = L.step(testing, u, params)[0]  # the reading covers the STOP tick: the test goes on
+    assert driving.phase is Phase.TESTING and not np.all(L.brake_command(driving) == 1.0)
+    stopped = L.step(driving, dataclasses.replace(u, time=1.15), params)[0]
     assert stopped.phase is Phase.STOPPED and StopReason(_rows(stopped)[-1].reason) is StopReason.SPEED_LIMIT
     assert np.all(stopped.test_torque == 0.0)
     u = L.SupervisorInputs(1.1, np.full(12, np.nan), Q0, fast, link_fault=True)

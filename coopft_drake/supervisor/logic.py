@@ -177,13 +177,14 @@ def step(state: SupervisorState, inputs: SupervisorInputs, params: SupervisorPar
 def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
     """The tick's decision (:func:`_decide_law`), then the speed watchdog: a chain still moving with a
     joint over its velocity limit is stopped, unless the tick stopped it already for a reason that says
-    more (link fault, tracking lost, too few actuated joints), the decision commands every brake already
-    (braking, or the first tick of an active test: what a stop would command, and the test may still find
-    the cause) or the strategy is ``none``."""
+    more (link fault, tracking lost, too few actuated joints), the strategy is ``none``, or every brake is
+    commanded now or was in the tick before: braking, or the start of an active test, is what a stop
+    would command, the test may still find the cause, and the speed read in the tick after covers the
+    interval in which the brakes gripped."""
     new = _decide_law(s, u, p)
     if new.phase == Phase.STOPPED or p.strategy == "none" or not over_speed(u.v, u.q, p):
         return new
-    if bool(np.all(brake_command(new) > 0.5)):
+    if bool(np.all(brake_command(new) > 0.5)) or bool(np.all(brake_command(s) > 0.5)):
         return new
     return _stop(new, u.time, new.status, StopReason.SPEED_LIMIT)
 
