@@ -198,3 +198,25 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
     with pytest.raises(SystemExit) as e:
         FM.main([str(out), "LJF", "--sets", "one"])
     assert e.value.code == 2
+
+
+def test_three_faults_in_one_run_are_handled_in_turn():
+    """FSJF arm 1 joint 1, then a JPF on arm 2, then a second free joint on arm 2: the first is declared,
+    tested and the passive law takes it; the JPF's reading is estimated under that law; the second free
+    joint runs the load off its path before the detector's d samples, the search brakes and finds it, and
+    the law takes both. The load still ends at its goal."""
+    sc = load_scenario(
+        overrides=[
+            "{duration: 6.0, trajectory: {goal: [0.03, 0.02, 0.1], duration: 4.0}}",
+            "faults: [{kind: FSJF, arm: 1, joint: 1, onset: 1.0},"
+            " {kind: JPF, arm: 2, joint: 2, onset: 1.8, mode: bias, magnitude: 0.2},"
+            " {kind: FSJF, arm: 2, joint: 3, onset: 2.6}]",
+        ]
+    )
+    s = simulate(sc, progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("FSJF", 1, 1), ("JPF", 2, 2), ("FSJF", 2, 3)]
+    rec = [(r.get("event"), r["controller"], r.get("fault")) for r in s["reconfigurations"]]
+    assert (None, "passive", "JPF arm 2 joint 2") in rec  # the substitution under the law in force
+    assert ("search", "braking", None) in rec and rec[-1] == ("passive", "passive", "FSJF arm 2 joint 3")
+    assert s["safe_stop"] is None and not s["diverged"]
+    assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02

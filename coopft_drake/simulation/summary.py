@@ -317,6 +317,12 @@ def fault_fields(s: Scenario, data: dict, *, truth: bool = True) -> dict:
     ]
     reconfigurations += supervisor_transitions(data.get("transitions"))
     reconfigurations.sort(key=lambda r: r["time"])
+    law = "fault_free"  # a substituted reading leaves the law in force (e.g. the passive law of an earlier FSJF)
+    for r in reconfigurations:
+        if r["strategy"] == "estimated_reading":
+            r["controller"] = law
+        else:
+            law = r["controller"]
     out = {
         "faults_injected": injected,
         "detections": detections,
