@@ -437,7 +437,7 @@ def test_lost_tracking_under_a_reconfigured_law_searches_for_a_second_free_joint
 
 def test_a_search_that_finds_no_fault_ends_in_the_safe_stop_for_lost_tracking():
     s, ticks = _lost_tracking([JointStatus.PASSIVE, 0, 0, 0, 0, 0], FakeChain(None, None))
-    assert s.phase is Phase.STOPPED and ticks == 18  # the three joints of arm 2 tested
+    assert s.phase is Phase.STOPPED and ticks == 30  # arm 2's three joints, then arm 1's two healthy ones
     assert _events(s)[-2:] == [(Event.TEST, 3, TestOutcome.NO_FAULT), (Event.STOP, None, StopReason.TRACKING_LOST)]
     assert np.all(np.isnan(s.found)) and np.all(np.isnan(s.cancelled))
 
@@ -513,3 +513,14 @@ def test_a_corrected_declaration_is_published_as_the_supervisors_own_and_the_dec
 def test_a_confirmed_declaration_publishes_nothing_more():
     s, _, _ = run_test(2, JointStatus.PASSIVE, 2, JointStatus.PASSIVE)
     assert np.all(np.isnan(s.found)) and np.all(np.isnan(s.cancelled))
+
+
+def test_a_search_also_tests_the_arm_with_a_known_fault():
+    """A second free joint on the arm of the first (FSJF arm 1 joint 1 known, arm 1 joint 2 free): the
+    detector masks that arm, so only the search can find it, after arm 2's healthy joints."""
+    status = [JointStatus.PASSIVE, 0, 0, 0, 0, 0]
+    assert active_test.test_order(3, np.asarray(status, dtype=float), every_arm=True) == [3, 4, 5, 1, 2]
+    assert active_test.test_order(3, np.asarray(status, dtype=float)) == [3, 4, 5]
+    s, ticks = _lost_tracking(status, FakeChain(1, JointStatus.PASSIVE))
+    assert _events(s)[-2:] == [(Event.TEST, 1, TestOutcome.FOUND), (Event.PASSIVE, 1, None)]
+    assert ticks == 4 * 6 and list(s.status) == [JointStatus.PASSIVE, JointStatus.PASSIVE, 0, 0, 0, 0]

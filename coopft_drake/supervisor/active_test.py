@@ -104,23 +104,31 @@ def testable(joint: int, status) -> bool:
     return not any(int(st) == JointStatus.LOCKED for k, st in enumerate(status) if k // 3 != a)
 
 
-def test_order(declared: int, status) -> list:
+def test_order(declared: int, status, every_arm: bool = False) -> list:
     """The joints to test, in order: ``declared``, the other joints of its arm, then the joints of the
-    other arms without a known fault (only those still HEALTHY in ``status`` and :func:`testable`). An arm
-    with a known fault is left out: the detector shows it to its classifier as normal, so a declaration
-    elsewhere carries no evidence about it."""
+    other arms without a known fault, and with ``every_arm`` (a search on lost tracking) those of the arms
+    with one after them (only joints still HEALTHY in ``status`` and :func:`testable`). After a
+    declaration an arm with a known fault is left out: the detector shows it to its classifier as normal,
+    so a declaration elsewhere carries no evidence about it; a search has no evidence to go by."""
     n = len(status)
     a = declared // 3
     faulty = {k // 3 for k in range(n) if int(status[k]) != JointStatus.HEALTHY}
     order = [declared] + [3 * a + k for k in range(3) if 3 * a + k != declared]
     order += [k for k in range(n) if k // 3 != a and k // 3 not in faulty]
+    if every_arm:
+        order += [k for k in range(n) if k // 3 != a and k // 3 in faulty]
     return [k for k in order if status[k] == JointStatus.HEALTHY and testable(k, status)]
+
+
+def _order(test, status) -> list:
+    """:func:`test_order` of a running test (every arm for a search)."""
+    return test_order(declared_joint(test), status, every_arm=test_origin(test) is TestOrigin.TRACKING)
 
 
 def tested_joint(test, status) -> int:
     """The stacked index of the joint under test."""
     t = ActiveTest(np.asarray(test))
-    return test_order(declared_joint(test), status)[int(t.candidate)]
+    return _order(test, status)[int(t.candidate)]
 
 
 def push_sign(test) -> float:
@@ -173,7 +181,7 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
         response = joint_response(_arm_jacobian(q, k // 3, geometry), k % 3, wrench(k // 3) - t[6:9], tau_k)
         if joint_verdict(np.inf, moved, response) is JointVerdict.FREE:
             return np.asarray(t), baseline_q, torque, (k, JointStatus.PASSIVE)
-        if int(t.candidate) + 1 >= len(test_order(declared_joint(test), status)):
+        if int(t.candidate) + 1 >= len(_order(test, status)):
             return np.asarray(t), baseline_q, torque, (None, None)
         t.candidate, t.step = t.candidate + 1, float(TestStep.STOP)
         return np.asarray(t), baseline_q, torque, None
