@@ -524,3 +524,27 @@ def test_a_search_also_tests_the_arm_with_a_known_fault():
     s, ticks = _lost_tracking(status, FakeChain(1, JointStatus.PASSIVE))
     assert _events(s)[-2:] == [(Event.TEST, 1, TestOutcome.FOUND), (Event.PASSIVE, 1, None)]
     assert ticks == 4 * 6 and list(s.status) == [JointStatus.PASSIVE, JointStatus.PASSIVE, 0, 0, 0, 0]
+
+
+def test_a_search_withdraws_the_other_kind_the_detector_declared_for_the_found_joint_meanwhile():
+    """The detector declares FSJF arm 2 joint 2 while a search runs, and the search finds that joint
+    locked: the FSJF column is withdrawn (the supervisor published the LJF)."""
+    from coopft_drake.control.trajectory import cubic_plan_from_state
+
+    status = np.array([JointStatus.PASSIVE, 0, 0, 0, 0, 0], dtype=float)
+    chain = FakeChain(4, JointStatus.LOCKED)
+    x = chain_kinematics(Q0, G).load_pose()
+    plan = cubic_plan_from_state(x + [0.04, 0.0, 0.0], np.zeros(3), x + [0.04, 0.0, 0.0], 1.5, 1.9)
+    s = dataclasses.replace(
+        L.initial_state(N, [0.03, 0.02, 0.1]), phase=Phase.RECONFIGURED, status=status, handled=(status != 0) * 1.0, plan=plan
+    )
+    for k in range(40):
+        faults = np.full(2 * N, np.nan)
+        if k >= 2:
+            faults[4] = 2.1  # FSJF arm 2 joint 2, declared during the search
+        s, out = L.step(s, L.SupervisorInputs(2.0 + 0.05 * k, faults, chain.q, np.zeros(N), chain.wrist()), PARAMS)
+        chain.advance(out.joint_brake_commanded, out.controller_mode[1 + N :])
+        if k > 0 and s.phase is not Phase.TESTING:
+            break
+    assert s.status[4] == JointStatus.LOCKED and np.isfinite(s.found[N + 4])
+    assert np.isfinite(s.cancelled[4]) and np.isnan(np.delete(s.cancelled, 4)).all()

@@ -152,6 +152,16 @@ def test_hedges_and_the_first_brake_are_counted():
     assert counting.time_to_first_brake(found) == pytest.approx(0.1)
     assert counting.time_to_first_brake(early) == 0.0  # the alarm's test was still braking at the onset
     assert counting.time_to_first_brake(quiet) is None
+    searched = _with(  # reconfigured before the onset (a known fault), then a search on lost tracking
+        rec("FSJF", 2, 2, 2.0, [(2.6, "FSJF", 2, 2)]),
+        [
+            {"time": 0.0, "event": "passive", "controller": "passive", "fault": "FSJF arm 1 joint 1"},
+            {"time": 2.3, "event": "search", "controller": "braking"},
+            {"time": 2.3, "event": "brake", "controller": "braking"},
+            {"time": 2.6, "event": "test", "controller": "testing", "outcome": "found"},
+        ],
+    )
+    assert counting.time_to_first_brake(searched) == pytest.approx(0.3)
     t = counting.set_table([found, early, declared, quiet, rec(None)])
     assert (t["hedges_fault_free"], t["hedges_before_onset"], t["false_alarms"]) == (1, 1, 0)
     assert t["mean_time_to_first_brake"] == pytest.approx((0.1 + 0.0 + 0.35) / 3)

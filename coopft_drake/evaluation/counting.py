@@ -111,7 +111,7 @@ def time_to_first_brake(record: dict) -> float | None:
         if r["time"] >= t0:
             if braked:
                 return 0.0
-            if r.get("event") in ("alarm", "brake"):
+            if r.get("event") in ("alarm", "search", "brake"):
                 return r["time"] - f["onset"]
         braked = r.get("event") in BRAKING_EVENTS
     return 0.0 if braked else None

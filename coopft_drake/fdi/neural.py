@@ -68,15 +68,17 @@ class ActuatorFdiSystem(LeafSystem):
     estimates) and each of this detector's own declarations.
 
     The optional ``joint_faults_cancelled`` input (the supervisor's: per column, when its active test
-    found every joint healthy after this detector's declaration there) withdraws those declarations:
+    found every joint healthy after this detector's declaration there, or another fault than the
+    declared one) withdraws those declarations:
     they stay in ``joint_faults`` (the record of what was declared, which the summary reads) but no
     longer mask their arm, count towards ``max_faults`` or select a mode MLP, and a cancelled column is
     not declared again nor alarmed on (the joint's other kind and the arm's other joints can be).
     ``joint_faults_in_force`` is ``joint_faults`` without them: what the kinematic FDI takes as the
     faulty joints.
 
-    The optional ``joint_faults_found`` input (the supervisor's: faults its hedge's active tests found,
-    the ``joint_faults`` layout) is adopted: at the next tick those faults are in ``joint_faults`` with
+    The optional ``joint_faults_found`` input (the supervisor's: faults its active tests found where
+    nothing was declared, those of the hedge and of a search on lost tracking, and the corrections of
+    declarations; the ``joint_faults`` layout) is adopted: at the next tick those faults are in ``joint_faults`` with
     the time the test found them, as if declared here (masked, counted towards ``max_faults``, and seen
     by everything that reads the declarations)."""
 
@@ -342,9 +344,8 @@ class NeuralFDI(ActuatorFdiSystem):
     def _arm_modes(self, context) -> dict:
         """arm -> (MLP, residual scale) of the mode it works in: the earliest declared fault (own
         declaration, adopted finding or known fault) of another arm for which the model has a mode MLP;
-        arms without one use their fault-free MLP; a declaration the supervisor cancelled selects none.
-        (The detector's own declaration stands where the supervisor's active test corrected its kind or
-        joint: the mode may then be that of a law that is not running.)"""
+        arms without one use their fault-free MLP; a declaration the supervisor cancelled (found healthy, or
+        corrected by its test: the correction is then adopted as a finding) selects none."""
         faults = self._active(context, context.get_discrete_state(self._faults).value())
         declared = sorted((t, c) for c, t in enumerate(faults) if np.isfinite(t))
         chosen = {}

@@ -85,7 +85,13 @@ def log_columns(num_arms: int) -> list:
 
 TRANSITION_COLUMNS = (
     Column("time", "s", "time of the transition"),
-    Column("event", "", "what happened (passive, locked, brake, release, test, stopped)", "string"),
+    Column(
+        "event",
+        "",
+        "what happened (passive, locked, brake, release, test, cancelled, stopped; alarm with the hedge;"
+        " search on lost tracking)",
+        "string",
+    ),
     Column("controller", "", "the law in force afterwards", "string"),
     Column("strategy", "", "replanning strategy of a joint-fault reaction", "string"),
     Column("fault", "", "the fault acted on, e.g. 'FSJF arm 1 joint 1'", "string"),

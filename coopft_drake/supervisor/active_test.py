@@ -28,9 +28,10 @@ supervisor's own declaration (:class:`~coopft_drake.supervisor.records.TestOrigi
 Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
 found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
 be faulty are skipped (their arm cannot be driven through them: the test assumes every other joint moves),
-and so are the other joints of their arm (the detector masks that arm, so a later declaration says nothing
-about it) and the joints of an arm whose configuration a known locked joint of another arm leaves without
-a free motion (:func:`testable`; the supervisor takes a declaration of such a joint as it is, untested).
+and so are, after a declaration, the other joints of their arm (the detector masks that arm, so a later
+declaration says nothing about it; a search tests them last, :func:`test_order`) and the joints of an arm
+whose configuration a known locked joint of another arm leaves without a free motion (:func:`testable`;
+the supervisor takes a declaration of such a joint as it is, untested).
 
 Bounds: the drive is at most DRIVE_TORQUE (10 % of the effort limits) per joint of the other arms, the
 pulse at most TEST_TORQUE (20 %) on the tested joint, each for one tick; the chain is braked before and
@@ -79,8 +80,9 @@ def test_origin(test) -> TestOrigin:
 
 def search_start(status, alarm_joint: int | None = None) -> int | None:
     """Where a search for an undeclared fault (lost tracking under a reconfigured law) starts: the joint the
-    detector votes for (``alarm_joint``), else the first joint of an arm without a known fault, else the
-    first joint left; only joints still HEALTHY and :func:`testable`. None: nothing can be tested."""
+    detector votes for (``alarm_joint``: the supervisor passes it with the hedge on, else None), else the
+    first joint of an arm without a known fault, else the first joint left; only joints still HEALTHY and
+    :func:`testable`. None: nothing can be tested."""
     n = len(status)
     ok = [k for k in range(n) if int(status[k]) == JointStatus.HEALTHY and testable(k, status)]
     if alarm_joint is not None and int(alarm_joint) in ok:

@@ -346,6 +346,10 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
     if corrected:  # the declared column is withdrawn; a later declaration of a joint found healthy counts again
         cancelled[declared + (n if declared_kind == JointStatus.LOCKED else 0)] = u.time
         handled[declared] = 0.0
+        s = dataclasses.replace(s, hedge_after=u.time + HEDGE_COOLDOWN)  # (its arm is watched again)
+    other = joint + (0 if kind == JointStatus.LOCKED else n)  # the found joint's other kind
+    if hedged and np.isfinite(in_force(np.asarray(u.joint_faults, dtype=float), s.cancelled)[other]):
+        cancelled[other] = u.time  # declared by the detector while the test ran: the test says otherwise
     handled[joint] = 1.0
     s = dataclasses.replace(s, handled=handled, found=found, cancelled=cancelled)
     status[joint] = kind

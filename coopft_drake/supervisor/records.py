@@ -175,8 +175,9 @@ TransitionRow = namedview("TransitionRow", ["time", "event", "joint", "strategy"
 """One row of ``transitions``: [time [s] (NaN: unused row), Event, stacked joint index (-1: none),
 Strategy (0: none), StopReason / TestOutcome (0 otherwise)]."""
 TRANSITION_FIELDS = len(TransitionRow.get_fields())
-MAX_EVENTS = 16
-"""Rows of the ``transitions`` output; later transitions are counted but not stored."""
+MAX_EVENTS = 32
+"""Rows of the ``transitions`` output; later transitions are counted but not stored (a run with several
+faults, tests and searches records a few rows per fault: 32 leaves room for the final stop)."""
 TRANSITIONS_SIZE = MAX_EVENTS * TRANSITION_FIELDS
 
 ActiveTest = namedview(
