@@ -446,7 +446,7 @@ def test_lost_tracking_is_a_safe_stop_at_once_without_a_joint_to_test_or_without
     both_locked = [JointStatus.LOCKED, 0, 0, JointStatus.LOCKED, 0, 0]  # a lock on each arm: no free motion
     assert active_test.search_start(np.asarray(both_locked, dtype=float)) is None
     s, _ = _lost_tracking(both_locked, FakeChain(None, None))
-    assert s.phase is Phase.STOPPED and _events(s) == [(Event.STOP, None, StopReason.TRACKING_LOST)]
+    assert s.phase is Phase.STOPPED and _events(s) == [(Event.STOP, None, StopReason.TRACKING_LOST_UNTESTABLE)]
     passive = dataclasses.replace(PARAMS, active_isolation=False)
     s, _ = _lost_tracking([JointStatus.PASSIVE, 0, 0, 0, 0, 0], FakeChain(4, JointStatus.PASSIVE), params=passive)
     assert s.phase is Phase.STOPPED and _events(s) == [(Event.STOP, None, StopReason.TRACKING_LOST)]
@@ -548,3 +548,14 @@ def test_a_search_withdraws_the_other_kind_the_detector_declared_for_the_found_j
             break
     assert s.status[4] == JointStatus.LOCKED and np.isfinite(s.found[N + 4])
     assert np.isfinite(s.cancelled[4]) and np.isnan(np.delete(s.cancelled, 4)).all()
+
+
+def test_a_search_that_cannot_reach_the_joints_behind_a_known_lock_says_so_when_it_stops():
+    """After an LJF of arm 1 joint 1 the joints of arm 2 cannot be tested: a search covers arm 1's other
+    joints, finds them healthy, and the safe stop names the joints it could not reach."""
+    status = [JointStatus.LOCKED, 0, 0, 0, 0, 0]
+    assert active_test.untestable_joints(np.asarray(status, dtype=float)) == [3, 4, 5]
+    s, ticks = _lost_tracking(status, FakeChain(4, JointStatus.PASSIVE))
+    assert _events(s)[0] == (Event.SEARCH, 1, StopReason.TRACKING_LOST)
+    assert s.phase is Phase.STOPPED and _events(s)[-1] == (Event.STOP, None, StopReason.TRACKING_LOST_UNTESTABLE)
+    assert ticks == 12

@@ -106,6 +106,11 @@ def testable(joint: int, status) -> bool:
     return not any(int(st) == JointStatus.LOCKED for k, st in enumerate(status) if k // 3 != a)
 
 
+def untestable_joints(status) -> list:
+    """The joints still HEALTHY in ``status`` that no test can drive (:func:`testable`)."""
+    return [k for k in range(len(status)) if int(status[k]) == JointStatus.HEALTHY and not testable(k, status)]
+
+
 def test_order(declared: int, status, every_arm: bool = False) -> list:
     """The joints to test, in order: ``declared``, the other joints of its arm, then the joints of the
     other arms without a known fault, and with ``every_arm`` (a search on lost tracking) those of the arms

@@ -60,6 +60,7 @@ from coopft_drake.supervisor.active_test import (
     test_brakes,
     test_origin,
     testable,
+    untestable_joints,
 )
 from coopft_drake.supervisor.checks import (
     choose_strategy,
@@ -225,7 +226,7 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
                     s = _record(s, u.time, Event.BRAKE, start, Strategy.BRAKE)
                     test = new_test(start, JointStatus.HEALTHY, u.time, TestOrigin.TRACKING)
                     return dataclasses.replace(_mode(s, Phase.TESTING, s.status), test=test)
-                reason = StopReason.TRACKING_LOST
+                reason = _lost_tracking_reason(s.status, p)
             if reason is not None:  # Q(q) changes as the chain moves; the tracking shows whether the law fits
                 return _stop(s, u.time, s.status, reason)
         return s
@@ -326,8 +327,8 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
     s = _record(s, u.time, Event.TEST, declared if joint is None else joint, Strategy.BRAKE, outcome)
     s = dataclasses.replace(s, test=no_active_test(), test_q=np.zeros(len(s.status)))
     status = s.status.copy()
-    if joint is None and origin is TestOrigin.TRACKING:  # no further fault: the law itself does not fit
-        return _stop(s, u.time, status, StopReason.TRACKING_LOST)
+    if joint is None and origin is TestOrigin.TRACKING:  # no further fault found: the law does not fit
+        return _stop(s, u.time, status, _lost_tracking_reason(status, p))
     if joint is None:  # a false alarm: the law in force before (fault-free, or the one of earlier faults), from rest
         phase = Phase.RECONFIGURED if np.any(status != JointStatus.HEALTHY) else Phase.NORMAL
         s = _record(_mode(s, phase, status), u.time, Event.CANCEL, declared, Strategy.BRAKE)
@@ -400,6 +401,15 @@ def _replan(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams, goal, 
         x_o, 0.0 * v_o if zero_velocity else v_o, goal, max(p.nominal_end - t, REPLAN_MIN_DURATION), t
     )
     return dataclasses.replace(s, plan=plan)
+
+
+def _lost_tracking_reason(status, p: SupervisorParams) -> StopReason:
+    """The safe stop for lost tracking: TRACKING_LOST_UNTESTABLE when a search (active isolation) could
+    not reach every joint still healthy, for a known lock holds the chain in their test configurations
+    (the further fault may be there), else TRACKING_LOST."""
+    if p.active_isolation and untestable_joints(status):
+        return StopReason.TRACKING_LOST_UNTESTABLE
+    return StopReason.TRACKING_LOST
 
 
 def _tracking_lost(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> bool:

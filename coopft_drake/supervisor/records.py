@@ -38,7 +38,8 @@ class Event(IntEnum):
     """Load tracking lost under a reconfigured law (``reason``: StopReason.TRACKING_LOST), with active
     isolation on: every brake on and an active test that searches the joints not known faulty for a
     further fault, starting at ``joint``. A fault it finds is the supervisor's own declaration
-    (TestOutcome.FOUND); when it finds none, the safe stop for the lost tracking follows."""
+    (TestOutcome.FOUND); when it finds none, the safe stop for the lost tracking follows (reason
+    TRACKING_LOST_UNTESTABLE when some healthy joints could not be tested)."""
 
     @property
     def label(self) -> str:
@@ -69,6 +70,7 @@ class StopReason(IntEnum):
     TRACKING_LOST = 4
     LINK_FAULT = 5
     SPEED_LIMIT = 6
+    TRACKING_LOST_UNTESTABLE = 7
 
     @property
     def label(self) -> str:
@@ -83,6 +85,10 @@ _STOP_TEXT = {
     StopReason.TRACKING_LOST: "load tracking lost under the reconfigured law (a misisolated joint?)",
     StopReason.LINK_FAULT: "servo-board link fault (hardware runs)",
     StopReason.SPEED_LIMIT: "a measured joint speed above the joint's velocity limit (a fault no detector declared?)",
+    StopReason.TRACKING_LOST_UNTESTABLE: (
+        "load tracking lost under the reconfigured law; the joints a search could test are healthy, the others"
+        " cannot be tested behind a known locked joint"
+    ),
 }
 
 
