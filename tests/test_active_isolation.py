@@ -30,10 +30,11 @@ class FakeChain:
     nearly braked arm balances its applied torques. The torque applied during a tick is what the
     supervisor commanded at the previous one (the controller's one-tick lag)."""
 
-    def __init__(self, fault_joint, fault_kind):
+    def __init__(self, fault_joint, fault_kind, locked=()):
         self.q = Q0.copy()
         self.h_world = np.zeros(N)
         self.joint, self.kind = fault_joint, fault_kind
+        self.locked = tuple(locked)  # joints locked from the start (known faults)
         self.applied = np.zeros(N)
         self.largest_torque = np.zeros(N)
 
@@ -45,6 +46,7 @@ class FakeChain:
         free = np.flatnonzero(np.asarray(brakes) < 0.5)
         if self.kind == JointStatus.LOCKED:
             free = free[free != self.joint]
+        free = np.array([k for k in free if k not in self.locked], dtype=int)
         arms = {k // 3 for k in range(N) if k not in free}
         if len(arms) == 1:
             (a,) = arms
@@ -55,18 +57,24 @@ class FakeChain:
                 J = chain_kinematics(self.q, G).J[a]
                 self.h_world = np.zeros(N)
                 self.h_world[3 * a : 3 * a + 3] = np.linalg.solve(J.T, tau[3 * a : 3 * a + 3])
+                self.applied = np.asarray(commanded, dtype=float).copy()
+                return
+        if len(free) and len(free) < N:  # any other configuration with one free motion (a pair one)
+            d = next((m for m in (checks.free_motion(self.q, free, int(j), G) for j in free) if m is not None), None)
+            if d is not None:
+                self.q = self.q + GAIN * (tau @ d) * d
         self.applied = np.asarray(commanded, dtype=float).copy()
 
     def wrist(self):
         return rotate_wrenches(self.h_world, -chain_kinematics(self.q, G).ee[:, 2])
 
 
-def run_test(declared, declared_kind, fault_joint=None, fault_kind=None, ticks=60, state=None):
+def run_test(declared, declared_kind, fault_joint=None, fault_kind=None, ticks=60, state=None, locked=()):
     """Declare ``declared`` (FSJF: JointStatus.PASSIVE, LJF: LOCKED) at 1.0 s, step the supervisor against
     a FakeChain until it leaves TESTING; (final state, the chain, ticks spent testing)."""
     faults = np.full(2 * N, np.nan)
     faults[declared + (N if declared_kind == JointStatus.LOCKED else 0)] = 1.0
-    chain = FakeChain(fault_joint, fault_kind)
+    chain = FakeChain(fault_joint, fault_kind, locked)
     s = L.initial_state(N, [0.03, 0.02, 0.1]) if state is None else state
     for k in range(ticks):
         t = 1.05 + 0.05 * k
@@ -205,13 +213,17 @@ def test_a_cancelled_second_declaration_keeps_the_law_of_the_first_fault():
     assert ticks == 6 * 3  # arm 2's three joints
 
 
-def test_a_known_locked_joint_leaves_the_other_arm_untestable():
-    """With arm 1 joint 2 locked (a handled LJF), arm 2's configurations have no free motion (DOF = 1 + 2 +
-    3 - 6 = 0): its joints are not testable, arm 1's other joints still are."""
+def test_a_known_locked_joint_leaves_the_other_arm_only_its_pair_configurations():
+    """With arm 1 joint 2 locked (a handled LJF), arm 2's single-joint configurations have no free motion
+    (DOF = 1 + 2 + 3 - 6 = 0); releasing a second joint of arm 2 gives it back (2 + 2 + 3 - 6 = 1). A joint
+    without a healthy partner on its arm stays untestable."""
     status = np.array([0, JointStatus.LOCKED, 0, 0, 0, 0], dtype=float)
-    assert [active_test.testable(k, status) for k in range(N)] == [True, True, True, False, False, False]
-    assert active_test.test_order(0, status) == [0, 2]
-    assert active_test.test_order(4, status) == []  # arm 2 untestable, arm 1 has its known fault
+    assert [active_test.testable(k, status) for k in range(N)] == [True] * N
+    assert [active_test.pair_configuration(k, status) for k in range(N)] == [False, False, False, True, True, True]
+    assert active_test.test_order(0, status) == [0, 2, 3, 4, 5]
+    assert active_test.test_order(4, status) == [4, 3, 5]  # arm 1 has its known fault
+    lonely = np.array([JointStatus.LOCKED, 0, 0, JointStatus.PASSIVE, JointStatus.PASSIVE, 0], dtype=float)
+    assert active_test.untestable_joints(lonely) == [5]
     assert active_test.test_order(3, np.array([JointStatus.PASSIVE, 0, 0, 0, 0, 0])) == [3, 4, 5]
     passive = np.array([0, JointStatus.PASSIVE, 0, 0, 0, 0], dtype=float)  # a free joint leaves the motion
     assert all(active_test.testable(k, passive) for k in range(N))
@@ -219,17 +231,23 @@ def test_a_known_locked_joint_leaves_the_other_arm_untestable():
 
 @pytest.mark.parametrize("kind, event", [(JointStatus.PASSIVE, Event.PASSIVE), (JointStatus.LOCKED, Event.LOCKED)])
 def test_a_declaration_the_test_cannot_check_is_taken_as_it_is(kind, event):
-    """After an LJF of arm 1 joint 2 (locked law), a declaration on arm 2 is not tested (the drive could
-    not move the chain and a healthy joint would read as locked): the supervisor switches to its law."""
-    first = L.initial_state(N, [0.03, 0.02, 0.1])
-    status = np.array([0, JointStatus.LOCKED, 0, 0, 0, 0], dtype=float)
-    first = dataclasses.replace(first, phase=Phase.RECONFIGURED, status=status, handled=np.eye(N)[1])
-    faults = np.full(2 * N, np.nan)
-    faults[N + 1] = 0.5
-    faults[5 + (N if kind == JointStatus.LOCKED else 0)] = 2.0
-    s, _ = L.step(first, L.SupervisorInputs(2.05, faults, Q0, np.zeros(N), np.zeros(N)), PARAMS)
-    assert s.phase is not Phase.TESTING
-    assert [e for e, _, _ in _events(s)] == [event] and s.status[5] == kind and s.status[1] == JointStatus.LOCKED
+    """Three arms, LJFs of arm 1 joint 1 and arm 3 joint 1 (locked law): arm 2's configurations have no
+    free motion, single (1 + 2 + 2 + 3 - 9 = -1) or pair (0), so a declaration there is not tested (the
+    drive could not move the chain and a healthy joint would read as locked); the supervisor switches."""
+    g3 = default_geometry(PlantConfig(arms=3))
+    n = 9
+    q3 = cooperative_inverse_kinematics(np.zeros(3), g3)
+    status = np.array([JointStatus.LOCKED, 0, 0, 0, 0, 0, JointStatus.LOCKED, 0, 0], dtype=float)
+    assert not active_test.testable(4, status) and active_test.untestable_joints(status) == [3, 4, 5]
+    first = L.initial_state(n, [0.03, 0.02, 0.1])
+    first = dataclasses.replace(first, phase=Phase.RECONFIGURED, status=status, handled=(status != 0) * 1.0)
+    faults = np.full(2 * n, np.nan)
+    faults[n + 0], faults[n + 6] = 0.5, 0.6
+    faults[4 + (n if kind == JointStatus.LOCKED else 0)] = 2.0
+    params = L.SupervisorParams(g3, nominal_end=3.0, strategy="auto", active_isolation=True)
+    s, _ = L.step(first, L.SupervisorInputs(2.05, faults, q3, np.zeros(n), np.zeros(n)), params)
+    assert s.phase is not Phase.TESTING and s.status[4] == kind
+    assert [e for e, _, _ in _events(s)][0] is event
 
 
 def test_the_test_steps_brake_the_tested_arm_except_the_joint_and_free_the_others():
@@ -443,10 +461,12 @@ def test_a_search_that_finds_no_fault_ends_in_the_safe_stop_for_lost_tracking():
 
 
 def test_lost_tracking_is_a_safe_stop_at_once_without_a_joint_to_test_or_without_active_isolation():
-    both_locked = [JointStatus.LOCKED, 0, 0, JointStatus.LOCKED, 0, 0]  # a lock on each arm: no free motion
-    assert active_test.search_start(np.asarray(both_locked, dtype=float)) is None
-    s, _ = _lost_tracking(both_locked, FakeChain(None, None))
-    assert s.phase is Phase.STOPPED and _events(s) == [(Event.STOP, None, StopReason.TRACKING_LOST_UNTESTABLE)]
+    # a lock on each arm and a free joint beside it: no joint has a healthy partner for a pair configuration
+    nothing = np.array([JointStatus.LOCKED, JointStatus.PASSIVE, 0, JointStatus.LOCKED, JointStatus.PASSIVE, 0])
+    assert active_test.search_start(nothing) is None and active_test.untestable_joints(nothing) == [2, 5]
+    lonely = [JointStatus.LOCKED, 0, 0, JointStatus.PASSIVE, JointStatus.PASSIVE, 0]  # arm 2 joint 3 untestable
+    s, ticks = _lost_tracking(lonely, FakeChain(None, None, locked=(0,)))
+    assert _events(s)[-1] == (Event.STOP, None, StopReason.TRACKING_LOST_UNTESTABLE) and ticks == 12
     passive = dataclasses.replace(PARAMS, active_isolation=False)
     s, _ = _lost_tracking([JointStatus.PASSIVE, 0, 0, 0, 0, 0], FakeChain(4, JointStatus.PASSIVE), params=passive)
     assert s.phase is Phase.STOPPED and _events(s) == [(Event.STOP, None, StopReason.TRACKING_LOST)]
@@ -458,7 +478,7 @@ def test_a_search_starts_at_the_voted_joint_else_on_an_arm_without_a_known_fault
     assert active_test.search_start(status, alarm_joint=5) == 5
     assert active_test.search_start(status, alarm_joint=0) == 3  # a known fault is not searched again
     locked = np.array([0, 0, 0, JointStatus.LOCKED, 0, 0], dtype=float)
-    assert active_test.search_start(locked) == 4  # arm 1 cannot move while arm 2 holds a lock
+    assert active_test.search_start(locked) == 0  # arm 1 in its pair configurations (arm 2 holds a lock)
 
 
 def test_the_speed_watchdog_waits_while_every_brake_grips():
@@ -550,12 +570,35 @@ def test_a_search_withdraws_the_other_kind_the_detector_declared_for_the_found_j
     assert np.isfinite(s.cancelled[4]) and np.isnan(np.delete(s.cancelled, 4)).all()
 
 
-def test_a_search_that_cannot_reach_the_joints_behind_a_known_lock_says_so_when_it_stops():
-    """After an LJF of arm 1 joint 1 the joints of arm 2 cannot be tested: a search covers arm 1's other
-    joints, finds them healthy, and the safe stop names the joints it could not reach."""
-    status = [JointStatus.LOCKED, 0, 0, 0, 0, 0]
-    assert active_test.untestable_joints(np.asarray(status, dtype=float)) == [3, 4, 5]
-    s, ticks = _lost_tracking(status, FakeChain(4, JointStatus.PASSIVE))
+def test_a_search_that_cannot_reach_every_joint_says_so_when_it_stops():
+    """After an LJF of arm 1 joint 1 and FSJFs of arm 2 joints 1 and 2, arm 2 joint 3 has no partner for a
+    pair configuration: the search covers arm 1's other joints, finds them healthy, and the safe stop
+    names the joints it could not reach."""
+    status = [JointStatus.LOCKED, 0, 0, JointStatus.PASSIVE, JointStatus.PASSIVE, 0]
+    s, ticks = _lost_tracking(status, FakeChain(None, None, locked=(0,)))
     assert _events(s)[0] == (Event.SEARCH, 1, StopReason.TRACKING_LOST)
     assert s.phase is Phase.STOPPED and _events(s)[-1] == (Event.STOP, None, StopReason.TRACKING_LOST_UNTESTABLE)
     assert ticks == 12
+
+
+def test_behind_a_known_lock_a_pair_configuration_tests_the_other_arm():
+    """After an LJF of arm 1 joint 1 no single-joint configuration of arm 2 moves; releasing a second
+    joint of arm 2 gives the chain its free motion back. A second free joint (arm 2 joint 2) is found by
+    the search, and a declared second lock (arm 2 joint 2) is confirmed by its still pair configuration."""
+    status = np.array([JointStatus.LOCKED, 0, 0, 0, 0, 0], dtype=float)
+    assert not active_test._single_testable(4, status) and active_test.pair_configuration(4, status)
+    assert active_test.testable(4, status) and active_test.untestable_joints(status) == []
+    assert not active_test.pair_configuration(
+        4, np.array([JointStatus.LOCKED, 0, 0, JointStatus.PASSIVE, 0, JointStatus.PASSIVE])
+    )
+    s, ticks = _lost_tracking(status, FakeChain(4, JointStatus.PASSIVE, locked=(0,)))
+    assert _events(s)[-2:] == [(Event.TEST, 4, TestOutcome.FOUND), (Event.PASSIVE, 4, None)]
+    assert list(s.status) == [JointStatus.LOCKED, 0, 0, 0, JointStatus.PASSIVE, 0] and ticks == 12
+    known = dataclasses.replace(L.initial_state(N, [0.03, 0.02, 0.1]), phase=Phase.RECONFIGURED, status=status)
+    known = dataclasses.replace(known, handled=(status != 0) * 1.0)
+    s, _, ticks = run_test(4, JointStatus.LOCKED, 4, JointStatus.LOCKED, state=known, locked=(0,))
+    assert _events(s) == [(Event.BRAKE, 4, None), (Event.TEST, 4, TestOutcome.CONFIRMED), (Event.LOCKED, 4, None)]
+    assert ticks == 3 and s.status[4] == JointStatus.LOCKED
+    # a healthy joint declared there is cleared: it and its arm's other joints move in their pair configurations
+    s, _, ticks = run_test(4, JointStatus.PASSIVE, state=known, locked=(0,))
+    assert _events(s)[-2:] == [(Event.TEST, 4, TestOutcome.NO_FAULT), (Event.CANCEL, 4, None)] and ticks == 18

@@ -25,6 +25,13 @@ A test can also start with nothing declared: at the hedge's alarm (from the vote
 load's tracking is lost under a reconfigured law (from :func:`search_start`); its finding is then the
 supervisor's own declaration (:class:`~coopft_drake.supervisor.records.TestOrigin`).
 
+Pair configuration C_kp (:func:`pair_configuration`): with one known locked joint in another arm, C_k has
+no free motion, so k is tested with a partner p of its arm released too (DOF back to 1; the partner moving
+k the most, :func:`choose_partner`; the motion from :func:`~coopft_drake.supervisor.checks.free_motion`).
+The drive and the pulse are as above, with two differences: a still chain means k or p is locked, which
+confirms a declared lock of k and tells nothing otherwise (the next joint is tested); and the pulse is
+judged by the chain's motion alone (with p free the wrist balance of 5. does not hold).
+
 Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
 found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
 be faulty are skipped (their arm cannot be driven through them: the test assumes every other joint moves),
@@ -52,6 +59,7 @@ from coopft_drake.kinematics.planar import CooperativeGeometry
 from coopft_drake.supervisor.checks import (
     TEST_TORQUE,
     drive_torques,
+    free_motion,
     joint_response,
     joint_verdict,
     mobility_direction,
@@ -97,13 +105,60 @@ def declared_joint(test) -> int:
     return int(t.arm) * 3 + int(t.joint)
 
 
+def _single_testable(joint: int, status) -> bool:
+    a = int(joint) // 3
+    return not any(int(st) == JointStatus.LOCKED for k, st in enumerate(status) if k // 3 != a)
+
+
+def pair_configuration(joint: int, status) -> bool:
+    """Whether ``joint`` is tested in a pair configuration C_kp: its arm braked except it and a partner p
+    (another of its arm's joints still HEALTHY), every other arm released. That is the case when a known
+    locked joint of another arm leaves C_k without a free motion, and there is exactly one: DOF = 2 +
+    (3(m - 1) - 1) + 3 - 3m = 1."""
+    if _single_testable(joint, status):
+        return False
+    a = int(joint) // 3
+    locks = sum(1 for k, st in enumerate(status) if k // 3 != a and int(st) == JointStatus.LOCKED)
+    return locks == 1 and bool(_partners(joint, status))
+
+
+def _partners(joint: int, status) -> list:
+    a = int(joint) // 3
+    return [j for j in range(3 * a, 3 * a + 3) if j != joint and int(status[j]) == JointStatus.HEALTHY]
+
+
 def testable(joint: int, status) -> bool:
     """Whether ``joint`` can be tested: its configuration C_k (its arm braked except it, every other arm
     released) must leave the chain one free motion, DOF = 1 + (free joints of the other arms) + 3 - 3m
-    >= 1, so no joint of another arm may be locked (a known LJF grips whatever the test commands). In a
-    chain without that motion the drive moves nothing and a healthy joint would read as locked."""
-    a = int(joint) // 3
-    return not any(int(st) == JointStatus.LOCKED for k, st in enumerate(status) if k // 3 != a)
+    >= 1, so no joint of another arm may be locked (a known LJF grips whatever the test commands; in a
+    chain without that motion the drive moves nothing and a healthy joint would read as locked); with one
+    such lock, the pair configuration C_kp gives the motion back (:func:`pair_configuration`)."""
+    return _single_testable(joint, status) or pair_configuration(joint, status)
+
+
+def _released(k: int, partner: int, status) -> list:
+    """The joints free in the test configuration of ``k`` (with ``partner`` in a pair one, else -1)."""
+    n = len(status)
+    a = int(k) // 3
+    return [j for j in range(n) if (j // 3 != a and int(status[j]) != JointStatus.LOCKED) or j in (k, partner)]
+
+
+def choose_partner(q, k: int, status, geometry: CooperativeGeometry) -> int:
+    """The partner of ``k`` in its pair configuration at ``q``: the one whose free motion moves k the most
+    against the whole motion (-1: no partner gives a one-dimensional motion through k)."""
+    best, share = -1, 0.0
+    for p in _partners(k, status):
+        d = free_motion(q, _released(k, p, status), k, geometry)
+        if d is not None and 1.0 / np.linalg.norm(d) > share:
+            best, share = p, 1.0 / np.linalg.norm(d)
+    return best
+
+
+def _direction(q, k: int, partner: int, status, geometry: CooperativeGeometry):
+    """The free motion of the test configuration of ``k`` (None: a pair configuration without one)."""
+    if partner < 0:
+        return mobility_direction(q, k, geometry)
+    return free_motion(q, _released(k, partner, status), k, geometry)
 
 
 def untestable_joints(status) -> list:
@@ -154,6 +209,9 @@ def test_brakes(test, status) -> np.ndarray:
     brakes = np.zeros(n)
     brakes[3 * (k // 3) : 3 * (k // 3) + 3] = 1.0
     brakes[k] = 0.0
+    partner = int(ActiveTest(np.asarray(test)).partner)
+    if partner >= 0:
+        brakes[partner] = 0.0
     return brakes
 
 
@@ -169,30 +227,48 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
     torque = np.zeros(n)
     baseline_q = np.array(baseline_q, dtype=float)
     sign = push_sign(test)
-    if step is TestStep.STOP:  # C_k, push with the other arms
-        torque = sign * drive_torques(mobility_direction(q, k, geometry), k, status)
+    pair = pair_configuration(k, status)
+    if step is TestStep.STOP:  # C_k (or C_kp), push with the other arms
+        t.partner = float(choose_partner(q, k, status, geometry) if pair else -1)
+        d = _direction(q, k, int(t.partner), status, geometry)
+        if d is None:  # no pair configuration moves k here: it cannot be told apart
+            return _next_candidate(t, baseline_q, torque, test, status)
+        torque = sign * drive_torques(d, k, status)
     elif step in (TestStep.DRIVE, TestStep.STOP_DRIVE):  # baseline before the push / the pulse
         baseline_q = np.array(q, dtype=float)
         torque[k] = sign * TEST_TORQUE[k % 3] if step is TestStep.STOP_DRIVE else 0.0
     elif step is TestStep.DRIVE_SAMPLE:
-        moved = sign * test_motion(mobility_direction(baseline_q, k, geometry), np.asarray(q) - baseline_q)
+        d = _direction(baseline_q, k, int(t.partner), status, geometry)
+        moved = -np.inf if d is None else sign * test_motion(d, np.asarray(q) - baseline_q)
         if joint_verdict(moved) is JointVerdict.LOCKED:
-            return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
+            # a still pair configuration has k or its partner locked: that confirms a declared lock of k,
+            # and tells nothing otherwise
+            declared = test_origin(test) is TestOrigin.DECLARATION and k == declared_joint(test)
+            if not pair or declared:
+                return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
+            return _next_candidate(t, baseline_q, torque, test, status)
     elif step is TestStep.PULSE:
         baseline_q = np.array(q, dtype=float)
         t[6:9] = wrench(k // 3)
         torque[k] = sign * TEST_TORQUE[k % 3]
     else:  # PULSE_SAMPLE: did joint k's own torque do anything?
-        moved = sign * test_motion(mobility_direction(baseline_q, k, geometry), np.asarray(q) - baseline_q)
+        d = _direction(baseline_q, k, int(t.partner), status, geometry)
+        moved = -np.inf if d is None else sign * test_motion(d, np.asarray(q) - baseline_q)
         tau_k = sign * TEST_TORQUE[k % 3]
-        response = joint_response(_arm_jacobian(q, k // 3, geometry), k % 3, wrench(k // 3) - t[6:9], tau_k)
+        # (with a partner released the links beyond k are not held together: the wrist balance does not hold)
+        response = None if pair else joint_response(_arm_jacobian(q, k // 3, geometry), k % 3, wrench(k // 3) - t[6:9], tau_k)
         if joint_verdict(np.inf, moved, response) is JointVerdict.FREE:
             return np.asarray(t), baseline_q, torque, (k, JointStatus.PASSIVE)
-        if int(t.candidate) + 1 >= len(_order(test, status)):
-            return np.asarray(t), baseline_q, torque, (None, None)
-        t.candidate, t.step = t.candidate + 1, float(TestStep.STOP)
-        return np.asarray(t), baseline_q, torque, None
+        return _next_candidate(t, baseline_q, torque, test, status)
     t.step = float(step + 1)
+    return np.asarray(t), baseline_q, torque, None
+
+
+def _next_candidate(t, baseline_q, torque, test, status) -> tuple:
+    """The test of the next joint in the order from STOP, or (None, None) after the last one."""
+    if int(t.candidate) + 1 >= len(_order(test, status)):
+        return np.asarray(t), baseline_q, torque, (None, None)
+    t.candidate, t.step, t.partner = t.candidate + 1, float(TestStep.STOP), -1.0
     return np.asarray(t), baseline_q, torque, None
 
 

@@ -148,6 +148,33 @@ def mobility_direction(q: np.ndarray, joint: int, geometry: CooperativeGeometry)
     return d
 
 
+def free_motion(q: np.ndarray, free, joint: int, geometry: CooperativeGeometry) -> np.ndarray | None:
+    """(n,) joint velocities of the chain's free motion with only the joints ``free`` (indices) unbraked,
+    per unit velocity of ``joint``; None unless that motion is one-dimensional with ``joint`` in it.
+
+    The unknowns are the free joints' velocities and the load twist v_o; every arm i must give the load
+    twist: D_i q̇_i = v_o (eq 5, braked joints at rest). A one-dimensional null space is the motion."""
+    n = len(q)
+    free = sorted(int(k) for k in free)
+    D = chain_kinematics(q, geometry).D
+    A = np.zeros((n, len(free) + 3))
+    for c, k in enumerate(free):
+        A[3 * (k // 3) : 3 * (k // 3) + 3, c] = D[k // 3][:, k % 3]
+    for i in range(n // 3):
+        A[3 * i : 3 * i + 3, len(free) :] = -np.eye(3)
+    _, sv, vt = np.linalg.svd(A)
+    rank = int(np.sum(sv > 1e-9 * max(sv[0], 1.0)))
+    if A.shape[1] - rank != 1 or int(joint) not in free:
+        return None
+    v = vt[-1]
+    scale = v[free.index(int(joint))]
+    if abs(scale) < 1e-6 * np.max(np.abs(v[: len(free)])):
+        return None
+    d = np.zeros(n)
+    d[free] = v[: len(free)] / scale
+    return d
+
+
 def drive_torques(d: np.ndarray, joint: int, status: np.ndarray) -> np.ndarray:
     """(n,) the test's drive: torques on the actuated joints of the arms other than ``joint``'s that push
     the chain along its free direction ``d`` (every term tau_j d_j >= 0): DRIVE_TORQUE with the sign of

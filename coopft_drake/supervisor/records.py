@@ -188,19 +188,32 @@ TRANSITIONS_SIZE = MAX_EVENTS * TRANSITION_FIELDS
 
 ActiveTest = namedview(
     "ActiveTest",
-    ["step", "arm", "joint", "kind", "candidate", "start", "baseline_fx", "baseline_fy", "baseline_mz", "origin"],
+    [
+        "step",
+        "arm",
+        "joint",
+        "kind",
+        "candidate",
+        "start",
+        "baseline_fx",
+        "baseline_fy",
+        "baseline_mz",
+        "origin",
+        "partner",
+    ],
 )
 """The active isolation test in progress: [TestStep of the joint under test (NaN: no test), declared arm,
 declared joint of that arm (0-2), declared kind (a JointStatus: PASSIVE for an FSJF, LOCKED for an LJF,
 HEALTHY for a test nothing declared: started by an alarm or by lost tracking), position of the joint
 under test in the test order (coopft_drake.supervisor.active_test.test_order), time the test started [s],
-baseline wrist wrench of the tested joint's arm (world axes), what started the test (a TestOrigin)]."""
+baseline wrist wrench of the tested joint's arm (world axes), what started the test (a TestOrigin), the
+second joint released with the tested one in a pair configuration (stacked index; -1: none)]."""
 ACTIVE_TEST_SIZE = len(ActiveTest.get_fields())
 
 
 def no_active_test() -> np.ndarray:
     """The ActiveTest vector of "no test running"."""
-    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, float(TestOrigin.DECLARATION)])
+    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, float(TestOrigin.DECLARATION), -1.0])
 
 
 Progress = namedview("Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta", "hedge_after"])
