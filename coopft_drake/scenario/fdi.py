@@ -83,8 +83,9 @@ class FdiConfig:
     that a later fault of another arm can be isolated, and each other arm is predicted by the model's MLP
     of the mode it works in. A spurious later declaration is tested and cancelled, which costs a pause of
     about 1.5 s, not the task, and the detector withdraws it and watches that arm again (measured in
-    docs/results.md, "Several faults per run by default"). One exception: after an LJF the other arm's
-    joints cannot be tested, so a declaration there is taken as it is. 1 restores one fault per run."""
+    docs/results.md, "Several faults per run by default"). After an LJF the other arm's joints are tested
+    in pair configurations; a joint no configuration can move is taken as declared. 1 restores one
+    fault per run."""
 
     known_joint_faults: list[KnownJointFault] = dataclasses.field(default_factory=list)
     """Joint faults known before the run (:class:`KnownJointFault`); empty = none. At most one per joint."""
