@@ -28,9 +28,11 @@ supervisor's own declaration (:class:`~coopft_drake.supervisor.records.TestOrigi
 Pair configuration C_kp (:func:`pair_configuration`): with one known locked joint in another arm, C_k has
 no free motion, so k is tested with a partner p of its arm released too (DOF back to 1; the partner moving
 k the most, :func:`choose_partner`; the motion from :func:`~coopft_drake.supervisor.checks.free_motion`).
-The drive and the pulse are as above, with two differences: a still chain means k or p is locked, which
-confirms a declared lock of k and tells nothing otherwise (the next joint is tested); and the pulse is
-judged by the chain's motion alone (with p free the wrist balance of 5. does not hold).
+The drive and the pulse are as above, with three differences: a still chain means k or p is locked,
+which confirms a declared lock of k and tells nothing otherwise (the next joint is tested); the pulse is
+judged by the chain's motion alone (with p free the wrist balance of 5. does not hold); and a declared
+joint whose pulse does nothing keeps its declared kind (the chain's compliance lets a pair
+configuration move a little around a locked joint, so the drive does not tell the kinds apart).
 
 Order: the declared joint, the other joints of its arm, then every other arm's joints; the first joint
 found LOCKED or FREE is the fault. None found: the declaration was a false alarm. Joints already known to
@@ -258,6 +260,10 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
         # (with a partner released the links beyond k are not held together: the wrist balance does not hold)
         response = None if pair else joint_response(_arm_jacobian(q, k // 3, geometry), k % 3, wrench(k // 3) - t[6:9], tau_k)
         if joint_verdict(np.inf, moved, response) is JointVerdict.FREE:
+            if pair and test_origin(test) is TestOrigin.DECLARATION and k == declared_joint(test):
+                # the chain's compliance lets a pair configuration move a little around a locked joint, so its
+                # drive does not tell a lock from a free joint: the declared kind stands
+                return np.asarray(t), baseline_q, torque, (k, JointStatus(int(round(float(t.kind)))))
             return np.asarray(t), baseline_q, torque, (k, JointStatus.PASSIVE)
         return _next_candidate(t, baseline_q, torque, test, status)
     t.step = float(step + 1)
