@@ -606,10 +606,22 @@ def test_behind_a_known_lock_a_pair_configuration_tests_the_other_arm():
 
 def test_in_a_pair_configuration_a_declared_joint_keeps_its_kind_when_its_pulse_does_nothing():
     """A declared LJF behind a known lock whose pair configuration still moves (the chain's compliance,
-    here a free joint standing in for it): the test confirms the lock instead of turning it into an FSJF."""
+    here a free joint standing in for it): the test confirms the lock instead of turning it into an FSJF.
+    (The price, a known limitation: a free joint declared as locked there is confirmed as locked too.)"""
     status = np.array([JointStatus.LOCKED, 0, 0, 0, 0, 0], dtype=float)
     known = dataclasses.replace(L.initial_state(N, [0.03, 0.02, 0.1]), phase=Phase.RECONFIGURED, status=status)
     known = dataclasses.replace(known, handled=(status != 0) * 1.0)
     s, _, ticks = run_test(4, JointStatus.LOCKED, 4, JointStatus.PASSIVE, state=known, locked=(0,))
     assert _events(s) == [(Event.BRAKE, 4, None), (Event.TEST, 4, TestOutcome.CONFIRMED), (Event.LOCKED, 4, None)]
     assert ticks == 6
+
+
+def test_a_pair_configuration_without_a_partner_that_moves_the_joint_tells_nothing(monkeypatch):
+    """When no partner gives the tested joint a free motion, the joint is not judged (no single-joint
+    configuration stands in for it: its still chain would read as a lock): the test goes on."""
+    monkeypatch.setattr(active_test, "choose_partner", lambda *args: -1)
+    status = np.array([JointStatus.LOCKED, 0, 0, 0, 0, 0], dtype=float)
+    known = dataclasses.replace(L.initial_state(N, [0.03, 0.02, 0.1]), phase=Phase.RECONFIGURED, status=status)
+    known = dataclasses.replace(known, handled=(status != 0) * 1.0)
+    s, _, _ = run_test(4, JointStatus.PASSIVE, state=known, locked=(0,))
+    assert _events(s)[-2:] == [(Event.TEST, 4, TestOutcome.NO_FAULT), (Event.CANCEL, 4, None)]

@@ -157,9 +157,12 @@ def choose_partner(q, k: int, status, geometry: CooperativeGeometry) -> int:
 
 
 def _direction(q, k: int, partner: int, status, geometry: CooperativeGeometry):
-    """The free motion of the test configuration of ``k`` (None: a pair configuration without one)."""
-    if partner < 0:
+    """The free motion of the test configuration of ``k`` (None: a pair configuration without one, or
+    without a partner)."""
+    if not pair_configuration(k, status):
         return mobility_direction(q, k, geometry)
+    if partner < 0:
+        return None
     return free_motion(q, _released(k, partner, status), k, geometry)
 
 
