@@ -157,8 +157,8 @@ def choose_partner(q, k: int, status, geometry: CooperativeGeometry) -> int:
 
 
 def _direction(q, k: int, partner: int, status, geometry: CooperativeGeometry):
-    """The free motion of the test configuration of ``k`` (None: a pair configuration without one, or
-    without a partner)."""
+    """The free motion of the test configuration of ``k`` (None: the configuration has none through k,
+    or a pair configuration without a partner)."""
     if not pair_configuration(k, status):
         return mobility_direction(q, k, geometry)
     if partner < 0:

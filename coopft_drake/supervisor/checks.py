@@ -131,21 +131,15 @@ def reconfiguration_problem(q: np.ndarray, status: np.ndarray, geometry: Coopera
     return None
 
 
-def mobility_direction(q: np.ndarray, joint: int, geometry: CooperativeGeometry) -> np.ndarray:
+def mobility_direction(q: np.ndarray, joint: int, geometry: CooperativeGeometry) -> np.ndarray | None:
     """(n,) joint velocities of the chain's one free motion when arm a = joint // 3 is braked except
-    ``joint`` and every other arm is free, per unit velocity of ``joint``.
+    ``joint`` and every other arm is free, per unit velocity of ``joint`` (:func:`free_motion` of that
+    configuration; None where it has none through ``joint``, e.g. a singular other arm).
 
     DOF = (unbraked joints) + 3 - 3m = 1 + 3(m - 1) + 3 - 3m = 1. The load moves with D_a[:, j] (eq 5),
-    and every other arm i follows it: D_i q̇_i = D_a[:, j] (least squares near a singular D_i)."""
-    n = len(q)
-    a, j = divmod(int(joint), 3)
-    D = chain_kinematics(q, geometry).D
-    d = np.zeros(n)
-    d[joint] = 1.0
-    for i in range(n // 3):
-        if i != a:
-            d[3 * i : 3 * i + 3] = np.linalg.lstsq(D[i], D[a][:, j], rcond=None)[0]
-    return d
+    and every other arm i follows it: D_i q̇_i = D_a[:, j]."""
+    a = int(joint) // 3
+    return free_motion(q, [int(joint)] + [k for k in range(len(q)) if k // 3 != a], joint, geometry)
 
 
 def free_motion(q: np.ndarray, free, joint: int, geometry: CooperativeGeometry) -> np.ndarray | None:
