@@ -147,11 +147,12 @@ def test_mode_scale_is_the_fault_free_spread_over_the_modes_at_most_one():
     np.testing.assert_allclose(mode_scale([0.01, 0.01, 0.02], [0.02, 0.005, 0.02]), [0.5, 1.0, 1.0])
 
 
-def test_fit_keeps_a_mode_mlp_only_where_it_beats_the_fault_free_one_on_held_out_runs():
+def test_fit_keeps_a_mode_mlp_only_where_it_beats_the_fault_free_one_and_scales_the_fault_free_one_elsewhere():
     """Before the onset arm 2 follows its fault-free MLP (noise 0.01 rad/s). After it, in mode (FSJF,
     joint 0), it follows another map: a mode MLP is fitted and kept, scaled by the fault-free rms before
-    the onsets over its held-out rms. In mode (LJF, joint 0) it keeps following the fault-free MLP, so
-    that MLP stays."""
+    the onsets over its held-out rms. In mode (LJF, joint 0) it keeps following the fault-free MLP but with
+    three times the noise: that MLP stays, with the residual scaled back by about 1/3 (its rms on all
+    the mode's runs)."""
     rng = np.random.default_rng(2)
     general = _mlp(rng)
     model = _model(rng)
@@ -159,19 +160,22 @@ def test_fit_keeps_a_mode_mlp_only_where_it_beats_the_fault_free_one_on_held_out
     shift = NN.MlpWeights(**{**general.__dict__, "b2": general.b2 + 3.0})
     runs = []
     for k in range(10):
-        for kind, truth in (("FSJF", shift), ("LJF", general)):
+        for kind, truth, noise in (("FSJF", shift, 0.01), ("LJF", general, 0.03)):
             r = _run((kind, 0, 0.5), switched=0.5, n=60, seed=100 * k + len(kind))
             for j in range(59):  # q̇ of tick j + 1 from tick j's [q, q̇, h, tau], as the MLPs see it
                 x = np.concatenate([r.q[j, 3:6], r.qd[j, 3:6], r.h[j, 3:6], r.tau[j, 3:6]])
-                law = general if r.time[j + 1] < 0.5 else truth
-                r.qd[j + 1, 3:6] = law.predict(x[None])[0] + 0.01 * rng.normal(size=3)
+                after = r.time[j + 1] >= 0.5
+                law = truth if after else general
+                r.qd[j + 1, 3:6] = law.predict(x[None])[0] + (noise if after else 0.01) * rng.normal(size=3)
             runs.append(r)
     modes, metrics = fit_modes(model, runs, hidden=8, epochs=1500, workers=1, log=lambda *_: None)
-    assert [(m.kind, m.index, m.arm) for m in modes] == [("FSJF", 0, 1)]
+    assert [(m.kind, m.index, m.arm) for m in modes] == [("FSJF", 0, 1), ("LJF", 0, 1)]
     kept = {(e["kind"], e["index"]): e for e in metrics if e["arm"] == 1 and e["index"] == 0}
-    assert kept[("FSJF", 0)]["kept"] and not kept[("LJF", 0)]["kept"]
+    assert kept[("FSJF", 0)]["kept"] and not kept[("LJF", 0)]["kept"] and kept[("LJF", 0)]["mlp"] == "fault_free"
     held = np.asarray(kept[("FSJF", 0)]["held_out_residual_rms"])
     np.testing.assert_allclose(modes[0].scale, np.minimum(1.0, 0.01 / held), rtol=0.25)
+    assert modes[1].weights is general  # the fault-free MLP itself, its residual scaled
+    np.testing.assert_allclose(modes[1].scale, 1.0 / 3.0, rtol=0.25)
     assert all(e.get("skipped") for e in metrics if e["index"] != 0)  # no data for the other modes
 
 

@@ -7,9 +7,10 @@ detector judges (coopft_drake.fdi.dataset.mode_patterns). HOLDOUT of the mode's 
 of one run are correlated, so a random split of samples would flatter the fit) are kept out of the fit,
 and on them the mode MLP must predict the mode better (residual rms) than the fault-free MLP, or the arm
 keeps the fault-free MLP. The residual scale is the ratio, per joint and at most 1, of the fault-free
-MLP's residual rms on the fault-free part of the same runs (before each fault's onset) to the mode MLP's
-on the held-out runs: the same statistic on both sides, so a healthy arm in the mode reaches the RBFN at
-the scale of fault-free operation.
+MLP's residual rms on the fault-free part of the same runs (before each fault's onset) to the mode's
+residual rms: the mode MLP's on the held-out runs, or, where the arm keeps its fault-free MLP, that
+MLP's on all the mode's runs (it was fitted on none of them). The same statistic on both sides, so a
+healthy arm in the mode reaches the RBFN at the scale of fault-free operation whichever MLP predicts it.
 
 The runs are simulated by the layer above (coopft_drake.training); this module fits what they give.
 """
@@ -53,8 +54,9 @@ def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, e
     """(list of ModeMlp, list of per-mode metrics) fitted on ``runs`` (mode runs and known-fault runs,
     RunData with ``summary["reconfigured_at"]`` / ``["reconfigured_until"]``). ``model`` gives the arm
     count and the fault-free MLPs; a (mode, arm) with fewer than MIN_MODE_PATTERNS
-    samples, or whose mode MLP predicts its held-out runs no better (mean residual rms) than the
-    fault-free MLP, keeps the fault-free MLP; both are reported."""
+    samples keeps the fault-free MLP unscaled; one whose mode MLP predicts its held-out runs no better
+    (mean residual rms) than the fault-free MLP gets a ModeMlp holding the fault-free MLP with the mode's
+    residual scale (none where that scale is 1 throughout); all are reported."""
     arms = model.num_arms
     ff_rms = [_fault_free_rms(model, runs, a) for a in range(arms)]
     keys, jobs, metrics = [], [], []
@@ -69,17 +71,27 @@ def fit_modes(model: NeuralFdiModel, runs, *, hidden: int = 37, seed: int = 0, e
                 if len(X) < MIN_MODE_PATTERNS or not n_held:
                     metrics.append({"kind": kind, "index": index, "arm": arm, "patterns": int(len(X)), "skipped": True})
                     continue
-                keys.append((kind, index, arm, DS.stack_patterns(per_run[len(per_run) - n_held :]), n_held))
+                keys.append((kind, index, arm, (X, Y), DS.stack_patterns(per_run[len(per_run) - n_held :]), n_held))
                 jobs.append((X, Y, hidden, seed * 100 + MODE_SEED_OFFSET + len(jobs), epochs))
     modes = []
-    for (kind, index, arm, (Xh, Yh), n_held), (w, m) in zip(keys, _train_mlps(jobs, workers), strict=True):
+    for (kind, index, arm, fit_set, (Xh, Yh), n_held), (w, m) in zip(keys, _train_mlps(jobs, workers), strict=True):
         held_rms = _rms(Yh - w.predict(Xh))
         general_rms = _rms(Yh - model.mlps[arm].predict(Xh))
         entry = {"kind": kind, "index": index, "arm": arm, **m, "held_out_runs": n_held}
         entry |= {"held_out_residual_rms": held_rms.tolist(), "held_out_residual_rms_fault_free_mlp": general_rms.tolist()}
         if np.mean(held_rms) >= np.mean(general_rms):  # the fault-free MLP predicts this mode as well: it stays
-            metrics.append(entry | {"kept": False})
-            log(f"mode {kind} arm {index // 3 + 1} joint {index % 3 + 1}, arm {arm + 1}: the fault-free MLP does as well")
+            # ... but its residual in this mode is still wider than in fault-free operation: scaled back, on
+            # all the mode's runs (none of them was in its fit)
+            Xa, Ya = DS.stack_patterns([fit_set, (Xh, Yh)])
+            scale = mode_scale(ff_rms[arm], _rms(Ya - model.mlps[arm].predict(Xa)))
+            entry |= {"kept": False, "mlp": "fault_free", "scale": scale.tolist()}
+            metrics.append(entry)
+            if np.any(scale < 1.0):
+                modes.append(ModeMlp(kind, index, arm, model.mlps[arm], scale))
+            log(
+                f"mode {kind} arm {index // 3 + 1} joint {index % 3 + 1}, arm {arm + 1}: the fault-free MLP does as "
+                f"well, its residual scaled by {np.round(scale, 2).tolist()}"
+            )
             continue
         scale = mode_scale(ff_rms[arm], held_rms)
         modes.append(ModeMlp(kind, index, arm, w, scale))

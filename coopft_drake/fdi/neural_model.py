@@ -25,7 +25,8 @@ JOINT_FAULT_KINDS = ("FSJF", "LJF")
 @dataclass
 class ModeMlp:
     """The residual model (eq 10-12) of one arm while another arm's declared joint fault has it working
-    under a reconfigured law (§5.2 / §5.3): the arm's own MLP for that mode, and the per-joint ratio
+    under a reconfigured law (§5.2 / §5.3): the arm's own MLP for that mode (or its fault-free MLP, where no
+    mode MLP predicted the mode better: coopft_drake.fdi.mode_training.fit_modes), and the per-joint ratio
     (<= 1) of the fault-free residual spread to this mode's, which brings the mode's residual back to the
     scale the RBFN learned.
 
