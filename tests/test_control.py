@@ -130,7 +130,8 @@ def test_per_tick_law_equals_the_matrix_form_of_the_law(arms):
     s.plant.arms = arms
     cp = add_cooperative_plant(DiagramBuilder(), s.plant)
     ctrl = make_hybrid_controller(s, cp)
-    args = (ctrl._gains, ctrl._load, cp.geometry, ctrl._T, ctrl._squeeze)
+    gains, load, squeeze = ctrl.design(ctrl.CreateDefaultContext())
+    args = (gains, load, cp.geometry, ctrl._T, squeeze)
     rng = np.random.default_rng(3)
     n = 3 * arms
     for _ in range(300):
@@ -255,7 +256,8 @@ def test_per_tick_law_on_infinite_readings_gives_nans_and_the_controller_zero_to
     s = Scenario()
     cp = add_cooperative_plant(DiagramBuilder(), s.plant)
     ctrl = make_hybrid_controller(s, cp)
-    args = (ctrl._gains, ctrl._load, cp.geometry, ctrl._T, ctrl._squeeze)
+    gains, load, squeeze = ctrl.design(ctrl.CreateDefaultContext())
+    args = (gains, load, cp.geometry, ctrl._T, squeeze)
     qd = np.zeros(6)
     qd[2] = np.inf
     with np.errstate(invalid="ignore"):

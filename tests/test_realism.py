@@ -10,7 +10,7 @@ from coopft_drake.plant.actuator import ActuatorModel, actuator_torque
 from coopft_drake.plant.brakes import JointBrakes
 from coopft_drake.plant.cooperative import arm_inertias
 from coopft_drake.plant.realism import resolve_realism
-from coopft_drake.plant.station import make_station
+from coopft_drake.plant.station import make_station, set_station_run
 from coopft_drake.scenario import ScenarioError, load_scenario
 
 QUIET_ACTUATOR = "plant: {actuator: {bias: [0, 0, 0], ripple: [0, 0, 0], noise: [0, 0, 0], gain_error: 0}}"
@@ -136,11 +136,15 @@ def test_realism_resolution_profile_values_explicit_values_and_seeded_draws():
 
 def test_the_controller_side_sees_the_nominal_arm_not_the_spread_plant():
     s = load_scenario(overrides=["seed: 3", "plant: {profile: realistic}"])
-    cp = make_station(s).cooperative
+    station = make_station(s)
+    cp = station.cooperative
     nominal = arm_inertias(cp)
     np.testing.assert_allclose(nominal[0].izz[:2], [0.0075, 0.0075])  # the published values (REALISM.md)
-    true_mass = cp.plant.GetBodyByName("link1", cp.arm_instances[0]).default_mass()
-    assert true_mass == pytest.approx(0.85 * cp.realism.mass_scale[0, 0])
+    ctx = station.diagram.CreateDefaultContext()
+    set_station_run(station, ctx, s)  # the run's spread is in its context
+    link1 = cp.plant.GetBodyByName("link1", cp.arm_instances[0])
+    true_mass = link1.get_mass(cp.plant.GetMyContextFromRoot(ctx))
+    assert true_mass == pytest.approx(0.85 * resolve_realism(s).mass_scale[0, 0])
     assert true_mass != pytest.approx(nominal[0].masses[0])
 
 

@@ -36,8 +36,9 @@ def _ideal_runs() -> list:
 
 
 def _realistic_runs() -> list:
-    """Realistic-profile runs, three sharing one structure (one seed: one drawn plant; an FSJF each) with
-    different faults and plans, and the fault-free one."""
+    """Realistic-profile runs sharing one structure: three of one seed (one drawn plant and start pose; an
+    FSJF each) with different faults and plans, the fault-free one, and two runs of other seeds (other
+    plants, other start poses; an FSJF and an LJF)."""
     overrides = T.run_overrides("realistic")
     a = DS.RunSpec(2**51 + 11, 3.0, 0.45, 0.1, 2, ("FSJF", 1, 0.8), overrides=overrides).scenario(detector="auto")
     b = load_scenario(
@@ -48,7 +49,10 @@ def _realistic_runs() -> list:
     )
     b = dataclasses.replace(a, trajectory=b.trajectory, faults=b.faults)
     c = dataclasses.replace(a, faults=[dataclasses.replace(a.faults[0], onset=2.5)])
-    return [a, b, c, dataclasses.replace(a, faults=[])]
+    d = DS.RunSpec(2**51 + 12, 3.0, 0.45, 0.1, 2, ("FSJF", 4, 1.0), overrides=overrides).scenario(detector="auto")
+    e = DS.RunSpec(2**51 + 13, 3.0, 0.45, 0.1, 2, ("LJF", 1, 0.9), overrides=overrides).scenario(detector="auto")
+    assert d.plant.load_initial_pose != a.plant.load_initial_pose
+    return [a, b, c, dataclasses.replace(a, faults=[]), d, e]
 
 
 def _strip(summary: dict) -> dict:
@@ -110,10 +114,11 @@ def test_a_scenario_of_another_structure_gets_another_diagram():
     diagrams = [cache.diagram_for(s) for s in others]
     assert len({id(d) for d in [first, *diagrams]}) == len(others) + 1
     assert len({structure_key(s) for s in [base, *others]}) == len(others) + 1
-    # the realistic profile draws its plant from the seed: another seed, another plant
+    # the realistic profile draws its plant from the seed: another seed, another plant in the same diagram
     realistic = others[-1]
-    assert structure_key(dataclasses.replace(realistic, seed=realistic.seed + 1)) != structure_key(realistic)
-    assert cache.builds == len(others) + 1 and cache.hits == 1
+    assert structure_key(dataclasses.replace(realistic, seed=realistic.seed + 1)) == structure_key(realistic)
+    assert cache.diagram_for(dataclasses.replace(realistic, seed=realistic.seed + 1)) is diagrams[-1]
+    assert cache.builds == len(others) + 1 and cache.hits == 2
 
 
 def test_the_cache_keeps_at_most_its_size():

@@ -7,6 +7,7 @@ replacing the module attribute."""
 import math
 
 import numpy as np
+from pydrake.common.value import Value
 from pydrake.systems.framework import LeafSystem
 
 from coopft_drake.control import hybrid, reconfigured
@@ -43,12 +44,16 @@ class HybridController(LeafSystem):
     :func:`~coopft_drake.control.hybrid.hybrid_control`; while the brakes hold (braking or safe stop)
     zero torque, during an active isolation test the test torques, the squeeze integral frozen in both.
     A torque that is not finite (Q undefined) is replaced by zero.
+
+    The gains and the load model the laws are designed on are the abstract parameter ``design``
+    (defaults from the constructor; :meth:`set_design` writes a run's: they depend on the run's start
+    pose, load mass and model error).
     """
 
     def __init__(self, geometry: CooperativeGeometry, gains: hybrid.HybridGains, load: hybrid.LoadModel, period: float):
         super().__init__()
-        self._g, self._gains, self._load, self._T = geometry, gains, load, float(period)
-        self._squeeze = hybrid.SqueezeReference.make(geometry, gains.squeeze_force)
+        self._g, self._T = geometry, float(period)
+        self._design = self.DeclareAbstractParameter(Value(self._make_design(gains, load)))
         n = 3 * geometry.num_arms
         self._n = n
         self._q = self.DeclareVectorInputPort("joint_position", n)
@@ -63,6 +68,17 @@ class HybridController(LeafSystem):
         self.DeclareStateOutputPort("squeeze_error", self._e)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
 
+    def _make_design(self, gains: hybrid.HybridGains, load: hybrid.LoadModel) -> tuple:
+        return (gains, load, hybrid.SqueezeReference.make(self._g, gains.squeeze_force))
+
+    def set_design(self, context, gains: hybrid.HybridGains, load: hybrid.LoadModel) -> None:
+        """Writes the gains and load model of a run into ``context``."""
+        context.get_mutable_abstract_parameter(int(self._design)).set_value(self._make_design(gains, load))
+
+    def design(self, context) -> tuple:
+        """(gains, load model, squeeze reference) in force in ``context``."""
+        return context.get_abstract_parameter(int(self._design)).get_value()
+
     def _tick(self, context, discrete_state):
         n = self._n
         if self._mode.HasValue(context):
@@ -76,17 +92,18 @@ class HybridController(LeafSystem):
             discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
             return
         z = context.get_discrete_state(self._z).value()
+        gains, load, squeeze = context.get_abstract_parameter(int(self._design)).get_value()
         args = (
             self._q.Eval(context),
             self._v.Eval(context),
             self._h.Eval(context),
             self._d.Eval(context),
             z,
-            self._gains,
-            self._load,
+            gains,
+            load,
             self._g,
             self._T,
-            self._squeeze,
+            squeeze,
         )
         passive = [i for i, st in enumerate(status) if st == JointStatus.PASSIVE]
         locked = [i for i, st in enumerate(status) if st == JointStatus.LOCKED]

@@ -18,7 +18,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import PdControllerGains, RigidBody, WeldJoint
+from pydrake.multibody.tree import PdControllerGains, RigidBody, RotationalInertia, SpatialInertia, WeldJoint
 from pydrake.systems.framework import DiagramBuilder
 
 from coopft_drake.kinematics.arm_dynamics import ArmInertia
@@ -37,6 +37,7 @@ from coopft_drake.plant.models import (
     ModelFileError,
     add_package_paths,
     arm_link_inertials,
+    arm_link_mass_ixx,
     arm_sdf_with_inertials,
     load_sdf_with_mass,
     model_text,
@@ -99,9 +100,12 @@ class CooperativePlant:
         friction_actuators: per stacked joint, its stiction actuator (PD-controlled, effort limit = the
             static friction), or None where the joint has no dry friction.
         velocity_indices: (3m,) index of each stacked joint's velocity in the plant's v.
-        realism: the run's resolved plant profile (plant truth).
+        realism: the resolved plant profile the plant was built for (plant truth); a run's own per-run
+            draws go into its context (:func:`set_plant_run`).
         nominal_arms: per arm, the inertial parameters the plant was built from before the per-run
             spread: what a controller or an FDI may assume (:func:`arm_inertias`).
+        link_bodies: per arm, its links 1-3; link_terms: per link, the model file's (mass, ixx) and the
+            nominal (com, izz) (what :func:`set_plant_run` scales per run).
     """
 
     plant: MultibodyPlant
@@ -124,6 +128,8 @@ class CooperativePlant:
     velocity_indices: np.ndarray
     realism: PlantRealism
     nominal_arms: list
+    link_bodies: list
+    link_terms: list
 
     @property
     def num_arms(self) -> int:
@@ -153,11 +159,7 @@ def add_cooperative_plant(
     if realism is None:
         realism = resolve_realism(Scenario(plant=config))
     geometry = default_geometry(config)
-    x0 = np.asarray(config.load_initial_pose, dtype=float)
-    try:
-        q0 = cooperative_inverse_kinematics(x0, geometry, config.elbows or None)
-    except UnreachablePoseError as e:
-        raise ScenarioError("plant.load_initial_pose", str(e), "a pose every arm can reach") from None
+    q0 = start_configuration(config, geometry)
 
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap"), builder
@@ -170,12 +172,10 @@ def add_cooperative_plant(
         parser = Parser(plant, model_name_prefix=f"arm{i + 1}")
         add_package_paths(parser.package_map())
         text = model_text(parser.package_map(), ARM_URL)
-        nominal_links = _nominal_links(text, realism, str(resolve_model_url(parser.package_map(), ARM_URL)))
-        true_links = [
-            (mass * realism.mass_scale[i, k], com, izz * realism.inertia_scale[i, k])
-            for k, (mass, com, izz) in enumerate(nominal_links)
-        ]
-        (arm,) = _parse_text(parser, ARM_URL, arm_sdf_with_inertials(text, true_links))
+        source = str(resolve_model_url(parser.package_map(), ARM_URL))
+        nominal_links = _nominal_links(text, realism, source)
+        sdf_terms = arm_link_mass_ixx(text, source)
+        (arm,) = _parse_text(parser, ARM_URL, arm_sdf_with_inertials(text, nominal_links))  # the spread: per run
         (sensor_instance,) = _parse(parser, WRIST_SENSOR_URL)
         bx, by, byaw = geometry.bases[i]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", arm), planar_transform(bx, by, byaw))
@@ -217,6 +217,8 @@ def add_cooperative_plant(
         for j, b in zip(flat, realism.viscous, strict=True):
             j.set_default_damping(float(b))
     plant.Finalize()
+    link_bodies = [[plant.GetBodyByName(f"link{k}", arm) for k in (1, 2, 3)] for arm in arms]
+    link_terms = [(m_sdf, ixx, com, izz) for (m_sdf, ixx), (_, com, izz) in zip(sdf_terms, nominal_links, strict=True)]
 
     position_indices = np.array([j.position_start() for j in flat])
     for j, q in zip(flat, q0, strict=True):
@@ -242,7 +244,47 @@ def add_cooperative_plant(
         velocity_indices=np.array([j.velocity_start() for j in flat]),
         realism=realism,
         nominal_arms=[_arm_inertia(nominal_links, s, geometry.link_lengths) for s in sensors],
+        link_bodies=link_bodies,
+        link_terms=link_terms,
     )
+
+
+def start_configuration(config: PlantConfig, geometry: CooperativeGeometry) -> np.ndarray:
+    """(3m,) joint angles closing the chain at the start pose ``config.load_initial_pose`` (ScenarioError
+    naming the key when an arm cannot reach it)."""
+    x0 = np.asarray(config.load_initial_pose, dtype=float)
+    try:
+        return cooperative_inverse_kinematics(x0, geometry, config.elbows or None)
+    except UnreachablePoseError as e:
+        raise ScenarioError("plant.load_initial_pose", str(e), "a pose every arm can reach") from None
+
+
+def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0) -> None:
+    """Writes one run's plant into ``plant_context`` (the plant's context): the per-run link masses and
+    inertias (the profile's spread: mass scaled, ixx with it, iyy = izz scaled, as the model file's
+    inertials are written by arm_sdf_with_inertials), the joint damping, and the start configuration
+    ``q0`` at rest. The static friction of each stiction actuator is its effort limit, which Drake keeps
+    in the plant, not in the context: it is written into the plant (the diagram serves one run at a time).
+    ``realism`` must have the structure the plant was built for (coopft_drake.simulation.reuse)."""
+    for i, bodies in enumerate(cp.link_bodies):
+        for k, (body, (m_sdf, ixx, com, izz)) in enumerate(zip(bodies, cp.link_terms, strict=True)):
+            mass, izz_true = m_sdf * realism.mass_scale[i, k], izz * realism.inertia_scale[i, k]
+            body.SetSpatialInertiaInBodyFrame(
+                plant_context,
+                SpatialInertia.MakeFromCentralInertia(
+                    mass, [com, 0.0, 0.0], RotationalInertia(ixx * mass / m_sdf, izz_true, izz_true)
+                ),
+            )
+    flat = [j for arm_joints in cp.joints for j in arm_joints]
+    if realism.viscous is not None:
+        for j, b in zip(flat, realism.viscous, strict=True):
+            j.SetDamping(plant_context, float(b))
+    for actuator, static in zip(cp.friction_actuators, realism.static, strict=True):
+        if actuator is not None:
+            actuator.set_effort_limit(float(static))
+    for j, q in zip(flat, q0, strict=True):
+        j.set_angle(plant_context, float(q))
+        j.set_angular_rate(plant_context, 0.0)
 
 
 @dataclass(frozen=True)

@@ -41,14 +41,27 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import AffineSystem, MatrixGain, PassThrough, Saturation
+from pydrake.systems.primitives import (
+    AffineSystem,
+    MatrixGain,
+    MultilayerPerceptron,
+    PassThrough,
+    PerceptronActivationType,
+    Saturation,
+)
 
 from coopft_drake.faults.channels import SensorFaultChannel
 from coopft_drake.faults.injector import FaultInjector
 from coopft_drake.faults.schedule import schedule_from_scenario
 from coopft_drake.plant.actuator import ActuatorModel
 from coopft_drake.plant.brakes import RELEASED_VELOCITY, JointBrakes
-from coopft_drake.plant.cooperative import CooperativePlant, actuation_order, add_cooperative_plant
+from coopft_drake.plant.cooperative import (
+    CooperativePlant,
+    actuation_order,
+    add_cooperative_plant,
+    set_plant_run,
+    start_configuration,
+)
 from coopft_drake.plant.meshcat import add_meshcat_visualizer, set_top_down
 from coopft_drake.plant.realism import resolve_realism
 from coopft_drake.scenario import Scenario
@@ -164,8 +177,8 @@ def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, mesh
             se.wrench_noise_std,
             period,
             scenario.seed,
-            bias=realism.wrench_bias,
-            drift=realism.wrench_drift,
+            bias=realism.wrench_bias if realism.has_wrench_offsets else None,
+            drift=realism.wrench_drift if realism.has_wrench_offsets else None,
         ),
     )
     builder.Connect(plant.get_reaction_forces_output_port(), ft.GetInputPort("reaction_forces"))
@@ -193,12 +206,16 @@ def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, mesh
 def set_station_run(station: Station, root_context, scenario: Scenario) -> None:
     """Writes ``scenario``'s per-run values into the station's part of ``root_context`` (a context of
     the station diagram or of a diagram holding it): the fault schedule (FSJF injector, LJF brakes,
-    JPF/JVF channels) and the noise seeds (encoders, wrist F/T sensors, fault-channel noise, actuator
-    current noise). :func:`make_station` builds the structure; this sets a run on it, for a fresh build
-    and a reused one alike. What else the station holds (the plant and the profile's per-run draws) is
-    structure: see :func:`coopft_drake.simulation.reuse.structure_key`."""
+    JPF/JVF channels), the noise seeds (encoders, wrist F/T sensors, fault-channel noise, actuator
+    current noise), the plant profile's per-run draws (link masses and inertias, joint damping, static
+    friction and its Stribeck drop, actuator gain / bias / cogging phase, wrist F/T bias and drift) and
+    the start configuration. :func:`make_station` builds the structure; this sets a run on it, for a
+    fresh build and a reused one alike. What stays structure: see
+    :func:`coopft_drake.simulation.reuse.structure_key`."""
     schedule = schedule_from_scenario(scenario.faults)
     diagram = station.diagram
+    cp = station.cooperative
+    realism = resolve_realism(scenario)
 
     def sub(name):
         system = diagram.GetSubsystemByName(name)
@@ -215,6 +232,17 @@ def set_station_run(station: Station, root_context, scenario: Scenario) -> None:
         if diagram.HasSubsystemNamed(name):
             system, ctx = sub(name)
             system.set_seed(ctx, scenario.seed)
+    q0 = start_configuration(scenario.plant, cp.geometry)
+    set_plant_run(cp, cp.plant.GetMyMutableContextFromRoot(root_context), realism, q0)
+    if diagram.HasSubsystemNamed("actuators"):
+        actuators, ctx = sub("actuators")
+        actuators.set_draws(ctx, realism.torque_gain, realism.torque_bias, realism.ripple_phase)
+    ft, ctx = sub("wrist_ft_sensors")
+    if ft.has_offsets:
+        ft.set_offsets(ctx, realism.wrench_bias, realism.wrench_drift)
+    if diagram.HasSubsystemNamed("stribeck_drop"):
+        stribeck, ctx = sub("stribeck_drop")
+        _set_stribeck(stribeck, ctx, cp, realism)
 
 
 def fault_updates(schedule) -> tuple:
@@ -272,19 +300,31 @@ def _add_brakes_and_friction(builder: DiagramBuilder, cp: CooperativePlant, sche
         desired = builder.AddNamedSystem(f"arm{i + 1}_brake_desired_state", _affine(D, y0))
         builder.Connect(engaged, desired.get_input_port())
         builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(arm))
-    nv, vi = plant.num_velocities(), cp.velocity_indices
-    drop = r.static - r.coulomb
-    if not np.any(drop > 0):
+    if not np.any(r.static - r.coulomb > 0):
         return
-    gain = np.zeros((nv, plant.num_multibody_states()))
-    gain[vi, plant.num_positions() + vi] = drop / r.stribeck_velocity
-    slope = builder.AddNamedSystem("stribeck_slope", MatrixGain(gain))
-    builder.Connect(plant.get_state_output_port(), slope.get_input_port())
-    limit = np.zeros(nv)
-    limit[vi] = drop
-    clamp = builder.AddNamedSystem("stribeck_drop", Saturation(-limit, limit))
-    builder.Connect(slope.get_output_port(), clamp.get_input_port())
-    builder.Connect(clamp.get_output_port(), plant.get_applied_generalized_force_input_port())
+    # The drop clamp(g v, -drop, drop) per joint (g = drop / stribeck_velocity) as a two-layer ReLU
+    # network, drake's C++ MultilayerPerceptron, whose weights are context parameters (a run's friction
+    # draws): clamp(u, -a, a) = relu(u + a) - relu(u - a) - a.
+    nv, nx = plant.num_velocities(), plant.num_multibody_states()
+    relu, identity = PerceptronActivationType.kReLU, PerceptronActivationType.kIdentity
+    stribeck = builder.AddNamedSystem("stribeck_drop", MultilayerPerceptron([nx, 2 * nv, nv], [relu, identity]))
+    builder.Connect(plant.get_state_output_port(), stribeck.get_input_port())
+    builder.Connect(stribeck.get_output_port(), plant.get_applied_generalized_force_input_port())
+
+
+def _set_stribeck(stribeck, context, cp: CooperativePlant, r) -> None:
+    """Writes the Stribeck drop of ``r`` (realism) into the ``stribeck_drop`` network's parameters."""
+    plant, vi = cp.plant, cp.velocity_indices
+    nv, nq = plant.num_velocities(), plant.num_positions()
+    drop = np.zeros(nv)
+    drop[vi] = np.maximum(r.static - r.coulomb, 0.0)
+    W1 = np.zeros((2 * nv, plant.num_multibody_states()))
+    W1[vi, nq + vi] = drop[vi] / r.stribeck_velocity
+    W1[nv + vi, nq + vi] = drop[vi] / r.stribeck_velocity
+    stribeck.SetWeights(context, 0, W1)
+    stribeck.SetBiases(context, 0, np.concatenate([drop, -drop]))
+    stribeck.SetWeights(context, 1, np.hstack([np.eye(nv), -np.eye(nv)]))
+    stribeck.SetBiases(context, 1, -drop)
 
 
 def _affine(D: np.ndarray, y0: np.ndarray):

@@ -33,17 +33,22 @@ class WristForceTorqueSensors(LeafSystem):
     every ``period``, counter-based, seeded by the context's numeric parameter ``seed``). The plant's
     reaction forces are those of its last step (its output ports are sampled), so they read zero before
     the first step. With the realistic plant profile each component also carries a constant bias and a
-    slow linear drift (strain gauges after taring).
+    slow linear drift (strain gauges after taring): the numeric parameter ``offsets`` [bias; drift]
+    (2 x 3m), present when the sensors are built with offsets, set per run by :meth:`set_offsets`.
     """
 
     def __init__(self, ft_joint_indices, noise_std, period: float, seed: int = 0, bias=None, drift=None):
         """``bias`` (m, 3) constant offsets and ``drift`` (m, 3) drift rates [per s] of each arm's
-        [fx, fy, mz] (the plant profile's per-run draws); None = none."""
+        [fx, fy, mz] (the plant profile's per-run draws, the ``offsets`` parameter's defaults); None for
+        both = a sensor without offsets (no parameter)."""
         super().__init__()
         self._joints = [int(i) for i in ft_joint_indices]
         m = len(self._joints)
-        self._bias = None if bias is None or not np.any(bias) else np.asarray(bias, dtype=float).reshape(-1).tolist()
-        self._drift = None if drift is None or not np.any(drift) else np.asarray(drift, dtype=float).reshape(-1).tolist()
+        self._offsets = None
+        if bias is not None or drift is not None:
+            b = np.zeros(3 * m) if bias is None else np.asarray(bias, dtype=float).reshape(-1)
+            d = np.zeros(3 * m) if drift is None else np.asarray(drift, dtype=float).reshape(-1)
+            self._offsets = self.DeclareNumericParameter(BasicVector(np.concatenate([b, d])))
         std = np.tile(np.asarray(noise_std, dtype=float), m)
         self._std_list, self._any_noise = std.tolist(), bool(np.any(std > 0))
         self._T = float(period)
@@ -63,6 +68,15 @@ class WristForceTorqueSensors(LeafSystem):
         """Writes the run's noise seed into ``context``."""
         context.get_mutable_numeric_parameter(int(self._seed)).SetAtIndex(0, float(seed))
 
+    @property
+    def has_offsets(self) -> bool:
+        return self._offsets is not None
+
+    def set_offsets(self, context, bias, drift) -> None:
+        """Writes the run's bias (m, 3) and drift rates (m, 3) into ``context`` (sensors built with offsets)."""
+        value = np.concatenate([np.asarray(bias, dtype=float).reshape(-1), np.asarray(drift, dtype=float).reshape(-1)])
+        context.get_mutable_numeric_parameter(int(self._offsets)).SetFromVector(value)
+
     def _read(self, context, output):
         forces = self._rf_in.Eval(context)
         h = []
@@ -73,11 +87,9 @@ class WristForceTorqueSensors(LeafSystem):
             seed = int(context.get_numeric_parameter(self._seed).value()[0])
             noise = gaussian_list(seed, STREAM_WRENCH, tick_index(context.get_time(), self._T), len(h))
             h = [v + s * w for v, s, w in zip(h, self._std_list, noise, strict=True)]
-        if self._bias is not None:
-            h = [v + b for v, b in zip(h, self._bias, strict=True)]
-        if self._drift is not None:
-            t = context.get_time()
-            h = [v + d * t for v, d in zip(h, self._drift, strict=True)]
+        if self._offsets is not None:
+            o, k, t = context.get_numeric_parameter(int(self._offsets)).value().tolist(), len(h), context.get_time()
+            h = [v + b + d * t for v, b, d in zip(h, o[:k], o[k:], strict=True)]
         output.SetFromVector(h)
 
 

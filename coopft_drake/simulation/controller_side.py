@@ -33,7 +33,7 @@ from coopft_drake.fdi.neural import (
 )
 from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
-from coopft_drake.plant.cooperative import add_cooperative_plant, arm_inertias
+from coopft_drake.plant.cooperative import add_cooperative_plant, arm_inertias, start_configuration
 from coopft_drake.plant.station import encoder_resolution
 from coopft_drake.scenario import Scenario, joint_fault_limit, resolve_fdi
 from coopft_drake.supervisor import Supervisor
@@ -165,16 +165,23 @@ def nominal_plan(scenario: Scenario) -> LoadPlan:
     return quintic_plan(x0, x0 + np.asarray(scenario.trajectory.goal, dtype=float), scenario.trajectory.duration)
 
 
-def make_hybrid_controller(scenario: Scenario, cp) -> HybridController:
-    """The hybrid controller with gains designed on the controller's (possibly wrong) model."""
+def hybrid_design(scenario: Scenario, cp, q0=None) -> tuple:
+    """(gains, load model) of the hybrid controller: designed on the controller's (possibly wrong) model
+    at the start configuration ``q0`` (None: the plant's, ``cp.q0``)."""
     c = scenario.control
     scale = 1.0 + c.model_error
     load_izz = cp.load_body.default_rotational_inertia().get_moments()[2]
     load = LoadModel(mass=scenario.plant.load_mass * scale, inertia_zz=load_izz * scale)
     arms = [a.scaled(scale) for a in arm_inertias(cp)]
-    m_eff = load_space_inertia(cp.q0, cp.geometry, arms, load_mass_matrix(np.zeros(3), load.mass, load.inertia_zz))
+    q0 = cp.q0 if q0 is None else q0
+    m_eff = load_space_inertia(q0, cp.geometry, arms, load_mass_matrix(np.zeros(3), load.mass, load.inertia_zz))
     gains = design_gains(m_eff, c.motion_omega, c.motion_zeta, c.squeeze_kf, c.squeeze_force, c.squeeze_anti_windup)
-    return HybridController(cp.geometry, gains, load, c.period)
+    return gains, load
+
+
+def make_hybrid_controller(scenario: Scenario, cp) -> HybridController:
+    """The hybrid controller with the design of :func:`hybrid_design`."""
+    return HybridController(cp.geometry, *hybrid_design(scenario, cp), scenario.control.period)
 
 
 @dataclass
@@ -298,6 +305,14 @@ def set_controller_side_run(side: ControllerSide, root_context, scenario: Scenar
     plan = nominal_plan(scenario)
     trajectory = side.trajectory
     trajectory.set_plan(trajectory.GetMyMutableContextFromRoot(root_context), plan)
+    cp, controller = side.cooperative, side.controller
+    if cp is not None:  # the start configuration the controller is designed at / holds
+        q0 = start_configuration(scenario.plant, cp.geometry)
+        ctx = controller.GetMyMutableContextFromRoot(root_context)
+        if isinstance(controller, HybridController):
+            controller.set_design(ctx, *hybrid_design(scenario, cp, q0))
+        else:
+            ctx.get_mutable_numeric_parameter(controller.reference_parameter_index()).SetFromVector(q0)
     sup = side.supervisor
     if sup is not None:
         sup.set_run(sup.GetMyMutableContextFromRoot(root_context), plan.goal, float(plan.t0 + plan.duration))

@@ -8,26 +8,31 @@ structure matches, with the run's values written into it by
 
 What a run sets (context parameters and initial state): the fault schedule (FSJF injector, LJF brakes,
 JPF/JVF channels), the noise seeds (encoders, wrist F/T, fault channels, actuator current noise), the
-nominal plan (trajectory) and the supervisor's goal and plan end time; the run loop reads ``duration``.
+nominal plan (trajectory), the supervisor's goal and plan end time, the plant profile's per-run draws
+(:func:`coopft_drake.plant.realism.resolve_realism`: link masses and inertias, joint damping, static
+and Coulomb friction with the Stribeck drop, actuator gain / bias / cogging phase, wrist F/T bias and
+drift), and, where the arm bases are given (``plant.base_poses``; else the start pose places them), the
+start pose: the plant's start configuration and the hybrid controller's design at it
+(:func:`coopft_drake.simulation.controller_side.hybrid_design`). The run loop reads ``duration``. One of
+these values is not in the context: a stiction actuator's effort limit (the static friction), which
+Drake keeps in the plant (coopft_drake.plant.cooperative.set_plant_run writes it there), so a diagram
+serves one run at a time.
 
 Everything else is the key (:func:`structure_key`): the scenario with those fields blanked, plus
 
 - which fault systems need an update at every plant step (any FSJF, any LJF after the start, any frozen
   JPF, any frozen JVF: :func:`coopft_drake.plant.station.fault_updates`): a run without them does not pay
   for those Python updates;
-- the plant profile's per-run draws (:func:`coopft_drake.plant.realism.resolve_realism`) that the diagram
-  holds: the stiction actuators' effort limits (static friction with its spread: Drake keeps a joint
-  actuator's effort limit in the plant, not in the context; the Stribeck terms follow them), and the
-  link masses and inertias, joint damping, actuator gain / bias / cogging phase, wrist F/T bias and
-  drift (drawn with the friction from the run seed, which keys them anyway);
-- ``load_mass``, ``control.model_error`` and the start pose (``plant.load_initial_pose``): the hybrid
-  controller's gains are designed on them and it holds its gains outside the context (the momentum
-  FDI its model-error-scaled arms); the start pose also sets the plant's default joint angles;
+- which of the profile's parts the diagram has (stiction actuators, the Stribeck network, viscous
+  damping, the actuator model, wrist F/T offsets) and the profile's constants built into it (brake
+  capacity and delay, nominal link inertias and centres, cogging amplitude and cycles, current noise,
+  latency);
+- ``load_mass`` and ``control.model_error``: the plant's load and the momentum FDI's model-error-scaled
+  arms are built on them;
 - everything else the scenario holds (arm count, geometry, time step, control period, detector, model
   file, FDI and supervisor settings, known joint faults, controller kind).
 
-So runs of the ideal profile share one diagram per (load mass, model error, fault-update flags), and
-runs of the realistic profile (every seed another plant) get a diagram each.
+So runs of either profile share one diagram per (load mass, model error, fault-update flags).
 """
 
 import dataclasses
@@ -51,6 +56,9 @@ FRESH_ENV = "COOPFT_FRESH_DIAGRAMS"
 def structure_key(scenario: Scenario) -> str:
     """A digest of what fixes the diagram of ``scenario``: two scenarios with the same key differ only in
     values :meth:`~coopft_drake.simulation.diagram.CoopftDiagram.set_run` writes (see the module text)."""
+    plant = scenario.plant
+    if plant.base_poses:  # the start pose is per run (it places the bases otherwise)
+        plant = dataclasses.replace(plant, load_initial_pose=type(plant)().load_initial_pose)
     per_run_free = dataclasses.replace(
         scenario,
         seed=0,
@@ -58,6 +66,7 @@ def structure_key(scenario: Scenario) -> str:
         faults=[],
         trajectory=TrajectoryConfig(),
         replay=False,
+        plant=plant,
     )
     updates = fault_updates(schedule_from_scenario(scenario.faults))
     text = repr(per_run_free) + repr(_realism_structure(scenario)) + repr(updates)  # dataclass reprs: every field
@@ -65,31 +74,24 @@ def structure_key(scenario: Scenario) -> str:
 
 
 def _realism_structure(scenario: Scenario) -> tuple:
-    """The per-run plant draws the built diagram holds (None where the profile leaves them inactive, so
-    that runs of the ideal profile, whose draws change nothing, share a key)."""
+    """What of the plant profile the built diagram holds: which parts it has and the profile's constants
+    built into them (the per-run draws go into the context: the module text)."""
     r = resolve_realism(scenario)
 
     def values(a):
         return None if a is None else np.asarray(a, dtype=float).tolist()
 
-    actuator = None
-    if r.has_actuator_model:
-        phase = r.ripple_phase if np.any(r.ripple > 0) else None
-        actuator = (values(r.torque_gain), values(r.torque_bias), values(phase), values(r.torque_noise), r.latency)
-    wrench = (values(r.wrench_bias), values(r.wrench_drift)) if r.has_wrench_offsets else None
+    actuator = (values(r.ripple), r.ripple_cycles, values(r.torque_noise), r.latency) if r.has_actuator_model else None
     return (
-        values(r.viscous),
-        values(r.coulomb),
-        values(r.static),
-        r.stribeck_velocity,
+        r.viscous is not None,
+        (r.static > 0).tolist(),
+        bool(np.any(r.static - r.coulomb > 0)),
         values(r.holding_torque),
         r.brake_delay,
-        values(r.mass_scale),
-        values(r.inertia_scale),
         values(r.link_inertia),
         values(r.link_com),
         actuator,
-        wrench,
+        r.has_wrench_offsets,
     )
 
 
