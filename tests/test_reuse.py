@@ -102,11 +102,15 @@ def test_a_scenario_of_another_structure_gets_another_diagram():
     other_fault = dataclasses.replace(base.faults[0], joint=base.faults[0].joint % 3 + 1, onset=1.234)
     same = dataclasses.replace(base, seed=base.seed + 1, faults=[other_fault], duration=2.0)
     assert cache.diagram_for(same) is first
+    # the load mass and the model error are per run
+    lighter = dataclasses.replace(base, plant=dataclasses.replace(base.plant, load_mass=0.025))
+    assert cache.diagram_for(lighter) is first
+    other_error = dataclasses.replace(base, control=dataclasses.replace(base.control, model_error=-base.control.model_error))
+    assert cache.diagram_for(other_error) is first
     others = [
         load_scenario(overrides=["plant: {arms: 3}"]),
         dataclasses.replace(base, fdi=dataclasses.replace(base.fdi, detector="none")),
-        dataclasses.replace(base, control=dataclasses.replace(base.control, model_error=-base.control.model_error)),
-        dataclasses.replace(base, plant=dataclasses.replace(base.plant, load_mass=0.025)),
+        dataclasses.replace(base, fdi=dataclasses.replace(base.fdi, detector="momentum")),
         dataclasses.replace(base, reconfiguration="none"),
         dataclasses.replace(base, faults=[]),  # no FSJF: no per-step update of the fault injector
         load_scenario(overrides=["plant: {profile: realistic}"]),
@@ -118,12 +122,12 @@ def test_a_scenario_of_another_structure_gets_another_diagram():
     realistic = others[-1]
     assert structure_key(dataclasses.replace(realistic, seed=realistic.seed + 1)) == structure_key(realistic)
     assert cache.diagram_for(dataclasses.replace(realistic, seed=realistic.seed + 1)) is diagrams[-1]
-    assert cache.builds == len(others) + 1 and cache.hits == 2
+    assert cache.builds == len(others) + 1 and cache.hits == 4
 
 
 def test_the_cache_keeps_at_most_its_size():
     cache = DiagramCache(size=2)
-    scenarios = [load_scenario(overrides=[f"plant: {{load_mass: {m}}}"]) for m in (0.1, 0.2, 0.3)]
+    scenarios = [load_scenario(overrides=[f"control: {{squeeze_force: {f}}}"]) for f in (1.0, 2.0, 3.0)]
     for s in scenarios:
         cache.diagram_for(s)
     assert len(cache) == 2

@@ -259,11 +259,12 @@ def start_configuration(config: PlantConfig, geometry: CooperativeGeometry) -> n
         raise ScenarioError("plant.load_initial_pose", str(e), "a pose every arm can reach") from None
 
 
-def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0) -> None:
+def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0, load_mass: float) -> None:
     """Writes one run's plant into ``plant_context`` (the plant's context): the per-run link masses and
     inertias (the profile's spread: mass scaled, ixx with it, iyy = izz scaled, as the model file's
-    inertials are written by arm_sdf_with_inertials), the joint damping, and the start configuration
-    ``q0`` at rest. The static friction of each stiction actuator is its effort limit, which Drake keeps
+    inertials are written by arm_sdf_with_inertials), the load's mass (its inertia with it: uniform
+    density, as load_sdf_with_mass writes it), the joint damping, and the start configuration ``q0`` at
+    rest. The static friction of each stiction actuator is its effort limit, which Drake keeps
     in the plant, not in the context: it is written into the plant (the diagram serves one run at a time).
     ``realism`` must have the structure the plant was built for (coopft_drake.simulation.reuse)."""
     for i, bodies in enumerate(cp.link_bodies):
@@ -275,6 +276,10 @@ def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0
                     mass, [com, 0.0, 0.0], RotationalInertia(ixx * mass / m_sdf, izz_true, izz_true)
                 ),
             )
+    load = cp.load_body.default_spatial_inertia()
+    cp.load_body.SetSpatialInertiaInBodyFrame(
+        plant_context, SpatialInertia(float(load_mass), load.get_com(), load.get_unit_inertia())
+    )
     flat = [j for arm_joints in cp.joints for j in arm_joints]
     if realism.viscous is not None:
         for j, b in zip(flat, realism.viscous, strict=True):

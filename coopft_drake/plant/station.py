@@ -233,7 +233,7 @@ def set_station_run(station: Station, root_context, scenario: Scenario) -> None:
             system, ctx = sub(name)
             system.set_seed(ctx, scenario.seed)
     q0 = start_configuration(scenario.plant, cp.geometry)
-    set_plant_run(cp, cp.plant.GetMyMutableContextFromRoot(root_context), realism, q0)
+    set_plant_run(cp, cp.plant.GetMyMutableContextFromRoot(root_context), realism, q0, scenario.plant.load_mass)
     if diagram.HasSubsystemNamed("actuators"):
         actuators, ctx = sub("actuators")
         actuators.set_draws(ctx, realism.torque_gain, realism.torque_bias, realism.ripple_phase)

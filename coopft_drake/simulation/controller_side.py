@@ -167,10 +167,11 @@ def nominal_plan(scenario: Scenario) -> LoadPlan:
 
 def hybrid_design(scenario: Scenario, cp, q0=None) -> tuple:
     """(gains, load model) of the hybrid controller: designed on the controller's (possibly wrong) model
-    at the start configuration ``q0`` (None: the plant's, ``cp.q0``)."""
+    of the scenario's load and arms at the start configuration ``q0`` (None: the plant's, ``cp.q0``)."""
     c = scenario.control
     scale = 1.0 + c.model_error
-    load_izz = cp.load_body.default_rotational_inertia().get_moments()[2]
+    body = cp.load_body  # the load's inertia scales with its mass (uniform density: load_sdf_with_mass)
+    load_izz = body.default_rotational_inertia().get_moments()[2] * (scenario.plant.load_mass / body.default_mass())
     load = LoadModel(mass=scenario.plant.load_mass * scale, inertia_zz=load_izz * scale)
     arms = [a.scaled(scale) for a in arm_inertias(cp)]
     q0 = cp.q0 if q0 is None else q0

@@ -8,7 +8,7 @@ structure matches, with the run's values written into it by
 
 What a run sets (context parameters and initial state): the fault schedule (FSJF injector, LJF brakes,
 JPF/JVF channels), the noise seeds (encoders, wrist F/T, fault channels, actuator current noise), the
-nominal plan (trajectory), the supervisor's goal and plan end time, the plant profile's per-run draws
+nominal plan (trajectory), the supervisor's goal and plan end time, the load mass, the plant profile's per-run draws
 (:func:`coopft_drake.plant.realism.resolve_realism`: link masses and inertias, joint damping, static
 and Coulomb friction with the Stribeck drop, actuator gain / bias / cogging phase, wrist F/T bias and
 drift), and, where the arm bases are given (``plant.base_poses``; else the start pose places them), the
@@ -27,12 +27,13 @@ Everything else is the key (:func:`structure_key`): the scenario with those fiel
   damping, the actuator model, wrist F/T offsets) and the profile's constants built into it (brake
   capacity and delay, nominal link inertias and centres, cogging amplitude and cycles, current noise,
   latency);
-- ``load_mass`` and ``control.model_error``: the plant's load and the momentum FDI's model-error-scaled
-  arms are built on them;
+- ``control.model_error`` with the momentum detector (its model-error-scaled arms are built in); the
+  load mass and the model error are otherwise per run (the load's inertia in the plant's context, the
+  hybrid controller's design);
 - everything else the scenario holds (arm count, geometry, time step, control period, detector, model
   file, FDI and supervisor settings, known joint faults, controller kind).
 
-So runs of either profile share one diagram per (load mass, model error, fault-update flags).
+So runs of either profile share one diagram per set of fault-update flags.
 """
 
 import dataclasses
@@ -46,7 +47,8 @@ import numpy as np
 from coopft_drake.faults.schedule import schedule_from_scenario
 from coopft_drake.plant.realism import resolve_realism
 from coopft_drake.plant.station import fault_updates
-from coopft_drake.scenario import Scenario, TrajectoryConfig
+from coopft_drake.scenario import ControlConfig, PlantConfig, Scenario, TrajectoryConfig
+from coopft_drake.simulation.controller_side import neural_detector
 
 FRESH_ENV = "COOPFT_FRESH_DIAGRAMS"
 """Environment variable: ``1`` makes :func:`process_cache` return None, so every run builds its own diagram
@@ -56,9 +58,11 @@ FRESH_ENV = "COOPFT_FRESH_DIAGRAMS"
 def structure_key(scenario: Scenario) -> str:
     """A digest of what fixes the diagram of ``scenario``: two scenarios with the same key differ only in
     values :meth:`~coopft_drake.simulation.diagram.CoopftDiagram.set_run` writes (see the module text)."""
-    plant = scenario.plant
+    plant, control = dataclasses.replace(scenario.plant, load_mass=PlantConfig().load_mass), scenario.control
     if plant.base_poses:  # the start pose is per run (it places the bases otherwise)
-        plant = dataclasses.replace(plant, load_initial_pose=type(plant)().load_initial_pose)
+        plant = dataclasses.replace(plant, load_initial_pose=PlantConfig().load_initial_pose)
+    if neural_detector(scenario) != "momentum":
+        control = dataclasses.replace(control, model_error=ControlConfig().model_error)
     per_run_free = dataclasses.replace(
         scenario,
         seed=0,
@@ -67,6 +71,7 @@ def structure_key(scenario: Scenario) -> str:
         trajectory=TrajectoryConfig(),
         replay=False,
         plant=plant,
+        control=control,
     )
     updates = fault_updates(schedule_from_scenario(scenario.faults))
     text = repr(per_run_free) + repr(_realism_structure(scenario)) + repr(updates)  # dataclass reprs: every field
