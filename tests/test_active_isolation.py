@@ -168,6 +168,14 @@ def test_a_hedge_that_finds_nothing_is_undone_and_waits_before_the_next():
     assert started is not None
 
 
+def test_the_hedge_is_a_first_reaction_only():
+    """Under a reconfigured law an alarm starts no hedge: a later fault is met by its declaration."""
+    s, _ = _hedge_run(0, 2, JointStatus.PASSIVE)  # the hedge found the first fault: the §5.2 law runs
+    assert s.phase is Phase.RECONFIGURED
+    later, started = _hedge_run(4, state=s, t0=s.hedge_after + 1.0)  # an alarm for a healthy joint of arm 2
+    assert started is None and later.phase is Phase.RECONFIGURED
+
+
 def test_without_the_hedge_an_alarm_does_nothing():
     s0 = L.initial_state(N, [0.03, 0.02, 0.1])
     u = L.SupervisorInputs(1.0, np.full(2 * N, np.nan), Q0, np.zeros(N), np.zeros(N), alarm_joint=2)
@@ -346,8 +354,8 @@ def test_whole_diagram_hedge_brakes_at_the_alarm_and_bounds_the_stray():
     """The elbow FSJF that strays most without the hedge (arm 1 joint 2, onset just before a tick): with
     it, the brakes are commanded in the tick of the detector's first vote, the test finds the joint, and
     the load strays a fraction of what it does when the chain keeps moving until the declaration. (One
-    joint fault per run: with more allowed, the hedge also acts on the other arm's alarms under the
-    passive law, and its test of the five healthy joints outlasts this 3 s run; docs/results.md.)"""
+    joint fault per run, so that no later declaration under the passive law, and its test, can outlast
+    this 3 s run; docs/results.md.)"""
     from coopft_drake.scenario import default_scenario
     from coopft_drake.simulation.run import simulate
 

@@ -71,11 +71,12 @@ class Scenario:
     the active test (``active_isolation``, needed) starts at the voted joint; the fault it finds is
     declared, and when every joint is healthy the load is replanned from rest (the hedge undone; no new
     hedge for 1 s). It bounds how far the load strays before the switch; a false alarm costs a stop
-    and a test (0.3 s per joint tested). With several joint faults per run (``fdi.max_joint_faults``) it
-    also acts on alarms under a reconfigured law, where the healthy arm's residuals are noisier (measured
-    in docs/results.md, the hedge); an alarm at a joint the test cannot drive (an arm whose configuration
-    a known locked joint of another arm leaves without a free motion) starts no hedge. false: the chain
-    keeps moving until the declaration."""
+    and a test (0.3 s per joint tested). It acts under the fault-free law only: once a joint fault has
+    reconfigured the law, a later fault is met by its declaration (or by the search on lost tracking),
+    not by an alarm, since the healthy arm's residuals are noisier there (measured in docs/results.md,
+    the hedge); an alarm at a joint the test cannot drive (an arm whose configuration a known locked
+    joint of another arm leaves without a free motion) starts no hedge. false: the chain keeps moving
+    until the declaration."""
 
     hedge_votes: int = 1
     """With ``hedge``: the samples in a row the detector's classifier must vote for one joint before the

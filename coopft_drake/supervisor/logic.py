@@ -268,9 +268,10 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
 
 def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: SupervisorParams) -> bool:
     """Whether an alarm for ``alarm_joint`` (None: no alarm) starts a hedge at ``time``: hedging on, the
-    law running (fault-free or reconfigured, not braking or testing), the voted joint healthy and not
-    acted on, after the cooldown."""
-    if not p.hedge or alarm_joint is None or s.phase not in (Phase.NORMAL, Phase.RECONFIGURED):
+    fault-free law running (the hedge is the first reaction: under a reconfigured law a later fault is
+    met by its declaration, or by the search on lost tracking), the voted joint healthy and not acted
+    on, after the cooldown."""
+    if not p.hedge or alarm_joint is None or s.phase != Phase.NORMAL:
         return False
     j = int(alarm_joint)
     fresh = s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5
