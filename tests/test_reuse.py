@@ -32,6 +32,10 @@ def _ideal_runs() -> list:
     # of the run it was built for gets them wrong)
     paper = T.campaign_runs([1], "paper", 2, 0, 0, 3.0, split="validation")
     picked += [paper[k].spec.scenario(detector="auto") for k in (2, 3)]
+    # other load masses and model errors, in the same diagrams (sets 2 and 3)
+    for set_id in (2, 3):
+        other = T.campaign_runs([set_id], "paper", 1, 0, 0, 3.0, split="validation")
+        picked += [other[k].spec.scenario(detector="auto") for k in (0, 7)]
     return picked
 
 
@@ -156,3 +160,58 @@ def test_a_fault_system_built_without_its_updates_refuses_a_fault_that_needs_the
     channel = SensorFaultChannel([], "JPF", 6, 0.05, latch_period=None)
     with pytest.raises(ValueError, match="frozen"):
         channel.set_run(channel.CreateDefaultContext(), [ScheduledFault("JPF", 1, 0.5, mode="frozen")], 0)
+
+
+def test_a_default_context_already_holds_the_scenario_it_was_built_for():
+    """A user's plain Simulator (no set_run) gets the scenario's plant: every numeric parameter, the
+    discrete and continuous state of a realistic diagram's default context equal what set_run writes for
+    the scenario it was built for (the link inertias to rounding: the SDF parser's composition differs)."""
+    from coopft_drake.simulation.diagram import build_diagram
+
+    s = _realistic_runs()[4]
+    built = build_diagram(s)
+    default, written = built.diagram.CreateDefaultContext(), built.diagram.CreateDefaultContext()
+    built.set_run(written, s)
+    checked = 0
+    for system in built.diagram.GetSystems():
+        for name, sub in (
+            ((system.get_name(), system),)
+            if not hasattr(system, "GetSystems")
+            else [(f"{system.get_name()}/{x.get_name()}", x) for x in system.GetSystems()]
+        ):
+            a, b = sub.GetMyContextFromRoot(default), sub.GetMyContextFromRoot(written)
+            for k in range(a.num_numeric_parameter_groups()):
+                np.testing.assert_allclose(
+                    a.get_numeric_parameter(k).value(),
+                    b.get_numeric_parameter(k).value(),
+                    rtol=1e-12,
+                    atol=1e-15,
+                    err_msg=name,
+                )
+                checked += 1
+            if a.num_discrete_state_groups():
+                for k in range(a.num_discrete_state_groups()):
+                    np.testing.assert_array_equal(
+                        a.get_discrete_state(k).value(), b.get_discrete_state(k).value(), err_msg=name
+                    )
+            np.testing.assert_allclose(
+                a.get_continuous_state_vector().CopyToVector(), b.get_continuous_state_vector().CopyToVector(), err_msg=name
+            )
+    assert checked > 50
+    plant = built.cooperative.plant
+    pa, pb = plant.GetMyContextFromRoot(default), plant.GetMyContextFromRoot(written)
+    for body in [b for bodies in built.cooperative.link_bodies for b in bodies] + [built.cooperative.load_body]:
+        np.testing.assert_allclose(
+            body.CalcSpatialInertiaInBodyFrame(pa).CopyToFullMatrix6(),
+            body.CalcSpatialInertiaInBodyFrame(pb).CopyToFullMatrix6(),
+            atol=1e-15,
+        )
+    np.testing.assert_array_equal(plant.GetPositions(pa), plant.GetPositions(pb))
+    controller = built.side.controller
+    ga, gb = (
+        controller.design(controller.GetMyContextFromRoot(default)),
+        controller.design(controller.GetMyContextFromRoot(written)),
+    )
+    for field in ("kp", "kv", "kf", "squeeze_force", "integral_limit"):
+        np.testing.assert_allclose(getattr(ga[0], field), getattr(gb[0], field), rtol=1e-12, err_msg=field)
+    assert ga[1] == gb[1]

@@ -39,6 +39,7 @@ from coopft_drake.plant.models import (
     arm_link_inertials,
     arm_link_mass_ixx,
     arm_sdf_with_inertials,
+    load_inertia_terms,
     load_sdf_with_mass,
     model_text,
     resolve_model_url,
@@ -105,7 +106,8 @@ class CooperativePlant:
         nominal_arms: per arm, the inertial parameters the plant was built from before the per-run
             spread: what a controller or an FDI may assume (:func:`arm_inertias`).
         link_bodies: per arm, its links 1-3; link_terms: per link, the model file's (mass, ixx) and the
-            nominal (com, izz) (what :func:`set_plant_run` scales per run).
+            nominal (com, izz) (what :func:`set_plant_run` scales per run); load_terms: the load file's
+            (mass, [ixx, iyy, izz, ixy, ixz, iyz]) (:func:`load_inertia`).
     """
 
     plant: MultibodyPlant
@@ -130,6 +132,7 @@ class CooperativePlant:
     nominal_arms: list
     link_bodies: list
     link_terms: list
+    load_terms: tuple
 
     @property
     def num_arms(self) -> int:
@@ -175,7 +178,11 @@ def add_cooperative_plant(
         source = str(resolve_model_url(parser.package_map(), ARM_URL))
         nominal_links = _nominal_links(text, realism, source)
         sdf_terms = arm_link_mass_ixx(text, source)
-        (arm,) = _parse_text(parser, ARM_URL, arm_sdf_with_inertials(text, nominal_links))  # the spread: per run
+        true_links = [  # this scenario's spread, the default; a run writes its own (set_plant_run)
+            (mass * realism.mass_scale[i, k], com, izz * realism.inertia_scale[i, k])
+            for k, (mass, com, izz) in enumerate(nominal_links)
+        ]
+        (arm,) = _parse_text(parser, ARM_URL, arm_sdf_with_inertials(text, true_links))
         (sensor_instance,) = _parse(parser, WRIST_SENSOR_URL)
         bx, by, byaw = geometry.bases[i]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base", arm), planar_transform(bx, by, byaw))
@@ -191,6 +198,7 @@ def add_cooperative_plant(
     load_path = resolve_model_url(parser.package_map(), LOAD_URL)
     (load_instance,) = parser.AddModelsFromString(load_sdf_with_mass(load_path, config.load_mass), "sdf")
     load_body = plant.GetBodyByName("load", load_instance)
+    load_terms = load_inertia_terms(load_path)
     grasp_frames = [planar_transform(*g) for g in geometry.grasps]  # X_LG_i
     plant.AddJoint(WeldJoint("grasp_weld", sensors[0].body_frame(), load_body.body_frame(), grasp_frames[0].inverse()))
     for i in range(1, config.arms):
@@ -246,6 +254,7 @@ def add_cooperative_plant(
         nominal_arms=[_arm_inertia(nominal_links, s, geometry.link_lengths) for s in sensors],
         link_bodies=link_bodies,
         link_terms=link_terms,
+        load_terms=load_terms,
     )
 
 
@@ -257,6 +266,15 @@ def start_configuration(config: PlantConfig, geometry: CooperativeGeometry) -> n
         return cooperative_inverse_kinematics(x0, geometry, config.elbows or None)
     except UnreachablePoseError as e:
         raise ScenarioError("plant.load_initial_pose", str(e), "a pose every arm can reach") from None
+
+
+def load_inertia(cp: CooperativePlant, mass: float) -> SpatialInertia:
+    """The load's spatial inertia at ``mass``: the model file's inertia scaled with the mass (uniform
+    density), as load_sdf_with_mass writes it; computed from the file, whatever load the plant was built
+    with, so that a run's plant does not depend on the diagram it runs in."""
+    m_file, terms = cp.load_terms
+    scale = float(mass) / m_file
+    return SpatialInertia.MakeFromCentralInertia(float(mass), [0.0, 0.0, 0.0], RotationalInertia(*[t * scale for t in terms]))
 
 
 def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0, load_mass: float) -> None:
@@ -276,10 +294,7 @@ def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0
                     mass, [com, 0.0, 0.0], RotationalInertia(ixx * mass / m_sdf, izz_true, izz_true)
                 ),
             )
-    load = cp.load_body.default_spatial_inertia()
-    cp.load_body.SetSpatialInertiaInBodyFrame(
-        plant_context, SpatialInertia(float(load_mass), load.get_com(), load.get_unit_inertia())
-    )
+    cp.load_body.SetSpatialInertiaInBodyFrame(plant_context, load_inertia(cp, load_mass))
     flat = [j for arm_joints in cp.joints for j in arm_joints]
     if realism.viscous is not None:
         for j, b in zip(flat, realism.viscous, strict=True):

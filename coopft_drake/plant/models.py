@@ -64,6 +64,21 @@ def model_text(package_map: PackageMap, url: str) -> str:
         raise ModelFileError(f"cannot read model {url} at {path}: {e}") from None
 
 
+def load_inertia_terms(path: Path) -> tuple:
+    """(mass, [ixx, iyy, izz, ixy, ixz, iyz]) of the load SDF's link, whose centre of mass must be at the
+    link origin (no inertial pose; ModelFileError otherwise)."""
+    try:
+        inertial = ET.parse(path).getroot().find("./model/link/inertial")
+        pose = (inertial.findtext("pose") or "0 0 0 0 0 0").split()
+        if any(float(v) != 0.0 for v in pose):
+            raise ValueError("its inertial has a pose")
+        inertia = inertial.find("inertia")
+        terms = [float(inertia.findtext(k) or 0.0) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")]
+        return float(inertial.findtext("mass")), terms
+    except (OSError, ET.ParseError, TypeError, ValueError, AttributeError) as e:
+        raise ModelFileError(f"cannot read the inertia of load model {path}: {e}") from None
+
+
 def load_sdf_with_mass(path: Path, mass: float) -> str:
     """The load SDF text with its mass set to ``mass`` and its inertia rescaled (uniform density)."""
     try:

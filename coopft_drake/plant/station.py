@@ -40,13 +40,14 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common import RandomDistribution
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import (
     AffineSystem,
+    ConstantVectorSource,
+    LinearTransformDensity,
     MatrixGain,
-    MultilayerPerceptron,
     PassThrough,
-    PerceptronActivationType,
     Saturation,
 )
 
@@ -240,9 +241,9 @@ def set_station_run(station: Station, root_context, scenario: Scenario) -> None:
     ft, ctx = sub("wrist_ft_sensors")
     if ft.has_offsets:
         ft.set_offsets(ctx, realism.wrench_bias, realism.wrench_drift)
-    if diagram.HasSubsystemNamed("stribeck_drop"):
-        stribeck, ctx = sub("stribeck_drop")
-        _set_stribeck(stribeck, ctx, cp, realism)
+    if diagram.HasSubsystemNamed("stribeck_size"):
+        size, ctx = sub("stribeck_size")
+        size.get_mutable_source_value(ctx).SetFromVector(_stribeck_matrix(cp, realism))
 
 
 def fault_updates(schedule) -> tuple:
@@ -302,29 +303,30 @@ def _add_brakes_and_friction(builder: DiagramBuilder, cp: CooperativePlant, sche
         builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(arm))
     if not np.any(r.static - r.coulomb > 0):
         return
-    # The drop clamp(g v, -drop, drop) per joint (g = drop / stribeck_velocity) as a two-layer ReLU
-    # network, drake's C++ MultilayerPerceptron, whose weights are context parameters (a run's friction
-    # draws): clamp(u, -a, a) = relu(u + a) - relu(u - a) - a.
-    nv, nx = plant.num_velocities(), plant.num_multibody_states()
-    relu, identity = PerceptronActivationType.kReLU, PerceptronActivationType.kIdentity
-    stribeck = builder.AddNamedSystem("stribeck_drop", MultilayerPerceptron([nx, 2 * nv, nv], [relu, identity]))
-    builder.Connect(plant.get_state_output_port(), stribeck.get_input_port())
-    builder.Connect(stribeck.get_output_port(), plant.get_applied_generalized_force_input_port())
+    # The drop a clamp(v / v_s, -1, 1) per joint (a = static - coulomb, v_s = stribeck_velocity), in
+    # drake's C++ systems: the clamp of the profile's v_s (structure), then y = A w with A = diag(a) put
+    # at the joints' velocities, from a ConstantVectorSource, whose value is a context parameter (a run's
+    # friction draws; its default this scenario's).
+    n, nv, nq = len(cp.velocity_indices), plant.num_velocities(), plant.num_positions()
+    select = np.zeros((n, plant.num_multibody_states()))
+    select[np.arange(n), nq + cp.velocity_indices] = 1.0 / r.stribeck_velocity
+    slope = builder.AddNamedSystem("stribeck_slope", MatrixGain(select))
+    builder.Connect(plant.get_state_output_port(), slope.get_input_port())
+    clamp = builder.AddNamedSystem("stribeck_clamp", Saturation(-np.ones(n), np.ones(n)))
+    builder.Connect(slope.get_output_port(), clamp.get_input_port())
+    drop = builder.AddNamedSystem("stribeck_drop", LinearTransformDensity(RandomDistribution.kUniform, n, nv))
+    size = builder.AddNamedSystem("stribeck_size", ConstantVectorSource(_stribeck_matrix(cp, r)))
+    builder.Connect(clamp.get_output_port(), drop.get_input_port_w_in())
+    builder.Connect(size.get_output_port(), drop.get_input_port_A())
+    builder.Connect(drop.get_output_port_w_out(), plant.get_applied_generalized_force_input_port())
 
 
-def _set_stribeck(stribeck, context, cp: CooperativePlant, r) -> None:
-    """Writes the Stribeck drop of ``r`` (realism) into the ``stribeck_drop`` network's parameters."""
-    plant, vi = cp.plant, cp.velocity_indices
-    nv, nq = plant.num_velocities(), plant.num_positions()
-    drop = np.zeros(nv)
-    drop[vi] = np.maximum(r.static - r.coulomb, 0.0)
-    W1 = np.zeros((2 * nv, plant.num_multibody_states()))
-    W1[vi, nq + vi] = drop[vi] / r.stribeck_velocity
-    W1[nv + vi, nq + vi] = drop[vi] / r.stribeck_velocity
-    stribeck.SetWeights(context, 0, W1)
-    stribeck.SetBiases(context, 0, np.concatenate([drop, -drop]))
-    stribeck.SetWeights(context, 1, np.hstack([np.eye(nv), -np.eye(nv)]))
-    stribeck.SetBiases(context, 1, -drop)
+def _stribeck_matrix(cp: CooperativePlant, r) -> np.ndarray:
+    """A of the Stribeck drop of ``r`` (realism), column-major: (nv, 3m), a_k at (velocity of joint k, k)."""
+    n, nv = len(cp.velocity_indices), cp.plant.num_velocities()
+    A = np.zeros((nv, n))
+    A[cp.velocity_indices, np.arange(n)] = np.maximum(r.static - r.coulomb, 0.0)
+    return A.flatten(order="F")
 
 
 def _affine(D: np.ndarray, y0: np.ndarray):

@@ -33,7 +33,7 @@ from coopft_drake.fdi.neural import (
 )
 from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
-from coopft_drake.plant.cooperative import add_cooperative_plant, arm_inertias, start_configuration
+from coopft_drake.plant.cooperative import add_cooperative_plant, arm_inertias, load_inertia, start_configuration
 from coopft_drake.plant.station import encoder_resolution
 from coopft_drake.scenario import Scenario, joint_fault_limit, resolve_fdi
 from coopft_drake.supervisor import Supervisor
@@ -170,8 +170,7 @@ def hybrid_design(scenario: Scenario, cp, q0=None) -> tuple:
     of the scenario's load and arms at the start configuration ``q0`` (None: the plant's, ``cp.q0``)."""
     c = scenario.control
     scale = 1.0 + c.model_error
-    body = cp.load_body  # the load's inertia scales with its mass (uniform density: load_sdf_with_mass)
-    load_izz = body.default_rotational_inertia().get_moments()[2] * (scenario.plant.load_mass / body.default_mass())
+    load_izz = load_inertia(cp, scenario.plant.load_mass).CalcRotationalInertia().get_moments()[2]
     load = LoadModel(mass=scenario.plant.load_mass * scale, inertia_zz=load_izz * scale)
     arms = [a.scaled(scale) for a in arm_inertias(cp)]
     q0 = cp.q0 if q0 is None else q0

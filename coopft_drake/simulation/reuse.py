@@ -25,8 +25,8 @@ Everything else is the key (:func:`structure_key`): the scenario with those fiel
   for those Python updates;
 - which of the profile's parts the diagram has (stiction actuators, the Stribeck network, viscous
   damping, the actuator model, wrist F/T offsets) and the profile's constants built into it (brake
-  capacity and delay, nominal link inertias and centres, cogging amplitude and cycles, current noise,
-  latency);
+  capacity and delay, nominal link inertias and centres, the Stribeck velocity, cogging amplitude and
+  cycles, current noise, latency);
 - ``control.model_error`` with the momentum detector (its model-error-scaled arms are built in); the
   load mass and the model error are otherwise per run (the load's inertia in the plant's context, the
   hybrid controller's design);
@@ -91,6 +91,7 @@ def _realism_structure(scenario: Scenario) -> tuple:
         r.viscous is not None,
         (r.static > 0).tolist(),
         bool(np.any(r.static - r.coulomb > 0)),
+        r.stribeck_velocity,
         values(r.holding_torque),
         r.brake_delay,
         values(r.link_inertia),
