@@ -215,3 +215,24 @@ def test_a_default_context_already_holds_the_scenario_it_was_built_for():
     for field in ("kp", "kv", "kf", "squeeze_force", "integral_limit"):
         np.testing.assert_allclose(getattr(ga[0], field), getattr(gb[0], field), rtol=1e-12, err_msg=field)
     assert ga[1] == gb[1]
+
+
+def test_after_a_run_the_cached_diagram_holds_its_own_scenario_again():
+    """The static friction is a plant value outside the context (a stiction actuator's effort limit):
+    a run writes its own, and the build's is written back when the run ends."""
+    built_for, other = _realistic_runs()[0], _realistic_runs()[4]
+    cache = DiagramCache()
+    built = cache.diagram_for(built_for)
+    simulate(dataclasses.replace(other, duration=0.2), progress=False, reuse=cache)
+    cp = built.cooperative
+    limits = [a.effort_limit() for a in cp.friction_actuators if a is not None]
+    assert limits and np.allclose(limits, cp.realism.static)
+
+
+def test_set_run_refuses_a_scenario_of_another_structure():
+    from coopft_drake.simulation.diagram import build_diagram
+
+    ideal = _ideal_runs()[0]
+    built = build_diagram(ideal)
+    with pytest.raises(ValueError, match="another structure"):
+        built.set_run(built.diagram.CreateDefaultContext(), _realistic_runs()[0])

@@ -277,13 +277,23 @@ def load_inertia(cp: CooperativePlant, mass: float) -> SpatialInertia:
     return SpatialInertia.MakeFromCentralInertia(float(mass), [0.0, 0.0, 0.0], RotationalInertia(*[t * scale for t in terms]))
 
 
+def restore_plant_model(cp: CooperativePlant) -> None:
+    """Writes back the plant model values :func:`set_plant_run` changes outside the context (the stiction
+    actuators' effort limits) to those of the scenario the plant was built for, so that after a run the
+    diagram's default contexts hold that scenario again."""
+    for actuator, static in zip(cp.friction_actuators, cp.realism.static, strict=True):
+        if actuator is not None:
+            actuator.set_effort_limit(float(static))
+
+
 def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0, load_mass: float) -> None:
     """Writes one run's plant into ``plant_context`` (the plant's context): the per-run link masses and
     inertias (the profile's spread: mass scaled, ixx with it, iyy = izz scaled, as the model file's
     inertials are written by arm_sdf_with_inertials), the load's mass (its inertia with it: uniform
     density, as load_sdf_with_mass writes it), the joint damping, and the start configuration ``q0`` at
     rest. The static friction of each stiction actuator is its effort limit, which Drake keeps
-    in the plant, not in the context: it is written into the plant (the diagram serves one run at a time).
+    in the plant, not in the context: it is written into the plant (the diagram serves one run at a time;
+    :func:`restore_plant_model` writes the build's values back after it).
     ``realism`` must have the structure the plant was built for (coopft_drake.simulation.reuse)."""
     for i, bodies in enumerate(cp.link_bodies):
         for k, (body, (m_sdf, ixx, com, izz)) in enumerate(zip(bodies, cp.link_terms, strict=True)):

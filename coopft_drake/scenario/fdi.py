@@ -76,8 +76,9 @@ class FdiConfig:
 
     max_joint_faults: typing.Optional[int] = None
     """How many FSJF/LJF the neural FDI declares in a run, an integer from 1 to plant.arms, at most one
-    per arm; null = plant.arms (one per arm) when the model carries per-mode MLPs, as the shipped default
-    two-arm models do (``coopft train --mode-runs N`` / ``--modes-for MODEL`` add them), else 1 (the
+    per arm; null = plant.arms (one per arm) when the model carries per-mode residual models (a mode MLP,
+    or the fault-free MLP with the mode's residual scale), as the shipped default two-arm models do
+    (``coopft train --mode-runs N`` / ``--modes-for MODEL`` add them), else 1 (the
     shipped three-arm model, the momentum baseline, a model trained without them; method paper: 1, the
     paper's one fault at a time). An arm with a declared fault is shown to the classifier as normal so
     that a later fault of another arm can be isolated, and each other arm is predicted by the model's MLP
@@ -171,7 +172,8 @@ model is loaded (coopft_drake.fdi.neural.check_model_method)."""
 def joint_fault_limit(config: FdiConfig, arms: int, model_modes: bool = False) -> int:
     """The number of FSJF/LJF a run's detector may declare: ``max_joint_faults`` of the resolved config
     (the paper method's preset: 1), at most ``arms`` (the caller's arm count: one per arm); null meaning
-    ``arms`` when the detector's model carries per-mode MLPs (``model_modes``), else 1."""
+    ``arms`` when the detector's model carries per-mode residual models (``model_modes``: mode MLPs or
+    scaled fault-free ones), else 1."""
     value = resolve_fdi(config).max_joint_faults
     if value is None:
         return int(arms) if model_modes else 1

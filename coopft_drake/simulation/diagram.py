@@ -61,13 +61,23 @@ class CoopftDiagram:
     loggers: dict = field(default_factory=dict)
     lcm: object = None
     side: ControllerSide = None
+    key: str = None
+    """The structure key of the scenario it was built for (:func:`coopft_drake.simulation.reuse.structure_key`)."""
 
     def set_run(self, root_context, scenario: Scenario) -> "CoopftDiagram":
-        """Writes ``scenario``'s per-run values (fault schedule, noise seeds, plan, the supervisor's goal)
-        into ``root_context``, a default context of this diagram, and returns this diagram's handles for
-        that run (``scenario`` replaced). ``scenario`` must have this diagram's structure
-        (:func:`coopft_drake.simulation.reuse.structure_key`); a fresh build and a reused one both go
-        through here."""
+        """Writes ``scenario``'s per-run values (fault schedule, noise seeds, plan, the supervisor's goal,
+        the plant profile's draws, the start pose, load mass and model error) into ``root_context``, a
+        default context of this diagram, and returns this diagram's handles for that run (``scenario``
+        replaced). ``scenario`` must have this diagram's structure
+        (:func:`coopft_drake.simulation.reuse.structure_key`; ValueError otherwise); a fresh build and a
+        reused one both go through here."""
+        if scenario is not self.scenario:
+            from coopft_drake.simulation.reuse import structure_key
+
+            if self.key is None:
+                self.key = structure_key(self.scenario)
+            if structure_key(scenario) != self.key:
+                raise ValueError("set_run: the scenario has another structure than this diagram's (build one for it)")
         if not self.scenario.hardware:
             set_station_run(self.station, root_context, scenario)
         set_controller_side_run(self.side, root_context, scenario)

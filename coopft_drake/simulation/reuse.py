@@ -15,8 +15,9 @@ drift), and, where the arm bases are given (``plant.base_poses``; else the start
 start pose: the plant's start configuration and the hybrid controller's design at it
 (:func:`coopft_drake.simulation.controller_side.hybrid_design`). The run loop reads ``duration``. One of
 these values is not in the context: a stiction actuator's effort limit (the static friction), which
-Drake keeps in the plant (coopft_drake.plant.cooperative.set_plant_run writes it there), so a diagram
-serves one run at a time.
+Drake keeps in the plant (coopft_drake.plant.cooperative.set_plant_run writes it there, and
+``simulate`` writes the build's back after the run: restore_plant_model), so a diagram serves one run at
+a time. ``CoopftDiagram.set_run`` refuses a scenario of another structure.
 
 Everything else is the key (:func:`structure_key`): the scenario with those fields blanked, plus
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from pydrake.systems.analysis import Simulator
 
+from coopft_drake.plant.cooperative import restore_plant_model
 from coopft_drake.scenario import Scenario
 from coopft_drake.simulation.diagram import CoopftDiagram, build_diagram
 from coopft_drake.simulation.interrupts import poll
@@ -79,9 +80,12 @@ def simulate(scenario: Scenario, out_dir=None, progress: bool = True, meshcat=No
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    data = collect_log(built, context, truth=True)
-    data.update(controller_side_final_state(built, context))
-    summary = make_summary(built, data, context.get_time(), wall, error, divergence=reason[-1] if reason else None)
+    try:
+        data = collect_log(built, context, truth=True)
+        data.update(controller_side_final_state(built, context))
+        summary = make_summary(built, data, context.get_time(), wall, error, divergence=reason[-1] if reason else None)
+    finally:  # the plant values a run writes outside its context go back to the build's
+        restore_plant_model(built.cooperative)
     if summary.get("safe_stop"):
         log.warning("safe stop at t = %.3f s: %s (brakes on for the rest of the run)", *summary["safe_stop"].values())
     if out_dir is not None:
