@@ -8,8 +8,9 @@ structure matches, with the run's values written into it by
 
 What a run sets (context parameters and initial state): the fault schedule (FSJF injector, LJF brakes,
 JPF/JVF channels), the noise seeds (encoders, wrist F/T, fault channels, actuator current noise), the
-nominal plan (trajectory), the supervisor's goal and plan end time, the load mass, the plant profile's per-run draws
-(:func:`coopft_drake.plant.realism.resolve_realism`: link masses and inertias, joint damping, static
+nominal plan (trajectory), the supervisor's goal and plan end time, the load mass, the plant
+profile's per-run draws (:func:`coopft_drake.plant.realism.resolve_realism`: link masses and inertias,
+joint damping, static
 and Coulomb friction with the Stribeck drop, actuator gain / bias / cogging phase, wrist F/T bias and
 drift), and, where the arm bases are given (``plant.base_poses``; else the start pose places them), the
 start pose: the plant's start configuration and the hybrid controller's design at it
@@ -24,7 +25,7 @@ Everything else is the key (:func:`structure_key`): the scenario with those fiel
 - which fault systems need an update at every plant step (any FSJF, any LJF after the start, any frozen
   JPF, any frozen JVF: :func:`coopft_drake.plant.station.fault_updates`): a run without them does not pay
   for those Python updates;
-- which of the profile's parts the diagram has (stiction actuators, the Stribeck network, viscous
+- which of the profile's parts the diagram has (stiction actuators, the Stribeck drop, viscous
   damping, the actuator model, wrist F/T offsets) and the profile's constants built into it (brake
   capacity and delay, nominal link inertias and centres, the Stribeck velocity, cogging amplitude and
   cycles, current noise, latency);
