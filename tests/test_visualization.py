@@ -119,12 +119,28 @@ def test_live_view_serves_the_arms(tmp_path):
     try:
         line = run.stderr.readline()
         assert f"http://localhost:{port}" in line, line
-        time.sleep(1.0)  # the first published frame
-        png = tmp_path / "live.png"
-        cmd = [CHROMIUM, "--headless", "--disable-gpu", "--no-sandbox", "--no-first-run", f"--user-data-dir={tmp_path}/p"]
-        cmd += ["--window-size=800,600", "--timeout=3000", f"--screenshot={png}", f"http://localhost:{port}"]
-        subprocess.run(cmd, check=True, timeout=90, capture_output=True)
-        assert _count(np.asarray(Image.open(png).convert("RGB")).astype(int), "arm") > 1000
+        # The URL is printed when Meshcat starts, before the diagram is built and its first frame is
+        # published, which takes longer on a loaded machine: the page is shot again (each shot waits
+        # longer) until the arms are there, while the paced run goes on.
+        counts = []
+        for attempt, wait_ms in enumerate((3000, 5000, 8000, 12000)):
+            time.sleep(1.0)
+            png = tmp_path / f"live{attempt}.png"
+            cmd = [
+                CHROMIUM,
+                "--headless",
+                "--disable-gpu",
+                "--no-sandbox",
+                "--no-first-run",
+                f"--user-data-dir={tmp_path}/p{attempt}",
+            ]
+            cmd += ["--window-size=800,600", f"--timeout={wait_ms}", f"--screenshot={png}", f"http://localhost:{port}"]
+            subprocess.run(cmd, check=True, timeout=90, capture_output=True)
+            counts.append(_count(np.asarray(Image.open(png).convert("RGB")).astype(int), "arm"))
+            if counts[-1] > 1000:
+                break
+        assert run.poll() is None, "the paced run ended before the view showed the arms"
+        assert counts[-1] > 1000, counts
     finally:
         run.terminate()
         run.wait(timeout=30)
