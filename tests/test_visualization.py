@@ -30,24 +30,20 @@ def replay_run(tmp_path_factory):
     return out
 
 
+def _shoot(png, url: str, profile, *options) -> np.ndarray:
+    """Chromium's headless 800 x 600 screenshot of ``url`` into ``png`` (a fresh profile directory),
+    as an (H, W, 3) int array; ``options``: more chromium flags."""
+    cmd = [CHROMIUM, "--headless", "--disable-gpu", "--no-sandbox", "--no-first-run", f"--user-data-dir={profile}"]
+    cmd += [*options, "--window-size=800,600", f"--screenshot={png}", url]
+    subprocess.run(cmd, check=True, timeout=90, capture_output=True)
+    return np.asarray(Image.open(png).convert("RGB")).astype(int)
+
+
 def _screenshot(html, png, at: float):
     """Chromium's headless screenshot of ``html`` paused at ``at`` seconds of the recording, with every
     host name unresolvable (nothing can be fetched)."""
-    cmd = [
-        CHROMIUM,
-        "--headless",
-        "--disable-gpu",
-        "--no-sandbox",
-        "--no-first-run",
-        f"--user-data-dir={png.parent / 'chromium-profile'}",
-        "--host-resolver-rules=MAP * ~NOTFOUND",
-        "--window-size=800,600",
-        "--virtual-time-budget=2000",
-        f"--screenshot={png}",
-        f"file://{html}#t={at}",
-    ]
-    subprocess.run(cmd, check=True, timeout=90, capture_output=True)
-    return np.asarray(Image.open(png).convert("RGB")).astype(int)
+    options = ("--host-resolver-rules=MAP * ~NOTFOUND", "--virtual-time-budget=2000")
+    return _shoot(png, f"file://{html}#t={at}", png.parent / "chromium-profile", *options)
 
 
 def _count(img, color) -> int:
@@ -126,17 +122,8 @@ def test_live_view_serves_the_arms(tmp_path):
         for attempt, wait_ms in enumerate((3000, 5000, 8000, 12000)):
             time.sleep(1.0)
             png = tmp_path / f"live{attempt}.png"
-            cmd = [
-                CHROMIUM,
-                "--headless",
-                "--disable-gpu",
-                "--no-sandbox",
-                "--no-first-run",
-                f"--user-data-dir={tmp_path}/p{attempt}",
-            ]
-            cmd += ["--window-size=800,600", f"--timeout={wait_ms}", f"--screenshot={png}", f"http://localhost:{port}"]
-            subprocess.run(cmd, check=True, timeout=90, capture_output=True)
-            counts.append(_count(np.asarray(Image.open(png).convert("RGB")).astype(int), "arm"))
+            image = _shoot(png, f"http://localhost:{port}", tmp_path / f"p{attempt}", f"--timeout={wait_ms}")
+            counts.append(_count(image, "arm"))
             if counts[-1] > 1000:
                 break
         assert run.poll() is None, "the paced run ended before the view showed the arms"

@@ -37,7 +37,7 @@ from coopft_drake.plant.models import (
     ModelFileError,
     add_package_paths,
     arm_link_inertials,
-    arm_link_mass_ixx,
+    arm_link_ixx,
     arm_sdf_with_inertials,
     load_inertia_terms,
     load_sdf_with_mass,
@@ -105,8 +105,8 @@ class CooperativePlant:
             draws go into its context (:func:`set_plant_run`).
         nominal_arms: per arm, the inertial parameters the plant was built from before the per-run
             spread: what a controller or an FDI may assume (:func:`arm_inertias`).
-        link_bodies: per arm, its links 1-3; link_terms: per link, the model file's (mass, ixx) and the
-            nominal (com, izz) (what :func:`set_plant_run` scales per run); load_terms: the load file's
+        link_bodies: per arm, its links 1-3; link_terms: per link, the nominal (mass, com, izz) and the
+            model file's ixx (what :func:`set_plant_run` scales per run); load_terms: the load file's
             (mass, [ixx, iyy, izz, ixy, ixz, iyz]) (:func:`load_inertia`).
     """
 
@@ -177,11 +177,8 @@ def add_cooperative_plant(
         text = model_text(parser.package_map(), ARM_URL)
         source = str(resolve_model_url(parser.package_map(), ARM_URL))
         nominal_links = _nominal_links(text, realism, source)
-        sdf_terms = arm_link_mass_ixx(text, source)
-        true_links = [  # this scenario's spread, the default; a run writes its own (set_plant_run)
-            (mass * realism.mass_scale[i, k], com, izz * realism.inertia_scale[i, k])
-            for k, (mass, com, izz) in enumerate(nominal_links)
-        ]
+        link_ixx = arm_link_ixx(text, source)
+        true_links = spread_links(nominal_links, realism, i)  # the default; a run writes its own (set_plant_run)
         (arm,) = _parse_text(parser, ARM_URL, arm_sdf_with_inertials(text, true_links))
         (sensor_instance,) = _parse(parser, WRIST_SENSOR_URL)
         bx, by, byaw = geometry.bases[i]
@@ -226,7 +223,7 @@ def add_cooperative_plant(
             j.set_default_damping(float(b))
     plant.Finalize()
     link_bodies = [[plant.GetBodyByName(f"link{k}", arm) for k in (1, 2, 3)] for arm in arms]
-    link_terms = [(m_sdf, ixx, com, izz) for (m_sdf, ixx), (_, com, izz) in zip(sdf_terms, nominal_links, strict=True)]
+    link_terms = list(zip(nominal_links, link_ixx, strict=True))
 
     position_indices = np.array([j.position_start() for j in flat])
     for j, q in zip(flat, q0, strict=True):
@@ -277,13 +274,27 @@ def load_inertia(cp: CooperativePlant, mass: float) -> SpatialInertia:
     return SpatialInertia.MakeFromCentralInertia(float(mass), [0.0, 0.0, 0.0], RotationalInertia(*[t * scale for t in terms]))
 
 
+def spread_links(nominal_links, realism: PlantRealism, arm: int) -> list:
+    """[(mass, com, izz about the centre)] of links 1-3 of ``arm`` with the run's spread: the nominal
+    mass and izz scaled by the profile's per-run factors."""
+    return [
+        (mass * realism.mass_scale[arm, k], com, izz * realism.inertia_scale[arm, k])
+        for k, (mass, com, izz) in enumerate(nominal_links)
+    ]
+
+
+def _set_static_friction(cp: CooperativePlant, static) -> None:
+    """The stiction actuators' effort limits (a plant value, outside the context)."""
+    for actuator, value in zip(cp.friction_actuators, static, strict=True):
+        if actuator is not None:
+            actuator.set_effort_limit(float(value))
+
+
 def restore_plant_model(cp: CooperativePlant) -> None:
     """Writes back the plant model values :func:`set_plant_run` changes outside the context (the stiction
     actuators' effort limits) to those of the scenario the plant was built for, so that after a run the
     diagram's default contexts hold that scenario again."""
-    for actuator, static in zip(cp.friction_actuators, cp.realism.static, strict=True):
-        if actuator is not None:
-            actuator.set_effort_limit(float(static))
+    _set_static_friction(cp, cp.realism.static)
 
 
 def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0, load_mass: float) -> None:
@@ -295,23 +306,19 @@ def set_plant_run(cp: CooperativePlant, plant_context, realism: PlantRealism, q0
     in the plant, not in the context: it is written into the plant (the diagram serves one run at a time;
     :func:`restore_plant_model` writes the build's values back after it).
     ``realism`` must have the structure the plant was built for (coopft_drake.simulation.reuse)."""
+    nominal = [n for n, _ in cp.link_terms]
     for i, bodies in enumerate(cp.link_bodies):
-        for k, (body, (m_sdf, ixx, com, izz)) in enumerate(zip(bodies, cp.link_terms, strict=True)):
-            mass, izz_true = m_sdf * realism.mass_scale[i, k], izz * realism.inertia_scale[i, k]
+        for body, (mass, com, izz), (n, ixx) in zip(bodies, spread_links(nominal, realism, i), cp.link_terms, strict=True):
+            inertia = RotationalInertia(ixx * mass / n[0], izz, izz)
             body.SetSpatialInertiaInBodyFrame(
-                plant_context,
-                SpatialInertia.MakeFromCentralInertia(
-                    mass, [com, 0.0, 0.0], RotationalInertia(ixx * mass / m_sdf, izz_true, izz_true)
-                ),
+                plant_context, SpatialInertia.MakeFromCentralInertia(mass, [com, 0.0, 0.0], inertia)
             )
     cp.load_body.SetSpatialInertiaInBodyFrame(plant_context, load_inertia(cp, load_mass))
     flat = [j for arm_joints in cp.joints for j in arm_joints]
     if realism.viscous is not None:
         for j, b in zip(flat, realism.viscous, strict=True):
             j.SetDamping(plant_context, float(b))
-    for actuator, static in zip(cp.friction_actuators, realism.static, strict=True):
-        if actuator is not None:
-            actuator.set_effort_limit(float(static))
+    _set_static_friction(cp, realism.static)
     for j, q in zip(flat, q0, strict=True):
         j.set_angle(plant_context, float(q))
         j.set_angular_rate(plant_context, 0.0)

@@ -113,9 +113,9 @@ def arm_link_inertials(text: str, source: str = "the arm model") -> list:
     return out
 
 
-def arm_link_mass_ixx(text: str, source: str = "the arm model") -> list:
-    """[(mass, ixx about the centre of mass)] of links 1-3 in an arm SDF text, whose products of inertia
-    must be zero (the planar links; ModelFileError naming ``source`` otherwise)."""
+def arm_link_ixx(text: str, source: str = "the arm model") -> list:
+    """[ixx about the centre of mass] of links 1-3 in an arm SDF text, whose products of inertia must be
+    zero (the planar links; ModelFileError naming ``source`` otherwise)."""
     try:
         root = ET.fromstring(text)
         out = []
@@ -123,8 +123,7 @@ def arm_link_mass_ixx(text: str, source: str = "the arm model") -> list:
             inertia = root.find(f"./model/link[@name='link{k}']/inertial/inertia")
             if any(float(inertia.findtext(p) or 0.0) != 0.0 for p in ("ixy", "ixz", "iyz")):
                 raise ValueError(f"link{k} has products of inertia")
-            mass = root.find(f"./model/link[@name='link{k}']/inertial").findtext("mass")
-            out.append((float(mass), float(inertia.findtext("ixx"))))
+            out.append(float(inertia.findtext("ixx")))
     except (ET.ParseError, TypeError, ValueError, AttributeError) as e:
         raise ModelFileError(f"cannot read the link inertias of {source}: {e}") from None
     return out

@@ -25,6 +25,7 @@ from coopft_drake.simulation.controller_side import (  # noqa: F401 (the factori
     nominal_plan,
     set_controller_side_run,
 )
+from coopft_drake.simulation.structure import structure_key
 
 CONTROL_LOG_DELAY = 1
 """Control-rate logs publish at tick k + 1 what the tick-k updates stored (held samples, controller and
@@ -62,18 +63,16 @@ class CoopftDiagram:
     lcm: object = None
     side: ControllerSide = None
     key: str = None
-    """The structure key of the scenario it was built for (:func:`coopft_drake.simulation.reuse.structure_key`)."""
+    """The structure key of the scenario it was built for (:func:`coopft_drake.simulation.structure.structure_key`)."""
 
     def set_run(self, root_context, scenario: Scenario) -> "CoopftDiagram":
         """Writes ``scenario``'s per-run values (fault schedule, noise seeds, plan, the supervisor's goal,
         the plant profile's draws, the start pose, load mass and model error) into ``root_context``, a
         default context of this diagram, and returns this diagram's handles for that run (``scenario``
         replaced). ``scenario`` must have this diagram's structure
-        (:func:`coopft_drake.simulation.reuse.structure_key`; ValueError otherwise); a fresh build and a
+        (:func:`coopft_drake.simulation.structure.structure_key`; ValueError otherwise); a fresh build and a
         reused one both go through here."""
         if scenario is not self.scenario:
-            from coopft_drake.simulation.reuse import structure_key
-
             if self.key is None:
                 self.key = structure_key(self.scenario)
             if structure_key(scenario) != self.key:

@@ -38,69 +38,18 @@ Everything else is the key (:func:`structure_key`): the scenario with those fiel
 So runs of either profile share one diagram per set of fault-update flags.
 """
 
-import dataclasses
-import hashlib
 import os
 import threading
 from collections import OrderedDict
 
-import numpy as np
+from coopft_drake.scenario import Scenario
+from coopft_drake.simulation.structure import structure_key
 
-from coopft_drake.faults.schedule import schedule_from_scenario
-from coopft_drake.plant.realism import resolve_realism
-from coopft_drake.plant.station import fault_updates
-from coopft_drake.scenario import ControlConfig, PlantConfig, Scenario, TrajectoryConfig
-from coopft_drake.simulation.controller_side import neural_detector
+__all__ = ["FRESH_ENV", "DiagramCache", "process_cache", "structure_key"]
 
 FRESH_ENV = "COOPFT_FRESH_DIAGRAMS"
 """Environment variable: ``1`` makes :func:`process_cache` return None, so every run builds its own diagram
 (the fresh-build path, for comparisons and benchmarks)."""
-
-
-def structure_key(scenario: Scenario) -> str:
-    """A digest of what fixes the diagram of ``scenario``: two scenarios with the same key differ only in
-    values :meth:`~coopft_drake.simulation.diagram.CoopftDiagram.set_run` writes (see the module text)."""
-    plant, control = dataclasses.replace(scenario.plant, load_mass=PlantConfig().load_mass), scenario.control
-    if plant.base_poses:  # the start pose is per run (it places the bases otherwise)
-        plant = dataclasses.replace(plant, load_initial_pose=PlantConfig().load_initial_pose)
-    if neural_detector(scenario) != "momentum":
-        control = dataclasses.replace(control, model_error=ControlConfig().model_error)
-    per_run_free = dataclasses.replace(
-        scenario,
-        seed=0,
-        duration=1.0,
-        faults=[],
-        trajectory=TrajectoryConfig(),
-        replay=False,
-        plant=plant,
-        control=control,
-    )
-    updates = fault_updates(schedule_from_scenario(scenario.faults))
-    text = repr(per_run_free) + repr(_realism_structure(scenario)) + repr(updates)  # dataclass reprs: every field
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _realism_structure(scenario: Scenario) -> tuple:
-    """What of the plant profile the built diagram holds: which parts it has and the profile's constants
-    built into them (the per-run draws go into the context: the module text)."""
-    r = resolve_realism(scenario)
-
-    def values(a):
-        return None if a is None else np.asarray(a, dtype=float).tolist()
-
-    actuator = (values(r.ripple), r.ripple_cycles, values(r.torque_noise), r.latency) if r.has_actuator_model else None
-    return (
-        r.viscous is not None,
-        (r.static > 0).tolist(),
-        bool(np.any(r.static - r.coulomb > 0)),
-        r.stribeck_velocity,
-        values(r.holding_torque),
-        r.brake_delay,
-        values(r.link_inertia),
-        values(r.link_com),
-        actuator,
-        r.has_wrench_offsets,
-    )
 
 
 class DiagramCache:
