@@ -1,5 +1,7 @@
 """Kinematic FDI (eq 6-9): false alarms, isolation of every joint, m = 3 vote, the paper's gammas."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -308,3 +310,109 @@ def test_two_sensor_fault_run_declares_both():
     assert [(d["kind"], d["arm"], d["joint"]) for d in r["detections"]] == [("JPF", 1, 1), ("JPF", 2, 1)]
     assert r["detections"][1]["time"] <= 2.0 + 0.1 + 1e-9
     assert r["final_load_error"]["position"] < 5e-3
+
+
+def test_standstill_counts_need_a_held_joint_above_the_threshold_in_consecutive_ticks():
+    from coopft_drake.fdi import standstill as SS
+
+    assert SS.held_joints([0, 3, 4, 9]).tolist() == [False, False, True, True]  # more than the settle ticks
+    held = np.array([True, True, True, False])
+    excluded = np.array([False, True, False, False])
+    v = np.array([0.1, 0.1, 0.01, 0.1])
+    counts, bad = SS.standstill_exceedances(v, held, excluded, 0.03, np.zeros(4))
+    assert counts.tolist() == [1, 0, 0, 0] and bad == []  # one tick is not enough
+    counts, bad = SS.standstill_exceedances(v, held, excluded, 0.03, counts)
+    assert counts.tolist() == [2, 0, 0, 0] and bad == [0]
+    counts, bad = SS.standstill_exceedances(np.array([0.0, 0.1, 0.01, 0.1]), held, excluded, 0.03, counts)
+    assert counts.tolist() == [0, 0, 0, 0] and bad == []  # back within the threshold: the count restarts
+    counts, bad = SS.standstill_exceedances(np.array([np.nan] * 4), held, excluded, 0.03, counts)
+    assert bad == []  # a non-finite reading is the channel check's
+
+
+def _held_readings(g, bias):
+    """The chain at rest, every joint held; JVF ``bias`` (index, rad/s) on one reading."""
+    q = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    qd = np.zeros(6)
+    qd[bias[0]] += bias[1]
+    return q, qd
+
+
+def test_a_held_joint_moving_in_its_reading_is_a_jvf():
+    """At rest with one reading substituted, the closure cannot tell two joints of an arm apart; the
+    standstill test can. The bias is below what the closure isolates."""
+    g = default_geometry(PlantConfig())
+    q, qd = _held_readings(g, (0, 0.25))
+    none, jvf = np.zeros(6, bool), np.zeros(6, bool)
+    jvf[3] = True  # arm 2 joint 1 already declared (its reading substituted)
+    held = np.ones(6, bool)
+    counts = None
+    declared = []
+    for k in range(3):
+        st = KF.kinematic_fdi_step(q, qd, none, jvf, g, CFG, held=held, still_counts=counts)
+        counts = st.still_counts
+        declared.append(st.new_jvf)
+    assert declared[0] == [] and declared[1] == [0]
+    assert abs(st.theta_dot[0]) < 0.05  # substituted in the tick it is declared
+    # not held, or the paper's Euclidean test, or no brake input: no standstill test
+    for kwargs, cfg in (({"held": np.zeros(6, bool)}, CFG), ({"held": held}, dataclasses.replace(CFG, gamma_v1=1.5, gamma_v2=1.5)), ({}, CFG)):
+        counts = None
+        for k in range(3):
+            st = KF.kinematic_fdi_step(q, qd, none, jvf, g, cfg, still_counts=counts, **kwargs)
+            counts = st.still_counts
+            assert 0 not in st.new_jvf
+    # a joint whose position reading is declared is not tested (its velocity is derived from it)
+    jpf = np.zeros(6, bool)
+    jpf[0] = True
+    counts = None
+    for k in range(3):
+        st = KF.kinematic_fdi_step(q, qd, jpf, none, g, CFG, held=held, still_counts=counts)
+        counts = st.still_counts
+        assert st.new_jvf == []
+
+
+def test_fdi_system_standstill_test_follows_the_brake_command():
+    """The LeafSystem: a brake commanded for more than the settle ticks holds its joint, and the JVF of a
+    held joint is latched STANDSTILL_CONSECUTIVE ticks later; a declared FSJF arm is tested while its
+    free joint is braked, and not while it may swing."""
+    from coopft_drake.fdi.standstill import STANDSTILL_CONSECUTIVE, STANDSTILL_SETTLE_TICKS
+    from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
+
+    s = Scenario()
+    cp = build_diagram(s).cooperative
+    fdi = make_kinematic_fdi(s, cp)
+    period = s.control.period
+
+    def declarations(qd, brake, faults):
+        """(tick, joints) of each new JVF over 12 ticks."""
+        q = K.cooperative_inverse_kinematics(np.zeros(3), cp.geometry)
+        ctx = fdi.CreateDefaultContext()
+        fdi.GetInputPort("joint_position_measured").FixValue(ctx, q)
+        fdi.GetInputPort("joint_velocity_estimated").FixValue(ctx, qd)
+        fdi.GetInputPort("actuator_faults").FixValue(ctx, faults)
+        fdi.GetInputPort("joint_brake_commanded").FixValue(ctx, brake)
+        sim = Simulator(fdi, ctx)
+        out, seen = [], set()
+        for k in range(12):
+            sim.AdvanceTo((k + 0.5) * period)
+            decl = fdi.GetOutputPort("sensor_faults").Eval(ctx)[6:]
+            new = [int(j) for j in np.flatnonzero(np.isfinite(decl)) if j not in seen]
+            if new:
+                out.append((k, new))
+                seen.update(new)
+        return out
+
+    no_faults = np.full(12, np.nan)
+    # arm 2 joint 1 reads NaN (declared at once, substituted); arm 1 joint 1 reads 0.25 rad/s at rest,
+    # which the closure cannot isolate with that substitution
+    qd = np.zeros(6)
+    qd[3], qd[0] = np.nan, 0.25
+    assert declarations(qd, np.zeros(6), no_faults) == [(0, [3])]
+    assert declarations(qd, np.ones(6), no_faults) == [(0, [3]), (STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE - 1, [0])]
+    # an FSJF declared at arm 1 joint 1: the closure isolates a JVF at arm 1 joint 2 only while braked
+    qd = np.zeros(6)
+    qd[1] = 0.2
+    fsjf = no_faults.copy()
+    fsjf[0] = 0.0
+    assert declarations(qd, np.ones(6), fsjf) == [(0, [1])]
+    assert declarations(qd, np.zeros(6), fsjf) == []
+    assert declarations(qd, np.zeros(6), no_faults) == [(0, [1])]

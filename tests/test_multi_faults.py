@@ -220,3 +220,22 @@ def test_three_faults_in_one_run_are_handled_in_turn():
     assert ("search", "braking", None) in rec and rec[-1] == ("passive", "passive", "FSJF arm 2 joint 3")
     assert s["safe_stop"] is None and not s["diverged"]
     assert s["final_load_error"]["position"] < 5e-3 and s["final_load_error"]["orientation"] < 0.02
+
+
+def test_a_second_jvf_is_found_by_the_standstill_test_while_the_brakes_hold():
+    """Validation set 2 run 15: a JVF (noise) at arm 2 joint 1, then a JVF (bias) at arm 1 joint 1 that the
+    closure cannot isolate with the first reading substituted; the neural FDI takes it for an FSJF of that
+    joint and the brakes grip for its test. The held joint's reading is not zero: the standstill test
+    declares the JVF during the test, which then finds the joint healthy, and nothing else is declared."""
+    from coopft_drake.evaluation import table1 as T
+
+    job = next(j for j in T.campaign_runs([2], "multi", 5, 5, 0, 3.0, split="validation") if j.run == 15)
+    sc = job.spec.scenario(detector="auto")
+    assert [(f.kind, f.arm, f.joint, f.mode) for f in sc.faults] == [("JVF", 2, 1, "noise"), ("JVF", 1, 1, "bias")]
+    s = simulate(sc, progress=False).summary
+    found = [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]]
+    assert found == [("JVF", 2, 1), ("FSJF", 1, 1), ("JVF", 1, 1)]
+    brake = next(r["time"] for r in s["reconfigurations"] if r.get("event") == "brake")
+    test = next(r for r in s["reconfigurations"] if r.get("event") == "test")
+    assert brake < s["detections"][2]["time"] < test["time"] and test["outcome"] == "no fault found"
+    assert s["safe_stop"] is None and s["final_load_error"]["position"] < 5e-3

@@ -58,6 +58,7 @@ from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise
     joint_velocity_estimate,
     reading_noise,
 )
+from coopft_drake.fdi.standstill import standstill_exceedances
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_kinematics_terms,
@@ -142,6 +143,8 @@ class FdiStep:
     jvf_statistic: float
     evidence: np.ndarray
     counts: np.ndarray
+    still_counts: np.ndarray | None = None
+    """Per joint, held ticks in a row its velocity reading failed the standstill test (None: not run)."""
 
 
 def _substitutions(declared: np.ndarray, m: int):
@@ -255,6 +258,8 @@ def kinematic_fdi_step(
     counts=(0, 0),
     actuator_faulty=None,
     previous_theta=None,
+    held=None,
+    still_counts=None,
 ) -> FdiStep:
     """One tick of the kinematic FDI (eq 6–9) and of the §5.1 reading substitution.
 
@@ -264,11 +269,18 @@ def kinematic_fdi_step(
             replaced by estimates and the tests account for it).
         evidence: (6m,) isolation evidence of the current JPF and JVF alarms (zeros = none).
         counts: samples in the current JPF and JVF alarms.
-        actuator_faulty: (3m,) bool, joints with a declared FSJF: no JVF is declared on their arm (a
-            free-swinging joint's accelerations make the arm's velocity estimates lag; one fault at a time).
+        actuator_faulty: (3m,) bool, joints with a declared FSJF that can swing (not braked): no JVF is
+            declared on their arm (a free-swinging joint's accelerations make the arm's velocity estimates
+            lag; one fault at a time).
         previous_theta: (3m,) the last tick's corrected angles (``FdiStep.theta``): where the position fit
             of two or more declared joints starts (their own readings may be far off, e.g. drifting);
             None = from the readings.
+        held, still_counts: (3m,) joints held by their brakes (:func:`~coopft_drake.fdi.standstill.held_joints`)
+            and the standstill test's counts before this tick (``FdiStep.still_counts``; None = zeros).
+            With ``held`` and the noise-based velocity test (``gamma_v1`` None), a held joint whose
+            reading fails :func:`~coopft_drake.fdi.standstill.standstill_exceedances` (threshold
+            ``k_detect * sigma_v``) is declared a JVF, after the position test and as the paper orders it,
+            not while a position alarm is open; None = no standstill test.
     """
     g = geometry
     m = g.num_arms
@@ -277,12 +289,21 @@ def kinematic_fdi_step(
     thd = np.array(theta_dot, dtype=float)
     jpf = np.asarray(jpf_declared, dtype=bool).copy()
     jvf = np.asarray(jvf_declared, dtype=bool).copy()
-    if cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (np.count_nonzero(jpf) or np.count_nonzero(jvf)):
+    still = held is not None and cfg.gamma_v1 is None
+    if still:
+        held = np.asarray(held, dtype=bool)
+        still_threshold = cfg.k_detect * cfg.sigma_v
+        still_counts = np.zeros(len(thd)) if still_counts is None else np.asarray(still_counts, dtype=float)
+        quiet = not (held & (np.abs(thd) > still_threshold)).any() and not still_counts.any()
+    else:
+        quiet = True
+    if quiet and cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (np.count_nonzero(jpf) or np.count_nonzero(jvf)):
         thl, thdl = th.tolist(), thd.tolist()
         if math.isfinite(sum(thl) + sum(thdl)):  # every reading finite (NaN and inf propagate into the sum)
             stats = fault_free_statistics(thl, thdl, g, cfg)
             if stats is not None:  # no test fires: the general path below would change nothing
-                return FdiStep(th, thd, [], [], stats[0], stats[1], np.zeros(2 * n), np.zeros(2))
+                zeros = np.zeros(n) if still else None
+                return FdiStep(th, thd, [], [], stats[0], stats[1], np.zeros(2 * n), np.zeros(2), zeros)
     evidence = np.zeros(2 * n) if evidence is None else np.asarray(evidence, dtype=float)
     new_jpf = [int(i) for i in np.flatnonzero(~np.isfinite(th) & ~jpf)]
     jpf[new_jpf] = True
@@ -318,7 +339,17 @@ def kinematic_fdi_step(
         th = _replace(th, found)
         ck = chain_kinematics(th, g)
 
-    # --- velocities: substitute JPF- and JVF-declared joints, then test (eq 9) ---
+    # --- velocities: the standstill test of held joints, then substitute JPF- and JVF-declared joints
+    # and test (eq 9) ---
+    new_still = None
+    if still:
+        excluded = jpf | jvf | ~np.isfinite(thd)
+        new_still, held_bad = standstill_exceedances(thd, held, excluded, still_threshold, still_counts)
+        if held_bad and not (stat_p > 1.0 and found is None):
+            new_jvf.extend(held_bad)
+            jvf[held_bad] = True
+            evidence = np.concatenate([evidence[:n], np.zeros(n)])  # a new substitution: the velocity alarm restarts
+            counts = (counts[0], 0)
     declared_v = jpf | jvf
     several = np.count_nonzero(declared_v) > 1
     thd = np.where(np.isfinite(thd), thd, 0.0)
@@ -363,6 +394,7 @@ def kinematic_fdi_step(
         jvf_statistic=stat_v,
         evidence=np.concatenate([ev_p, ev_v]),
         counts=np.array([count_p, count_v], dtype=float),
+        still_counts=new_still,
     )
 
 

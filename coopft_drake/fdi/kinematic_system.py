@@ -6,6 +6,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from coopft_drake.fdi.kinematic import FdiStep, KinematicFdiConfig, kinematic_fdi_step
+from coopft_drake.fdi.standstill import held_joints
 from coopft_drake.kinematics.planar import CooperativeGeometry
 
 
@@ -19,6 +20,7 @@ class KinematicFDI(LeafSystem):
         - joint_position_measured
         - joint_velocity_estimated
         - actuator_faults (optional)
+        - joint_brake_commanded (optional)
         output_ports:
         - joint_position_corrected
         - joint_velocity_corrected
@@ -30,6 +32,14 @@ class KinematicFDI(LeafSystem):
     n) was declared, NaN while none. The declarations are latched in discrete state, and so, once a JPF
     is declared, are the corrected angles: the next tick's fit of two or more declared joints starts there
     (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`).
+
+    ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout):
+    no JVF is declared on the arm of a declared FSJF joint that can swing (``kinematic_fdi_step``'s
+    ``actuator_faulty``). A joint the supervisor commands braked (the optional
+    ``joint_brake_commanded``, its own command) is held and does not swing: while the declaration
+    waits for its active test, the arm's velocity readings are tested as any other arm's. The same
+    command gives the held joints of the standstill test (:mod:`~coopft_drake.fdi.standstill`): per
+    joint, the ticks in a row its brake has been commanded and the test's count are discrete state.
     """
 
     def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float):
@@ -40,9 +50,11 @@ class KinematicFDI(LeafSystem):
         self._q = self.DeclareVectorInputPort("joint_position_measured", n)
         self._v = self.DeclareVectorInputPort("joint_velocity_estimated", n)
         self._act = self.DeclareVectorInputPort("actuator_faults", 2 * n)
+        self._brake = self.DeclareVectorInputPort("joint_brake_commanded", n)
         self._decl = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
         self._last = self.DeclareDiscreteState(BasicVector(np.full(n, np.nan)))  # corrected angles, once a JPF
+        self._still = self.DeclareDiscreteState(2 * n)  # [ticks braked in a row, standstill test counts]
         self._step = self.DeclareCacheEntry(
             "kinematic FDI step",
             ValueProducer(allocate=AbstractValue.Make(_empty_step(n)).Clone, calc=self._calc_step),
@@ -61,6 +73,8 @@ class KinematicFDI(LeafSystem):
         if self._act.HasValue(context):
             a = self._act.Eval(context)
             act = np.isfinite(a[: self._n])  # FSJF only: a locked joint is still, its arm's velocities are not disturbed
+            if self._brake.HasValue(context):
+                act &= self._brake.Eval(context) <= 0.5  # a braked free joint does not swing
         value.set_value(
             kinematic_fdi_step(
                 self._q.Eval(context),
@@ -73,8 +87,22 @@ class KinematicFDI(LeafSystem):
                 (int(ev[-2]), int(ev[-1])),
                 act,
                 context.get_discrete_state(self._last).value(),
+                *self._standstill(context),
             )
         )
+
+    def _brake_ticks(self, context) -> np.ndarray:
+        """Per joint, ticks in a row the brake is commanded, this tick included."""
+        prior = context.get_discrete_state(self._still).value()[: self._n]
+        if not self._brake.HasValue(context):
+            return np.zeros(self._n)
+        return np.where(self._brake.Eval(context) > 0.5, prior + 1.0, 0.0)
+
+    def _standstill(self, context) -> tuple:
+        """(held joints, standstill counts) for kinematic_fdi_step; (None, None) without a brake input."""
+        if not self._brake.HasValue(context):
+            return None, None
+        return held_joints(self._brake_ticks(context)), context.get_discrete_state(self._still).value()[self._n :]
 
     def _out_q(self, context, output):
         output.SetFromVector(self._step.Eval(context).theta)
@@ -87,6 +115,10 @@ class KinematicFDI(LeafSystem):
         if step.counts.any() or context.get_discrete_state(self._evidence).value().any():
             # (an update that sets nothing keeps the state: the common fault-free tick stays all zeros)
             discrete_state.get_mutable_vector(self._evidence).SetFromVector(np.concatenate([step.evidence, step.counts]))
+        if self._brake.HasValue(context):
+            still = np.concatenate([self._brake_ticks(context), step.still_counts])
+            if still.any() or context.get_discrete_state(self._still).value().any():
+                discrete_state.get_mutable_vector(self._still).SetFromVector(still)
         decl = context.get_discrete_state(self._decl).value().copy()
         if step.new_jpf or np.isfinite(decl[: self._n]).any():
             discrete_state.get_mutable_vector(self._last).SetFromVector(step.theta)
