@@ -91,6 +91,43 @@ def zero_work_callbacks():
     return saved
 
 
+def io_only_callbacks():
+    """Replaces every package callback by one that only does its port and state I/O: it evaluates each
+    of its system's connected input ports and reads each discrete state group, then writes zeros to a
+    vector output; a discrete update writes nothing. What a Python system of this design costs per tick
+    with its arithmetic taken away (compiled, or free) and no state written: a floor for any Python
+    implementation of the same systems and ports (returns the originals to restore)."""
+
+    def read_all(self, context):
+        for i in range(self.num_input_ports()):
+            port = self.get_input_port(i)
+            if port.HasValue(context):
+                port.Eval(context)
+        xd = context.get_discrete_state()
+        for i in range(xd.num_groups()):
+            xd.get_vector(i).value()
+
+    def io_only(self, context, out):
+        read_all(self, context)
+        if not hasattr(out, "get_mutable_vector"):  # an output vector (a discrete update writes nothing)
+            out.SetFromVector(np.zeros(out.size()))
+
+    saved = []
+    for cls, names in CALLBACKS:
+        for name in names:
+            if name.startswith("_") and name != "__call__" and name != "_decide" and name != "_calc_step":
+                saved.append((cls, name, cls.__dict__.get(name)))
+                setattr(cls, name, io_only)
+    saved.append((KinematicFDI, "_calc_step", KinematicFDI.__dict__["_calc_step"]))
+
+    def calc_step(self, context, value):
+        read_all(self, context)
+        value.set_value(_empty_step(self._n))
+
+    KinematicFDI._calc_step = calc_step
+    return saved
+
+
 def restore(saved):
     for cls, name, fn in saved:
         if fn is None:
@@ -105,7 +142,7 @@ def main():
     args = ap.parse_args()
     print(f"machine: {platform.node()} {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}")
     s = Scenario(duration=SECONDS)
-    names = ("rest", "replayed", "full", "zero-work", "idle 0", "idle 11", "idle 0 unsampled", "idle 11 unsampled")
+    names = ("rest", "replayed", "full", "zero-work", "io-only", "idle 0", "idle 11", "idle 0 unsampled", "idle 11 unsampled")
     runs = {k: [] for k in names}
     for _ in range(args.repeats):
         full, t, tau = full_run(s)
@@ -115,6 +152,11 @@ def main():
         saved = zero_work_callbacks()
         try:
             runs["zero-work"].append(full_run(s)[0])
+        finally:
+            restore(saved)
+        saved = io_only_callbacks()
+        try:
+            runs["io-only"].append(full_run(s)[0])
         finally:
             restore(saved)
         for k in (0, 11):
@@ -132,6 +174,11 @@ def main():
     print(
         f"floor for the full diagram (moving plant + zero-work framework): {floor:.3f} s = {SECONDS / floor:.1f}x realtime, "
         f"{floor / rest:.2f}x the plant at rest; the per-tick work of the Python systems: {med['full'] - floor:.3f} s"
+    )
+    io_floor = floor + med["io-only"] - med["zero-work"]
+    print(
+        f"the same floor with every callback reading its inputs and states and writing its outputs (no arithmetic): {io_floor:.3f} s = "
+        f"{io_floor / floor:.2f}x the floor; full / that: {med['full'] / io_floor:.2f}; full / floor: {med['full'] / floor:.2f}"
     )
 
 

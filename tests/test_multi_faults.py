@@ -195,6 +195,10 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
         assert (detected, isolated) == (o["detected"], o["isolated"]) and 0.0 <= motion < 1.0
     first_fsjf = [r for r in records if r["faults"][0]["kind"] == "FSJF"]
     assert len(FM.fault_motion(out, "FSJF", 1, rank=0)) == len(first_fsjf)
+    frozen = [r for k in (0, 1) for r in records if r["faults"][k]["kind"] == "JVF" and r["faults"][k]["mode"] == "frozen"]
+    jvf_rows = FM.fault_motion(out, "JVF", 1, rank=0, window=3.0) + FM.fault_motion(out, "JVF", 1, rank=1, window=3.0)
+    assert len(jvf_rows) == len(frozen) > 0  # frozen readings only: the other modes' error is their magnitude
+    assert all(0.0 <= m < 10.0 for _, _, m in jvf_rows)
     with pytest.raises(SystemExit) as e:
         FM.main([str(out), "LJF", "--sets", "one"])
     assert e.value.code == 2

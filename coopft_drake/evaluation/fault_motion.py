@@ -3,7 +3,9 @@
 For every FSJF or LJF run of a finished campaign, the run is simulated again without its fault, and the
 peak-to-peak true angle of the faulty joint over [onset, onset + window] is binned against whether the
 campaign detected and isolated the fault. A locked joint that the plan would barely have moved changes
-nothing the sensors can see. Protocol ``multi``: the fault of the given rank (``--rank second``) is the
+nothing the sensors can see. ``JVF``: the runs whose velocity reading freezes (mode ``frozen``; the
+other modes' error is their magnitude), binned by the largest change of the joint's true velocity from
+its value at the onset over the window: the largest error the frozen reading makes. Protocol ``multi``: the fault of the given rank (``--rank second``) is the
 one left out; the earlier fault stays, with the run's detectors and supervisor (its reconfiguration is
 part of the motion), and detection and isolation are counted per rank
 (:func:`coopft_drake.evaluation.multi_counting.rank_outcome`). Run:
@@ -25,11 +27,15 @@ WINDOW = 1.0
 """[s] after the onset over which the joint's fault-free motion is measured."""
 BINS = (0.0, 0.005, 0.02, 0.05, float("inf"))
 """[rad] bin edges of that motion."""
+VELOCITY_BINS = (0.0, 0.03, 0.1, 0.3, float("inf"))
+"""[rad/s] bin edges of a frozen JVF's largest error (0.03: about k_detect sigma_v of the shipped
+calibration)."""
+UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s"}
 
 
 def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW) -> list:
-    """[(detected, isolated, motion rad)] for the runs of set ``set_id`` of a campaign whose fault of rank
-    ``rank`` (0: the first or only one) is of ``kind``."""
+    """[(detected, isolated, motion)] for the runs of set ``set_id`` of a campaign whose fault of rank
+    ``rank`` (0: the first or only one) is of ``kind`` (JVF: mode frozen only; the motion in rad/s)."""
     from coopft_drake.evaluation.multi_counting import rank_outcome
     from coopft_drake.simulation.run import simulate
 
@@ -52,6 +58,8 @@ def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window
         faults = [] if spec.fault is None else [spec.fault, *spec.more_faults]
         if len(faults) <= rank or faults[rank][0] != kind:
             continue
+        if kind == "JVF" and _mode(spec, rank) != "frozen":
+            continue
         record = json.loads((d / "runs" / f"set{job.set_id}" / f"run{job.run:04d}.json").read_text())["record"]
         if rank == 0:
             scenario = spec.scenario(detector="none")
@@ -64,16 +72,25 @@ def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window
             outcome = (o["detected"], o["isolated"])
         onset, idx = faults[rank][2], faults[rank][1]
         log = simulate(dataclasses.replace(scenario, faults=kept), progress=False).log
-        t, q = log["true_time"], log["q_true"][:, idx]
+        t = log["true_time"]
         sel = (t >= onset) & (t <= onset + window)
-        rows.append((*outcome, float(np.ptp(q[sel]))))
+        if kind == "JVF":
+            v = log["v_true"][:, idx]
+            rows.append((*outcome, float(np.max(np.abs(v[sel] - v[np.argmax(t >= onset)])))))
+        else:
+            rows.append((*outcome, float(np.ptp(log["q_true"][sel, idx]))))
     return rows
+
+
+def _mode(spec, rank: int) -> str:
+    """The sensor fault mode of the spec's fault of ``rank``."""
+    return spec.fault_mode if rank == 0 else spec.more_faults[rank - 1][3]
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("campaign_dir")
-    ap.add_argument("kind", choices=("FSJF", "LJF"))
+    ap.add_argument("kind", choices=("FSJF", "LJF", "JVF"), help="JVF: the frozen ones")
     ap.add_argument("--sets", default="1", help="comma-separated set numbers (default 1)")
     ap.add_argument("--rank", choices=("first", "second"), default="first", help="the fault's rank (protocol multi)")
     ap.add_argument("--window", type=float, default=WINDOW, help=f"[s] after the onset (default {WINDOW:g})")
@@ -88,11 +105,12 @@ def main(argv=None):
     rows = [r for s in sets for r in fault_motion(args.campaign_dir, args.kind, s, rank, args.window)]
     rows = np.array(rows, dtype=float).reshape(-1, 3)
     print(f"{args.kind} ({args.rank} fault): {len(rows)} runs of sets {args.sets}")
-    for lo, hi in zip(BINS[:-1], BINS[1:], strict=True):
+    bins, unit = (VELOCITY_BINS if args.kind == "JVF" else BINS), UNITS[args.kind]
+    for lo, hi in zip(bins[:-1], bins[1:], strict=True):
         m = (rows[:, 2] >= lo) & (rows[:, 2] < hi)
         if m.any():
             print(
-                f"  fault-free motion over {args.window:g} s after the onset in [{lo:g}, {hi:g}) rad: {int(m.sum())} "
+                f"  fault-free motion over {args.window:g} s after the onset in [{lo:g}, {hi:g}) {unit}: {int(m.sum())} "
                 f"runs, detected {rows[m, 0].mean():.2f}, isolated {rows[m, 1].mean():.2f}"
             )
 
