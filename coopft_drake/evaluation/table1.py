@@ -28,7 +28,13 @@ import time
 from pathlib import Path
 
 from coopft_drake.evaluation.store import CampaignStore
-from coopft_drake.evaluation.table1_report import PAPER_TABLE1, make_table, table_md, write_outputs
+from coopft_drake.evaluation.table1_report import (
+    PAPER_TABLE1,
+    make_table,
+    preload_output_libraries,
+    table_md,
+    write_outputs,
+)
 from coopft_drake.evaluation.table1_specs import (
     DEFAULT_DURATION,
     LATEST_ONSET,
@@ -265,6 +271,7 @@ def evaluate(
     todo = {job.key: job for job in runs if job.key not in records}
     reused = len(records)
     workers = workers or os.cpu_count() or 1
+    preload = None  # the output libraries' imports, started with the first finished run (:func:`preload_output_libraries`)
     if scheduler is None:
         stream = engines.run_local(run_one, todo, workers)
         engine = {"engine": "local", "workers": workers}
@@ -275,6 +282,8 @@ def evaluate(
     bar = tqdm(total=len(runs), initial=reused, unit="run", desc="campaign", disable=not progress, smoothing=0.1)
     try:
         for key, record, error in stream:
+            if preload is None:  # the workers are up: import while they simulate
+                preload = preload_output_libraries()
             if error is not None:
                 lost[key] = error
                 log.error("%s could not be run: %s", key, error)
@@ -301,5 +310,7 @@ def evaluate(
         "runs_reused": reused,
         "run_wall_time_sum": {str(s): w for s, w in run_wall.items()},
     }
+    if preload is not None:
+        preload.join()
     write_outputs(Path(out_dir), ordered, result)
     return result

@@ -3,6 +3,7 @@ table.md, records.parquet and figures/."""
 
 import json
 import logging
+import threading
 from pathlib import Path
 
 from coopft_drake.evaluation import counting, multi_counting
@@ -43,6 +44,29 @@ def make_table(records: list, protocol: str, params: dict) -> dict:
             row["multi"] = multi_counting.multi_set_table(mine)
         out["sets"].append(row)
     return out
+
+
+def preload_output_libraries() -> threading.Thread:
+    """Imports what :func:`write_outputs` needs (matplotlib with its Agg backend, pyarrow and the pandas
+    that pyarrow's conversions import) on a daemon thread, started while the runs go on in the workers:
+    the campaign process waits for them anyway, and these imports take about as long as the outputs. Join
+    the returned thread before writing; an import that fails here fails again, with its message, where
+    the outputs are written."""
+
+    def load():
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot  # noqa: F401
+            import pandas  # noqa: F401
+            import pyarrow.parquet  # noqa: F401
+        except Exception:  # noqa: BLE001 (write_outputs reports it)
+            pass
+
+    thread = threading.Thread(target=load, name="coopft-preload-outputs", daemon=True)
+    thread.start()
+    return thread
 
 
 def write_outputs(out: Path, records: list, result: dict) -> None:
