@@ -73,22 +73,31 @@ def plant_with_idle_systems(k: int, sampled: bool) -> float:
     return timed_advance(Simulator(builder.Build()), SECONDS)
 
 
-def zero_work_callbacks():
-    """Replaces every package callback by a no-op (returns the originals to restore)."""
-
-    def no_output(self, context, out):
-        if not hasattr(out, "get_mutable_vector"):  # an output vector (not a discrete state): zeros
-            out.SetFromVector(np.zeros(out.size()))
-
+def _replace_callbacks(callback, calc_step):
+    """Replaces every package callback by ``callback(self, context, out)`` and the kinematic FDI's step by
+    ``calc_step(self, context, value)`` (returns the originals to restore)."""
     saved = []
     for cls, names in CALLBACKS:
         for name in names:
             if name.startswith("_") and name != "__call__" and name != "_decide" and name != "_calc_step":
                 saved.append((cls, name, cls.__dict__.get(name)))
-                setattr(cls, name, no_output)
+                setattr(cls, name, callback)
     saved.append((KinematicFDI, "_calc_step", KinematicFDI.__dict__["_calc_step"]))
-    KinematicFDI._calc_step = lambda self, context, value: value.set_value(_empty_step(self._n))
+    KinematicFDI._calc_step = calc_step
     return saved
+
+
+def _zero_output(out):
+    if not hasattr(out, "get_mutable_vector"):  # an output vector (a discrete update writes nothing)
+        out.SetFromVector(np.zeros(out.size()))
+
+
+def zero_work_callbacks():
+    """Replaces every package callback by a no-op (returns the originals to restore)."""
+    return _replace_callbacks(
+        lambda self, context, out: _zero_output(out),
+        lambda self, context, value: value.set_value(_empty_step(self._n)),
+    )
 
 
 def io_only_callbacks():
@@ -109,23 +118,13 @@ def io_only_callbacks():
 
     def io_only(self, context, out):
         read_all(self, context)
-        if not hasattr(out, "get_mutable_vector"):  # an output vector (a discrete update writes nothing)
-            out.SetFromVector(np.zeros(out.size()))
-
-    saved = []
-    for cls, names in CALLBACKS:
-        for name in names:
-            if name.startswith("_") and name != "__call__" and name != "_decide" and name != "_calc_step":
-                saved.append((cls, name, cls.__dict__.get(name)))
-                setattr(cls, name, io_only)
-    saved.append((KinematicFDI, "_calc_step", KinematicFDI.__dict__["_calc_step"]))
+        _zero_output(out)
 
     def calc_step(self, context, value):
         read_all(self, context)
         value.set_value(_empty_step(self._n))
 
-    KinematicFDI._calc_step = calc_step
-    return saved
+    return _replace_callbacks(io_only, calc_step)
 
 
 def restore(saved):
