@@ -176,8 +176,9 @@ def main():
     )
     io_floor = floor + med["io-only"] - med["zero-work"]
     print(
-        f"the same floor with every callback reading its inputs and states and writing its outputs (no arithmetic): {io_floor:.3f} s = "
-        f"{io_floor / floor:.2f}x the floor; full / that: {med['full'] / io_floor:.2f}; full / floor: {med['full'] / floor:.2f}"
+        "the same floor with every callback reading its inputs and states and writing its outputs (no arithmetic): "
+        f"{io_floor:.3f} s = {io_floor / floor:.2f}x the floor; full / that: {med['full'] / io_floor:.2f}; "
+        f"full / floor: {med['full'] / floor:.2f}"
     )
 
 

@@ -347,16 +347,17 @@ def test_a_held_joint_moving_in_its_reading_is_a_jvf():
     held = np.ones(6, bool)
     counts = None
     declared = []
-    for k in range(3):
+    for _ in range(3):
         st = KF.kinematic_fdi_step(q, qd, none, jvf, g, CFG, held=held, still_counts=counts)
         counts = st.still_counts
         declared.append(st.new_jvf)
     assert declared[0] == [] and declared[1] == [0]
     assert abs(st.theta_dot[0]) < 0.05  # substituted in the tick it is declared
     # not held, or the paper's Euclidean test, or no brake input: no standstill test
-    for kwargs, cfg in (({"held": np.zeros(6, bool)}, CFG), ({"held": held}, dataclasses.replace(CFG, gamma_v1=1.5, gamma_v2=1.5)), ({}, CFG)):
+    paper = dataclasses.replace(CFG, gamma_v1=1.5, gamma_v2=1.5)
+    for kwargs, cfg in (({"held": np.zeros(6, bool)}, CFG), ({"held": held}, paper), ({}, CFG)):
         counts = None
-        for k in range(3):
+        for _ in range(3):
             st = KF.kinematic_fdi_step(q, qd, none, jvf, g, cfg, still_counts=counts, **kwargs)
             counts = st.still_counts
             assert 0 not in st.new_jvf
@@ -364,7 +365,7 @@ def test_a_held_joint_moving_in_its_reading_is_a_jvf():
     jpf = np.zeros(6, bool)
     jpf[0] = True
     counts = None
-    for k in range(3):
+    for _ in range(3):
         st = KF.kinematic_fdi_step(q, qd, jpf, none, g, CFG, held=held, still_counts=counts)
         counts = st.still_counts
         assert st.new_jvf == []
@@ -414,7 +415,7 @@ def test_fdi_system_standstill_test_follows_the_brake_command():
     qd[2] = 0.2  # arm 1 joint 3
     fsjf = no_faults.copy()
     fsjf[0] = 0.0
-    (tick, joints), = declarations(qd, np.ones(6), fsjf)  # by the closure or the standstill test
+    ((tick, joints),) = declarations(qd, np.ones(6), fsjf)  # by the closure or the standstill test
     assert joints == [2] and STANDSTILL_SETTLE_TICKS <= tick <= STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE - 1
     assert declarations(qd, np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0]), fsjf) == []  # joint 3 released
     assert declarations(qd, np.zeros(6), fsjf) == []

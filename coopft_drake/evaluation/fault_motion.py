@@ -5,12 +5,12 @@ peak-to-peak true angle of the faulty joint over [onset, onset + window] is binn
 campaign detected and isolated the fault. A locked joint that the plan would barely have moved changes
 nothing the sensors can see. ``JVF``: the runs whose velocity reading freezes (mode ``frozen``; the
 other modes' error is their magnitude), binned by the largest change of the joint's true velocity from
-its value at the onset over the window: the largest error the frozen reading makes. Protocol ``multi``: the fault of the given rank (``--rank second``) is the
-one left out; the earlier fault stays, with the run's detectors and supervisor (its reconfiguration is
-part of the motion), and detection and isolation are counted per rank
-(:func:`coopft_drake.evaluation.multi_counting.rank_outcome`). Run:
-``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR LJF [--sets 1,2,3] [--rank second]
-[--window S]`` (DIR: a `coopft evaluate` output).
+its value at the onset over the window: the largest error the frozen reading makes. Protocol
+``multi``: the fault of the given rank (``--rank second``) is the one left out; the earlier fault
+stays, with the run's detectors and supervisor (its reconfiguration is part of the motion), and
+detection and isolation are counted per rank (:func:`coopft_drake.evaluation.multi_counting.rank_outcome`).
+Run: ``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR KIND [--sets 1,2,3] [--rank second]
+[--window S]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF).
 """
 
 import argparse
