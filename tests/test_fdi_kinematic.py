@@ -420,3 +420,22 @@ def test_fdi_system_standstill_test_follows_the_brake_command():
     assert declarations(qd, np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0]), fsjf) == []  # joint 3 released
     assert declarations(qd, np.zeros(6), fsjf) == []
     assert [j for _, j in declarations(qd, np.zeros(6), no_faults)] == [[2]]  # no FSJF: the closure alone
+
+
+def test_fdi_system_with_the_paper_tests_and_brakes_runs_no_standstill_test():
+    """fdi.method paper (the Euclidean gammas): the brake input is read, the standstill test is not run,
+    and a held joint's wrong reading is left to the paper's own tests."""
+    from coopft_drake.scenario.loading import load_scenario
+    from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
+
+    s = load_scenario(overrides=["fdi: {method: paper}"])
+    cp = build_diagram(Scenario()).cooperative
+    fdi = make_kinematic_fdi(s, cp)
+    ctx = fdi.CreateDefaultContext()
+    qd = np.zeros(6)
+    qd[0] = 0.25  # below the paper's gamma_v1 = 1.5
+    fdi.GetInputPort("joint_position_measured").FixValue(ctx, K.cooperative_inverse_kinematics(np.zeros(3), cp.geometry))
+    fdi.GetInputPort("joint_velocity_estimated").FixValue(ctx, qd)
+    fdi.GetInputPort("joint_brake_commanded").FixValue(ctx, np.ones(6))
+    Simulator(fdi, ctx).AdvanceTo(0.5)
+    assert np.isnan(fdi.GetOutputPort("sensor_faults").Eval(ctx)).all()

@@ -118,7 +118,8 @@ class KinematicFDI(LeafSystem):
             # (an update that sets nothing keeps the state: the common fault-free tick stays all zeros)
             discrete_state.get_mutable_vector(self._evidence).SetFromVector(np.concatenate([step.evidence, step.counts]))
         if self._brake.HasValue(context):
-            still = np.concatenate([self._brake_ticks(context), step.still_counts])
+            counts = np.zeros(self._n) if step.still_counts is None else step.still_counts  # None: not run
+            still = np.concatenate([self._brake_ticks(context), counts])
             if still.any() or context.get_discrete_state(self._still).value().any():
                 discrete_state.get_mutable_vector(self._still).SetFromVector(still)
         decl = context.get_discrete_state(self._decl).value().copy()
