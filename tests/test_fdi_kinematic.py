@@ -373,8 +373,8 @@ def test_a_held_joint_moving_in_its_reading_is_a_jvf():
 
 def test_fdi_system_standstill_test_follows_the_brake_command():
     """The LeafSystem: a brake commanded for more than the settle ticks holds its joint, and the JVF of a
-    held joint is latched STANDSTILL_CONSECUTIVE ticks later; a declared FSJF arm is tested while all its
-    joints are held, and not while one of them may move."""
+    held joint is latched STANDSTILL_CONSECUTIVE ticks later, on the arm of a declared FSJF too, whose
+    other joints the closure tests leave alone."""
     from coopft_drake.fdi.standstill import STANDSTILL_CONSECUTIVE, STANDSTILL_SETTLE_TICKS
     from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
 
@@ -409,14 +409,13 @@ def test_fdi_system_standstill_test_follows_the_brake_command():
     qd[3], qd[0] = np.nan, 0.25
     assert declarations(qd, np.zeros(6), no_faults) == [(0, [3])]
     assert declarations(qd, np.ones(6), no_faults) == [(0, [3]), (STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE - 1, [0])]
-    # an FSJF declared at arm 1 joint 1: the closure isolates a JVF at arm 1 joint 2 only once the whole
-    # arm is held (a test that pulses another joint of the arm keeps the block)
+    # an FSJF declared at arm 1 joint 1: the closure tests declare no JVF on arm 1 (its free joint may
+    # swing); the standstill test still finds a held joint's wrong reading there, and only a held one's
     qd = np.zeros(6)
     qd[2] = 0.2  # arm 1 joint 3
     fsjf = no_faults.copy()
     fsjf[0] = 0.0
-    ((tick, joints),) = declarations(qd, np.ones(6), fsjf)  # by the closure or the standstill test
-    assert joints == [2] and STANDSTILL_SETTLE_TICKS <= tick <= STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE - 1
+    assert declarations(qd, np.ones(6), fsjf) == [(STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE - 1, [2])]
     assert declarations(qd, np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0]), fsjf) == []  # joint 3 released
     assert declarations(qd, np.zeros(6), fsjf) == []
     assert [j for _, j in declarations(qd, np.zeros(6), no_faults)] == [[2]]  # no FSJF: the closure alone

@@ -294,6 +294,8 @@ def evaluate(
     finally:
         stream.close()  # on an interrupt too: stops the pool / releases the cluster's tasks
         bar.close()
+        if preload is not None:
+            preload.join()
     if lost:
         first = next(iter(sorted(lost.items())))
         raise CampaignIncomplete(
@@ -310,7 +312,5 @@ def evaluate(
         "runs_reused": reused,
         "run_wall_time_sum": {str(s): w for s, w in run_wall.items()},
     }
-    if preload is not None:
-        preload.join()
     write_outputs(Path(out_dir), ordered, result)
     return result

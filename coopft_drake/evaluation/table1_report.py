@@ -47,18 +47,17 @@ def make_table(records: list, protocol: str, params: dict) -> dict:
 
 
 def preload_output_libraries() -> threading.Thread:
-    """Imports what :func:`write_outputs` needs (matplotlib with its Agg backend, pyarrow and the pandas
+    """Imports what :func:`write_outputs` needs (matplotlib's figure and Agg canvas, pyarrow and the pandas
     that pyarrow's conversions import) on a daemon thread, started while the runs go on in the workers:
     the campaign process waits for them anyway, and these imports take about as long as the outputs. Join
-    the returned thread before writing; an import that fails here fails again, with its message, where
-    the outputs are written."""
+    the returned thread before writing or returning (an interpreter that exits during an extension
+    module's import can crash); an import that fails here fails again, with its message, where the
+    outputs are written."""
 
     def load():
-        try:
-            import matplotlib
-
-            matplotlib.use("Agg")
-            import matplotlib.pyplot  # noqa: F401
+        try:  # (no backend is chosen here: write_campaign_figures does that, on the calling thread)
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.figure  # noqa: F401
             import pandas  # noqa: F401
             import pyarrow.parquet  # noqa: F401
         except Exception:  # noqa: BLE001 (write_outputs reports it)

@@ -269,9 +269,9 @@ def kinematic_fdi_step(
             replaced by estimates and the tests account for it).
         evidence: (6m,) isolation evidence of the current JPF and JVF alarms (zeros = none).
         counts: samples in the current JPF and JVF alarms.
-        actuator_faulty: (3m,) bool, joints with a declared FSJF that can swing (their arm not held by
-            its brakes): no JVF is declared on their arm (a free-swinging joint's accelerations make the
-            arm's velocity estimates lag; one fault at a time).
+        actuator_faulty: (3m,) bool, joints with a declared FSJF: the closure tests declare no JVF on
+            their arm (a free-swinging joint's accelerations make the arm's velocity estimates lag; one
+            fault at a time); the standstill test still tests the arm's held joints.
         previous_theta: (3m,) the last tick's corrected angles (``FdiStep.theta``): where the position fit
             of two or more declared joints starts (their own readings may be far off, e.g. drifting);
             None = from the readings.

@@ -34,13 +34,11 @@ class KinematicFDI(LeafSystem):
     (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`).
 
     ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout):
-    no JVF is declared on the arm of a declared FSJF joint that can swing (``kinematic_fdi_step``'s
-    ``actuator_faulty``). An arm whose every joint the supervisor has held by its brake (the optional
-    ``joint_brake_commanded``, its own command, for more than the standstill test's settle ticks) does
-    not swing: while the declaration waits for its active test, the arm's velocity readings are tested
-    as any other arm's, except while the test releases and pulses one of its joints. The same command
-    gives the held joints of the standstill test (:mod:`~coopft_drake.fdi.standstill`): per joint, the
-    ticks in a row its brake has been commanded and the test's count are discrete state.
+    the closure tests declare no JVF on the arm of a declared FSJF (``kinematic_fdi_step``'s
+    ``actuator_faulty``). The optional ``joint_brake_commanded`` (the supervisor's own command) gives the
+    held joints of the standstill test (:mod:`~coopft_drake.fdi.standstill`), which tests every held
+    joint, on such an arm too (a braked joint does not swing): per joint, the ticks in a row its brake
+    has been commanded and the test's count are discrete state.
     """
 
     def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float):
@@ -74,9 +72,6 @@ class KinematicFDI(LeafSystem):
         if self._act.HasValue(context):
             a = self._act.Eval(context)
             act = np.isfinite(a[: self._n])  # FSJF only: a locked joint is still, its arm's velocities are not disturbed
-            if self._brake.HasValue(context):  # an arm whose every joint is held does not swing
-                arm_held = held_joints(self._brake_ticks(context)).reshape(-1, 3).all(axis=1)
-                act &= ~np.repeat(arm_held, 3)
         value.set_value(
             kinematic_fdi_step(
                 self._q.Eval(context),
