@@ -294,7 +294,7 @@ def kinematic_fdi_step(
         held = np.asarray(held, dtype=bool)
         still_threshold = cfg.k_detect * cfg.sigma_v
         still_counts = np.zeros(len(thd)) if still_counts is None else np.asarray(still_counts, dtype=float)
-        quiet = not (held & (np.abs(thd) > still_threshold)).any() and not still_counts.any()
+        quiet = not still_counts.any() and not (held.any() and (np.abs(thd[held]) > still_threshold).any())
     else:
         quiet = True
     if quiet and cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (np.count_nonzero(jpf) or np.count_nonzero(jvf)):

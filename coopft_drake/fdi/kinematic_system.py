@@ -89,10 +89,8 @@ class KinematicFDI(LeafSystem):
         )
 
     def _brake_ticks(self, context) -> np.ndarray:
-        """Per joint, ticks in a row the brake is commanded, this tick included."""
+        """Per joint, ticks in a row the brake is commanded, this tick included (the brake input connected)."""
         prior = context.get_discrete_state(self._still).value()[: self._n]
-        if not self._brake.HasValue(context):
-            return np.zeros(self._n)
         return np.where(self._brake.Eval(context) > 0.5, prior + 1.0, 0.0)
 
     def _standstill(self, context) -> tuple:

@@ -265,7 +265,7 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         if scenario.hardware:
             builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))
-        # a declared free joint held by its brake does not swing: its arm's velocities are tested again
+        # the kinematic FDI's standstill test: a joint held by its brake must read zero velocity
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), fdi.GetInputPort("joint_brake_commanded"))
         if neural is not None:
             builder.Connect(neural.GetOutputPort("joint_faults"), sup.GetInputPort("joint_faults"))
