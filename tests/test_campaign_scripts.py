@@ -76,7 +76,9 @@ def test_sensor_campaign_end_to_end_on_two_processes(tmp_path, capsys):
     assert (table["faulty_runs"], table["fault_free_runs"], table["failed_runs"]) == (2, 1, 0)
     assert table["false_alarm_rate"] == 0.0
     assert set(table["by_kind_mode"]) == {"JPF/bias", "JVF/bias"}
-    # run 0: a 0.3 rad JPF, far above the calibrated noise: found; run 1: a 0.065 rad/s JVF, below the
-    # velocity test's floor with the shipped model's noise calibration (sigma_v 5.2e-3 rad/s: 6 sigma of
-    # the arms' twist disagreement), counted as missed
-    assert table["by_kind_mode"]["JPF/bias"]["detected"] == 1 and table["detection_rate"] == 0.5
+    # run 0: a 0.3 rad JPF, far above the calibrated noise: found; run 1: a 0.065 rad/s JVF, too small for
+    # the closure to isolate (its alarm opens), found by the sensor check: braked, the joint reads 0.065
+    # rad/s where it stands still (the standstill test's threshold, k_detect sigma_v, is 0.031 rad/s)
+    modes = table["by_kind_mode"]
+    assert (modes["JPF/bias"]["isolated"], modes["JVF/bias"]["isolated"], table["detection_rate"]) == (1, 1, 1.0)
+    assert 0.2 < modes["JVF/bias"]["mtd"] < 0.5  # the alarm's 2 samples, the brake, the test's 5 ticks

@@ -438,3 +438,40 @@ def test_fdi_system_with_the_paper_tests_and_brakes_runs_no_standstill_test():
     fdi.GetInputPort("joint_brake_commanded").FixValue(ctx, np.ones(6))
     Simulator(fdi, ctx).AdvanceTo(0.5)
     assert np.isnan(fdi.GetOutputPort("sensor_faults").Eval(ctx)).all()
+
+
+def test_fdi_system_sensor_alarm_counts_the_samples_of_an_unisolated_alarm():
+    """``sensor_alarm`` gives, as of the last tick, the samples of the velocity alarm open without a
+    joint isolated (what the supervisor's sensor check reads): it grows while the closure cannot choose,
+    stays 0 for consistent readings, and is 0 again once the brake lets the standstill test isolate."""
+    from coopft_drake.fdi.kinematic import SensorAlarm
+    from coopft_drake.fdi.standstill import STANDSTILL_CONSECUTIVE, STANDSTILL_SETTLE_TICKS
+    from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
+
+    s = Scenario()
+    cp = build_diagram(s).cooperative
+    fdi = make_kinematic_fdi(s, cp)
+    period = s.control.period
+
+    def samples(qd, brake):
+        ctx = fdi.CreateDefaultContext()
+        fdi.GetInputPort("joint_position_measured").FixValue(ctx, K.cooperative_inverse_kinematics(np.zeros(3), cp.geometry))
+        fdi.GetInputPort("joint_velocity_estimated").FixValue(ctx, qd)
+        fdi.GetInputPort("actuator_faults").FixValue(ctx, np.full(12, np.nan))
+        fdi.GetInputPort("joint_brake_commanded").FixValue(ctx, brake)
+        sim = Simulator(fdi, ctx)
+        out = []
+        for k in range(10):
+            sim.AdvanceTo((k + 0.5) * period)
+            out.append(int(SensorAlarm(fdi.GetOutputPort("sensor_alarm").Eval(ctx)).velocity_samples))
+        return out
+
+    assert samples(np.zeros(6), np.zeros(6)) == [0] * 10
+    # arm 2 joint 1 reads NaN (declared, substituted); arm 1 joint 1's 0.25 rad/s at rest opens an alarm
+    # the closure cannot isolate with that substitution
+    qd = np.zeros(6)
+    qd[3], qd[0] = np.nan, 0.25
+    assert samples(qd, np.zeros(6)) == list(range(1, 11))  # (open from the tick of the NaN on)
+    found = STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE - 1  # the tick the standstill test declares it
+    held = samples(qd, np.ones(6))
+    assert held[:found] == list(range(1, found + 1)) and held[found:] == [0] * (10 - found)

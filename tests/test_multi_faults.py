@@ -1,6 +1,8 @@
 """Several faults per run: the multi protocol's runs and counting, known joint faults, and the joint-fault
 detectors held while brakes grip."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -228,14 +230,25 @@ def test_three_faults_in_one_run_are_handled_in_turn():
 
 def test_a_second_jvf_is_found_by_the_standstill_test_while_the_brakes_hold():
     """Validation set 2 run 15: a JVF (noise) at arm 2 joint 1, then a JVF (bias) at arm 1 joint 1 that the
-    closure cannot isolate with the first reading substituted; the neural FDI takes it for an FSJF of that
-    joint and the brakes grip for its test. The held joint's reading is not zero: the standstill test
-    declares the JVF during the test, which then finds the joint healthy, and nothing else is declared."""
+    closure cannot isolate with the first reading substituted. By default the open alarm starts a sensor
+    check: the brakes grip, the held joint's reading is not zero, and the standstill test declares the JVF
+    before the neural FDI declares anything. Without the check (``fdi.sensor_check: 0``) the neural FDI
+    takes the JVF for an FSJF of that joint and the brakes grip for its test: the standstill test then
+    declares the JVF during the test, which finds the joint healthy."""
     from coopft_drake.evaluation import table1 as T
 
     job = next(j for j in T.campaign_runs([2], "multi", 5, 5, 0, 3.0, split="validation") if j.run == 15)
     sc = job.spec.scenario(detector="auto")
     assert [(f.kind, f.arm, f.joint, f.mode) for f in sc.faults] == [("JVF", 2, 1, "noise"), ("JVF", 1, 1, "bias")]
+    s = simulate(sc, progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("JVF", 2, 1), ("JVF", 1, 1)]
+    events = [r["event"] for r in s["reconfigurations"] if "event" in r]
+    assert events == ["check", "brake", "release"]
+    check = next(r["time"] for r in s["reconfigurations"] if r.get("event") == "check")
+    assert check < s["detections"][1]["time"] < check + 0.3
+    assert s["safe_stop"] is None and s["final_load_error"]["position"] < 5e-3
+
+    sc = dataclasses.replace(sc, fdi=dataclasses.replace(sc.fdi, sensor_check=0))
     s = simulate(sc, progress=False).summary
     found = [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]]
     assert found == [("JVF", 2, 1), ("FSJF", 1, 1), ("JVF", 1, 1)]

@@ -424,3 +424,81 @@ def test_the_speed_watchdog_stops_a_test_and_yields_to_a_link_fault():
     u = L.SupervisorInputs(1.1, np.full(12, np.nan), Q0, fast, link_fault=True)
     linked = L.step(s0, u, params)[0]
     assert [StopReason(r.reason) for r in _rows(linked)] == [StopReason.LINK_FAULT]
+
+
+def test_step_sensor_check_brakes_on_an_unisolated_velocity_alarm_then_releases_from_rest():
+    """``sensor_check`` samples of an open velocity alarm under the fault-free law brake every joint for
+    ``check_hold`` (the standstill test's ticks), then the fault-free law resumes, replanned from rest, and
+    no alarm starts another check or a hedge for HEDGE_COOLDOWN; a shorter alarm, checks off or a
+    reconfigured law start none."""
+    params = L.SupervisorParams(G, nominal_end=3.0, strategy="current_velocity", sensor_check=2, check_hold=0.3)
+    s0 = L.initial_state(6, [0.03, 0.02, 0.1])
+
+    def alarm(t, samples, declared=None):
+        return dataclasses.replace(_inputs(t, declared), velocity_alarm_samples=samples)
+
+    assert L.step(s0, alarm(1.0, 1), params)[0] is s0
+    assert L.step(s0, alarm(1.0, 5), dataclasses.replace(params, sensor_check=0))[0] is s0
+    s, out = L.step(s0, alarm(1.0, 2), params)
+    assert s.phase is Phase.BRAKING and s.release_time == pytest.approx(1.3) and np.all(out.joint_brake_commanded == 1.0)
+    assert [Event(r.event) for r in _rows(s)] == [Event.CHECK, Event.BRAKE]
+    assert L.step(s, alarm(1.25, 3), params)[0] is s  # holding, whatever the alarm does
+    s, out = L.step(s, alarm(1.3, 0), params)
+    assert s.phase is Phase.NORMAL and np.isnan(s.release_time) and not out.joint_brake_commanded.any()
+    assert [Event(r.event) for r in _rows(s)] == [Event.CHECK, Event.BRAKE, Event.RELEASE]
+    assert s.plan is not None and s.plan.t0 == pytest.approx(1.3)
+    np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
+    assert s.hedge_after == pytest.approx(1.3 + L.HEDGE_COOLDOWN)
+    assert L.step(s, alarm(1.35, 4), params)[0].phase is Phase.NORMAL  # the cooldown
+    assert L.step(s, alarm(1.3 + L.HEDGE_COOLDOWN, 2), params)[0].phase is Phase.BRAKING
+    reconfigured = L.step(s0, _inputs(1.0, {2: 1.0}), params)[0]
+    assert reconfigured.phase is Phase.RECONFIGURED
+    assert L.step(reconfigured, alarm(1.05, 5, {2: 1.0}), params)[0].phase is Phase.RECONFIGURED
+    # a declaration in the same tick is acted on first
+    declared = L.step(s0, alarm(1.0, 5, {2: 1.0}), params)[0]
+    assert [Event(r.event) for r in _rows(declared)] == [Event.PASSIVE]
+    # a declaration during a check is acted on at once, from the brakes that hold: its active test
+    tested = dataclasses.replace(params, active_isolation=True)
+    checking = L.step(s0, alarm(1.0, 2), tested)[0]
+    s = L.step(checking, dataclasses.replace(alarm(1.05, 3, {4: 1.0}), wrist_wrench=np.zeros(6)), tested)[0]
+    assert s.phase is Phase.TESTING and np.isnan(s.release_time)
+    assert [Event(r.event) for r in _rows(s)] == [Event.CHECK, Event.BRAKE, Event.BRAKE]
+
+
+def test_the_leaf_system_reads_the_kinematic_alarm_for_its_sensor_check():
+    """The Supervisor reads ``sensor_alarm`` (the kinematic FDI's SensorAlarm record) only with
+    ``sensor_check``; its brake output and the summary's ``check`` event follow."""
+    from coopft_drake.fdi.kinematic import SENSOR_ALARM_SIZE, SensorAlarm
+    from coopft_drake.simulation.summary import supervisor_transitions
+
+    for check in (0, 2):
+        sup = Supervisor(G, np.array([0.03, 0.02, 0.1]), 3.0, 0.05, "auto", sensor_check=check)
+        assert sup.params.check_hold == pytest.approx(0.3)  # the standstill test's settle and count, one tick more
+        ctx = sup.CreateDefaultContext()
+        sup.GetInputPort("joint_position").FixValue(ctx, Q0)
+        sup.GetInputPort("joint_velocity").FixValue(ctx, np.zeros(6))
+        _declare(sup, ctx, {})
+        alarm = SensorAlarm(np.zeros(SENSOR_ALARM_SIZE))
+        alarm.velocity_samples = 2
+        sup.GetInputPort("sensor_alarm").FixValue(ctx, np.asarray(alarm))
+        _tick(sup, ctx, 1.0)
+        brakes = sup.GetOutputPort("joint_brake_commanded").Eval(ctx)
+        events = supervisor_transitions(sup.GetOutputPort("transitions").Eval(ctx))
+        if check:
+            assert np.all(brakes == 1.0) and [e["event"] for e in events] == ["check", "brake"]
+            assert events[0]["controller"] == "braking"
+        else:
+            assert not brakes.any() and events == []
+
+
+def test_sensor_check_is_a_sample_count_on_by_default_and_off_with_the_papers_tests():
+    from coopft_drake.scenario import ScenarioError, load_scenario
+    from coopft_drake.simulation.controller_side import sensor_check
+
+    assert sensor_check(load_scenario()) == 2
+    assert sensor_check(load_scenario(overrides=["fdi: {sensor_check: 3}"])) == 3
+    assert sensor_check(load_scenario(overrides=["fdi: {method: paper}"])) == 0  # the paper's supervisor
+    assert sensor_check(load_scenario(overrides=["fdi: {gamma_v1: 1.5, gamma_v2: 1.5}"])) == 0  # no standstill test
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(overrides=["fdi: {sensor_check: -1}"])
+    assert e.value.field == "fdi.sensor_check" and "an integer >= 0" in str(e.value)

@@ -38,6 +38,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common.containers import namedview
 
 from coopft_drake.fdi.kinematic_fit import (  # noqa: F401 (ISOLATION_*: the FDI's public API)
     ISOLATION_MARGIN,
@@ -129,6 +130,12 @@ def _arm_pose(theta_f, geometry, f):
 
 def _mean_pose(poses: np.ndarray) -> np.ndarray:
     return np.array(mean_load_pose(np.asarray(poses).tolist()))
+
+
+SensorAlarm = namedview("SensorAlarm", ["position_samples", "velocity_samples"])
+"""``sensor_alarm``: the samples of the position (eq 6) and velocity (eq 9) alarms open and not isolated
+yet as of the last tick (0: none)."""
+SENSOR_ALARM_SIZE = len(SensorAlarm.get_fields())
 
 
 @dataclass

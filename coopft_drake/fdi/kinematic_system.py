@@ -5,7 +5,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from coopft_drake.fdi.kinematic import FdiStep, KinematicFdiConfig, kinematic_fdi_step
+from coopft_drake.fdi.kinematic import SENSOR_ALARM_SIZE, FdiStep, KinematicFdiConfig, SensorAlarm, kinematic_fdi_step
 from coopft_drake.fdi.standstill import held_joints
 from coopft_drake.kinematics.planar import CooperativeGeometry
 
@@ -25,6 +25,7 @@ class KinematicFDI(LeafSystem):
         - joint_position_corrected
         - joint_velocity_corrected
         - sensor_faults
+        - sensor_alarm
 
     Each tick (``period``) the tests run on the current readings; the corrected outputs already replace
     the joints declared in that very tick, so the controller reading them in the same tick uses the
@@ -63,6 +64,9 @@ class KinematicFDI(LeafSystem):
         self.DeclareVectorOutputPort("joint_position_corrected", n, self._out_q, prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort("joint_velocity_corrected", n, self._out_v, prerequisites_of_calc=deps)
         self.DeclareStateOutputPort("sensor_faults", self._decl)
+        self.DeclareVectorOutputPort(
+            "sensor_alarm", SENSOR_ALARM_SIZE, self._out_alarm, prerequisites_of_calc={self.xd_ticket()}
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._latch)
 
     def _calc_step(self, context, value):
@@ -104,6 +108,12 @@ class KinematicFDI(LeafSystem):
 
     def _out_v(self, context, output):
         output.SetFromVector(self._step.Eval(context).theta_dot)
+
+    def _out_alarm(self, context, output):
+        counts = context.get_discrete_state(self._evidence).value()[-2:]
+        alarm = SensorAlarm(np.zeros(SENSOR_ALARM_SIZE))
+        alarm.position_samples, alarm.velocity_samples = counts
+        output.SetFromVector(np.asarray(alarm))
 
     def _latch(self, context, discrete_state):
         step = self._step.Eval(context)

@@ -68,6 +68,14 @@ class FdiConfig:
     working arm under a reconfigured law has a wider residual spread than the fault-free data the
     classifier learned, so a later fault needs more samples in a row to be declared."""
 
+    sensor_check: int = 2
+    """Beyond the paper: the samples the kinematic FDI's velocity alarm (eq 9) must stay open without
+    isolating a joint before, under the fault-free law, the supervisor brakes every joint for a sensor
+    check (the standstill test's ticks: a held joint reads zero, so a reading that does not is the JVF),
+    then replans the load from rest; an integer >= 0, 0 = never (paper: 0). A declaration during the
+    check is acted on at once. With the Euclidean velocity test (``gamma_v1`` set) no standstill test
+    runs, and no check starts. Measured in docs/results.md (the sensor check)."""
+
     criterion: typing.Optional[str] = choice(None, ("joint", "paper"), "value", null="the method's")
     """What the d samples must agree on; null = the method's (default: joint; paper: paper). joint: one
     joint's FSJF or LJF output wins d samples in a row, and the kind is LJF if the joint was at rest (zeta)
@@ -126,6 +134,7 @@ class FdiConfig:
         """Raises ScenarioError naming the first bad field under ``path`` (``scenario``: the arm count)."""
         check_choices(self, path)
         integer_in(join(path, "consecutive"), self.consecutive, 1)
+        integer_in(join(path, "sensor_check"), self.sensor_check, 0)
         if self.consecutive_after_fault is not None:
             integer_in(join(path, "consecutive_after_fault"), self.consecutive_after_fault, 1)
         arms = scenario.plant.arms
@@ -155,6 +164,7 @@ FDI_METHOD_PRESETS = {
         "detector": "mlp_rbfn",
         "criterion": "paper",
         "max_joint_faults": 1,
+        "sensor_check": 0,
         "consecutive": 4,
         "zeta_threshold": 4.0e-3,
         "gamma_p1": 0.05,

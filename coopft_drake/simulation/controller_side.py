@@ -151,6 +151,13 @@ def kinematic_noise(scenario: Scenario, model=None) -> tuple:
     return sigma_q, sigma_v, "datasheet"
 
 
+def sensor_check(scenario: Scenario) -> int:
+    """The supervisor's sensor check (``fdi.sensor_check``, the method's): 0 where the kinematic FDI runs
+    no standstill test (the Euclidean velocity test, ``gamma_v1`` set), which the check's brake is for."""
+    f = resolve_fdi(scenario.fdi)
+    return f.sensor_check if f.gamma_v1 is None else 0
+
+
 def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
     """The kinematic FDI with its noise model from :func:`kinematic_noise` (``model``: as there)."""
     sigma_q, sigma_v, _ = kinematic_noise(scenario, model)
@@ -259,8 +266,10 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
                 hedge=scenario.hedge and neural is not None,
                 hedge_votes=scenario.hedge_votes,
                 velocity_limit=cp.velocity_limit,
+                sensor_check=sensor_check(scenario),
             ),
         )
+        builder.Connect(fdi.GetOutputPort("sensor_alarm"), sup.GetInputPort("sensor_alarm"))
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))
         if scenario.hardware:
             builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))

@@ -39,6 +39,15 @@ declaration (TestOutcome.FOUND, ``found``: the ``joint_faults_found`` output, wh
 declared); when every joint is healthy the hedge is undone (Event.CANCEL, the load replanned from rest)
 and no alarm starts another test for HEDGE_COOLDOWN.
 
+The sensor check (``sensor_check``, beyond the paper) answers the kinematic FDI's velocity alarm that
+stays open without isolating a joint (with a reading already substituted, two joints of an arm can fit
+the disagreement equally well, and a JVF the FDI has not isolated corrupts the FSJF/LJF detector's inputs
+until it declares a joint fault that is not there): under the fault-free law every brake grips
+(Event.CHECK) for ``check_hold``, in which the kinematic FDI's standstill test declares the held joint
+whose velocity reading is not zero; then the brakes release and the load is replanned from rest
+(Event.RELEASE), with the hedge's cooldown. A declaration during the check goes to its active test at
+once.
+
 :func:`step` maps (state, inputs, params) to (state, outputs) without any Drake context;
 :class:`coopft_drake.supervisor.Supervisor` is the LeafSystem that keeps the state in its context.
 """
@@ -108,6 +117,9 @@ class SupervisorParams:
         hedge: brake on the detector's first anomalous vote and test from the voted joint (needs
             ``active_isolation``).
         hedge_votes: the votes in a row for one joint an alarm needs before the hedge brakes.
+        sensor_check: the samples of an unisolated kinematic velocity alarm that start a sensor check
+            under the fault-free law (:func:`check_wanted`); 0: never.
+        check_hold: [s] how long a sensor check brakes.
         velocity_limit: (n,) [rad/s] the joints' velocity limits: a measured speed above one, while the
             measured chain closes (:func:`over_speed`), is a safe stop (StopReason.SPEED_LIMIT) whatever was
             declared; None: no such check.
@@ -122,6 +134,8 @@ class SupervisorParams:
     hedge: bool = False
     hedge_votes: int = 1
     velocity_limit: np.ndarray | None = None
+    sensor_check: int = 0
+    check_hold: float = 0.0
 
 
 CLOSED_CHAIN_TOLERANCE = 5e-3
@@ -199,14 +213,23 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
         return s
     if s.phase == Phase.TESTING:
         return _test_tick(s, u, p)
-    if s.phase == Phase.BRAKING:
+    faults = np.asarray(u.joint_faults, dtype=float)
+    healthy = not np.any(s.status != JointStatus.HEALTHY)  # braking with every joint healthy: a sensor check
+    if s.phase == Phase.BRAKING and not (healthy and _new_declarations(faults, s.status, s.handled, s.cancelled)):
+        # (a declaration during a sensor check is acted on at once, from the brakes that hold)
         if u.time >= s.release_time - 1e-9:  # release the brakes, replan from rest
-            s = dataclasses.replace(_mode(s, Phase.RECONFIGURED, s.status), release_time=float("nan"))
+            s = dataclasses.replace(
+                _mode(s, Phase.NORMAL if healthy else Phase.RECONFIGURED, s.status), release_time=float("nan")
+            )
+            if healthy:
+                s = dataclasses.replace(s, hedge_after=u.time + HEDGE_COOLDOWN)
             s = _record(s, u.time, Event.RELEASE, -1, Strategy.BRAKE)
             s = _replan(s, u, p, s.goal, zero_velocity=True)
         return s
-    faults = np.asarray(u.joint_faults, dtype=float)
-    if s.phase == Phase.NORMAL and not np.isfinite(faults).any() and u.alarm_joint is None:
+    if s.phase == Phase.BRAKING:  # a sensor check ends: the declaration's own handling below
+        s = dataclasses.replace(s, release_time=float("nan"))
+    quiet = u.alarm_joint is None and u.velocity_alarm_samples < max(p.sensor_check, 1)
+    if s.phase == Phase.NORMAL and not np.isfinite(faults).any() and quiet:
         return s  # nothing declared, no alarm, nothing to do (the common tick)
     new = _new_declarations(faults, s.status, s.handled, s.cancelled)
     if not new:
@@ -217,6 +240,10 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
             return dataclasses.replace(
                 _mode(s, Phase.TESTING, s.status), test=new_test(joint, JointStatus.HEALTHY, u.time, TestOrigin.ALARM)
             )
+        if check_wanted(s, u, p):  # which velocity reading is wrong? held joints read zero
+            s = _record(s, u.time, Event.CHECK, -1, Strategy.BRAKE)
+            s = _record(s, u.time, Event.BRAKE, -1, Strategy.BRAKE)
+            return dataclasses.replace(_mode(s, Phase.BRAKING, s.status), release_time=u.time + p.check_hold)
         if s.phase == Phase.RECONFIGURED:
             reason = reconfiguration_problem(u.q, s.status, p.geometry) if np.any(s.status == JointStatus.PASSIVE) else None
             if reason is None and _tracking_lost(s, u, p):
@@ -276,6 +303,17 @@ def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: Su
     j = int(alarm_joint)
     fresh = s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5
     return bool(fresh and time >= s.hedge_after - 1e-9 and testable(j, s.status))
+
+
+def check_wanted(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> bool:
+    """Whether a sensor check starts: checks on, the fault-free law running, the kinematic FDI's velocity
+    alarm open for ``sensor_check`` samples without a joint isolated, after the cooldown."""
+    return bool(
+        p.sensor_check > 0
+        and s.phase == Phase.NORMAL
+        and u.velocity_alarm_samples >= p.sensor_check
+        and u.time >= s.hedge_after - 1e-9
+    )
 
 
 def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray, cancelled=None) -> list:

@@ -40,6 +40,10 @@ class Event(IntEnum):
     further fault, starting at ``joint``. A fault it finds is the supervisor's own declaration
     (TestOutcome.FOUND); when it finds none, the safe stop for the lost tracking follows (reason
     TRACKING_LOST_UNTESTABLE when some healthy joints could not be tested)."""
+    CHECK = 10
+    """A sensor check (``sensor_check``): the kinematic FDI's velocity alarm stayed open without isolating
+    a joint under the fault-free law; every brake on for SENSOR_CHECK ticks, in which the standstill test
+    finds the reading that does not read zero, then the load replanned from rest (Event.RELEASE)."""
 
     @property
     def label(self) -> str:

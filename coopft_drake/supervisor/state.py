@@ -62,6 +62,7 @@ class SupervisorInputs:
         wrist_wrench: (n,) wrist sensor readings (sensor axes); needed only during an active test.
         link_fault: the servo-board link reports a fault (hardware runs).
         alarm_joint: the joint (stacked index) the detector's ``fault_alarm`` votes for; None: no alarm.
+        velocity_alarm_samples: the samples of the kinematic FDI's open, unisolated velocity alarm.
     """
 
     time: float
@@ -71,6 +72,7 @@ class SupervisorInputs:
     wrist_wrench: np.ndarray | None = None
     link_fault: bool = False
     alarm_joint: int | None = None
+    velocity_alarm_samples: int = 0
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from coopft_drake.control.modes import BRAKED_PHASES, Phase, controller_mode, encode_mode
 from coopft_drake.control.trajectory import decode_plan, encode_plan
+from coopft_drake.fdi.kinematic import SENSOR_ALARM_SIZE, SensorAlarm
 from coopft_drake.fdi.neural_decision import FAULT_ALARM_SIZE, FaultAlarm
+from coopft_drake.fdi.standstill import STANDSTILL_CONSECUTIVE, STANDSTILL_SETTLE_TICKS
 from coopft_drake.kinematics.planar import CooperativeGeometry
 from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus
 from coopft_drake.supervisor.logic import (
@@ -39,6 +41,7 @@ class Supervisor(LeafSystem):
         - joint_velocity
         - wrist_wrench (optional: read by active isolation tests only)
         - fault_alarm (optional: read by the hedge only)
+        - sensor_alarm (optional: read by the sensor check only)
         - link_status (only with ``link_input=True``)
         output_ports:
         - controller_mode
@@ -65,6 +68,12 @@ class Supervisor(LeafSystem):
     its joint) that :func:`~coopft_drake.supervisor.logic.hedge_wanted` accepts brakes every joint at
     once: ``joint_brake_commanded`` depends on that input directly, so the brakes are commanded in the
     tick the alarm is raised, and the next update starts the active test.
+
+    With ``sensor_check`` k > 0, a ``sensor_alarm`` (the kinematic FDI's SensorAlarm record) whose
+    velocity alarm has been open for k samples without a joint isolated brakes every joint under the
+    fault-free law (:func:`~coopft_drake.supervisor.logic.check_wanted`) for the standstill test's ticks,
+    STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE + 1 periods: the kinematic FDI, reading the same
+    brake command, declares the held joint whose velocity reading is not zero.
 
     All state is discrete state of the context, changed only by the periodic update every ``period``:
     each tick unpacks it and the inputs, calls ``step`` and writes the new state back.
@@ -100,6 +109,7 @@ class Supervisor(LeafSystem):
         hedge: bool = False,
         hedge_votes: int = 1,
         velocity_limit=None,
+        sensor_check: int = 0,
     ):
         super().__init__()
         n = 3 * geometry.num_arms
@@ -114,12 +124,15 @@ class Supervisor(LeafSystem):
             bool(hedge),
             int(hedge_votes),
             None if velocity_limit is None else np.asarray(velocity_limit, dtype=float).reshape(n),
+            int(sensor_check),
+            (STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE + 1) * float(period),
         )
         self._faults = self.DeclareVectorInputPort("joint_faults", 2 * n)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
         self._h = self.DeclareVectorInputPort("wrist_wrench", n)
         self._alarm = self.DeclareVectorInputPort("fault_alarm", FAULT_ALARM_SIZE)
+        self._sensor_alarm = self.DeclareVectorInputPort("sensor_alarm", SENSOR_ALARM_SIZE)
         self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         # one discrete state group per record of the state (see _vectors), initially the fault-free state
         self._groups = tuple(self.DeclareDiscreteState(BasicVector(v)) for v in _vectors(initial_state(n, goal)))
@@ -190,7 +203,14 @@ class Supervisor(LeafSystem):
             wrist_wrench=self._h.Eval(context) if self._h.HasValue(context) else None,
             link_fault=link_fault,
             alarm_joint=self._alarm_joint(context),
+            velocity_alarm_samples=self._velocity_alarm(context),
         )
+
+    def _velocity_alarm(self, context) -> int:
+        """The samples of the kinematic FDI's open velocity alarm (0 without checks or the input)."""
+        if not self._params.sensor_check or not self._sensor_alarm.HasValue(context):
+            return 0
+        return int(round(float(SensorAlarm(self._sensor_alarm.Eval(context)).velocity_samples)))
 
     def _alarm_joint(self, context) -> int | None:
         """The joint the ``fault_alarm`` input votes for; None without an alarm of ``hedge_votes`` samples
@@ -221,6 +241,8 @@ class Supervisor(LeafSystem):
             return False
         if self._params.strategy != "none" and fast_joint(self._v.Eval(context), self._params):
             return False  # (step decides whether the chain is running away: over_speed)
+        if self._params.sensor_check and self._velocity_alarm(context) >= self._params.sensor_check:
+            return False
         return not np.isfinite(self._faults.Eval(context)).any() and self._alarm_joint(context) is None
 
     def _tick(self, context, discrete_state):
