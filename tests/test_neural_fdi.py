@@ -429,3 +429,29 @@ def test_a_model_serves_only_its_control_period(tmp_path):
         timeout=60,
     )
     assert r.returncode == 2 and "--period" in r.stderr
+
+
+def test_confident_vote_is_the_joints_lead_over_every_other_class():
+    from coopft_drake.fdi.neural_decision import confident_vote
+
+    out = np.zeros(13)
+    out[[4, 10, 2, 12]] = [0.9, 0.95, 0.3, 0.4]  # FSJF and LJF of joint 4, FSJF of joint 2, normal
+    assert confident_vote(out, 10, 6) == pytest.approx(0.55)  # 0.95 over normal's 0.4
+    assert confident_vote(out, 4, 6) == pytest.approx(0.55)  # the joint's larger output, whichever won
+    assert confident_vote(out, 12, 6) == -np.inf
+
+
+@pytest.mark.parametrize(
+    "margin, known, declared_at", [(None, False, 0.2), (0.5, False, 0.15), (1.5, False, 0.2), (0.5, True, 0.2)]
+)
+def test_a_clear_vote_is_declared_one_sample_sooner(margin, known, declared_at):
+    """The RBFN voting class 4 with a lead of 1.0 over every other class: with ``confident_margin`` below
+    that lead the joint is declared at the third residual instead of the fourth; not with a larger
+    margin, and not once a joint fault is declared (a known FSJF of arm 1: ``consecutive_after_fault``
+    = d = 4 decides)."""
+    declared = np.full(12, np.nan)
+    if known:
+        declared[0] = 0.0
+    _, fdi, ctx = _class_4_detector(0.1, consecutive=4, max_faults=2, declared=declared, confident_margin=margin)
+    Simulator(fdi, ctx).AdvanceTo(0.21)
+    assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(declared_at)

@@ -14,6 +14,7 @@ from coopft_drake.fdi.neural_decision import (
     FaultAlarm,
     RbfnInference,
     accumulate_residual,
+    confident_vote,
     fault_criterion,
     faulty_joints_arms,
     in_force,
@@ -94,6 +95,7 @@ class ActuatorFdiSystem(LeafSystem):
         residual_leak: float = 0.0,
         declared=None,
         consecutive_after_fault: int | None = None,
+        confident_margin: float | None = None,
     ):
         super().__init__()
         n = int(num_joints)
@@ -104,6 +106,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._n, self._T = n, float(period)
         self._d, self._delta = int(consecutive), float(zeta_threshold)
         self._d_after = self._d if consecutive_after_fault is None else int(consecutive_after_fault)
+        self._margin = None if confident_margin is None else float(confident_margin)
         self._rbfn = RbfnInference(rbfn)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
@@ -235,10 +238,14 @@ class ActuatorFdiSystem(LeafSystem):
             r = r.copy()
             r[masked] = 0.0
             zeta[masked] = 0.0
-        k = int(self._rbfn(r, zeta).argmax())
+        out = self._rbfn(r, zeta)
+        k = int(out.argmax())
         last, count = context.get_discrete_state(self._run).value().tolist()
         t = context.get_time()
         d = self._d_after if masked else self._d
+        if self._margin is not None and not masked and self._criterion == "joint" and d > 1:
+            if confident_vote(out, k, self._n) >= self._margin:  # one sample fewer for a clear vote
+                d -= 1
         if self._criterion == "joint":
             zrun = context.get_discrete_state(self._zeta_run).value()
             k, count, zrun, declared = joint_criterion(k, zeta, int(last), int(count), zrun, faults, d, t, self._max_faults)
@@ -279,7 +286,9 @@ class NeuralFDI(ActuatorFdiSystem):
     (the controller's held output); the RBFN classifies [r, zeta], r accumulated over samples if the
     model was trained so (:func:`accumulate_residual`); a fault is declared when ``consecutive`` (d = 4)
     samples in a row agree: on the joint (``criterion="joint"``, :func:`joint_criterion`, the default) or
-    on the class (``criterion="paper"``, :func:`fault_criterion`). Inputs are the readings after the
+    on the class (``criterion="paper"``, :func:`fault_criterion`). With ``confident_margin`` (joint
+    criterion only, before any joint fault is declared) d - 1 samples do when the last vote leads every
+    other class by that much (:func:`~coopft_drake.fdi.neural_decision.confident_vote`). Inputs are the readings after the
     kinematic FDI (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the
     paper's) and one per arm: once an arm has a declared fault, its residuals and zeta are shown to the
     classifier as normal (zero) so that a later fault of another arm can still be isolated, and each
@@ -299,6 +308,7 @@ class NeuralFDI(ActuatorFdiSystem):
         criterion: str | None = "joint",
         declared=None,
         consecutive_after_fault: int | None = None,
+        confident_margin: float | None = None,
     ):
         n = 3 * model.num_arms
         super().__init__(
@@ -312,6 +322,7 @@ class NeuralFDI(ActuatorFdiSystem):
             model.residual_leak,
             declared,
             consecutive_after_fault,
+            confident_margin,
         )
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._modes = {}  # (FSJF/LJF column of joint_faults, arm) -> (MlpInference, residual scale)

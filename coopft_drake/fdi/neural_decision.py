@@ -62,6 +62,18 @@ def joint_criterion(
     return j, count, zeta_run, None
 
 
+def confident_vote(out: np.ndarray, k: int, n: int) -> float:
+    """How clearly the RBFN's output ``out`` (2n + 1: FSJF per joint, LJF per joint, normal) votes for
+    the joint of its winning class ``k``: the larger of that joint's two outputs minus the largest output
+    of any other class, normal included (-inf for a normal vote)."""
+    if k >= 2 * n:
+        return float("-inf")
+    j = k % n
+    own = max(out[j], out[j + n])
+    rest = np.delete(out, [j, j + n])
+    return float(own - rest.max())
+
+
 CRITERIA = ("joint", "paper")
 
 

@@ -68,6 +68,13 @@ class FdiConfig:
     working arm under a reconfigured law has a wider residual spread than the fault-free data the
     classifier learned, so a later fault needs more samples in a row to be declared."""
 
+    confident_margin: typing.Optional[float] = 0.3
+    """Beyond the paper, for the mlp_rbfn detector with the joint criterion, before any joint fault is
+    declared: a joint is declared after ``consecutive`` - 1 samples in a row when the last one's RBFN
+    vote is clear, its joint's output (FSJF or LJF) above every other class's, normal included, by at
+    least this much (> 0); null = always d samples (paper: null; the momentum baseline keeps d). Chosen on
+    the validation split (docs/results.md, a clear vote): 0.3 takes the MTD from 0.31 to 0.25 s."""
+
     sensor_check: int = 2
     """Beyond the paper: the samples the kinematic FDI's velocity alarm (eq 9) must stay open without
     isolating a joint before, under the fault-free law, the supervisor brakes every joint for a sensor
@@ -149,6 +156,8 @@ class FdiConfig:
             if (k.arm, k.joint) in seen:
                 raise ScenarioError(kp, f"a second known fault of arm {k.arm} joint {k.joint}", "at most one per joint")
             seen.add((k.arm, k.joint))
+        if self.confident_margin is not None:
+            finite(join(path, "confident_margin"), self.confident_margin, positive=True)
         for name in ("zeta_threshold", "k_detect", "k_isolate", "gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
             value = getattr(self, name)
             if value is not None:
@@ -165,6 +174,7 @@ FDI_METHOD_PRESETS = {
         "criterion": "paper",
         "max_joint_faults": 1,
         "sensor_check": 0,
+        "confident_margin": None,
         "consecutive": 4,
         "zeta_threshold": 4.0e-3,
         "gamma_p1": 0.05,
