@@ -165,3 +165,21 @@ def test_hedges_and_the_first_brake_are_counted():
     t = counting.set_table([found, early, declared, quiet, rec(None)])
     assert (t["hedges_fault_free"], t["hedges_before_onset"], t["false_alarms"]) == (1, 1, 0)
     assert t["mean_time_to_first_brake"] == pytest.approx((0.1 + 0.0 + 0.35) / 3)
+
+
+def test_sensor_checks_are_counted_and_brake_first():
+    """A sensor check's brake is the run's first reaction too; checks in fault-free runs and before the
+    onset are counted apart (a check declares nothing: no false alarm)."""
+    check = [
+        {"time": 1.1, "event": "check", "controller": "braking"},
+        {"time": 1.1, "event": "brake", "controller": "braking"},
+        {"time": 1.3, "controller": "braking", "fault": "JVF arm 1 joint 1"},
+        {"time": 1.4, "event": "release", "controller": "fault_free"},
+    ]
+    answered = _with(rec("JVF", 1, 1, 1.0, [(1.3, "JVF", 1, 1)]), check)
+    early = _with(rec("JVF", 1, 1, 1.2, [(1.3, "JVF", 1, 1)]), check)
+    quiet = _with(rec(None), check[:2] + check[3:])
+    assert counting.time_to_first_brake(answered) == pytest.approx(0.1)
+    assert counting.time_to_first_brake(early) == 0.0  # still braked at the onset
+    t = counting.set_table([answered, early, quiet, rec(None)])
+    assert (t["checks_fault_free"], t["checks_before_onset"], t["false_alarms"], t["hedges_fault_free"]) == (1, 1, 0, 0)

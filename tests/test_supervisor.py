@@ -449,8 +449,13 @@ def test_step_sensor_check_brakes_on_an_unisolated_velocity_alarm_then_releases_
     assert s.plan is not None and s.plan.t0 == pytest.approx(1.3)
     np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
     assert s.hedge_after == pytest.approx(1.3 + L.HEDGE_COOLDOWN)
+    assert not s.check_armed
     assert L.step(s, alarm(1.35, 4), params)[0].phase is Phase.NORMAL  # the cooldown
-    assert L.step(s, alarm(1.3 + L.HEDGE_COOLDOWN, 2), params)[0].phase is Phase.BRAKING
+    # the alarm the check answered, still open after the cooldown, starts no second check
+    assert L.step(s, alarm(1.3 + L.HEDGE_COOLDOWN, 2), params)[0].phase is Phase.NORMAL
+    closed = L.step(s, alarm(1.4, 0), params)[0]  # once it has closed, a new alarm is checked again
+    assert closed.check_armed and closed.phase is Phase.NORMAL
+    assert L.step(closed, alarm(1.3 + L.HEDGE_COOLDOWN, 2), params)[0].phase is Phase.BRAKING
     reconfigured = L.step(s0, _inputs(1.0, {2: 1.0}), params)[0]
     assert reconfigured.phase is Phase.RECONFIGURED
     assert L.step(reconfigured, alarm(1.05, 5, {2: 1.0}), params)[0].phase is Phase.RECONFIGURED
@@ -486,7 +491,14 @@ def test_the_leaf_system_reads_the_kinematic_alarm_for_its_sensor_check():
         events = supervisor_transitions(sup.GetOutputPort("transitions").Eval(ctx))
         if check:
             assert np.all(brakes == 1.0) and [e["event"] for e in events] == ["check", "brake"]
-            assert events[0]["controller"] == "braking"
+            assert events[0]["controller"] == "braking" and not sup.state(ctx).check_armed
+            # released after the hold; the closed alarm re-arms the check through the quiet tick too
+            alarm.velocity_samples = 0
+            sup.GetInputPort("sensor_alarm").FixValue(ctx, np.asarray(alarm))
+            _tick(sup, ctx, 1.3)
+            assert sup.state(ctx).phase is Phase.NORMAL and not sup.state(ctx).check_armed
+            _tick(sup, ctx, 1.35)
+            assert sup.state(ctx).check_armed
         else:
             assert not brakes.any() and events == []
 

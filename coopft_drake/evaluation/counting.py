@@ -21,6 +21,8 @@ detected, and the counts do not depend on the order of the records.
   chain, ``hedges_before_onset`` the faulty runs where one did before the onset; ``mean_time_to_first_brake``
   is the mean of (first brake command at or after the onset - onset), an alarm's or a declaration's,
   over the runs that have one (what bounds how far the load strays);
+- the sensor check (``fdi.sensor_check``): ``checks_fault_free`` counts the fault-free runs where one
+  braked the chain, ``checks_before_onset`` the faulty runs where one did before the onset;
 - at goal: the load ends within GOAL_TOLERANCE of the pose it was finally sent to (the goal, or after an
   LJF the nearest goal reachable with the joint locked), not safe-stopped. Meaningful only when runs last
   long enough for the (replanned) motion to end (``coopft evaluate --duration``).
@@ -94,7 +96,12 @@ def hedged(record: dict, before: float = math.inf) -> bool:
     return any(r.get("event") == "alarm" and r["time"] < before for r in record.get("reconfigurations") or [])
 
 
-BRAKING_EVENTS = ("alarm", "search", "brake", "test", "stopped")
+def checked(record: dict, before: float = math.inf) -> bool:
+    """A sensor check braked the chain in this run (before ``before`` [s])."""
+    return any(r.get("event") == "check" and r["time"] < before for r in record.get("reconfigurations") or [])
+
+
+BRAKING_EVENTS = ("alarm", "search", "check", "brake", "test", "stopped")
 """``reconfigurations[].event`` after which every brake is (still) commanded; any other event releases."""
 
 
@@ -111,7 +118,7 @@ def time_to_first_brake(record: dict) -> float | None:
         if r["time"] >= t0:
             if braked:
                 return 0.0
-            if r.get("event") in ("alarm", "search", "brake"):
+            if r.get("event") in ("alarm", "search", "check", "brake"):
                 return r["time"] - f["onset"]
         braked = r.get("event") in BRAKING_EVENTS
     return 0.0 if braked else None
@@ -151,6 +158,8 @@ def rates(faulty: list, fault_free: list) -> dict:
         "false_reconfigurations": sum(confirmed_isolation(r) is not None for r in fault_free),
         "hedges_fault_free": sum(hedged(r) for r in fault_free),
         "hedges_before_onset": sum(hedged(r, r["fault"]["onset"] - ONSET_TOLERANCE) for r in faulty),
+        "checks_fault_free": sum(checked(r) for r in fault_free),
+        "checks_before_onset": sum(checked(r, r["fault"]["onset"] - ONSET_TOLERANCE) for r in faulty),
         "mean_time_to_first_brake": _mean([t for t in map(time_to_first_brake, faulty) if t is not None]),
     }
 

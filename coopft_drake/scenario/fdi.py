@@ -79,9 +79,10 @@ class FdiConfig:
     """Beyond the paper: the samples the kinematic FDI's velocity alarm (eq 9) must stay open without
     isolating a joint before, under the fault-free law, the supervisor brakes every joint for a sensor
     check (the standstill test's ticks: a held joint reads zero, so a reading that does not is the JVF),
-    then replans the load from rest; an integer >= 0, 0 = never (paper: 0). A declaration during the
-    check is acted on at once. With the Euclidean velocity test (``gamma_v1`` set) no standstill test
-    runs, and no check starts. Measured in docs/results.md (the sensor check)."""
+    then replans the load from rest; the next check waits until that alarm has closed. An integer >= 0,
+    0 = never (paper: 0). A declaration during the check is acted on at once. With the paper's Euclidean
+    velocity tests (``gamma_v1`` or ``gamma_v2`` set) no standstill test runs and no alarm stays open
+    unisolated, so no check starts. Measured in docs/results.md (the sensor check)."""
 
     criterion: typing.Optional[str] = choice(None, ("joint", "paper"), "value", null="the method's")
     """What the d samples must agree on; null = the method's (default: joint; paper: paper). joint: one

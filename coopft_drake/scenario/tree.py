@@ -82,8 +82,10 @@ class Scenario:
     """With ``hedge``: the samples in a row the detector's classifier must vote for one joint before the
     hedge brakes, from 1 (its first vote) to ``fdi.consecutive`` - 1 (a declaration comes at
     ``fdi.consecutive``, and at ``fdi.consecutive_after_fault`` after a joint fault: the smaller of the
-    two bounds it). Each more costs the load another control period of stray and saves the false
-    alarms of a noisier plant (docs/results.md, the hedge)."""
+    two bounds it; a clear vote, ``fdi.confident_margin``, is declared one sample sooner, so with
+    ``fdi.consecutive`` - 1 the hedge then brakes in the declaration's own tick). Each more costs the load
+    another control period of stray and saves the false alarms of a noisier plant (docs/results.md, the
+    hedge)."""
 
     replay: bool = False
     """true: ``coopft simulate`` also writes ``replay.html`` (a self-contained Meshcat recording of the

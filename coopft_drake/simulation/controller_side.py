@@ -153,10 +153,11 @@ def kinematic_noise(scenario: Scenario, model=None) -> tuple:
 
 
 def sensor_check(scenario: Scenario) -> int:
-    """The supervisor's sensor check (``fdi.sensor_check``, the method's): 0 where the kinematic FDI runs
-    no standstill test (the Euclidean velocity test, ``gamma_v1`` set), which the check's brake is for."""
+    """The supervisor's sensor check (``fdi.sensor_check``, the method's): 0 with the paper's Euclidean
+    velocity tests (``gamma_v1`` or ``gamma_v2`` set), under which the kinematic FDI runs no standstill
+    test (the check's brake is for it) and its paper isolation keeps no alarm open unisolated."""
     f = resolve_fdi(scenario.fdi)
-    return f.sensor_check if f.gamma_v1 is None else 0
+    return f.sensor_check if f.gamma_v1 is None and f.gamma_v2 is None else 0
 
 
 def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:

@@ -232,7 +232,7 @@ def supervisor_transitions(transitions) -> list:
             law = "passive" if tr.event is Event.PASSIVE or law == "passive" else "locked"
             kind = "FSJF" if tr.event is Event.PASSIVE else "LJF"
             entry |= {"controller": law, "fault": f"{kind} arm {j // 3 + 1} joint {j % 3 + 1}"}
-        elif tr.event in (Event.BRAKE, Event.ALARM, Event.CHECK):  # an alarm (the hedge): every brake, then a test
+        elif tr.event in (Event.BRAKE, Event.ALARM, Event.CHECK):  # every brake (after an alarm, the hedge's test)
             entry |= {"controller": "braking"}
         elif tr.event is Event.SEARCH:  # lost tracking: every brake, then a test for a further fault
             entry |= {"controller": "braking", "reason": tr.reason.label if tr.reason is not None else None}

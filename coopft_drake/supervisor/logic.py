@@ -45,8 +45,9 @@ the disagreement equally well, and a JVF the FDI has not isolated corrupts the F
 until it declares a joint fault that is not there): under the fault-free law every brake grips
 (Event.CHECK) for ``check_hold``, in which the kinematic FDI's standstill test declares the held joint
 whose velocity reading is not zero; then the brakes release and the load is replanned from rest
-(Event.RELEASE), with the hedge's cooldown. A declaration during the check goes to its active test at
-once.
+(Event.RELEASE), with the hedge's cooldown; the next check waits until that alarm has closed. A
+declaration during the check is acted on at once (with active isolation: its test, from the brakes that
+hold).
 
 :func:`step` maps (state, inputs, params) to (state, outputs) without any Drake context;
 :class:`coopft_drake.supervisor.Supervisor` is the LeafSystem that keeps the state in its context.
@@ -228,6 +229,8 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
         return s
     if s.phase == Phase.BRAKING:  # a sensor check ends: the declaration's own handling below
         s = dataclasses.replace(s, release_time=float("nan"))
+    if p.sensor_check and not s.check_armed and u.velocity_alarm_samples == 0:
+        s = dataclasses.replace(s, check_armed=True)  # the alarm a check answered has closed
     quiet = u.alarm_joint is None and u.velocity_alarm_samples < max(p.sensor_check, 1)
     if s.phase == Phase.NORMAL and not np.isfinite(faults).any() and quiet:
         return s  # nothing declared, no alarm, nothing to do (the common tick)
@@ -243,6 +246,7 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
         if check_wanted(s, u, p):  # which velocity reading is wrong? held joints read zero
             s = _record(s, u.time, Event.CHECK, -1, Strategy.BRAKE)
             s = _record(s, u.time, Event.BRAKE, -1, Strategy.BRAKE)
+            s = dataclasses.replace(s, check_armed=False)
             return dataclasses.replace(_mode(s, Phase.BRAKING, s.status), release_time=u.time + p.check_hold)
         if s.phase == Phase.RECONFIGURED:
             reason = reconfiguration_problem(u.q, s.status, p.geometry) if np.any(s.status == JointStatus.PASSIVE) else None
@@ -307,9 +311,11 @@ def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: Su
 
 def check_wanted(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> bool:
     """Whether a sensor check starts: checks on, the fault-free law running, the kinematic FDI's velocity
-    alarm open for ``sensor_check`` samples without a joint isolated, after the cooldown."""
+    alarm open for ``sensor_check`` samples without a joint isolated, after the cooldown, and not the
+    alarm the last check answered (it must have closed since)."""
     return bool(
         p.sensor_check > 0
+        and s.check_armed
         and s.phase == Phase.NORMAL
         and u.velocity_alarm_samples >= p.sensor_check
         and u.time >= s.hedge_after - 1e-9

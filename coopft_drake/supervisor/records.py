@@ -20,7 +20,8 @@ class Event(IntEnum):
     LOCKED = 2
     """Switched to the §5.3 locked-joint law for an LJF (and replanned to a reachable goal)."""
     BRAKE = 3
-    """Every brake on: before a replan from rest, or the start of an active isolation test."""
+    """Every brake on: before a replan from rest, the start of an active isolation test, or of a sensor
+    check."""
     RELEASE = 4
     """Brakes released, load replanned from rest."""
     STOP = 5
@@ -42,8 +43,9 @@ class Event(IntEnum):
     TRACKING_LOST_UNTESTABLE when some healthy joints could not be tested)."""
     CHECK = 10
     """A sensor check (``sensor_check``): the kinematic FDI's velocity alarm stayed open without isolating
-    a joint under the fault-free law; every brake on for SENSOR_CHECK ticks, in which the standstill test
-    finds the reading that does not read zero, then the load replanned from rest (Event.RELEASE)."""
+    a joint under the fault-free law; every brake on for ``check_hold`` (the standstill test's ticks, 3 + 2
+    + 1 periods), in which the standstill test finds the reading that does not read zero, then the load
+    replanned from rest (Event.RELEASE). The next check waits until that alarm has closed."""
 
     @property
     def label(self) -> str:
@@ -220,10 +222,13 @@ def no_active_test() -> np.ndarray:
     return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, float(TestOrigin.DECLARATION), -1.0])
 
 
-Progress = namedview("Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta", "hedge_after"])
+Progress = namedview(
+    "Progress", ["release_time", "transition_count", "goal_x", "goal_y", "goal_theta", "hedge_after", "check_armed"]
+)
 """The rest of the supervisor's state: [time the brakes release (NaN: not braking), transitions so far
-(stored or not), the goal the load is sent to now (3), time before which an alarm starts no test (the
-hedge's cooldown after a cancelled one)]."""
+(stored or not), the goal the load is sent to now (3), time before which an alarm starts no test or
+check (the cooldown after a cancelled test or a sensor check), 1.0 while a sensor check may start (0.0
+from a check until the kinematic velocity alarm has closed)]."""
 PROGRESS_SIZE = len(Progress.get_fields())
 
 

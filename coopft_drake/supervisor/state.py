@@ -32,7 +32,10 @@ class SupervisorState:
         cancelled: (2n,) [s] per FSJF/LJF column, when a test found every joint healthy after the
             detector's declaration there, or another fault than the declared one (NaN: never): the
             detector withdraws it, and only a declaration made after that time is acted on.
-        hedge_after: [s] alarms start no test before this time (HEDGE_COOLDOWN after a cancelled one).
+        hedge_after: [s] alarms start no test and no sensor check before this time (HEDGE_COOLDOWN after a
+            cancelled test or a sensor check).
+        check_armed: a sensor check may start (False from a check until the kinematic FDI's velocity
+            alarm has closed: a reading the check could not tell from zero is not checked again and again).
     """
 
     phase: Phase
@@ -49,6 +52,7 @@ class SupervisorState:
     found: np.ndarray
     cancelled: np.ndarray
     hedge_after: float = float("-inf")
+    check_armed: bool = True
 
 
 @dataclass(frozen=True)

@@ -184,6 +184,7 @@ class Supervisor(LeafSystem):
             found=context.get_discrete_state(self._found).value().copy(),
             cancelled=context.get_discrete_state(self._cancelled).value().copy(),
             hedge_after=float(progress.hedge_after),
+            check_armed=bool(progress.check_armed > 0.5),
         )
 
     def write_state(self, s: SupervisorState, discrete_state) -> None:
@@ -241,8 +242,11 @@ class Supervisor(LeafSystem):
             return False
         if self._params.strategy != "none" and fast_joint(self._v.Eval(context), self._params):
             return False  # (step decides whether the chain is running away: over_speed)
-        if self._params.sensor_check and self._velocity_alarm(context) >= self._params.sensor_check:
-            return False
+        if self._params.sensor_check:
+            samples = self._velocity_alarm(context)
+            armed = Progress(context.get_discrete_state(self._progress).value()).check_armed > 0.5
+            if samples >= self._params.sensor_check or (samples == 0 and not armed):
+                return False  # a check may start, or the closed alarm re-arms it
         return not np.isfinite(self._faults.Eval(context)).any() and self._alarm_joint(context) is None
 
     def _tick(self, context, discrete_state):
@@ -261,6 +265,7 @@ def _vectors(s: SupervisorState) -> tuple:
     progress = Progress(np.zeros(PROGRESS_SIZE))
     progress.release_time, progress.transition_count = s.release_time, s.transition_count
     progress.hedge_after = s.hedge_after
+    progress.check_armed = 1.0 if s.check_armed else 0.0
     progress[2:5] = s.goal
     return (
         encode_mode(s.phase, s.status, s.test_torque),
