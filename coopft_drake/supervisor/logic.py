@@ -54,14 +54,13 @@ hold).
 """
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 
 from coopft_drake.control.modes import BRAKED_PHASES, JointStatus, Phase, encode_mode
 from coopft_drake.control.trajectory import cubic_plan_from_state, encode_plan
 from coopft_drake.fdi.neural_decision import in_force
-from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics, loop_closure_errors
+from coopft_drake.kinematics.planar import CooperativeGeometry, chain_kinematics
 from coopft_drake.supervisor.active_test import (
     advance,
     declared_joint,
@@ -88,8 +87,16 @@ from coopft_drake.supervisor.records import (
     TestOutcome,
     no_active_test,
 )
-from coopft_drake.supervisor.state import SupervisorInputs, SupervisorOutputs, SupervisorState
+from coopft_drake.supervisor.state import SupervisorInputs, SupervisorOutputs, SupervisorParams, SupervisorState
 from coopft_drake.supervisor.state import initial_state as initial_state  # (re-exported with the step)
+from coopft_drake.supervisor.triggers import (  # noqa: F401 (re-exported: the supervisor's public API)
+    CLOSED_CHAIN_TOLERANCE,
+    HEDGE_COOLDOWN,
+    check_wanted,
+    fast_joint,
+    hedge_wanted,
+    over_speed,
+)
 
 TRACKING_TOLERANCE = (0.03, 0.25)
 """[m, rad] under the reconfigured law, a measured load pose this far from the supervisor's own replanned
@@ -99,65 +106,6 @@ REPLAN_MIN_DURATION = 1.5
 """[s] shortest replanned motion: the rest of the nominal plan, but at least this long."""
 BRAKE_HOLD = 0.2
 """[s] the brakes hold every joint after an FSJF under the brake strategy, before the replan from rest."""
-HEDGE_COOLDOWN = 1.0
-"""[s] after a test found every joint healthy (a hedge's or a declaration's), alarms start no test for
-this long (the residual models' transient after the stop and the replan from rest must not start a hedge
-again)."""
-
-
-@dataclass(frozen=True)
-class SupervisorParams:
-    """What a supervisor is built with.
-
-    Attributes:
-        geometry: the cooperative chain.
-        nominal_end: [s] end time of the nominal plan (a replan lasts until then, REPLAN_MIN_DURATION at least).
-        strategy: ``auto``, ``brake``, ``current_velocity`` (FSJF replanning, §3) or ``none`` (never switch).
-        joint_lower, joint_upper: joint limits; ``auto`` checks the current-velocity plan against them.
-        active_isolation: test every FSJF / LJF declaration actively before switching.
-        hedge: brake on the detector's first anomalous vote and test from the voted joint (needs
-            ``active_isolation``).
-        hedge_votes: the votes in a row for one joint an alarm needs before the hedge brakes.
-        sensor_check: the samples of an unisolated kinematic velocity alarm that start a sensor check
-            under the fault-free law (:func:`check_wanted`); 0: never.
-        check_hold: [s] how long a sensor check brakes.
-        velocity_limit: (n,) [rad/s] the joints' velocity limits: a measured speed above one, while the
-            measured chain closes (:func:`over_speed`), is a safe stop (StopReason.SPEED_LIMIT) whatever was
-            declared; None: no such check.
-    """
-
-    geometry: CooperativeGeometry
-    nominal_end: float
-    strategy: str
-    joint_lower: np.ndarray | None = None
-    joint_upper: np.ndarray | None = None
-    active_isolation: bool = False
-    hedge: bool = False
-    hedge_votes: int = 1
-    velocity_limit: np.ndarray | None = None
-    sensor_check: int = 0
-    check_hold: float = 0.0
-
-
-CLOSED_CHAIN_TOLERANCE = 5e-3
-"""[m] the speed watchdog (:func:`over_speed`) acts only while the measured joint angles close the chain
-this well: a position sensor fault's step (a JPF bias of 0.05-0.5 rad opens the measured chain by 1-10
-cm) also looks like a fast joint to the velocity filter for a tick or two, and is the kinematic FDI's to
-declare. (A step small enough to keep the chain within it, about 0.01-0.025 rad, reads as fast only at
-control periods of a few ms.)"""
-
-
-def fast_joint(v, p: SupervisorParams) -> bool:
-    """A measured joint speed above its velocity limit (never with ``velocity_limit`` None)."""
-    return p.velocity_limit is not None and bool(np.any(np.abs(np.asarray(v, dtype=float)) > p.velocity_limit))
-
-
-def over_speed(v, q, p: SupervisorParams) -> bool:
-    """A measured joint speed above its velocity limit while the measured chain still closes: the chain
-    is running away (e.g. two free joints no detector declared), and nothing but the brakes can help."""
-    return fast_joint(v, p) and bool(
-        loop_closure_errors(np.asarray(q, dtype=float), p.geometry).max() < CLOSED_CHAIN_TOLERANCE
-    )
 
 
 def brake_command(state: SupervisorState) -> np.ndarray:
@@ -295,31 +243,6 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
         s = dataclasses.replace(_mode(s, Phase.BRAKING, status), release_time=t + BRAKE_HOLD)
         return _record(s, t, Event.BRAKE, joint, strategy)
     return _replan(_mode(s, Phase.RECONFIGURED, status), u, p, s.goal, zero_velocity=False)
-
-
-def hedge_wanted(s: SupervisorState, alarm_joint: int | None, time: float, p: SupervisorParams) -> bool:
-    """Whether an alarm for ``alarm_joint`` (None: no alarm) starts a hedge at ``time``: hedging on, the
-    fault-free law running (the hedge is the first reaction: under a reconfigured law a later fault is
-    met by its declaration, or by the search on lost tracking), the voted joint healthy and not acted
-    on, after the cooldown."""
-    if not p.hedge or alarm_joint is None or s.phase != Phase.NORMAL:
-        return False
-    j = int(alarm_joint)
-    fresh = s.status[j] == JointStatus.HEALTHY and s.handled[j] < 0.5
-    return bool(fresh and time >= s.hedge_after - 1e-9 and testable(j, s.status))
-
-
-def check_wanted(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> bool:
-    """Whether a sensor check starts: checks on, the fault-free law running, the kinematic FDI's velocity
-    alarm open for ``sensor_check`` samples without a joint isolated, after the cooldown, and not the
-    alarm the last check answered (it must have closed since)."""
-    return bool(
-        p.sensor_check > 0
-        and s.check_armed
-        and s.phase == Phase.NORMAL
-        and u.velocity_alarm_samples >= p.sensor_check
-        and u.time >= s.hedge_after - 1e-9
-    )
 
 
 def _new_declarations(faults: np.ndarray, status: np.ndarray, handled: np.ndarray, cancelled=None) -> list:

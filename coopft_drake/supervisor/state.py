@@ -1,5 +1,5 @@
-"""What the supervisor remembers between ticks, what it reads at a tick and what it outputs: the
-records its pure step (coopft_drake.supervisor.logic.step) maps between."""
+"""What the supervisor is built with, what it remembers between ticks, what it reads at a tick and what
+it outputs: the records its pure step (coopft_drake.supervisor.logic.step) maps between."""
 
 from dataclasses import dataclass
 
@@ -7,7 +7,42 @@ import numpy as np
 
 from coopft_drake.control.modes import Phase
 from coopft_drake.control.trajectory import LoadPlan
+from coopft_drake.kinematics.planar import CooperativeGeometry
 from coopft_drake.supervisor.records import TRANSITIONS_SIZE, no_active_test
+
+
+@dataclass(frozen=True)
+class SupervisorParams:
+    """What a supervisor is built with.
+
+    Attributes:
+        geometry: the cooperative chain.
+        nominal_end: [s] end time of the nominal plan (a replan lasts until then, REPLAN_MIN_DURATION at least).
+        strategy: ``auto``, ``brake``, ``current_velocity`` (FSJF replanning, §3) or ``none`` (never switch).
+        joint_lower, joint_upper: joint limits; ``auto`` checks the current-velocity plan against them.
+        active_isolation: test every FSJF / LJF declaration actively before switching.
+        hedge: brake on the detector's first anomalous vote and test from the voted joint (needs
+            ``active_isolation``).
+        hedge_votes: the votes in a row for one joint an alarm needs before the hedge brakes.
+        sensor_check: the samples of an unisolated kinematic velocity alarm that start a sensor check
+            under the fault-free law (:func:`~coopft_drake.supervisor.triggers.check_wanted`); 0: never.
+        check_hold: [s] how long a sensor check brakes.
+        velocity_limit: (n,) [rad/s] the joints' velocity limits: a measured speed above one, while the
+            measured chain closes (:func:`~coopft_drake.supervisor.triggers.over_speed`), is a safe stop
+            (StopReason.SPEED_LIMIT) whatever was declared; None: no such check.
+    """
+
+    geometry: CooperativeGeometry
+    nominal_end: float
+    strategy: str
+    joint_lower: np.ndarray | None = None
+    joint_upper: np.ndarray | None = None
+    active_isolation: bool = False
+    hedge: bool = False
+    hedge_votes: int = 1
+    velocity_limit: np.ndarray | None = None
+    sensor_check: int = 0
+    check_hold: float = 0.0
 
 
 @dataclass(frozen=True)
