@@ -455,3 +455,16 @@ def test_a_clear_vote_is_declared_one_sample_sooner(margin, known, declared_at):
     _, fdi, ctx = _class_4_detector(0.1, consecutive=4, max_faults=2, declared=declared, confident_margin=margin)
     Simulator(fdi, ctx).AdvanceTo(0.21)
     assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(declared_at)
+
+
+@pytest.mark.parametrize("margin, declared_at", [(None, 0.2), (0.5, 0.2), (1.5, None)])
+def test_after_a_fault_only_a_clear_vote_is_declared(margin, declared_at):
+    """With a joint fault of arm 1 known, the RBFN voting class 4 with a lead of 1.0: with
+    ``confident_margin_after_fault`` below that lead the joint is declared at the d-th residual as
+    before; above it, never (the run goes on, every vote as unclear)."""
+    known = np.full(12, np.nan)
+    known[0] = 0.0
+    _, fdi, ctx = _class_4_detector(0.1, consecutive=4, max_faults=2, declared=known, confident_margin_after_fault=margin)
+    Simulator(fdi, ctx).AdvanceTo(0.41)
+    got = fdi.GetOutputPort("joint_faults").Eval(ctx)[4]
+    assert np.isnan(got) if declared_at is None else got == pytest.approx(declared_at)

@@ -96,6 +96,7 @@ class ActuatorFdiSystem(LeafSystem):
         declared=None,
         consecutive_after_fault: int | None = None,
         confident_margin: float | None = None,
+        confident_margin_after_fault: float | None = None,
     ):
         super().__init__()
         n = int(num_joints)
@@ -107,6 +108,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._d, self._delta = int(consecutive), float(zeta_threshold)
         self._d_after = self._d if consecutive_after_fault is None else int(consecutive_after_fault)
         self._margin = None if confident_margin is None else float(confident_margin)
+        self._margin_after = None if confident_margin_after_fault is None else float(confident_margin_after_fault)
         self._rbfn = RbfnInference(rbfn)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
@@ -246,6 +248,7 @@ class ActuatorFdiSystem(LeafSystem):
         if self._margin is not None and not masked and self._criterion == "joint" and d > 1:
             if confident_vote(out, k, self._n) >= self._margin:  # one sample fewer for a clear vote
                 d -= 1
+        k_class = k
         if self._criterion == "joint":
             zrun = context.get_discrete_state(self._zeta_run).value()
             k, count, zrun, declared = joint_criterion(k, zeta, int(last), int(count), zrun, faults, d, t, self._max_faults)
@@ -253,6 +256,9 @@ class ActuatorFdiSystem(LeafSystem):
         else:
             count, declared = fault_criterion(k, int(last), int(count), faults, d, t, self._max_faults)
         state.get_mutable_vector(self._run).SetFromVector([k, count])
+        if masked and declared is not None and self._margin_after is not None:
+            if confident_vote(out, k_class, self._n) < self._margin_after:  # under a reconfigured law: a clear vote only
+                declared = None  # (the run goes on; a later clear vote of the same joint declares it)
         new = np.isfinite(declared) & ~np.isfinite(faults) if declared is not None else None
         if new is not None and not np.isfinite(record[new]).any():  # (a cancelled column is not declared again)
             state.get_mutable_vector(self._faults).SetFromVector(np.where(new, declared, record))
@@ -288,7 +294,9 @@ class NeuralFDI(ActuatorFdiSystem):
     samples in a row agree: on the joint (``criterion="joint"``, :func:`joint_criterion`, the default) or
     on the class (``criterion="paper"``, :func:`fault_criterion`). With ``confident_margin`` (joint
     criterion only, before any joint fault is declared) d - 1 samples do when the last vote leads every
-    other class by that much (:func:`~coopft_drake.fdi.neural_decision.confident_vote`). Inputs are the readings after the
+    other class by that much (:func:`~coopft_drake.fdi.neural_decision.confident_vote`); with
+    ``confident_margin_after_fault``, once a joint fault is declared, a declaration also needs its last
+    vote to lead by that much (the run goes on until one does). Inputs are the readings after the
     kinematic FDI (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the
     paper's) and one per arm: once an arm has a declared fault, its residuals and zeta are shown to the
     classifier as normal (zero) so that a later fault of another arm can still be isolated, and each
@@ -309,6 +317,7 @@ class NeuralFDI(ActuatorFdiSystem):
         declared=None,
         consecutive_after_fault: int | None = None,
         confident_margin: float | None = None,
+        confident_margin_after_fault: float | None = None,
     ):
         n = 3 * model.num_arms
         super().__init__(
@@ -323,6 +332,7 @@ class NeuralFDI(ActuatorFdiSystem):
             declared,
             consecutive_after_fault,
             confident_margin,
+            confident_margin_after_fault,
         )
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._modes = {}  # (FSJF/LJF column of joint_faults, arm) -> (MlpInference, residual scale)

@@ -75,6 +75,13 @@ class FdiConfig:
     least this much (> 0); null = always d samples (paper: null; the momentum baseline keeps d). Chosen on
     the validation split (docs/results.md, a clear vote): 0.3 takes the MTD from 0.31 to 0.25 s."""
 
+    confident_margin_after_fault: typing.Optional[float] = 0.3
+    """Beyond the paper, for the mlp_rbfn detector once a joint fault is declared: a declaration (after
+    ``consecutive_after_fault`` samples) also needs its last RBFN vote to lead every other class by at
+    least this much (> 0); until one does, the run of votes goes on. The healthy arm's residual under a
+    reconfigured law carries offsets the classifier reads as a fault with a small lead. null = any d
+    votes (paper: null). Chosen on the validation split (docs/results.md, a clear vote)."""
+
     sensor_check: int = 2
     """Beyond the paper: the samples the kinematic FDI's velocity alarm (eq 9) must stay open without
     isolating a joint before, under the fault-free law, the supervisor brakes every joint for a sensor
@@ -157,8 +164,9 @@ class FdiConfig:
             if (k.arm, k.joint) in seen:
                 raise ScenarioError(kp, f"a second known fault of arm {k.arm} joint {k.joint}", "at most one per joint")
             seen.add((k.arm, k.joint))
-        if self.confident_margin is not None:
-            finite(join(path, "confident_margin"), self.confident_margin, positive=True)
+        for name in ("confident_margin", "confident_margin_after_fault"):
+            if getattr(self, name) is not None:
+                finite(join(path, name), getattr(self, name), positive=True)
         for name in ("zeta_threshold", "k_detect", "k_isolate", "gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
             value = getattr(self, name)
             if value is not None:
@@ -176,6 +184,7 @@ FDI_METHOD_PRESETS = {
         "max_joint_faults": 1,
         "sensor_check": 0,
         "confident_margin": None,
+        "confident_margin_after_fault": None,
         "consecutive": 4,
         "zeta_threshold": 4.0e-3,
         "gamma_p1": 0.05,

@@ -130,6 +130,7 @@ def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
         declared=known_joint_faults(scenario),
         consecutive_after_fault=f.consecutive_after_fault,
         confident_margin=f.confident_margin,
+        confident_margin_after_fault=f.confident_margin_after_fault,
     )
 
 
