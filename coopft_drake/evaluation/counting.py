@@ -91,14 +91,18 @@ def cancelled(record: dict) -> bool:
     return any(r.get("event") == "cancelled" for r in record.get("reconfigurations") or [])
 
 
+def _had_event(record: dict, event: str, before: float) -> bool:
+    return any(r.get("event") == event and r["time"] < before for r in record.get("reconfigurations") or [])
+
+
 def hedged(record: dict, before: float = math.inf) -> bool:
     """The hedge braked on an alarm in this run (before ``before`` [s])."""
-    return any(r.get("event") == "alarm" and r["time"] < before for r in record.get("reconfigurations") or [])
+    return _had_event(record, "alarm", before)
 
 
 def checked(record: dict, before: float = math.inf) -> bool:
     """A sensor check braked the chain in this run (before ``before`` [s])."""
-    return any(r.get("event") == "check" and r["time"] < before for r in record.get("reconfigurations") or [])
+    return _had_event(record, "check", before)
 
 
 BRAKING_EVENTS = ("alarm", "search", "check", "brake", "test", "stopped")

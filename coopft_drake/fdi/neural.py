@@ -245,8 +245,9 @@ class ActuatorFdiSystem(LeafSystem):
         last, count = context.get_discrete_state(self._run).value().tolist()
         t = context.get_time()
         d = self._d_after if masked else self._d
-        if self._margin is not None and not masked and self._criterion == "joint" and d > 1:
-            if confident_vote(out, k, self._n) >= self._margin:  # one sample fewer for a clear vote
+        if self._margin is not None and not masked and self._criterion == "joint" and d > 1 and k < 2 * self._n:
+            run = int(count) + 1 if k % self._n == int(last) else 1  # the joint's votes in a row with this one
+            if run >= d - 1 and confident_vote(out, k, self._n) >= self._margin:  # one sample fewer for a clear vote
                 d -= 1
         k_class = k
         if self._criterion == "joint":

@@ -65,13 +65,13 @@ class Supervisor(LeafSystem):
     detector's declaration there (NaN: never), wired back to the detector, which withdraws it.
 
     With ``hedge=True`` a ``fault_alarm`` (a FaultAlarm record: the detector's first anomalous vote and
-    its joint) that :func:`~coopft_drake.supervisor.logic.hedge_wanted` accepts brakes every joint at
+    its joint) that :func:`~coopft_drake.supervisor.triggers.hedge_wanted` accepts brakes every joint at
     once: ``joint_brake_commanded`` depends on that input directly, so the brakes are commanded in the
     tick the alarm is raised, and the next update starts the active test.
 
     With ``sensor_check`` k > 0, a ``sensor_alarm`` (the kinematic FDI's SensorAlarm record) whose
     velocity alarm has been open for k samples without a joint isolated brakes every joint under the
-    fault-free law (:func:`~coopft_drake.supervisor.logic.check_wanted`) for the standstill test's ticks,
+    fault-free law (:func:`~coopft_drake.supervisor.triggers.check_wanted`) for the standstill test's ticks,
     STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE + 1 periods: the kinematic FDI, reading the same
     brake command, declares the held joint whose velocity reading is not zero.
 
@@ -88,7 +88,7 @@ class Supervisor(LeafSystem):
 
     With ``velocity_limit`` (n,) (the joints' limits; the station's SDF values in a built diagram) a
     measured ``joint_velocity`` above a joint's limit, while the measured joint angles close the chain
-    (:func:`~coopft_drake.supervisor.logic.over_speed`), is a safe stop too (StopReason.SPEED_LIMIT), at
+    (:func:`~coopft_drake.supervisor.triggers.over_speed`), is a safe stop too (StopReason.SPEED_LIMIT), at
     any tick and in any phase (braking and testing included) whatever was declared, except with strategy
     ``none``: a chain running away through faults no detector declared is braked before it tears. A
     velocity reading that passes the limit because its sensor fails (a JVF of several rad/s, before the

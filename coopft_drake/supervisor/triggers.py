@@ -10,9 +10,9 @@ from coopft_drake.supervisor.active_test import testable
 from coopft_drake.supervisor.state import SupervisorInputs, SupervisorParams, SupervisorState
 
 HEDGE_COOLDOWN = 1.0
-"""[s] after a test found every joint healthy (a hedge's or a declaration's), alarms start no test for
-this long (the residual models' transient after the stop and the replan from rest must not start a hedge
-again)."""
+"""[s] after a test found every joint healthy (a hedge's or a declaration's), or after a sensor check's
+release, alarms start no test and no check for this long (the residual models' transient after the stop
+and the replan from rest must not start a hedge again)."""
 
 
 CLOSED_CHAIN_TOLERANCE = 5e-3
