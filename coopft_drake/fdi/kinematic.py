@@ -23,7 +23,8 @@ worst case), a pose disagreement between arms i and j has covariance C = sigma^2
 sqrt(dx^T C^-1 dx) exceeds ``k_detect`` (default 6: a false alarm per test below 1e-7 for Gaussian noise);
 isolation (eq 8, 9) accepts the best joint when the position part of its residual is below ``k_isolate``
 times the standard deviation sqrt(trace of the position block of C). Setting the paper's gammas in the
-scenario (``fdi.gamma_p1`` ...) switches a test to the paper's Euclidean form.
+scenario (``fdi.gamma_p1`` ...) switches a test to the paper's Euclidean form. An accelerating chain's
+velocity readings lag it, so the velocity test widens (:func:`.kinematic_statistics.lagged_velocity_sigma`).
 
 More than one sensor fault (beyond the paper, which assumes one at a time, :mod:`.kinematic_fit`). With
 one declared reading in a channel (the velocity channel counts the JPF joints too) the paper's eq 7
@@ -35,7 +36,7 @@ degrees of freedom, units of sigma as above); a new fault is isolable while 3(m-
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.containers import namedview
@@ -57,6 +58,7 @@ from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise
     independent_disagreement,
     joint_position_estimate,
     joint_velocity_estimate,
+    lagged_velocity_sigma,
     reading_noise,
 )
 from coopft_drake.fdi.standstill import standstill_exceedances
@@ -83,6 +85,8 @@ class KinematicFdiConfig:
         k_detect: Mahalanobis detection threshold (default tests).
         k_isolate: isolation threshold in standard deviations of the residual's position part.
         gamma_p1, gamma_p2, gamma_v1, gamma_v2: the paper's Euclidean thresholds; None = noise-based test.
+        velocity_lag, period: [periods] the share of the acceleration that widens the noise-based velocity
+            test, and T [s] (:func:`.kinematic_statistics.lagged_velocity_sigma`; KinematicFDI sets T); 0: off.
     """
 
     sigma_q: float
@@ -93,6 +97,8 @@ class KinematicFdiConfig:
     gamma_p2: float | None = None
     gamma_v1: float | None = None
     gamma_v2: float | None = None
+    velocity_lag: float = 0.0
+    period: float = 0.0
 
 
 def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: KinematicFdiConfig):
@@ -267,6 +273,7 @@ def kinematic_fdi_step(
     previous_theta=None,
     held=None,
     still_counts=None,
+    recent_theta=None,
 ) -> FdiStep:
     """One tick of the kinematic FDI (eq 6–9) and of the §5.1 reading substitution.
 
@@ -288,6 +295,8 @@ def kinematic_fdi_step(
             reading fails :func:`~coopft_drake.fdi.standstill.standstill_exceedances` (threshold
             ``k_detect * sigma_v``) is declared a JVF, after the position test and as the paper orders it,
             not while a position alarm is open; None = no standstill test.
+        recent_theta: (2, 3m) the corrected angles one and two ticks before (``FdiStep.theta``; NaN: not
+            known), whose acceleration widens the velocity test (``cfg.velocity_lag``); None = no widening.
     """
     g = geometry
     m = g.num_arms
@@ -297,9 +306,16 @@ def kinematic_fdi_step(
     jpf = np.asarray(jpf_declared, dtype=bool).copy()
     jvf = np.asarray(jvf_declared, dtype=bool).copy()
     still = held is not None and cfg.gamma_v1 is None
+    still_cfg = cfg  # the standstill test keeps the reading noise: a held joint does not accelerate
+    if recent_theta is not None and cfg.gamma_v1 is None:
+        sv = lagged_velocity_sigma(
+            cfg.sigma_v, cfg.sigma_q, np.where(jpf, np.nan, th), recent_theta, cfg.period, cfg.velocity_lag, cfg.k_detect
+        )
+        if sv > cfg.sigma_v:
+            cfg = replace(cfg, sigma_v=sv)
     if still:
         held = np.asarray(held, dtype=bool)
-        still_threshold = cfg.k_detect * cfg.sigma_v
+        still_threshold = still_cfg.k_detect * still_cfg.sigma_v
         still_counts = np.zeros(len(thd)) if still_counts is None else np.asarray(still_counts, dtype=float)
         quiet = not still_counts.any() and not (held.any() and (np.abs(thd[held]) > still_threshold).any())
     else:

@@ -20,6 +20,38 @@ def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
     return sq, float(np.sqrt(2.0) * sq / period)
 
 
+def lagged_velocity_sigma(sigma_v: float, sigma_q: float, theta, recent, period: float, lag: float, k: float) -> float:
+    """sigma_v of the velocity test (eq 9) while the chain accelerates (beyond the paper, whose Euclidean
+    gamma_v1 = 1.5 rad/s dwarfs the effect).
+
+    A velocity estimated from the encoder (the adaptive filter's end-fit) lags the motion by up to half a
+    period of its acceleration, and the joints' filter windows differ, so under a large acceleration (an
+    FSJF's swing) the arms' twists (eq 5) disagree although every reading is right. What reaches the
+    disagreement is a small share of the lag: ``lag`` periods of the acceleration. The acceleration comes
+    from the angle readings, which a velocity fault leaves alone: the largest second difference
+    a = max_j |theta_k - 2 theta_k-1 + theta_k-2| / T^2 (steps wrapped) of the joints with three finite
+    angles. Its noise has std sqrt(6) sigma_q / T^2; the part above ``k`` of those is the excess e, and
+
+        sigma = sqrt(sigma_v^2 + (lag T e)^2).
+
+    Args:
+        theta: (3m,) this tick's angles (non-finite: skipped, e.g. a declared JPF's reading).
+        recent: (2, 3m) the angles one and two ticks before (NaN: not yet known), or None.
+        period: T [s]; lag [periods] and period <= 0 give sigma_v.
+    """
+    if recent is None or lag <= 0.0 or period <= 0.0:
+        return sigma_v
+    theta, recent = np.asarray(theta, dtype=float), np.asarray(recent, dtype=float)
+    second = wrap_angle(theta - recent[0]) - wrap_angle(recent[0] - recent[1])  # (an eq 7 angle is wrapped)
+    second = second[np.isfinite(second)]
+    if not len(second):
+        return sigma_v
+    excess = float(np.max(np.abs(second))) / period**2 - k * math.sqrt(6.0) * sigma_q / period**2
+    if excess <= 0.0:
+        return sigma_v
+    return math.hypot(sigma_v, lag * period * excess)
+
+
 CALIBRATION_TAIL = 0.9
 """A calibration keeps the largest fault-free statistic it saw below this fraction of ``k_detect``: the
 readings are not exactly Gaussian (quantization, the velocity filter's lag under acceleration, plant

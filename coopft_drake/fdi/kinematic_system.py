@@ -1,6 +1,8 @@
 """The kinematic FDI as a Drake system: :func:`~coopft_drake.fdi.kinematic.kinematic_fdi_step` (paper
 §4.1, eq 6-9, and the §5.1 substitution) at every control tick, its declarations latched in state."""
 
+from dataclasses import replace
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
@@ -32,7 +34,9 @@ class KinematicFDI(LeafSystem):
     estimates at once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last
     n) was declared, NaN while none. The declarations are latched in discrete state, and so, once a JPF
     is declared, are the corrected angles: the next tick's fit of two or more declared joints starts there
-    (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`).
+    (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`). The corrected angles of the last two ticks
+    are state too: their second difference widens the velocity test while the chain accelerates
+    (``KinematicFdiConfig.velocity_lag``).
 
     ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout):
     the closure tests declare no JVF on the arm of a declared FSJF (``kinematic_fdi_step``'s
@@ -44,7 +48,7 @@ class KinematicFDI(LeafSystem):
 
     def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float):
         super().__init__()
-        self._g, self._cfg = geometry, cfg
+        self._g, self._cfg = geometry, replace(cfg, period=float(period))
         n = 3 * geometry.num_arms
         self._n = n
         self._q = self.DeclareVectorInputPort("joint_position_measured", n)
@@ -55,6 +59,8 @@ class KinematicFDI(LeafSystem):
         self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
         self._last = self.DeclareDiscreteState(BasicVector(np.full(n, np.nan)))  # corrected angles, once a JPF
         self._still = self.DeclareDiscreteState(2 * n)  # [ticks braked in a row, standstill test counts]
+        # corrected angles one and two ticks before (the acceleration that widens the velocity test)
+        self._recent = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._step = self.DeclareCacheEntry(
             "kinematic FDI step",
             ValueProducer(allocate=AbstractValue.Make(_empty_step(n)).Clone, calc=self._calc_step),
@@ -89,6 +95,7 @@ class KinematicFDI(LeafSystem):
                 act,
                 context.get_discrete_state(self._last).value(),
                 *self._standstill(context),
+                context.get_discrete_state(self._recent).value().reshape(2, self._n),
             )
         )
 
@@ -125,6 +132,8 @@ class KinematicFDI(LeafSystem):
             still = np.concatenate([self._brake_ticks(context), counts])
             if still.any() or context.get_discrete_state(self._still).value().any():
                 discrete_state.get_mutable_vector(self._still).SetFromVector(still)
+        recent = context.get_discrete_state(self._recent).value()
+        discrete_state.get_mutable_vector(self._recent).SetFromVector(np.concatenate([step.theta, recent[: self._n]]))
         decl = context.get_discrete_state(self._decl).value().copy()
         if step.new_jpf or np.isfinite(decl[: self._n]).any():
             discrete_state.get_mutable_vector(self._last).SetFromVector(step.theta)

@@ -129,6 +129,16 @@ class FdiConfig:
     (1 % chance per sample to wait one more) while telling apart joints whose effects differ by little.
     Used by a test whose gamma is null."""
 
+    velocity_lag: float = 0.05
+    """Beyond the paper, >= 0: how much of the chain's acceleration the velocity readings' lag (the
+    encoder's adaptive filter) puts into the arms' twist disagreement (eq 9), in periods. While the chain
+    accelerates (an FSJF's swing: 10-15 rad/s^2), readings that are right make the twists disagree, and
+    the noise-based velocity test widens its reading noise by velocity_lag x period x the acceleration
+    above the angle readings' noise, so that swing is not taken for a JVF
+    (coopft_drake.fdi.kinematic_statistics.lagged_velocity_sigma). 0 = the calibrated noise alone (paper:
+    0). Used by a test whose gamma is null. Chosen on the validation split (docs/results.md, the velocity
+    readings' lag)."""
+
     gamma_p1: typing.Optional[float] = None
     """The paper's Euclidean JPF detection threshold (eq 6), > 0; null = the method's (default: the
     noise-based test, k_detect; paper: 0.05)."""
@@ -167,6 +177,7 @@ class FdiConfig:
         for name in ("confident_margin", "confident_margin_after_fault"):
             if getattr(self, name) is not None:
                 finite(join(path, name), getattr(self, name), positive=True)
+        finite(join(path, "velocity_lag"), self.velocity_lag, nonnegative=True)
         for name in ("zeta_threshold", "k_detect", "k_isolate", "gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
             value = getattr(self, name)
             if value is not None:
@@ -183,6 +194,7 @@ FDI_METHOD_PRESETS = {
         "criterion": "paper",
         "max_joint_faults": 1,
         "sensor_check": 0,
+        "velocity_lag": 0.0,
         "confident_margin": None,
         "confident_margin_after_fault": None,
         "consecutive": 4,

@@ -165,7 +165,9 @@ def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
     """The kinematic FDI with its noise model from :func:`kinematic_noise` (``model``: as there)."""
     sigma_q, sigma_v, _ = kinematic_noise(scenario, model)
     f = resolve_fdi(scenario.fdi)  # fdi.method paper: the paper's Euclidean gammas unless the scenario sets them
-    cfg = KinematicFdiConfig(sigma_q, sigma_v, f.k_detect, f.k_isolate, f.gamma_p1, f.gamma_p2, f.gamma_v1, f.gamma_v2)
+    cfg = KinematicFdiConfig(
+        sigma_q, sigma_v, f.k_detect, f.k_isolate, f.gamma_p1, f.gamma_p2, f.gamma_v1, f.gamma_v2, f.velocity_lag
+    )
     return KinematicFDI(cp.geometry, cfg, scenario.control.period)
 
 
