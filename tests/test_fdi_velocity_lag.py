@@ -46,6 +46,14 @@ def test_sigma_grows_with_the_largest_acceleration_above_the_noise():
     assert lagged_velocity_sigma(SIGMA_V, SIGMA_Q, th_nan, recent, T, LAG, 6.0) == pytest.approx(want, rel=1e-9)
 
 
+def test_nothing_widens_below_the_floor_acceleration():
+    th = np.array([0.5, -3.1, 3.1])
+    recent = np.array([th, K.wrap_angle(th + np.array([0.0, 12.0, -3.0]) * T**2)])
+    assert lagged_velocity_sigma(SIGMA_V, SIGMA_Q, th, recent, T, LAG, 6.0, floor=12.5) == SIGMA_V
+    want = math.hypot(SIGMA_V, LAG * T * (12.0 - 5.0))  # the floor above the noise band sets the excess
+    assert lagged_velocity_sigma(SIGMA_V, SIGMA_Q, th, recent, T, LAG, 6.0, floor=5.0) == pytest.approx(want, rel=1e-9)
+
+
 def _chain(geometry, k, w=10.0):
     """Angles and instantaneous velocities of sample k of a load at rest until sample 0, then swung at
     up to 2 m/s^2 and 5 rad/s^2 (an FSJF's swing)."""
@@ -57,12 +65,12 @@ def _chain(geometry, k, w=10.0):
     return q, np.concatenate([np.linalg.solve(ck.D[i], v_o) for i in range(geometry.num_arms)])
 
 
-def _declared_jvfs(lag, bias=None, samples=30):
+def _declared_jvfs(lag, bias=None, samples=30, floor=0.0):
     """JVFs declared on the swung chain of :func:`_chain` whose arm 1 joint 2 reads a velocity lagging by
-    a quarter of a one-sample difference's lag (its filter window shorter than the other joints'), every
+    15 % of a one-sample difference's lag (its filter window shorter than the other joints'), every
     other reading exact; ``bias`` (joint, rad/s) adds a JVF from sample 10."""
     g = default_geometry(PlantConfig(arms=2))
-    cfg = KF.KinematicFdiConfig(sigma_q=SIGMA_Q, sigma_v=SIGMA_V, velocity_lag=lag, period=T)
+    cfg = KF.KinematicFdiConfig(sigma_q=SIGMA_Q, sigma_v=SIGMA_V, velocity_lag=lag, period=T, velocity_lag_floor=floor)
     n = 6
     jpf, jvf = np.zeros(n, bool), np.zeros(n, bool)
     ev, counts, recent = np.zeros(2 * n), (0, 0), np.full((2, n), np.nan)
@@ -70,7 +78,7 @@ def _declared_jvfs(lag, bias=None, samples=30):
     out = []
     for k in range(-4, samples):
         q, qd = _chain(g, k)
-        qd[1] = 0.75 * qd[1] + 0.25 * (q[1] - q_prev[1]) / T
+        qd[1] = 0.85 * qd[1] + 0.15 * (q[1] - q_prev[1]) / T
         q_prev = q
         if bias is not None and k >= 10:
             qd[bias[0]] += bias[1]
@@ -85,11 +93,13 @@ def _declared_jvfs(lag, bias=None, samples=30):
 def test_an_accelerating_chain_is_not_a_jvf_with_the_widening():
     assert _declared_jvfs(0.0) == [(1, 1)]  # the lagging reading, unwidened: a JVF in the swing's 2nd sample
     assert _declared_jvfs(LAG) == []
+    assert _declared_jvfs(0.1, floor=5.0) == []  # the defaults: the swing reaches 8-16 rad/s^2
 
 
 @pytest.mark.parametrize("joint", [0, 4])
-def test_a_jvf_on_an_accelerating_chain_is_still_declared(joint):
-    found = _declared_jvfs(LAG, bias=(joint, 0.3))
+@pytest.mark.parametrize("lag, floor", [(LAG, 0.0), (0.1, 5.0)])
+def test_a_jvf_on_an_accelerating_chain_is_still_declared(joint, lag, floor):
+    found = _declared_jvfs(lag, bias=(joint, 0.3), floor=floor)
     assert found and found[0][1] == joint and found[0][0] <= 12, found
 
 
@@ -102,6 +112,7 @@ def test_fdi_system_keeps_the_last_two_angles_and_widens_from_the_third_tick():
     cp = build_diagram(s).cooperative
     fdi = make_kinematic_fdi(s, cp)
     assert fdi._cfg.period == s.control.period and fdi._cfg.velocity_lag == s.fdi.velocity_lag
+    assert fdi._cfg.velocity_lag_floor == s.fdi.velocity_lag_acceleration
     ctx = fdi.CreateDefaultContext()
     q0 = K.cooperative_inverse_kinematics(np.zeros(3), cp.geometry)
     fdi.GetInputPort("joint_position_measured").FixValue(ctx, q0)
@@ -115,8 +126,10 @@ def test_fdi_system_keeps_the_last_two_angles_and_widens_from_the_third_tick():
 def test_paper_method_and_bad_values():
     from coopft_drake.scenario.fdi import FdiConfig, resolve_fdi
 
-    assert resolve_fdi(FdiConfig(method="paper")).velocity_lag == 0.0
-    assert resolve_fdi(FdiConfig()).velocity_lag == LAG
-    for bad in ("-0.1", ".nan"):
-        with pytest.raises(ScenarioError, match=r"fdi.velocity_lag"):
-            load_scenario(overrides=[f"fdi: {{velocity_lag: {bad}}}"])
+    paper, default = resolve_fdi(FdiConfig(method="paper")), resolve_fdi(FdiConfig())
+    assert (paper.velocity_lag, paper.velocity_lag_acceleration) == (0.0, 0.0)
+    assert (default.velocity_lag, default.velocity_lag_acceleration) == (0.1, 5.0)
+    for key in ("velocity_lag", "velocity_lag_acceleration"):
+        for bad in ("-0.1", ".nan"):
+            with pytest.raises(ScenarioError, match=rf"fdi.{key}\b"):
+                load_scenario(overrides=[f"fdi: {{{key}: {bad}}}"])

@@ -55,6 +55,7 @@ from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise
     calibrate_reading_noise,
     disagreement,
     estimate_jacobians,
+    fault_free_statistics,
     independent_disagreement,
     joint_position_estimate,
     joint_velocity_estimate,
@@ -64,14 +65,11 @@ from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise
 from coopft_drake.fdi.standstill import standstill_exceedances
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
-    arm_kinematics_terms,
     arm_load_twist,
     chain_kinematics,
-    load_jacobian_rows,
     load_pose_from_arm,
     mean_load_pose,
     pose_difference,
-    wrap_float,
 )
 
 
@@ -85,8 +83,9 @@ class KinematicFdiConfig:
         k_detect: Mahalanobis detection threshold (default tests).
         k_isolate: isolation threshold in standard deviations of the residual's position part.
         gamma_p1, gamma_p2, gamma_v1, gamma_v2: the paper's Euclidean thresholds; None = noise-based test.
-        velocity_lag, period: [periods] the share of the acceleration that widens the noise-based velocity
-            test, and T [s] (:func:`.kinematic_statistics.lagged_velocity_sigma`; KinematicFDI sets T); 0: off.
+        velocity_lag, period, velocity_lag_floor: [periods] the share of the acceleration that widens the
+            noise-based velocity test, T [s] (KinematicFDI sets it; 0: off) and the acceleration [rad/s^2]
+            below which nothing widens (:func:`.kinematic_statistics.lagged_velocity_sigma`).
     """
 
     sigma_q: float
@@ -99,35 +98,7 @@ class KinematicFdiConfig:
     gamma_v2: float | None = None
     velocity_lag: float = 0.0
     period: float = 0.0
-
-
-def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg: KinematicFdiConfig):
-    """(pose statistic, twist statistic) of eq 6 and eq 9, in units of ``k_detect``, when no reading is
-    declared faulty and no arm pair comes near firing; None otherwise (the general path then decides).
-
-    The per-tick fast path of :func:`kinematic_fdi_step`: every pair's statistic is the one the general
-    path computes (:func:`independent_disagreement`), so a tick it clears is one the general path would
-    pass unchanged.
-    """
-    terms = arm_kinematics_terms(theta, geometry)
-    td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else list(theta_dot)
-    m = len(terms)
-    one = (1.0, 1.0, 1.0)
-    D = [(*load_jacobian_rows(t), one) for t in terms]
-    twists = [arm_load_twist(D[a], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
-    sp, sv = 0.0, 0.0
-    s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
-    clear = cfg.k_detect
-    for a in range(m):
-        pa, va = terms[a][1], twists[a]
-        for b in range(a + 1, m):
-            pb, vb = terms[b][1], twists[b]
-            p = independent_disagreement((pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2])), D[a], D[b], s2p)
-            v = independent_disagreement((va[0] - vb[0], va[1] - vb[1], va[2] - vb[2]), D[a], D[b], s2v)
-            if not (p <= clear and v <= clear):  # above the threshold, or NaN: the general path decides
-                return None
-            sp, sv = max(sp, p), max(sv, v)
-    return sp / cfg.k_detect, sv / cfg.k_detect
+    velocity_lag_floor: float = 0.0
 
 
 def _arm_pose(theta_f, geometry, f):
@@ -309,7 +280,14 @@ def kinematic_fdi_step(
     still_cfg = cfg  # the standstill test keeps the reading noise: a held joint does not accelerate
     if recent_theta is not None and cfg.gamma_v1 is None:
         sv = lagged_velocity_sigma(
-            cfg.sigma_v, cfg.sigma_q, np.where(jpf, np.nan, th), recent_theta, cfg.period, cfg.velocity_lag, cfg.k_detect
+            cfg.sigma_v,
+            cfg.sigma_q,
+            np.where(jpf, np.nan, th),
+            recent_theta,
+            cfg.period,
+            cfg.velocity_lag,
+            cfg.k_detect,
+            cfg.velocity_lag_floor,
         )
         if sv > cfg.sigma_v:
             cfg = replace(cfg, sigma_v=sv)

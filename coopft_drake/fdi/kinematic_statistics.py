@@ -1,16 +1,25 @@
 """The statistics and estimates of the kinematic FDI (paper §4.1, eq 6–9) and its noise model.
 
 Pure math on the arms' load Jacobians D_i (eq 5), used by :mod:`coopft_drake.fdi.kinematic` every tick:
-the disagreement of two arms' load estimates (eq 6 for poses, eq 9 for twists), the sensitivity of an
-estimate to every reading when some are substituted (§5.1), the eq 7 re-estimate of one joint, and the
-noise model (sigma_q, sigma_v) calibrated on fault-free readings.
+the disagreement of two arms' load estimates (eq 6 for poses, eq 9 for twists) and the fault-free
+tick's fast path over every arm pair, the sensitivity of an estimate to every reading when some are
+substituted (§5.1), the eq 7 re-estimate of one joint, and the noise model (sigma_q, sigma_v) calibrated
+on fault-free readings, with sigma_v widened while the chain accelerates.
 """
 
 import math
 
 import numpy as np
 
-from coopft_drake.kinematics.planar import CooperativeGeometry, arm_load_twist, chain_kinematics, wrap_angle, wrap_float
+from coopft_drake.kinematics.planar import (
+    CooperativeGeometry,
+    arm_kinematics_terms,
+    arm_load_twist,
+    chain_kinematics,
+    load_jacobian_rows,
+    wrap_angle,
+    wrap_float,
+)
 
 
 def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
@@ -20,7 +29,9 @@ def reading_noise(resolution: float, noise_std: float, period: float) -> tuple:
     return sq, float(np.sqrt(2.0) * sq / period)
 
 
-def lagged_velocity_sigma(sigma_v: float, sigma_q: float, theta, recent, period: float, lag: float, k: float) -> float:
+def lagged_velocity_sigma(
+    sigma_v: float, sigma_q: float, theta, recent, period: float, lag: float, k: float, floor: float = 0.0
+) -> float:
     """sigma_v of the velocity test (eq 9) while the chain accelerates (beyond the paper, whose Euclidean
     gamma_v1 = 1.5 rad/s dwarfs the effect).
 
@@ -30,7 +41,8 @@ def lagged_velocity_sigma(sigma_v: float, sigma_q: float, theta, recent, period:
     disagreement is a small share of the lag: ``lag`` periods of the acceleration. The acceleration comes
     from the angle readings, which a velocity fault leaves alone: the largest second difference
     a = max_j |theta_k - 2 theta_k-1 + theta_k-2| / T^2 (steps wrapped) of the joints with three finite
-    angles. Its noise has std sqrt(6) sigma_q / T^2; the part above ``k`` of those is the excess e, and
+    angles. Its noise has std sqrt(6) sigma_q / T^2; the part above ``k`` of those, and above ``floor``
+    [rad/s^2], is the excess e, and
 
         sigma = sqrt(sigma_v^2 + (lag T e)^2).
 
@@ -46,7 +58,7 @@ def lagged_velocity_sigma(sigma_v: float, sigma_q: float, theta, recent, period:
     second = second[np.isfinite(second)]
     if not len(second):
         return sigma_v
-    excess = float(np.max(np.abs(second))) / period**2 - k * math.sqrt(6.0) * sigma_q / period**2
+    excess = float(np.max(np.abs(second))) / period**2 - max(k * math.sqrt(6.0) * sigma_q / period**2, floor)
     if excess <= 0.0:
         return sigma_v
     return math.hypot(sigma_v, lag * period * excess)
@@ -211,3 +223,33 @@ def joint_velocity_estimate(thetadot_f: np.ndarray, j: int, v_o_hat: np.ndarray)
     """The velocity analogue of eq 7 used by eq 9: the angular row of D_f is [1 1 1], so
     qdot_j = omega_o - sum of the arm's other joint velocities."""
     return float(v_o_hat[2] - (np.sum(thetadot_f) - thetadot_f[j]))
+
+
+def fault_free_statistics(theta, theta_dot, geometry: CooperativeGeometry, cfg):
+    """(pose statistic, twist statistic) of eq 6 and eq 9, in units of ``k_detect``, when no reading is
+    declared faulty and no arm pair comes near firing; None otherwise (the general path then decides).
+
+    The per-tick fast path of :func:`coopft_drake.fdi.kinematic.kinematic_fdi_step` (``cfg`` its
+    KinematicFdiConfig: sigma_q, sigma_v, k_detect): every pair's statistic is the one the general path
+    computes (:func:`independent_disagreement`), so a tick it clears is one the general path would pass
+    unchanged.
+    """
+    terms = arm_kinematics_terms(theta, geometry)
+    td = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else list(theta_dot)
+    m = len(terms)
+    one = (1.0, 1.0, 1.0)
+    D = [(*load_jacobian_rows(t), one) for t in terms]
+    twists = [arm_load_twist(D[a], td[3 * a], td[3 * a + 1], td[3 * a + 2]) for a in range(m)]
+    sp, sv = 0.0, 0.0
+    s2p, s2v = cfg.sigma_q**2, cfg.sigma_v**2
+    clear = cfg.k_detect
+    for a in range(m):
+        pa, va = terms[a][1], twists[a]
+        for b in range(a + 1, m):
+            pb, vb = terms[b][1], twists[b]
+            p = independent_disagreement((pa[0] - pb[0], pa[1] - pb[1], wrap_float(pa[2] - pb[2])), D[a], D[b], s2p)
+            v = independent_disagreement((va[0] - vb[0], va[1] - vb[1], va[2] - vb[2]), D[a], D[b], s2v)
+            if not (p <= clear and v <= clear):  # above the threshold, or NaN: the general path decides
+                return None
+            sp, sv = max(sp, p), max(sv, v)
+    return sp / cfg.k_detect, sv / cfg.k_detect

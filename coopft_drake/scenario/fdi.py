@@ -129,15 +129,21 @@ class FdiConfig:
     (1 % chance per sample to wait one more) while telling apart joints whose effects differ by little.
     Used by a test whose gamma is null."""
 
-    velocity_lag: float = 0.05
+    velocity_lag: float = 0.1
     """Beyond the paper, >= 0: how much of the chain's acceleration the velocity readings' lag (the
     encoder's adaptive filter) puts into the arms' twist disagreement (eq 9), in periods. While the chain
-    accelerates (an FSJF's swing: 10-15 rad/s^2), readings that are right make the twists disagree, and
-    the noise-based velocity test widens its reading noise by velocity_lag x period x the acceleration
-    above the angle readings' noise, so that swing is not taken for a JVF
+    accelerates fast (an FSJF's swing: 10-15 rad/s^2), readings that are right make the twists disagree,
+    and the noise-based velocity test widens its reading noise by velocity_lag x period x the acceleration
+    above ``velocity_lag_acceleration``, so that swing is not taken for a JVF
     (coopft_drake.fdi.kinematic_statistics.lagged_velocity_sigma). 0 = the calibrated noise alone (paper:
     0). Used by a test whose gamma is null. Chosen on the validation split (docs/results.md, the velocity
     readings' lag)."""
+
+    velocity_lag_acceleration: float = 5.0
+    """[rad/s^2] >= 0: the chain's largest joint acceleration (from the angle readings) below which
+    velocity_lag widens nothing (nor below the angle readings' noise). A wrong velocity reading jerks the
+    chain through the controller (2-4 rad/s^2 measured); below this the test keeps its full sensitivity
+    to it (paper: 0, unused)."""
 
     gamma_p1: typing.Optional[float] = None
     """The paper's Euclidean JPF detection threshold (eq 6), > 0; null = the method's (default: the
@@ -178,6 +184,7 @@ class FdiConfig:
             if getattr(self, name) is not None:
                 finite(join(path, name), getattr(self, name), positive=True)
         finite(join(path, "velocity_lag"), self.velocity_lag, nonnegative=True)
+        finite(join(path, "velocity_lag_acceleration"), self.velocity_lag_acceleration, nonnegative=True)
         for name in ("zeta_threshold", "k_detect", "k_isolate", "gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
             value = getattr(self, name)
             if value is not None:
@@ -195,6 +202,7 @@ FDI_METHOD_PRESETS = {
         "max_joint_faults": 1,
         "sensor_check": 0,
         "velocity_lag": 0.0,
+        "velocity_lag_acceleration": 0.0,
         "confident_margin": None,
         "confident_margin_after_fault": None,
         "consecutive": 4,

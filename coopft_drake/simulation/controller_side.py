@@ -166,7 +166,16 @@ def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
     sigma_q, sigma_v, _ = kinematic_noise(scenario, model)
     f = resolve_fdi(scenario.fdi)  # fdi.method paper: the paper's Euclidean gammas unless the scenario sets them
     cfg = KinematicFdiConfig(
-        sigma_q, sigma_v, f.k_detect, f.k_isolate, f.gamma_p1, f.gamma_p2, f.gamma_v1, f.gamma_v2, f.velocity_lag
+        sigma_q,
+        sigma_v,
+        f.k_detect,
+        f.k_isolate,
+        f.gamma_p1,
+        f.gamma_p2,
+        f.gamma_v1,
+        f.gamma_v2,
+        f.velocity_lag,
+        velocity_lag_floor=f.velocity_lag_acceleration,
     )
     return KinematicFDI(cp.geometry, cfg, scenario.control.period)
 
