@@ -277,7 +277,7 @@ def kinematic_fdi_step(
     jpf = np.asarray(jpf_declared, dtype=bool).copy()
     jvf = np.asarray(jvf_declared, dtype=bool).copy()
     still = held is not None and cfg.gamma_v1 is None
-    still_cfg = cfg  # the standstill test keeps the reading noise: a held joint does not accelerate
+    still_threshold = cfg.k_detect * cfg.sigma_v  # (the reading noise: a held joint does not accelerate)
     if recent_theta is not None and cfg.gamma_v1 is None:
         sv = lagged_velocity_sigma(
             cfg.sigma_v,
@@ -293,7 +293,6 @@ def kinematic_fdi_step(
             cfg = replace(cfg, sigma_v=sv)
     if still:
         held = np.asarray(held, dtype=bool)
-        still_threshold = still_cfg.k_detect * still_cfg.sigma_v
         still_counts = np.zeros(len(thd)) if still_counts is None else np.asarray(still_counts, dtype=float)
         quiet = not still_counts.any() and not (held.any() and (np.abs(thd[held]) > still_threshold).any())
     else:

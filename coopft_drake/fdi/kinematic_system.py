@@ -32,10 +32,10 @@ class KinematicFDI(LeafSystem):
     Each tick (``period``) the tests run on the current readings; the corrected outputs already replace
     the joints declared in that very tick, so the controller reading them in the same tick uses the
     estimates at once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last
-    n) was declared, NaN while none. The declarations are latched in discrete state, and so, once a JPF
-    is declared, are the corrected angles: the next tick's fit of two or more declared joints starts there
-    (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`). The corrected angles of the last two ticks
-    are state too: their second difference widens the velocity test while the chain accelerates
+    n) was declared, NaN while none. The declarations are latched in discrete state, and so are the
+    corrected angles of the last two ticks: once a JPF is declared, the next tick's fit of two or more
+    declared joints starts at the last ones (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`), and
+    their second difference widens the velocity test while the chain accelerates
     (``KinematicFdiConfig.velocity_lag``).
 
     ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout):
@@ -57,9 +57,9 @@ class KinematicFDI(LeafSystem):
         self._brake = self.DeclareVectorInputPort("joint_brake_commanded", n)
         self._decl = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
-        self._last = self.DeclareDiscreteState(BasicVector(np.full(n, np.nan)))  # corrected angles, once a JPF
         self._still = self.DeclareDiscreteState(2 * n)  # [ticks braked in a row, standstill test counts]
-        # corrected angles one and two ticks before (the acceleration that widens the velocity test)
+        # corrected angles one and two ticks before: where a fit of declared JPFs starts, and the
+        # acceleration that widens the velocity test
         self._recent = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._step = self.DeclareCacheEntry(
             "kinematic FDI step",
@@ -78,6 +78,7 @@ class KinematicFDI(LeafSystem):
     def _calc_step(self, context, value):
         decl = context.get_discrete_state(self._decl).value()
         ev = context.get_discrete_state(self._evidence).value()
+        recent = context.get_discrete_state(self._recent).value().reshape(2, self._n)
         act = None
         if self._act.HasValue(context):
             a = self._act.Eval(context)
@@ -93,9 +94,9 @@ class KinematicFDI(LeafSystem):
                 ev[: 2 * self._n],
                 (int(ev[-2]), int(ev[-1])),
                 act,
-                context.get_discrete_state(self._last).value(),
+                recent[0] if np.isfinite(decl[: self._n]).any() else None,  # the fit starts there once a JPF is in
                 *self._standstill(context),
-                context.get_discrete_state(self._recent).value().reshape(2, self._n),
+                recent,
             )
         )
 
@@ -135,8 +136,6 @@ class KinematicFDI(LeafSystem):
         recent = context.get_discrete_state(self._recent).value()
         discrete_state.get_mutable_vector(self._recent).SetFromVector(np.concatenate([step.theta, recent[: self._n]]))
         decl = context.get_discrete_state(self._decl).value().copy()
-        if step.new_jpf or np.isfinite(decl[: self._n]).any():
-            discrete_state.get_mutable_vector(self._last).SetFromVector(step.theta)
         if not step.new_jpf and not step.new_jvf:
             return
         t = context.get_time()

@@ -132,7 +132,7 @@ class FdiConfig:
     velocity_lag: float = 0.1
     """Beyond the paper, >= 0: how much of the chain's acceleration the velocity readings' lag (the
     encoder's adaptive filter) puts into the arms' twist disagreement (eq 9), in periods. While the chain
-    accelerates fast (an FSJF's swing: 10-15 rad/s^2), readings that are right make the twists disagree,
+    accelerates fast (an FSJF's swing: 8-15 rad/s^2), readings that are right make the twists disagree,
     and the noise-based velocity test widens its reading noise by velocity_lag x period x the acceleration
     above ``velocity_lag_acceleration``, so that swing is not taken for a JVF
     (coopft_drake.fdi.kinematic_statistics.lagged_velocity_sigma). 0 = the calibrated noise alone (paper:
