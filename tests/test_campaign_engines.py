@@ -173,3 +173,25 @@ def test_the_model_file_is_the_campaigns(tmp_path, monkeypatch):
     with pytest.raises(ModelError):
         evaluate(tmp_path / "d", **KW, model=tmp_path / "none.npz")
     assert not (tmp_path / "d").exists()
+
+
+def test_a_finished_campaign_is_counted_again_from_its_records(tmp_path, monkeypatch, capsys):
+    """evaluation.retable: the same table from the saved records without simulating, written elsewhere;
+    a campaign with a run missing, or --out over the campaign itself, exits 2 with one line."""
+    from coopft_drake.evaluation import retable
+
+    kw = {"sets": (1,), "runs_per_class": 1, "fault_free": 1, "duration": 2.0, "workers": 2}
+    monkeypatch.setattr(engines, "run_local", fake_engine(set()))
+    first = evaluate(tmp_path / "c", **kw)
+    monkeypatch.setattr(engines, "run_local", None)  # nothing may be simulated from here on
+    assert retable.main([str(tmp_path / "c"), "--out", str(tmp_path / "again")]) == 0
+    again = json.loads((tmp_path / "again" / "table.json").read_text())
+    assert again["recounted_from"] == str(tmp_path / "c") and again["sets"] == first["sets"]
+    assert (tmp_path / "again" / "table.md").read_text() == (tmp_path / "c" / "table.md").read_text()
+    assert retable.main([str(tmp_path / "c"), "--out", str(tmp_path / "c")]) == 2
+    next((tmp_path / "c" / "runs" / "set1").glob("run0003.json")).unlink()
+    capsys.readouterr()
+    assert retable.main([str(tmp_path / "c"), "--out", str(tmp_path / "again2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "run0003.json" in err[0] and not (tmp_path / "again2").exists()
+    assert retable.main([str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2

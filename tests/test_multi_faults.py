@@ -57,17 +57,71 @@ F2 = {"kind": "JPF", "arm": 2, "joint": 3, "onset": 2.0}
 
 def test_rank_counting_follows_the_documented_rules():
     ok = _record([F1, F2], [(1.3, "FSJF", 1, 1), (2.05, "JPF", 2, 3)], [(1.35, "passive", "passive")])
-    assert MC.rank_outcome(ok, 0) == {"detected": True, "isolated": True, "delay": pytest.approx(0.3)}
-    assert MC.rank_outcome(ok, 1) == {"detected": True, "isolated": True, "delay": pytest.approx(0.05)}
+    assert MC.rank_outcome(ok, 0) == {
+        "detected": True,
+        "isolated": True,
+        "delay": pytest.approx(0.3),
+        "confirmed": False,  # no reconfiguration in this record answers a fault
+        "confirmed_delay": None,
+    }
+    assert MC.rank_outcome(ok, 1)["detected"] and MC.rank_outcome(ok, 1)["delay"] == pytest.approx(0.05)
     assert MC.spurious_after_first_reconfiguration(ok) == 0
     # the second fault missed, a working joint declared instead after the switch: spurious
     bad = _record([F1, F2], [(1.3, "FSJF", 1, 1), (1.9, "LJF", 2, 2)], [(1.35, "passive", "passive")])
-    assert MC.rank_outcome(bad, 1) == {"detected": False, "isolated": False, "delay": None}
+    assert MC.rank_outcome(bad, 1) == {
+        "detected": False,
+        "isolated": False,
+        "delay": None,
+        "confirmed": False,
+        "confirmed_delay": None,
+    }
     assert MC.spurious_after_first_reconfiguration(bad) == 1
     # isolated means: the first declaration after the onset naming no earlier fault names it
     late = _record([F1, F2], [(1.3, "FSJF", 1, 1), (2.1, "JVF", 1, 2), (2.2, "JPF", 2, 3)], [(1.35, "passive", "passive")])
     assert MC.rank_outcome(late, 1)["detected"] and not MC.rank_outcome(late, 1)["isolated"]
     assert MC.task_feasible([F1, F2]) and not MC.task_feasible([dict(F1, kind="LJF"), dict(F1, kind="LJF", joint=2)])
+
+
+def _answer(t, fault, event="passive"):
+    return {"time": t, "event": event, "controller": event, "fault": fault}
+
+
+def test_a_hypothesis_an_active_test_corrects_is_a_spurious_declaration_but_no_spurious_reconfiguration():
+    f2 = {"kind": "LJF", "arm": 2, "joint": 3, "onset": 2.0}
+    r = _record([F1, f2], [(1.3, "FSJF", 1, 1), (2.2, "FSJF", 2, 3), (2.4, "LJF", 2, 3)])
+    r["reconfigurations"] = [
+        {"time": 1.3, "event": "brake", "controller": "braking"},
+        _answer(1.45, "FSJF arm 1 joint 1"),
+        {"time": 2.25, "event": "brake", "controller": "braking"},
+        {
+            "time": 2.4,
+            "event": "test",
+            "controller": "testing",
+            "outcome": "kind corrected",
+            "fault_found": "LJF arm 2 joint 3",
+        },
+        _answer(2.4, "LJF arm 2 joint 3", "locked"),
+    ]
+    second = MC.rank_outcome(r, 1)
+    assert second["detected"] and not second["isolated"]  # the FDI's first hypothesis had the wrong kind
+    assert second["confirmed"] and second["confirmed_delay"] == pytest.approx(0.4)
+    assert MC.rank_outcome(r, 0)["confirmed"] and MC.rank_outcome(r, 0)["confirmed_delay"] == pytest.approx(0.45)
+    assert MC.spurious_after_first_reconfiguration(r) == 1 and MC.spurious_reconfigurations(r) == 0
+    # the supervisor acting on a working joint is a spurious reconfiguration; the earlier fault's answer is not
+    r["reconfigurations"].append(_answer(3.0, "FSJF arm 1 joint 2"))
+    assert MC.spurious_reconfigurations(r) == 1
+    # a first answer at a wrong joint of the second fault's arm is no confirmed isolation, a later right one neither
+    r["reconfigurations"][4] = _answer(2.4, "LJF arm 2 joint 2", "locked")
+    r["reconfigurations"].append(_answer(3.5, "LJF arm 2 joint 3", "locked"))
+    assert not MC.rank_outcome(r, 1)["confirmed"] and MC.rank_outcome(r, 1)["confirmed_delay"] is None
+    # the answers to two faults at one tick, in either order: each fault's own answer decides it
+    both = _record([F1, F2], [(2.1, "FSJF", 1, 1), (2.1, "JPF", 2, 3)])
+    both["reconfigurations"] = [_answer(2.1, "JPF arm 2 joint 3", None), _answer(2.1, "FSJF arm 1 joint 1")]
+    assert MC.rank_outcome(both, 0)["confirmed"] and MC.rank_outcome(both, 1)["confirmed"]
+    m = make_table([r], "multi", {})["sets"][0]["multi"]
+    assert m["spurious_reconfiguration_runs"] == 1 and m["by_rank"]["first"]["isolated_confirmed"] == 1
+    assert m["by_rank"]["second"]["isolation_rate_confirmed"] == 0.0
+    assert m["by_rank"]["first"]["mean_time_to_confirmed_isolation"] == pytest.approx(0.45)
 
 
 def test_the_multi_table_reports_per_rank_and_after_the_first_reconfiguration():

@@ -63,16 +63,23 @@ def is_isolated(record: dict) -> bool:
     return first is not None and (first["kind"], first["arm"], first["joint"]) == (f["kind"], f["arm"], f["joint"])
 
 
+def answered_faults(record: dict) -> list:
+    """{"time", "kind", "arm", "joint"} of every ``reconfigurations`` entry that answers a fault (the
+    supervisor's reconfiguration for it, module docstring), in time order."""
+    out = []
+    for r in sorted(record.get("reconfigurations") or [], key=lambda r: r["time"]):
+        if r.get("fault"):
+            kind, _, arm, _, joint = r["fault"].split()
+            out.append({"time": r["time"], "kind": kind, "arm": int(arm), "joint": int(joint)})
+    return out
+
+
 def confirmed_isolation(record: dict) -> dict | None:
     """{"time", "kind", "arm", "joint"} of the first reconfiguration at or after the onset (any time for a
     fault-free run) that answers a fault (module docstring), or None."""
     fault = record["fault"]
     t0 = -math.inf if fault is None else fault["onset"] - ONSET_TOLERANCE
-    for r in sorted(record.get("reconfigurations") or [], key=lambda r: r["time"]):
-        if r["time"] >= t0 and r.get("fault"):
-            kind, _, arm, _, joint = r["fault"].split()
-            return {"time": r["time"], "kind": kind, "arm": int(arm), "joint": int(joint)}
-    return None
+    return next((a for a in answered_faults(record) if a["time"] >= t0), None)
 
 
 def time_to_confirmed_isolation(record: dict) -> float | None:

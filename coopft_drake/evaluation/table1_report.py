@@ -153,8 +153,8 @@ def _multi_md(result: dict) -> list:
         "",
         "## Two faults per run (protocol multi), per fault rank",
         "",
-        "| set | pairs | rank | runs | detected | isolated | MTD |",
-        "|---|---|---|---|---|---|---|",
+        "| set | pairs | rank | runs | detected | isolated | isolated (confirmed) | MTD | time to confirmed isolation |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in result["sets"]:
         m = s["multi"]
@@ -162,19 +162,21 @@ def _multi_md(result: dict) -> list:
             for rank, k in block["by_rank"].items():
                 lines.append(
                     f"| {s['set']} | {name} | {rank} | {block['runs']} | {_pct(k['detection_rate'])} | "
-                    f"{_pct(k['isolation_rate'])} | {_sec(k['mtd'])} |"
+                    f"{_pct(k['isolation_rate'])} | {_pct(k['isolation_rate_confirmed'])} | {_sec(k['mtd'])} | "
+                    f"{_sec(k['mean_time_to_confirmed_isolation'])} |"
                 )
     lines += [
         "",
-        "| set | pairs | runs | spurious after 1st reconfiguration | diverged | safe stops | task completed (feasible) "
-        "| safe stop (infeasible) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| set | pairs | runs | spurious declaration after 1st reconfiguration | spurious reconfiguration | diverged "
+        "| safe stops | task completed (feasible) | safe stop (infeasible) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in result["sets"]:
         m = s["multi"]
         for name, b in (("all", m), *m["by_pair"].items()):
             lines.append(
                 f"| {s['set']} | {name} | {b['runs']} | {b['spurious_runs']} ({_pct(b['spurious_rate'])}) | "
+                f"{b['spurious_reconfiguration_runs']} ({_pct(b['spurious_reconfiguration_rate'])}) | "
                 f"{b['diverged_runs']} | {b['safe_stops']} | {b['completed_feasible']} / {b['feasible_runs']} | "
                 f"{b['safe_stop_infeasible']} / {b['infeasible_runs']} |"
             )
