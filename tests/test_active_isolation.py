@@ -103,8 +103,32 @@ def test_a_locked_joint_is_the_one_the_drive_cannot_move(declared, declared_kind
     assert s.phase is Phase.RECONFIGURED and s.status[truth] == JointStatus.LOCKED
     assert np.sum(s.status != JointStatus.HEALTHY) == 1
     assert _events(s) == [(Event.BRAKE, declared, None), (Event.TEST, truth, outcome), (Event.LOCKED, truth, None)]
-    assert ticks == 3 + 6 * (active_test.test_order(declared, np.zeros(N)).index(truth))  # 3 ticks for a locked joint
+    order = active_test.test_order(declared, np.zeros(N))
+    i = order.index(truth)
+    agreed = (declared, declared_kind) == (truth, JointStatus.LOCKED)  # the detector declared this lock
+    cross = not agreed and i + 1 < len(order) and order[i + 1] // 3 == truth // 3  # a joint of its arm to cross-check with
+    assert ticks == 6 * i + (6 if cross else 3)  # 3 ticks for a locked joint's drive, 3 for the cross-check
     np.testing.assert_array_equal(s.plan.coeffs[:, 1], 0.0)  # replanned from rest
+
+
+def test_a_lock_no_detector_declared_in_the_other_arm_is_not_taken_for_the_declared_joint():
+    """An FSJF declared at joint 1 of arm 1 while joint 3 of arm 2 (stacked 5) is locked and undeclared:
+    that lock keeps C_1 still too. The cross-check (C_0, still as well) puts the lock in the other arm,
+    where the test finds it; without it, joint 1 was taken for locked."""
+    s, chain, ticks = run_test(1, JointStatus.PASSIVE, 1, JointStatus.PASSIVE, locked=(5,))
+    assert _events(s)[:2] == [(Event.BRAKE, 1, None), (Event.TEST, 5, TestOutcome.REISOLATED_OTHER_KIND)]
+    assert s.status[5] == JointStatus.LOCKED and s.status[1] == JointStatus.HEALTHY
+    # C_1 and C_0 still (3 + 3 ticks), joints 3 and 4 healthy (6 + 6), joint 5 still with no joint left
+    # to cross-check it with (3)
+    assert ticks == 3 + 3 + 6 + 6 + 3
+
+
+def test_a_still_chain_nothing_explains_falls_back_to_the_first_still_joint():
+    """Two locks on arm 1 (joints 0 and 1; 1 declared free-swinging): every drive is still, the
+    cross-checks never move, and the test ends with the declared joint's lock as without them."""
+    s, chain, ticks = run_test(1, JointStatus.PASSIVE, 1, JointStatus.LOCKED, locked=(0,))
+    assert _events(s)[1] == (Event.TEST, 1, TestOutcome.KIND_CORRECTED) and s.status[1] == JointStatus.LOCKED
+    assert ticks == 4 * 3  # the drives of 1, 0 (arm 1), 3, 4 (arm 2): the rest of each arm skipped
 
 
 @pytest.mark.parametrize(
@@ -333,7 +357,7 @@ def test_whole_diagram_active_test_confirms_the_kind_with_bounded_load_motion(ki
     assert test["outcome"] == "confirmed"
     assert s["time_to_confirmed_isolation"] == pytest.approx(test["end"] - 1.0)
     assert s["time_to_confirmed_isolation"] > s["first_detection_delay"]
-    assert test["duration"] == pytest.approx(0.15 if kind == "LJF" else 0.3)
+    assert test["duration"] == pytest.approx(0.15 if kind == "LJF" else 0.3)  # LJF: the drive; FSJF: drive and pulse
     bound = active_test.ACTIVE_TEST_MOTION_BOUND
     assert test["test_motion"]["position"] <= bound[0] and test["test_motion"]["orientation"] <= bound[1]
     assert s["safe_stop"] is None and not s["diverged"]
@@ -622,6 +646,24 @@ def test_in_a_pair_configuration_a_declared_joint_keeps_its_kind_when_its_pulse_
     s, _, ticks = run_test(4, JointStatus.LOCKED, 4, JointStatus.PASSIVE, state=known, locked=(0,))
     assert _events(s) == [(Event.BRAKE, 4, None), (Event.TEST, 4, TestOutcome.CONFIRMED), (Event.LOCKED, 4, None)]
     assert ticks == 6
+
+
+def test_a_declared_free_joint_whose_pair_configuration_is_still_is_tried_with_the_other_partner():
+    """Behind a known lock (arm 1 joint 1), an FSJF declared at arm 2 joint 2 while its first partner is
+    locked and undeclared: that pair configuration is still, the other partner's moves, and the pulse
+    does nothing: the FSJF is confirmed (it was taken for a lock before). A real lock at the declared
+    joint keeps both still and is found locked; the retry costs one drive (3 ticks)."""
+    status = np.array([JointStatus.LOCKED, 0, 0, 0, 0, 0], dtype=float)
+    known = dataclasses.replace(L.initial_state(N, [0.03, 0.02, 0.1]), phase=Phase.RECONFIGURED, status=status)
+    known = dataclasses.replace(known, handled=(status != 0) * 1.0)
+    p = active_test.choose_partner(Q0, 4, status, G)
+    assert p >= 0 and active_test.choose_partner(Q0, 4, status, G, p) not in (-1, p)
+    s, _, ticks = run_test(4, JointStatus.PASSIVE, 4, JointStatus.PASSIVE, state=known, locked=(0, p))
+    assert _events(s) == [(Event.BRAKE, 4, None), (Event.TEST, 4, TestOutcome.CONFIRMED), (Event.PASSIVE, 4, None)]
+    assert ticks == 3 + 6
+    s, _, ticks = run_test(4, JointStatus.PASSIVE, 4, JointStatus.LOCKED, state=known, locked=(0,))
+    assert _events(s)[1] == (Event.TEST, 4, TestOutcome.KIND_CORRECTED) and s.status[4] == JointStatus.LOCKED
+    assert ticks == 3 + 3
 
 
 def test_a_pair_configuration_without_a_partner_that_moves_the_joint_tells_nothing(monkeypatch):

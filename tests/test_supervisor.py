@@ -235,7 +235,13 @@ def test_active_test_sequence_through_the_leaf_system():
     assert np.any(mode.test_torque[:3] != 0.0) and np.all(mode.test_torque[3:] == 0.0)  # the drive, arm 1
     _tick(sup, ctx, 1.15)  # baseline
     np.testing.assert_array_equal(sup.state(ctx).test_q, Q0)
-    _tick(sup, ctx, 1.20)  # nothing moved: joint 2 of arm 2 is locked
+    _tick(sup, ctx, 1.20)  # nothing moved: joint 2 of arm 2 or a joint of arm 1 is locked; the cross-check
+    assert sup.state(ctx).phase is Phase.TESTING
+    assert list(sup.GetOutputPort("joint_brake_commanded").Eval(ctx)) == [1, 1, 1, 1, 1, 1]
+    for k in range(8):  # C_3 (arm 2) still too: arm 1's C_0 and C_1, still as well
+        _tick(sup, ctx, 1.25 + 0.05 * k)
+        assert sup.state(ctx).phase is Phase.TESTING
+    _tick(sup, ctx, 1.65)  # no drive ever moved: the first still joint is the lock (the fixed inputs never move)
     mode = controller_mode(sup.GetOutputPort("controller_mode").Eval(ctx))
     assert mode.phase == Phase.RECONFIGURED and list(mode.status) == [0, 0, 0, 0, JointStatus.LOCKED, 0]
     events = decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))
@@ -244,7 +250,7 @@ def test_active_test_sequence_through_the_leaf_system():
         ("test", 4, "kind corrected"),
         ("locked", 4, None),
     ]
-    _tick(sup, ctx, 1.25)  # the FDI's own declaration is not taken again
+    _tick(sup, ctx, 1.70)  # the FDI's own declaration is not taken again
     assert len(decode_transitions(sup.GetOutputPort("transitions").Eval(ctx))) == 3
 
 

@@ -12,8 +12,17 @@ applies the torque the supervisor commanded one tick earlier, the brakes follow 
    q̇ = s d, d_k = 1). The drive is commanded: the other arms' actuators push along d
    (:func:`~coopft_drake.supervisor.checks.drive_torques`, at most DRIVE_TORQUE per joint).
 2. DRIVE_SAMPLE: baseline joint angles; the push acts for one tick. At the next tick a locked joint k
-   has kept the chain still (0 DOF): **LOCKED**, the test ends there. A free-swinging or healthy k let
-   it move (the paper's own example: try to move the joint).
+   has kept the chain still (0 DOF). A free-swinging or healthy k let it move (the paper's own example:
+   try to move the joint). A still chain says "k or a joint of another arm is locked" (C_k brakes the
+   rest of arm a anyway, so a lock there changes nothing, but a lock no detector declared in another arm
+   keeps C_k still too). Where the detector declared k locked, the two agree: **LOCKED**, the test ends
+   there. Otherwise (k declared free-swinging, or not declared: a later joint of the order, a search)
+   the still chain is cross-checked by the drive of the next joint j of arm a in the order. If C_j
+   moves, no other arm holds the chain: k is **LOCKED** and the test ends there. If C_j is still too,
+   the lock is in another arm: the test goes on with the first joint of another arm in the order.
+   With no joint of arm a left to cross-check with, a still chain is k's lock at once; a test that
+   ends without a finding after a still chain takes the first still joint as the lock (as without the
+   cross-check).
 3. STOP_DRIVE: every brake on again (the chain stops within the brake delay).
 4. PULSE: C_k again; joint k's own test torque TEST_TORQUE[k] commanded, every other joint passive.
 5. PULSE_SAMPLE: baseline angles and wrist wrench; the pulse acts for one tick. A healthy joint moves
@@ -29,7 +38,9 @@ Pair configuration C_kp (:func:`pair_configuration`): with one known locked join
 no free motion, so k is tested with a partner p of its arm released too (DOF back to 1; the partner moving
 k the most, :func:`choose_partner`; the motion from :func:`~coopft_drake.supervisor.checks.free_motion`).
 The drive and the pulse are as above, with three differences: a still chain means k or p is locked,
-which confirms a declared lock of k and tells nothing otherwise (the next joint is tested); the pulse is
+which confirms a declared lock of k and tells nothing otherwise (the next joint is tested); at a k
+declared free-swinging it is tried again with the other partner p' (a lock no detector declared at p
+keeps C_kp still), and only a still C_kp' too makes k locked (without a p', k is locked at once); the pulse is
 judged by the chain's motion alone (with p free the wrist balance of 5. does not hold); and a declared
 joint whose pulse does nothing keeps its declared kind (the chain's compliance lets a pair
 configuration move a little around a locked joint, so the drive does not tell the kinds apart).
@@ -50,8 +61,9 @@ motion during a test (after its first STOP tick): ACTIVE_TEST_MOTION_BOUND, 10 m
 (summary ``active_test.test_motion``; measured in docs/results.md, checked on whole-diagram runs by
 tests/test_active_isolation.py). The STOP tick itself stops a load still moving under the fault and the
 law's last torque, within the brake delay and holding torque (``active_test.stop_motion``). Duration:
-3 ticks (0.15 s) when the first joint tested is locked, 6 ticks (0.3 s) per free or healthy joint
-tested: 0.3 s for a confirmed FSJF, at most 6 n ticks.
+3 ticks (0.15 s) for a confirmed LJF, 6 ticks (0.3 s) when the first joint tested is locked but was
+declared free-swinging (its drive, then the cross-check), 6 ticks (0.3 s) per free or healthy joint
+tested: 0.3 s for a confirmed FSJF, at most 6 n ticks (and 3 more per pair configuration tried again).
 """
 
 import numpy as np
@@ -145,11 +157,13 @@ def _released(k: int, partner: int, status) -> list:
     return [j for j in range(n) if (j // 3 != a and int(status[j]) != JointStatus.LOCKED) or j in (k, partner)]
 
 
-def choose_partner(q, k: int, status, geometry: CooperativeGeometry) -> int:
+def choose_partner(q, k: int, status, geometry: CooperativeGeometry, exclude: int = -1) -> int:
     """The partner of ``k`` in its pair configuration at ``q``: the one whose free motion moves k the most
-    against the whole motion (-1: no partner gives a one-dimensional motion through k)."""
+    against the whole motion (-1: no partner gives a one-dimensional motion through k), ``exclude`` aside."""
     best, share = -1, 0.0
     for p in _partners(k, status):
+        if p == int(exclude):
+            continue
         d = free_motion(q, _released(k, p, status), k, geometry)
         if d is not None and 1.0 / np.linalg.norm(d) > share:
             best, share = p, 1.0 / np.linalg.norm(d)
@@ -234,7 +248,7 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
     sign = push_sign(test)
     pair = pair_configuration(k, status)
     if step is TestStep.STOP:  # C_k (or C_kp), push with the other arms
-        t.partner = float(choose_partner(q, k, status, geometry) if pair else -1)
+        t.partner = float(choose_partner(q, k, status, geometry, int(t.tried_partner)) if pair else -1)
         d = _direction(q, k, int(t.partner), status, geometry)
         if d is None:  # no pair configuration moves k here: it cannot be told apart
             return _next_candidate(t, baseline_q, torque, test, status)
@@ -246,12 +260,21 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
         d = _direction(baseline_q, k, int(t.partner), status, geometry)
         moved = -np.inf if d is None else sign * test_motion(d, np.asarray(q) - baseline_q)
         if joint_verdict(moved) is JointVerdict.LOCKED:
+            if not pair:
+                return _still_chain(t, k, baseline_q, torque, test, status)
             # a still pair configuration has k or its partner locked: that confirms a declared lock of k,
             # and tells nothing otherwise
-            declared = test_origin(test) is TestOrigin.DECLARATION and k == declared_joint(test)
-            if not pair or declared:
-                return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
-            return _next_candidate(t, baseline_q, torque, test, status)
+            if test_origin(test) is not TestOrigin.DECLARATION or k != declared_joint(test):
+                return _next_candidate(t, baseline_q, torque, test, status)
+            declared_free = int(round(float(t.kind))) == JointStatus.PASSIVE
+            if declared_free and int(t.tried_partner) < 0:  # k declared free-swinging: the other partner, if any
+                other = choose_partner(baseline_q, k, status, geometry, int(t.partner))
+                if other >= 0:
+                    t.tried_partner, t.step = t.partner, float(TestStep.STOP)
+                    return np.asarray(t), baseline_q, torque, None
+            return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
+        if int(t.still) >= 0 and int(t.still) // 3 == k // 3:  # the cross-check moved: the still joint is the lock
+            return np.asarray(t), baseline_q, torque, (int(t.still), JointStatus.LOCKED)
     elif step is TestStep.PULSE:
         baseline_q = np.array(q, dtype=float)
         t[6:9] = wrench(k // 3)
@@ -273,11 +296,42 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
     return np.asarray(t), baseline_q, torque, None
 
 
-def _next_candidate(t, baseline_q, torque, test, status) -> tuple:
-    """The test of the next joint in the order from STOP, or (None, None) after the last one."""
-    if int(t.candidate) + 1 >= len(_order(test, status)):
-        return np.asarray(t), baseline_q, torque, (None, None)
-    t.candidate, t.step, t.partner = t.candidate + 1, float(TestStep.STOP), -1.0
+def _still_chain(t, k: int, baseline_q, torque, test, status) -> tuple:
+    """A drive of C_k that left the chain still (module docstring, 2.): k's lock, its cross-check by the
+    next joint of arm a, or, after a still cross-check, the test of another arm."""
+    order = _order(test, status)
+    still = int(t.still)
+    declared_lock = (
+        test_origin(test) is TestOrigin.DECLARATION
+        and k == declared_joint(test)
+        and int(round(float(t.kind))) == JointStatus.LOCKED
+    )
+    if declared_lock and still < 0:  # the detector and the drive agree: no cross-check
+        return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
+    if still >= 0 and still // 3 == k // 3:  # two still joints of one arm: another arm holds the chain
+        t.still = -1.0
+        return _next_candidate(t, baseline_q, torque, test, status, skip_arm=k // 3)
+    after = int(t.candidate) + 1
+    if after < len(order) and order[after] // 3 == k // 3:  # cross-check with that joint
+        t.still = float(k)
+        if int(t.first_still) < 0:
+            t.first_still = float(k)
+        return _next_candidate(t, baseline_q, torque, test, status)
+    return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
+
+
+def _next_candidate(t, baseline_q, torque, test, status, skip_arm: int | None = None) -> tuple:
+    """The test of the next joint in the order from STOP (with ``skip_arm``, of the next joint of
+    another arm), or after the last one the test's end: the first still joint as the lock (module
+    docstring, 2.), else (None, None)."""
+    order = _order(test, status)
+    c = int(t.candidate) + 1
+    while skip_arm is not None and c < len(order) and order[c] // 3 == skip_arm:
+        c += 1
+    if c >= len(order):
+        first = int(t.first_still)
+        return np.asarray(t), baseline_q, torque, ((first, JointStatus.LOCKED) if first >= 0 else (None, None))
+    t.candidate, t.step, t.partner, t.tried_partner = float(c), float(TestStep.STOP), -1.0, -1.0
     return np.asarray(t), baseline_q, torque, None
 
 

@@ -206,6 +206,9 @@ ActiveTest = namedview(
         "baseline_mz",
         "origin",
         "partner",
+        "still",
+        "first_still",
+        "tried_partner",
     ],
 )
 """The active isolation test in progress: [TestStep of the joint under test (NaN: no test), declared arm,
@@ -213,13 +216,19 @@ declared joint of that arm (0-2), declared kind (a JointStatus: PASSIVE for an F
 HEALTHY for a test nothing declared: started by an alarm or by lost tracking), position of the joint
 under test in the test order (coopft_drake.supervisor.active_test.test_order), time the test started [s],
 baseline wrist wrench of the tested joint's arm (world axes), what started the test (a TestOrigin), the
-second joint released with the tested one in a pair configuration (stacked index; -1: none)]."""
+second joint released with the tested one in a pair configuration (stacked index; -1: none), the joint
+whose drive left the chain still and waits for its cross-check (stacked index; -1: none), the first joint
+of the test whose drive did (stacked index; -1: none), the partner of a pair configuration that left the
+chain still at a joint declared free-swinging, tried again with the other partner (stacked index; -1:
+none)]."""
 ACTIVE_TEST_SIZE = len(ActiveTest.get_fields())
 
 
 def no_active_test() -> np.ndarray:
     """The ActiveTest vector of "no test running"."""
-    return np.array([np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, float(TestOrigin.DECLARATION), -1.0])
+    return np.array(
+        [np.nan, -1.0, -1.0, 0.0, 0.0, np.nan, 0.0, 0.0, 0.0, float(TestOrigin.DECLARATION), -1.0, -1.0, -1.0, -1.0]
+    )
 
 
 Progress = namedview(
