@@ -39,8 +39,9 @@ no free motion, so k is tested with a partner p of its arm released too (DOF bac
 k the most, :func:`choose_partner`; the motion from :func:`~coopft_drake.supervisor.checks.free_motion`).
 The drive and the pulse are as above, with three differences: a still chain means k or p is locked,
 which confirms a declared lock of k and tells nothing otherwise (the next joint is tested); at a k
-declared free-swinging it is tried again with the other partner p' (a lock no detector declared at p
-keeps C_kp still), and only a still C_kp' too makes k locked (without a p', k is locked at once); the pulse is
+declared free-swinging it is tried again with the other partner p' (a lock no detector declared at p,
+or the free joint's stiction, can keep C_kp still), and only a still C_kp' too makes k locked (without a
+p', k is locked at once); the pulse is
 judged by the chain's motion alone (with p free the wrist balance of 5. does not hold); and a declared
 joint whose pulse does nothing keeps its declared kind (the chain's compliance lets a pair
 configuration move a little around a locked joint, so the drive does not tell the kinds apart).
