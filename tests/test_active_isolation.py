@@ -666,6 +666,19 @@ def test_a_declared_free_joint_whose_pair_configuration_is_still_is_tried_with_t
     assert ticks == 3 + 3
 
 
+def test_a_pair_retry_that_finds_no_partner_keeps_the_still_one(monkeypatch):
+    """If the other partner gives no motion by the time the retry starts, the still pair configuration
+    stands: the declared joint is taken for locked, as without the retry (it is not skipped)."""
+    status = np.array([JointStatus.LOCKED, 0, 0, 0, 0, 0], dtype=float)
+    known = dataclasses.replace(L.initial_state(N, [0.03, 0.02, 0.1]), phase=Phase.RECONFIGURED, status=status)
+    known = dataclasses.replace(known, handled=(status != 0) * 1.0)
+    p = active_test.choose_partner(Q0, 4, status, G)
+    answers = iter([p, active_test.choose_partner(Q0, 4, status, G, p), -1])
+    monkeypatch.setattr(active_test, "choose_partner", lambda *args: next(answers))
+    s, _, ticks = run_test(4, JointStatus.PASSIVE, 4, JointStatus.PASSIVE, state=known, locked=(0, p))
+    assert _events(s)[1] == (Event.TEST, 4, TestOutcome.KIND_CORRECTED) and ticks == 3 + 1
+
+
 def test_a_pair_configuration_without_a_partner_that_moves_the_joint_tells_nothing(monkeypatch):
     """When no partner gives the tested joint a free motion, the joint is not judged (no single-joint
     configuration stands in for it: its still chain would read as a lock): the test goes on."""

@@ -189,9 +189,25 @@ def test_a_finished_campaign_is_counted_again_from_its_records(tmp_path, monkeyp
     assert again["recounted_from"] == str(tmp_path / "c") and again["sets"] == first["sets"]
     assert (tmp_path / "again" / "table.md").read_text() == (tmp_path / "c" / "table.md").read_text()
     assert retable.main([str(tmp_path / "c"), "--out", str(tmp_path / "c")]) == 2
-    next((tmp_path / "c" / "runs" / "set1").glob("run0003.json")).unlink()
-    capsys.readouterr()
-    assert retable.main([str(tmp_path / "c"), "--out", str(tmp_path / "again2")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "run0003.json" in err[0] and not (tmp_path / "again2").exists()
+    assert retable.main([str(tmp_path / "c"), "--out", str(tmp_path / "c" / "sub")]) == 2
+    runs = tmp_path / "c" / "runs" / "set1"
+    before = sorted(p.name for p in runs.iterdir())
+
+    def one_error_line(name):
+        capsys.readouterr()
+        assert retable.main([str(tmp_path / "c"), "--out", str(tmp_path / "again2")]) == 2
+        out = capsys.readouterr()
+        err = out.err.strip().splitlines()
+        assert len(err) == 1 and name in err[0] and not (tmp_path / "again2").exists(), out.err
+        assert sorted(p.name for p in runs.iterdir()) == before  # nothing moved aside, nothing redone
+
+    bad = runs / "run0002.json"
+    bad.write_text(bad.read_text().replace('"set": 1', '"set":  1', 1).replace("0.1", "0.2", 1))
+    one_error_line("run0002.json: checksum mismatch")
+    bad.unlink()
+    bad.mkdir()  # something other than a file in a run file's place
+    one_error_line("run0002.json: not a run file")
     assert retable.main([str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "campaign.json").write_text("[1, 2]")
+    assert retable.main([str(tmp_path / "p"), "--out", str(tmp_path / "x")]) == 2

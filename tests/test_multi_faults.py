@@ -118,6 +118,10 @@ def test_a_hypothesis_an_active_test_corrects_is_a_spurious_declaration_but_no_s
     both = _record([F1, F2], [(2.1, "FSJF", 1, 1), (2.1, "JPF", 2, 3)])
     both["reconfigurations"] = [_answer(2.1, "JPF arm 2 joint 3", None), _answer(2.1, "FSJF arm 1 joint 1")]
     assert MC.rank_outcome(both, 0)["confirmed"] and MC.rank_outcome(both, 1)["confirmed"]
+    # an answer naming the second fault before its onset is a wrong answer to the first
+    early = _record([F1, F2], [(1.2, "JPF", 2, 3), (1.5, "FSJF", 1, 1)])
+    early["reconfigurations"] = [_answer(1.2, "JPF arm 2 joint 3", None), _answer(1.5, "FSJF arm 1 joint 1")]
+    assert not MC.rank_outcome(early, 0)["confirmed"]
     m = make_table([r], "multi", {})["sets"][0]["multi"]
     assert m["spurious_reconfiguration_runs"] == 1 and m["by_rank"]["first"]["isolated_confirmed"] == 1
     assert m["by_rank"]["second"]["isolation_rate_confirmed"] == 0.0

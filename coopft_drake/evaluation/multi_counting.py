@@ -8,10 +8,11 @@ and ``reconfigurations`` (every supervisor transition). For the fault of rank k:
 - isolated: the first declaration after its onset that names no earlier fault names it;
 - its detection delay: the first declaration naming it, minus its onset;
 - confirmed isolation: the first reconfiguration after its onset that answers a fault naming no other
-  injected fault (after an active test the fault it confirmed or corrected;
+  injected fault already there (after an active test the fault it confirmed or corrected;
   :func:`coopft_drake.evaluation.counting.answered_faults`) names it: the supervisor's right answers to
-  the other faults, earlier or later, in whatever order they fall at one tick, do not decide it; its time
-  to confirmed isolation: that reconfiguration's time minus its onset.
+  the other faults, earlier or later, in whatever order they fall at one tick, do not decide it, but an
+  answer naming a later fault before that fault's onset does; its time to confirmed isolation: that
+  reconfiguration's time minus its onset.
 
 A spurious declaration names no injected fault; the table counts the runs with one after the first
 reconfiguration (the first transition or substitution of any kind). Declarations include the FDI's
@@ -51,7 +52,8 @@ def rank_outcome(record: dict, k: int) -> dict:
     answered = [
         a
         for a in answered_faults(record)
-        if a["time"] >= f["onset"] - ONSET_TOLERANCE and not any(_names(a, e) for e in others)
+        if a["time"] >= f["onset"] - ONSET_TOLERANCE
+        and not any(_names(a, e) and a["time"] >= e["onset"] - ONSET_TOLERANCE for e in others)
     ]
     confirmed = bool(answered) and _names(answered[0], f)
     return {

@@ -134,9 +134,29 @@ class CampaignStore:
     def save(self, record: dict) -> None:
         write_atomic(self.path(record["set"], record["run"]), encode_record(record))
 
+    def read(self, set_id: int, run: int, expected: dict) -> dict:
+        """The finished record of (set, run), without touching the directory; raises CorruptRecord (its
+        message: why) when there is none, it is not a regular file or it cannot be trusted. ``expected``
+        holds fields the record must have (e.g. seed and fault of the run's spec)."""
+        p = self.path(set_id, run)
+        if not os.path.lexists(p):
+            raise CorruptRecord("missing")
+        if not p.is_file():
+            raise CorruptRecord("not a run file (a directory or another non-regular file)")
+        try:
+            text = p.read_text(encoding="utf-8", errors="replace")
+        except OSError as e:
+            raise CorruptRecord(f"unreadable ({e.strerror or e})") from None
+        record = decode_record(text)
+        want = {"set": set_id, "run": run, **expected}
+        wrong = [k for k, v in want.items() if canonical_json(record.get(k)) != canonical_json(v)]
+        if wrong:
+            raise CorruptRecord(f"holds another run ({', '.join(wrong)} differ)")
+        return record
+
     def load(self, set_id: int, run: int, expected: dict) -> dict | None:
-        """The finished record of (set, run), or None when there is none or it cannot be trusted (logged).
-        ``expected`` holds fields the record must have (e.g. seed and fault of the run's spec)."""
+        """:meth:`read`, for a campaign that goes on: None when there is no record or it cannot be trusted
+        (logged: the run is done again); something other than a regular file in its place is moved aside."""
         p = self.path(set_id, run)
         if not os.path.lexists(p):
             return None
@@ -147,19 +167,10 @@ class CampaignStore:
             )
             return None
         try:
-            try:
-                text = p.read_text(encoding="utf-8", errors="replace")
-            except OSError as e:
-                raise CorruptRecord(f"unreadable ({e.strerror or e})") from None
-            record = decode_record(text)
-            want = {"set": set_id, "run": run, **expected}
-            wrong = [k for k, v in want.items() if canonical_json(record.get(k)) != canonical_json(v)]
-            if wrong:
-                raise CorruptRecord(f"holds another run ({', '.join(wrong)} differ)")
+            return self.read(set_id, run, expected)
         except CorruptRecord as e:
             log.warning("%s: %s; the run is done again", p, e)
             return None
-        return record
 
     def _move_aside(self, p: Path) -> Path:
         """Renames the non-file at a run file's place to the first free ``NAME.aside-K``; raises

@@ -251,6 +251,8 @@ def advance(test, baseline_q, status, q, wrench, geometry: CooperativeGeometry) 
     if step is TestStep.STOP:  # C_k (or C_kp), push with the other arms
         t.partner = float(choose_partner(q, k, status, geometry, int(t.tried_partner)) if pair else -1)
         d = _direction(q, k, int(t.partner), status, geometry)
+        if d is None and int(t.tried_partner) >= 0:  # the retry lost its partner: the still one stands
+            return np.asarray(t), baseline_q, torque, (k, JointStatus.LOCKED)
         if d is None:  # no pair configuration moves k here: it cannot be told apart
             return _next_candidate(t, baseline_q, torque, test, status)
         torque = sign * drive_torques(d, k, status)
