@@ -70,7 +70,7 @@ def _declared_jvfs(lag, bias=None, samples=30, floor=0.0):
     15 % of a one-sample difference's lag (its filter window shorter than the other joints'), every
     other reading exact; ``bias`` (joint, rad/s) adds a JVF from sample 10."""
     g = default_geometry(PlantConfig(arms=2))
-    cfg = KF.KinematicFdiConfig(sigma_q=SIGMA_Q, sigma_v=SIGMA_V, velocity_lag=lag, period=T, velocity_lag_floor=floor)
+    cfg = KF.KinematicFdiConfig(sigma_q=SIGMA_Q, sigma_v=SIGMA_V, velocity_lag=lag, period=T, velocity_lag_acceleration=floor)
     n = 6
     jpf, jvf = np.zeros(n, bool), np.zeros(n, bool)
     ev, counts, recent = np.zeros(2 * n), (0, 0), np.full((2, n), np.nan)
@@ -112,7 +112,7 @@ def test_fdi_system_keeps_the_last_two_angles_and_widens_from_the_third_tick():
     cp = build_diagram(s).cooperative
     fdi = make_kinematic_fdi(s, cp)
     assert fdi._cfg.period == s.control.period and fdi._cfg.velocity_lag == s.fdi.velocity_lag
-    assert fdi._cfg.velocity_lag_floor == s.fdi.velocity_lag_acceleration
+    assert fdi._cfg.velocity_lag_acceleration == s.fdi.velocity_lag_acceleration
     ctx = fdi.CreateDefaultContext()
     q0 = K.cooperative_inverse_kinematics(np.zeros(3), cp.geometry)
     fdi.GetInputPort("joint_position_measured").FixValue(ctx, q0)

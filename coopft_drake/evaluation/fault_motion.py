@@ -41,17 +41,7 @@ def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window
 
     d = Path(campaign_dir)
     p = json.loads((d / "campaign.json").read_text())
-    overrides = tuple(p.get("overrides") or ())
-    runs = T.campaign_runs(
-        [set_id],
-        p["protocol"],
-        p["runs_per_class"],
-        p["fault_free"],
-        p["seed"],
-        p["duration"],
-        split=p["split"],
-        overrides=T.run_overrides(p["profile"], p["method"], None, overrides),
-    )
+    runs = T.campaign_runs_of(p, [set_id])
     rows = []
     for job in runs:
         spec = job.spec

@@ -24,20 +24,6 @@ PARAMS = ("sets", "protocol", "runs_per_class", "fault_free", "seed", "duration"
 """The campaign.json keys the run list is made from."""
 
 
-def _runs(params: dict) -> list:
-    """The campaign's run list (its jobs, in run order) from its parameters."""
-    return T.campaign_runs(
-        params["sets"],
-        params["protocol"],
-        params["runs_per_class"],
-        params["fault_free"],
-        params["seed"],
-        params["duration"],
-        split=params["split"],
-        overrides=T.run_overrides(params["profile"], params["method"], None, tuple(params.get("overrides") or ())),
-    )
-
-
 def load_campaign(campaign_dir) -> tuple:
     """(parameters, records in the campaign's run order) of a finished campaign directory; raises
     CorruptRecord naming the first run that is missing or cannot be trusted."""
@@ -52,7 +38,7 @@ def load_campaign(campaign_dir) -> tuple:
     if missing:
         raise CorruptRecord(f"{d / 'campaign.json'}: lacks {', '.join(missing)}")
     try:
-        runs = _runs(params)
+        runs = T.campaign_runs_of(params)
     except (TypeError, ValueError, KeyError) as e:
         raise CorruptRecord(f"{d / 'campaign.json'}: parameters that make no run list ({e})") from None
     store = CampaignStore(d, params)  # read only: not opened, so neither locked nor compared with this code

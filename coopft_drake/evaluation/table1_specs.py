@@ -245,3 +245,19 @@ def campaign_runs(sets, protocol, runs_per_class, fault_free, seed, duration, *,
             set_specs(set_id, protocol, runs_per_class, fault_free, seed, duration, split=split, overrides=overrides)
         )
     ]
+
+
+def campaign_runs_of(params: dict, sets=None) -> list:
+    """:func:`campaign_runs` of a finished campaign from its parameters (``campaign.json``), for ``sets``
+    (None: the campaign's own). The model file is not needed: it changes no run's identity
+    (:func:`spec_fields`)."""
+    return campaign_runs(
+        params["sets"] if sets is None else sets,
+        params["protocol"],
+        params["runs_per_class"],
+        params["fault_free"],
+        params["seed"],
+        params["duration"],
+        split=params["split"],
+        overrides=run_overrides(params["profile"], params["method"], None, tuple(params.get("overrides") or ())),
+    )

@@ -83,7 +83,7 @@ class KinematicFdiConfig:
         k_detect: Mahalanobis detection threshold (default tests).
         k_isolate: isolation threshold in standard deviations of the residual's position part.
         gamma_p1, gamma_p2, gamma_v1, gamma_v2: the paper's Euclidean thresholds; None = noise-based test.
-        velocity_lag, period, velocity_lag_floor: [periods] the share of the acceleration that widens the
+        velocity_lag, period, velocity_lag_acceleration: [periods] the share of the acceleration that widens the
             noise-based velocity test, T [s] (KinematicFDI sets it; 0: off) and the acceleration [rad/s^2]
             below which nothing widens (:func:`.kinematic_statistics.lagged_velocity_sigma`).
     """
@@ -98,7 +98,7 @@ class KinematicFdiConfig:
     gamma_v2: float | None = None
     velocity_lag: float = 0.0
     period: float = 0.0
-    velocity_lag_floor: float = 0.0
+    velocity_lag_acceleration: float = 0.0
 
 
 def _arm_pose(theta_f, geometry, f):
@@ -287,7 +287,7 @@ def kinematic_fdi_step(
             cfg.period,
             cfg.velocity_lag,
             cfg.k_detect,
-            cfg.velocity_lag_floor,
+            cfg.velocity_lag_acceleration,
         )
         if sv > cfg.sigma_v:
             cfg = replace(cfg, sigma_v=sv)

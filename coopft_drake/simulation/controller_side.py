@@ -175,7 +175,7 @@ def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
         f.gamma_v1,
         f.gamma_v2,
         velocity_lag=f.velocity_lag,
-        velocity_lag_floor=f.velocity_lag_acceleration,
+        velocity_lag_acceleration=f.velocity_lag_acceleration,
     )
     return KinematicFDI(cp.geometry, cfg, scenario.control.period)
 
