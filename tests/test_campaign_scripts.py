@@ -77,8 +77,8 @@ def test_sensor_campaign_end_to_end_on_two_processes(tmp_path, capsys):
     assert table["false_alarm_rate"] == 0.0
     assert set(table["by_kind_mode"]) == {"JPF/bias", "JVF/bias"}
     # run 0: a 0.3 rad JPF, far above the calibrated noise: found; run 1: a 0.065 rad/s JVF, too small for
-    # the closure to isolate (its alarm opens), found by the sensor check: braked, the joint reads 0.065
-    # rad/s where it stands still (the standstill test's threshold, k_detect sigma_v, is 0.031 rad/s)
+    # the closure to isolate, found by the velocity increment test (T x 0.065 rad is 9 times the encoder
+    # filter's band) in its second faulty tick
     modes = table["by_kind_mode"]
     assert (modes["JPF/bias"]["isolated"], modes["JVF/bias"]["isolated"], table["detection_rate"]) == (1, 1, 1.0)
-    assert 0.2 < modes["JVF/bias"]["mtd"] < 0.5  # the alarm's 2 samples, the brake, the test's 5 ticks
+    assert 0.05 - 1e-9 < modes["JVF/bias"]["mtd"] <= 0.1 + 1e-9

@@ -371,6 +371,14 @@ def test_a_held_joint_moving_in_its_reading_is_a_jvf():
         assert st.new_jvf == []
 
 
+def _without_increment_test() -> Scenario:
+    """The default scenario without the velocity increment test: readings held fixed while a velocity is
+    read fail that test at once (tests/test_fdi_increment.py), and these tests are about the others."""
+    s = Scenario()
+    s.fdi.velocity_increment = 0.0
+    return s
+
+
 def test_fdi_system_standstill_test_follows_the_brake_command():
     """The LeafSystem: a brake commanded for more than the settle ticks holds its joint, and the JVF of a
     held joint is latched STANDSTILL_CONSECUTIVE ticks later, on the arm of a declared FSJF too, whose
@@ -378,7 +386,7 @@ def test_fdi_system_standstill_test_follows_the_brake_command():
     from coopft_drake.fdi.standstill import STANDSTILL_CONSECUTIVE, STANDSTILL_SETTLE_TICKS
     from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
 
-    s = Scenario()
+    s = _without_increment_test()
     cp = build_diagram(s).cooperative
     fdi = make_kinematic_fdi(s, cp)
     period = s.control.period
@@ -448,7 +456,7 @@ def test_fdi_system_sensor_alarm_counts_the_samples_of_an_unisolated_alarm():
     from coopft_drake.fdi.standstill import STANDSTILL_CONSECUTIVE, STANDSTILL_SETTLE_TICKS
     from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
 
-    s = Scenario()
+    s = _without_increment_test()
     cp = build_diagram(s).cooperative
     fdi = make_kinematic_fdi(s, cp)
     period = s.control.period

@@ -288,16 +288,25 @@ def test_three_faults_in_one_run_are_handled_in_turn():
 
 def test_a_second_jvf_is_found_by_the_standstill_test_while_the_brakes_hold():
     """Validation set 2 run 15: a JVF (noise) at arm 2 joint 1, then a JVF (bias) at arm 1 joint 1 that the
-    closure cannot isolate with the first reading substituted. By default the open alarm starts a sensor
-    check: the brakes grip, the held joint's reading is not zero, and the standstill test declares the JVF
-    before the neural FDI declares anything. Without the check (``fdi.sensor_check: 0``) the neural FDI
-    takes the JVF for an FSJF of that joint and the brakes grip for its test: the standstill test then
-    declares the JVF during the test, which finds the joint healthy."""
+    closure cannot isolate with the first reading substituted. By default the velocity increment test
+    declares it 2 ticks after its onset, with no brake. Without that test (``fdi.velocity_increment: 0``,
+    velocity sensors of their own) the open alarm starts a sensor check: the brakes grip, the held
+    joint's reading is not zero, and the standstill test declares the JVF before the neural FDI declares
+    anything. Without the check too (``fdi.sensor_check: 0``) the neural FDI takes the JVF for an FSJF of
+    that joint and the brakes grip for its test: the standstill test then declares the JVF during the
+    test, which finds the joint healthy."""
     from coopft_drake.evaluation import table1 as T
 
     job = next(j for j in T.campaign_runs([2], "multi", 5, 5, 0, 3.0, split="validation") if j.run == 15)
     sc = job.spec.scenario(detector="auto")
     assert [(f.kind, f.arm, f.joint, f.mode) for f in sc.faults] == [("JVF", 2, 1, "noise"), ("JVF", 1, 1, "bias")]
+    s = simulate(sc, progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("JVF", 2, 1), ("JVF", 1, 1)]
+    assert s["detections"][1]["time"] <= sc.faults[1].onset + 2 * sc.control.period + 1e-9
+    assert [r["event"] for r in s["reconfigurations"] if "event" in r] == []
+    assert s["safe_stop"] is None and s["final_load_error"]["position"] < 5e-3
+
+    sc = dataclasses.replace(sc, fdi=dataclasses.replace(sc.fdi, velocity_increment=0.0))
     s = simulate(sc, progress=False).summary
     assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("JVF", 2, 1), ("JVF", 1, 1)]
     events = [r["event"] for r in s["reconfigurations"] if "event" in r]

@@ -8,7 +8,9 @@ reading makes its arm disagree with the others. Per tick, in the paper's order:
    load pose (eq 7: psi_j = load orientation + grasp angle - base yaw - sum of the arm's other joints),
    and isolate the joint whose re-estimate makes the arm agree again (eq 8);
 3. JVF: the same with twists (eq 9), on velocities already corrected for any JPF (a JPF corrupts the
-   derived velocity of its joint too).
+   derived velocity of its joint too). Before it, beyond the paper, two tests of single readings: the
+   velocity increment test (:mod:`.increment`: a reading the encoder filter made agrees with its joint's
+   last angle increment) and the standstill test (:mod:`.standstill`: a braked joint reads zero).
 
 m > 2: the suspect arm is the one that disagrees with every other arm (eq 6). m = 2: both arms are
 suspects and each is tested against the other arm's estimate (the paper's m = 2 variant); the joint with
@@ -41,6 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydrake.common.containers import namedview
 
+from coopft_drake.fdi.increment import increment_exceedances, increment_residual
 from coopft_drake.fdi.kinematic_fit import (  # noqa: F401 (ISOLATION_*: the FDI's public API)
     ISOLATION_MARGIN,
     ISOLATION_SETTLED,
@@ -63,12 +66,12 @@ from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise
     reading_noise,
 )
 from coopft_drake.fdi.standstill import standstill_exceedances
+from coopft_drake.fdi.substitution import mean_pose, substitute_positions, substitute_velocities, substitutions
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_load_twist,
     chain_kinematics,
     load_pose_from_arm,
-    mean_load_pose,
     pose_difference,
 )
 
@@ -86,6 +89,7 @@ class KinematicFdiConfig:
         velocity_lag, period, velocity_lag_acceleration: [periods] the share of the acceleration that widens the
             noise-based velocity test, T [s] (KinematicFDI sets it; 0: off) and the acceleration [rad/s^2]
             below which nothing widens (:func:`.kinematic_statistics.lagged_velocity_sigma`).
+        increment_threshold: [rad] the bound of the velocity increment test (:mod:`.increment`; 0: off).
     """
 
     sigma_q: float
@@ -99,14 +103,11 @@ class KinematicFdiConfig:
     velocity_lag: float = 0.0
     period: float = 0.0
     velocity_lag_acceleration: float = 0.0
+    increment_threshold: float = 0.0
 
 
 def _arm_pose(theta_f, geometry, f):
     return load_pose_from_arm(theta_f, geometry.bases[f], geometry.grasps[f], geometry.link_lengths)
-
-
-def _mean_pose(poses: np.ndarray) -> np.ndarray:
-    return np.array(mean_load_pose(np.asarray(poses).tolist()))
 
 
 SensorAlarm = namedview("SensorAlarm", ["position_samples", "velocity_samples"])
@@ -129,21 +130,8 @@ class FdiStep:
     counts: np.ndarray
     still_counts: np.ndarray | None = None
     """Per joint, held ticks in a row its velocity reading failed the standstill test (None: not run)."""
-
-
-def _substitutions(declared: np.ndarray, m: int):
-    """arm -> replaced joint for arms with one declared joint; arms with more are unusable; the rest are
-    the healthy references."""
-    subs, unusable = {}, set()
-    flags = np.asarray(declared).tolist()
-    for a in range(m):
-        js = [k for k in range(3) if flags[3 * a + k]]
-        if len(js) == 1:
-            subs[a] = int(js[0])
-        elif len(js) > 1:
-            unusable.add(a)
-    healthy = [a for a in range(m) if a not in subs and a not in unusable]
-    return subs, unusable, healthy
+    increment_counts: np.ndarray | None = None
+    """Per joint, ticks in a row its velocity reading failed the increment test (None: not run)."""
 
 
 def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estimate_joint, arm_estimate, fit, evidence, count):
@@ -165,7 +153,7 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
     ``fit(mask)`` the closure fit with the readings of ``mask`` estimated.
     """
     m = est.shape[0]
-    subs, unusable, healthy = _substitutions(declared, m)
+    subs, unusable, healthy = substitutions(declared, m)
     usable = [a for a in range(m) if a not in unusable]
     n = 3 * m
     if len(usable) < 2:
@@ -202,7 +190,7 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
     candidates = []
     for f in suspects:
         refs = [i for i in usable if i != f]
-        reference = _mean_pose(est[refs]) if diff is pose_difference else est[refs].mean(axis=0)
+        reference = mean_pose(est[refs]) if diff is pose_difference else est[refs].mean(axis=0)
         for jj in range(3):
             idx = 3 * f + jj
             if declared[idx]:
@@ -245,6 +233,8 @@ def kinematic_fdi_step(
     held=None,
     still_counts=None,
     recent_theta=None,
+    previous_reading=None,
+    increment_counts=None,
 ) -> FdiStep:
     """One tick of the kinematic FDI (eq 6–9) and of the §5.1 reading substitution.
 
@@ -268,6 +258,12 @@ def kinematic_fdi_step(
             not while a position alarm is open; None = no standstill test.
         recent_theta: (2, 3m) the corrected angles one and two ticks before (``FdiStep.theta``; NaN: not
             known), whose acceleration widens the velocity test (``cfg.velocity_lag``); None = no widening.
+        previous_reading, increment_counts: (3m,) the angle readings of the last tick (NaN: none) and the
+            increment test's counts before this tick (``FdiStep.increment_counts``; None = zeros). With
+            ``previous_reading`` and ``cfg.increment_threshold`` > 0, a joint whose velocity reading fails
+            :func:`~coopft_drake.fdi.increment.increment_exceedances` is declared a JVF (on any arm, at
+            any acceleration, whatever position alarm is open: a JPF corrupts both sides of its bound);
+            None = no increment test.
     """
     g = geometry
     m = g.num_arms
@@ -297,13 +293,20 @@ def kinematic_fdi_step(
         quiet = not still_counts.any() and not (held.any() and (np.abs(thd[held]) > still_threshold).any())
     else:
         quiet = True
+    new_increment, increment_bad = None, []
+    if previous_reading is not None and cfg.increment_threshold > 0.0:
+        prior = np.zeros(n) if increment_counts is None else np.asarray(increment_counts, dtype=float)
+        new_increment, increment_bad = increment_exceedances(
+            increment_residual(th, previous_reading, thd, cfg.period), cfg.increment_threshold, jpf | jvf, prior
+        )
+        quiet = quiet and not new_increment.any()
     if quiet and cfg.gamma_p1 is None and cfg.gamma_v1 is None and not (np.count_nonzero(jpf) or np.count_nonzero(jvf)):
         thl, thdl = th.tolist(), thd.tolist()
         if math.isfinite(sum(thl) + sum(thdl)):  # every reading finite (NaN and inf propagate into the sum)
             stats = fault_free_statistics(thl, thdl, g, cfg)
             if stats is not None:  # no test fires: the general path below would change nothing
                 zeros = np.zeros(n) if still else None
-                return FdiStep(th, thd, [], [], stats[0], stats[1], np.zeros(2 * n), np.zeros(2), zeros)
+                return FdiStep(th, thd, [], [], stats[0], stats[1], np.zeros(2 * n), np.zeros(2), zeros, new_increment)
     evidence = np.zeros(2 * n) if evidence is None else np.asarray(evidence, dtype=float)
     new_jpf = [int(i) for i in np.flatnonzero(~np.isfinite(th) & ~jpf)]
     jpf[new_jpf] = True
@@ -313,7 +316,7 @@ def kinematic_fdi_step(
     # --- positions: substitute declared joints (eq 7 / the fit), then test (eq 6, 8) ---
     several = np.count_nonzero(jpf) > 1
     base = fit_positions(th, jpf, g, cfg.sigma_q, previous_theta) if several else None
-    th = base.values if base is not None else _substitute_positions(th, jpf, g)
+    th = base.values if base is not None else substitute_positions(th, jpf, g)
     ck = chain_kinematics(th, g)
 
     def pos_estimate(f, j, reference):
@@ -339,8 +342,14 @@ def kinematic_fdi_step(
         th = _replace(th, found)
         ck = chain_kinematics(th, g)
 
-    # --- velocities: the standstill test of held joints, then substitute JPF- and JVF-declared joints
-    # and test (eq 9) ---
+    # --- velocities: the increment test, the standstill test of held joints, then substitute JPF- and
+    # JVF-declared joints and test (eq 9) ---
+    increment_bad = [j for j in increment_bad if not jpf[j] and not jvf[j]]
+    if increment_bad:
+        new_jvf.extend(increment_bad)
+        jvf[increment_bad] = True
+        evidence = np.concatenate([evidence[:n], np.zeros(n)])  # a new substitution: the velocity alarm restarts
+        counts = (counts[0], 0)
     new_still = None
     if still:
         excluded = jpf | jvf | ~np.isfinite(thd)
@@ -354,7 +363,7 @@ def kinematic_fdi_step(
     several = np.count_nonzero(declared_v) > 1
     thd = np.where(np.isfinite(thd), thd, 0.0)
     base = fit_velocities(thd, declared_v, ck.D, cfg.sigma_v) if several else None
-    thd = base.values if base is not None else _substitute_velocities(thd, declared_v, ck, g)
+    thd = base.values if base is not None else substitute_velocities(thd, declared_v, ck, g)
     v_arms = np.array([arm_load_twist(ck.D[a], *thd[3 * a : 3 * a + 3]) for a in range(m)])
 
     def vel_estimate(f, j, reference):
@@ -395,33 +404,5 @@ def kinematic_fdi_step(
         evidence=np.concatenate([ev_p, ev_v]),
         counts=np.array([count_p, count_v], dtype=float),
         still_counts=new_still,
+        increment_counts=new_increment,
     )
-
-
-def _substitute_positions(th: np.ndarray, declared: np.ndarray, g: CooperativeGeometry) -> np.ndarray:
-    """§5.1: replace the declared joints' angles by their eq 7 estimates from the healthy arms."""
-    if not declared.any():
-        return th
-    subs, _, healthy = _substitutions(declared, g.num_arms)
-    out = np.where(np.isfinite(th), th, 0.0)
-    if not healthy:
-        return out
-    ck = chain_kinematics(out, g)
-    x_hat = _mean_pose(ck.phi[healthy])
-    for f, j in subs.items():
-        out[3 * f + j] = joint_position_estimate(out[3 * f : 3 * f + 3], j, x_hat, g.bases[f], g.grasps[f])
-    return out
-
-
-def _substitute_velocities(thd: np.ndarray, declared: np.ndarray, ck, g: CooperativeGeometry) -> np.ndarray:
-    """§5.1: replace the declared joints' velocities by their estimates from the healthy arms."""
-    out = np.where(np.isfinite(thd), thd, 0.0)
-    if not declared.any():
-        return out
-    subs, _, healthy = _substitutions(declared, g.num_arms)
-    if not healthy:
-        return out
-    v_hat = np.mean([ck.D[i] @ out[3 * i : 3 * i + 3] for i in healthy], axis=0)
-    for f, j in subs.items():
-        out[3 * f + j] = joint_velocity_estimate(out[3 * f : 3 * f + 3], j, v_hat)
-    return out

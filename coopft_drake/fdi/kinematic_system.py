@@ -10,6 +10,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from coopft_drake.fdi.kinematic import SENSOR_ALARM_SIZE, FdiStep, KinematicFdiConfig, SensorAlarm, kinematic_fdi_step
 from coopft_drake.fdi.standstill import held_joints
 from coopft_drake.kinematics.planar import CooperativeGeometry
+from coopft_drake.sensors.link_status import LINK_STATUS_SIZE, readings_fresh
 
 
 class KinematicFDI(LeafSystem):
@@ -23,6 +24,7 @@ class KinematicFDI(LeafSystem):
         - joint_velocity_estimated
         - actuator_faults (optional)
         - joint_brake_commanded (optional)
+        - link_status (only with ``link_input=True``)
         output_ports:
         - joint_position_corrected
         - joint_velocity_corrected
@@ -43,10 +45,14 @@ class KinematicFDI(LeafSystem):
     ``actuator_faulty``). The optional ``joint_brake_commanded`` (the supervisor's own command) gives the
     held joints of the standstill test (:mod:`~coopft_drake.fdi.standstill`), which tests every held
     joint, on such an arm too (a braked joint does not swing): per joint, the ticks in a row its brake
-    has been commanded and the test's count are discrete state.
+    has been commanded and the test's count are discrete state. With ``cfg.increment_threshold`` > 0 the
+    velocity increment test (:mod:`~coopft_drake.fdi.increment`) compares each velocity reading with its
+    joint's last angle increment: the last tick's readings and the test's counts are discrete state. The
+    ``link_status`` (``link_input=True``: hardware runs, the station's :mod:`~coopft_drake.sensors.link_status`)
+    tells a new status from the last one held: the test then compares new statuses of consecutive ticks only.
     """
 
-    def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float):
+    def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float, link_input: bool = False):
         super().__init__()
         self._g, self._cfg = geometry, replace(cfg, period=float(period))
         n = 3 * geometry.num_arms
@@ -55,12 +61,16 @@ class KinematicFDI(LeafSystem):
         self._v = self.DeclareVectorInputPort("joint_velocity_estimated", n)
         self._act = self.DeclareVectorInputPort("actuator_faults", 2 * n)
         self._brake = self.DeclareVectorInputPort("joint_brake_commanded", n)
+        self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         self._decl = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         self._evidence = self.DeclareDiscreteState(2 * n + 2)  # [JPF evidence, JVF evidence, counts]
         self._still = self.DeclareDiscreteState(2 * n)  # [ticks braked in a row, standstill test counts]
         # corrected angles one and two ticks before: where a fit of declared JPFs starts, and the
         # acceleration that widens the velocity test
         self._recent = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
+        # the velocity increment test (cfg.increment_threshold > 0): the last tick's angle readings and the
+        # test's counts
+        self._increment = self.DeclareDiscreteState(BasicVector(np.concatenate([np.full(n, np.nan), np.zeros(n)])))
         self._step = self.DeclareCacheEntry(
             "kinematic FDI step",
             ValueProducer(allocate=AbstractValue.Make(_empty_step(n)).Clone, calc=self._calc_step),
@@ -97,8 +107,21 @@ class KinematicFDI(LeafSystem):
                 recent[0] if np.isfinite(decl[: self._n]).any() else None,  # the fit starts there once a JPF is in
                 *self._standstill(context),
                 recent,
+                *self._increment_inputs(context),
             )
         )
+
+    def _increment_inputs(self, context) -> tuple:
+        """(previous readings, increment test counts) for kinematic_fdi_step; (None, None) with the test off."""
+        if self._cfg.increment_threshold <= 0.0:
+            return None, None
+        x = context.get_discrete_state(self._increment).value()
+        previous = x[: self._n] if self._fresh(context) else np.full(self._n, np.nan)
+        return previous, x[self._n :]
+
+    def _fresh(self, context) -> bool:
+        """This tick's readings are new (always without a link_status input)."""
+        return self._link is None or readings_fresh(self._link.Eval(context))
 
     def _brake_ticks(self, context) -> np.ndarray:
         """Per joint, ticks in a row the brake is commanded, this tick included (the brake input connected)."""
@@ -133,6 +156,10 @@ class KinematicFDI(LeafSystem):
             still = np.concatenate([self._brake_ticks(context), counts])
             if still.any() or context.get_discrete_state(self._still).value().any():
                 discrete_state.get_mutable_vector(self._still).SetFromVector(still)
+        if self._cfg.increment_threshold > 0.0:
+            counts = np.zeros(self._n) if step.increment_counts is None else step.increment_counts
+            reading = self._q.Eval(context) if self._fresh(context) else np.full(self._n, np.nan)  # (a held one: none)
+            discrete_state.get_mutable_vector(self._increment).SetFromVector(np.concatenate([reading, counts]))
         recent = context.get_discrete_state(self._recent).value()
         discrete_state.get_mutable_vector(self._recent).SetFromVector(np.concatenate([step.theta, recent[: self._n]]))
         decl = context.get_discrete_state(self._decl).value().copy()

@@ -25,7 +25,7 @@ paired controller, in order; anything else is refused (see COMMAND_REFUSALS and 
 import math
 from dataclasses import dataclass
 
-from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus  # noqa: F401 (re-exported: the record lives with its reader)
+from coopft_drake.sensors.link_status import LINK_STATUS_SIZE, LinkStatus  # noqa: F401 (re-exported: the record lives below its readers)
 
 LINK_OK, LINK_MISSING, LINK_LATE, LINK_OUT_OF_ORDER, LINK_NONFINITE, LINK_MALFORMED, LINK_FOREIGN = range(7)
 LINK_FAULT_NAMES = {

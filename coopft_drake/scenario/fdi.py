@@ -145,6 +145,16 @@ class FdiConfig:
     chain through the controller (2-4 rad/s^2 measured); below this the test keeps its full sensitivity
     to it (paper: 0, unused)."""
 
+    velocity_increment: float = 1.1
+    """Beyond the paper: 0 (off) or >= 1, the velocity increment test's bound in units of the encoder
+    filter's uncertainty band d (``sensors``: half a count plus 3 position_noise_std). The board derives
+    each velocity reading v_k from its joint's encoder samples y by the end-fit adaptive filter, whose line
+    passes within d of y_{k-1}: |y_k - y_{k-1} - T v_k| <= d for every reading it made, at any acceleration.
+    A reading beyond velocity_increment x d in 2 ticks in a row is a JVF of that joint
+    (coopft_drake.fdi.increment). 1.1 leaves a margin for rounding; below 1 it would declare readings the
+    filter made. 0 for velocity sensors of their own (tachometers), which this bound does not hold for
+    (paper: 0)."""
+
     gamma_p1: typing.Optional[float] = None
     """The paper's Euclidean JPF detection threshold (eq 6), > 0; null = the method's (default: the
     noise-based test, k_detect; paper: 0.05)."""
@@ -185,6 +195,10 @@ class FdiConfig:
                 finite(join(path, name), getattr(self, name), positive=True)
         finite(join(path, "velocity_lag"), self.velocity_lag, nonnegative=True)
         finite(join(path, "velocity_lag_acceleration"), self.velocity_lag_acceleration, nonnegative=True)
+        finite(join(path, "velocity_increment"), self.velocity_increment, nonnegative=True)
+        if 0.0 < self.velocity_increment < 1.0:
+            problem = f"{self.velocity_increment} is below 1"
+            raise ScenarioError(join(path, "velocity_increment"), problem, "0 (off) or a number >= 1")
         for name in ("zeta_threshold", "k_detect", "k_isolate", "gamma_p1", "gamma_p2", "gamma_v1", "gamma_v2"):
             value = getattr(self, name)
             if value is not None:
@@ -203,6 +217,7 @@ FDI_METHOD_PRESETS = {
         "sensor_check": 0,
         "velocity_lag": 0.0,
         "velocity_lag_acceleration": 0.0,
+        "velocity_increment": 0.0,
         "confident_margin": None,
         "confident_margin_after_fault": None,
         "consecutive": 4,

@@ -36,6 +36,7 @@ from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import add_cooperative_plant, arm_inertias, load_inertia, start_configuration
 from coopft_drake.plant.station import encoder_resolution
 from coopft_drake.scenario import Scenario, joint_fault_limit, resolve_fdi
+from coopft_drake.sensors.velocity_filter import default_band
 from coopft_drake.supervisor import Supervisor
 
 
@@ -161,6 +162,12 @@ def sensor_check(scenario: Scenario) -> int:
     return f.sensor_check if f.gamma_v1 is None and f.gamma_v2 is None else 0
 
 
+def encoder_band(scenario: Scenario) -> float:
+    """[rad] the uncertainty band d of the board's velocity filter (the station's, from ``sensors``)."""
+    se = scenario.sensors
+    return default_band(encoder_resolution(se.encoder_counts_per_rev), se.position_noise_std)
+
+
 def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
     """The kinematic FDI with its noise model from :func:`kinematic_noise` (``model``: as there)."""
     sigma_q, sigma_v, _ = kinematic_noise(scenario, model)
@@ -176,8 +183,9 @@ def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
         f.gamma_v2,
         velocity_lag=f.velocity_lag,
         velocity_lag_acceleration=f.velocity_lag_acceleration,
+        increment_threshold=f.velocity_increment * encoder_band(scenario),
     )
-    return KinematicFDI(cp.geometry, cfg, scenario.control.period)
+    return KinematicFDI(cp.geometry, cfg, scenario.control.period, link_input=scenario.hardware)
 
 
 def nominal_plan(scenario: Scenario) -> LoadPlan:
@@ -287,6 +295,8 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))
         if scenario.hardware:
             builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))
+            # a held status is no new reading: the velocity increment test skips it
+            builder.Connect(station.GetOutputPort("link_status"), fdi.GetInputPort("link_status"))
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))
         # the kinematic FDI's standstill test: a joint held by its brake must read zero velocity
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), fdi.GetInputPort("joint_brake_commanded"))

@@ -13,7 +13,7 @@ from coopft_drake.fdi.kinematic import SENSOR_ALARM_SIZE, SensorAlarm
 from coopft_drake.fdi.neural_decision import FAULT_ALARM_SIZE, FaultAlarm
 from coopft_drake.fdi.standstill import STANDSTILL_CONSECUTIVE, STANDSTILL_SETTLE_TICKS
 from coopft_drake.kinematics.planar import CooperativeGeometry
-from coopft_drake.supervisor.link_status import LINK_STATUS_SIZE, LinkStatus
+from coopft_drake.sensors.link_status import LINK_STATUS_SIZE, LinkStatus
 from coopft_drake.supervisor.logic import (
     BRAKE_HOLD,  # noqa: F401 (tests/test_control.py reads it here)
     SupervisorInputs,
@@ -82,7 +82,7 @@ class Supervisor(LeafSystem):
     :func:`~coopft_drake.supervisor.checks.choose_strategy`; ``none``: never switch.
 
     With ``link_input=True`` (hardware runs, coopft_drake/hardware) a link fault on ``link_status``
-    (``LinkStatus.code`` > 0, see :mod:`coopft_drake.supervisor.link_status`) is a safe stop (every brake
+    (``LinkStatus.code`` > 0, see :mod:`coopft_drake.sensors.link_status`) is a safe stop (every brake
     on for good, StopReason.LINK_FAULT) at the tick it is reported, whatever the phase; the hardware run
     loop (coopft_drake/hardware/run.py) then logs why and ends the run.
 
