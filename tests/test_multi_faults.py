@@ -259,6 +259,7 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
     jvf_rows = FM.fault_motion(out, "JVF", 1, rank=0, window=3.0) + FM.fault_motion(out, "JVF", 1, rank=1, window=3.0)
     assert len(jvf_rows) == len(frozen) > 0  # frozen readings only: the other modes' error is their magnitude
     assert all(0.0 <= m < 10.0 for _, _, m in jvf_rows)
+    assert [r[1:] for r in FM.fault_motion_by_run(out, "LJF", 1, rank=1, window=3.0)] == rows
     with pytest.raises(SystemExit) as e:
         FM.main([str(out), "LJF", "--sets", "one"])
     assert e.value.code == 2

@@ -10,7 +10,8 @@ its value at the onset over the window: the largest error the frozen reading mak
 stays, with the run's detectors and supervisor (its reconfiguration is part of the motion), and
 detection and isolation are counted per rank (:func:`coopft_drake.evaluation.multi_counting.rank_outcome`).
 Run: ``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR KIND [--sets 1,2,3] [--rank second]
-[--window S]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF).
+[--window S] [--list]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF; ``--list``: one line
+per run too).
 """
 
 import argparse
@@ -36,6 +37,11 @@ UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s"}
 def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW) -> list:
     """[(detected, isolated, motion)] for the runs of set ``set_id`` of a campaign whose fault of rank
     ``rank`` (0: the first or only one) is of ``kind`` (JVF: mode frozen only; the motion in rad/s)."""
+    return [row[1:] for row in fault_motion_by_run(campaign_dir, kind, set_id, rank, window)]
+
+
+def fault_motion_by_run(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW) -> list:
+    """:func:`fault_motion` with each row's run number first: [(run, detected, isolated, motion)]."""
     from coopft_drake.evaluation.multi_counting import rank_outcome
     from coopft_drake.simulation.run import simulate
 
@@ -66,9 +72,9 @@ def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window
         sel = (t >= onset) & (t <= onset + window)
         if kind == "JVF":
             v = log["v_true"][:, idx]
-            rows.append((*outcome, float(np.max(np.abs(v[sel] - v[np.argmax(t >= onset)])))))
+            rows.append((job.run, *outcome, float(np.max(np.abs(v[sel] - v[np.argmax(t >= onset)])))))
         else:
-            rows.append((*outcome, float(np.ptp(log["q_true"][sel, idx]))))
+            rows.append((job.run, *outcome, float(np.ptp(log["q_true"][sel, idx]))))
     return rows
 
 
@@ -84,6 +90,7 @@ def main(argv=None):
     ap.add_argument("--sets", default="1", help="comma-separated set numbers (default 1)")
     ap.add_argument("--rank", choices=("first", "second"), default="first", help="the fault's rank (protocol multi)")
     ap.add_argument("--window", type=float, default=WINDOW, help=f"[s] after the onset (default {WINDOW:g})")
+    ap.add_argument("--list", action="store_true", help="also one line per run: set, run, detected, isolated, motion")
     args = ap.parse_args(argv)
     try:
         sets = [int(x) for x in args.sets.split(",")]
@@ -92,10 +99,13 @@ def main(argv=None):
     if not args.window > 0.0:
         ap.error(f"--window {args.window}: a positive number of seconds")
     rank = ("first", "second").index(args.rank)
-    rows = [r for s in sets for r in fault_motion(args.campaign_dir, args.kind, s, rank, args.window)]
-    rows = np.array(rows, dtype=float).reshape(-1, 3)
+    by_run = [(s, *r) for s in sets for r in fault_motion_by_run(args.campaign_dir, args.kind, s, rank, args.window)]
+    rows = np.array([r[2:] for r in by_run], dtype=float).reshape(-1, 3)
     print(f"{args.kind} ({args.rank} fault): {len(rows)} runs of sets {args.sets}")
     bins, unit = (VELOCITY_BINS if args.kind == "JVF" else BINS), UNITS[args.kind]
+    if args.list:
+        for set_id, run, detected, isolated, motion in by_run:
+            print(f"  set {set_id} run {run}: detected {int(detected)}, isolated {int(isolated)}, motion {motion:.4g} {unit}")
     for lo, hi in zip(bins[:-1], bins[1:], strict=True):
         m = (rows[:, 2] >= lo) & (rows[:, 2] < hi)
         if m.any():
