@@ -28,9 +28,10 @@ WINDOW = 1.0
 """[s] after the onset over which the joint's fault-free motion is measured."""
 BINS = (0.0, 0.005, 0.02, 0.05, float("inf"))
 """[rad] bin edges of that motion."""
-VELOCITY_BINS = (0.0, 0.03, 0.1, 0.3, float("inf"))
-"""[rad/s] bin edges of a frozen JVF's largest error (0.03: about k_detect sigma_v of the shipped
-calibration)."""
+VELOCITY_BINS = (0.0, 0.01, 0.03, 0.1, 0.3, float("inf"))
+"""[rad/s] bin edges of a frozen JVF's largest error (0.01: about the velocity increment test's bound,
+fdi.velocity_increment d / T; 0.03: about k_detect sigma_v of the shipped calibration, the closure
+tests')."""
 UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s"}
 
 
