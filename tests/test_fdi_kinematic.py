@@ -132,6 +132,8 @@ def test_fdi_system_corrects_in_the_tick_it_declares():
     fdi.GetInputPort("joint_velocity_estimated").FixValue(ctx, np.zeros(6))
     np.testing.assert_allclose(fdi.GetOutputPort("joint_position_corrected").Eval(ctx), q, atol=1e-9)
     assert np.all(np.isnan(fdi.GetOutputPort("sensor_faults").Eval(ctx)))  # not latched before the tick
+    now = fdi.GetOutputPort("sensor_faults_now").Eval(ctx)  # but in the tick's own declarations
+    assert now[3] == 0.0 and np.isnan(np.delete(now, 3)).all()
     sim = Simulator(fdi, ctx)
     sim.AdvanceTo(0.01)
     decl = fdi.GetOutputPort("sensor_faults").Eval(ctx)
@@ -483,3 +485,18 @@ def test_fdi_system_sensor_alarm_counts_the_samples_of_an_unisolated_alarm():
     found = STANDSTILL_SETTLE_TICKS + STANDSTILL_CONSECUTIVE - 1  # the tick the standstill test declares it
     held = samples(qd, np.ones(6))
     assert held[:found] == list(range(1, found + 1)) and held[found:] == [0] * (10 - found)
+
+
+def test_the_neural_fdi_declares_nothing_in_the_tick_a_reading_it_uses_is_declared_faulty():
+    """Sensor campaign run 50 (a JPF bias of -0.056 rad at arm 1 joint 2): the neural FDI's votes from
+    the samples before the JPF's declaration would have completed an FSJF of that joint in the very tick
+    the kinematic FDI declares the JPF; it reads sensor_faults_now, so it holds in that tick (§4: sensor
+    faults first) and only the JPF is declared."""
+    import json
+
+    from coopft_drake.evaluation.sensor_campaign import run_spec
+    from coopft_drake.scenario.loading import load_scenario
+
+    s = load_scenario(overrides=[json.dumps(run_spec(50, True, 1000))])
+    detections = simulate(s, progress=False).summary["detections"]
+    assert [(d["kind"], d["arm"], d["joint"]) for d in detections] == [("JPF", 1, 2)]

@@ -29,12 +29,15 @@ class KinematicFDI(LeafSystem):
         - joint_position_corrected
         - joint_velocity_corrected
         - sensor_faults
+        - sensor_faults_now
         - sensor_alarm
 
     Each tick (``period``) the tests run on the current readings; the corrected outputs already replace
     the joints declared in that very tick, so the controller reading them in the same tick uses the
     estimates at once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last
-    n) was declared, NaN while none. The declarations are latched in discrete state, and so are the
+    n) was declared, NaN while none; ``sensor_faults_now`` is the same with this tick's new declarations in
+    (from the tick's inputs, as the corrected outputs: what the neural FDI reads, so that it holds in the
+    tick a reading it uses is declared faulty, §4's order). The declarations are latched in discrete state, and so are the
     corrected angles of the last two ticks: once a JPF is declared, the next tick's fit of two or more
     declared joints starts at the last ones (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`), and
     their second difference widens the velocity test while the chain accelerates
@@ -80,6 +83,9 @@ class KinematicFDI(LeafSystem):
         self.DeclareVectorOutputPort("joint_position_corrected", n, self._out_q, prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort("joint_velocity_corrected", n, self._out_v, prerequisites_of_calc=deps)
         self.DeclareStateOutputPort("sensor_faults", self._decl)
+        self.DeclareVectorOutputPort(
+            "sensor_faults_now", 2 * n, self._out_declared, prerequisites_of_calc=deps | {self.xd_ticket()}
+        )
         self.DeclareVectorOutputPort(
             "sensor_alarm", SENSOR_ALARM_SIZE, self._out_alarm, prerequisites_of_calc={self.xd_ticket()}
         )
@@ -139,6 +145,15 @@ class KinematicFDI(LeafSystem):
 
     def _out_v(self, context, output):
         output.SetFromVector(self._step.Eval(context).theta_dot)
+
+    def _out_declared(self, context, output):
+        step = self._step.Eval(context)
+        decl = context.get_discrete_state(self._decl).value().copy()
+        t = context.get_time()
+        decl[step.new_jpf] = np.where(np.isfinite(decl[step.new_jpf]), decl[step.new_jpf], t)
+        jvf = self._n + np.asarray(step.new_jvf, dtype=int)
+        decl[jvf] = np.where(np.isfinite(decl[jvf]), decl[jvf], t)
+        output.SetFromVector(decl)
 
     def _out_alarm(self, context, output):
         counts = context.get_discrete_state(self._evidence).value()[-2:]

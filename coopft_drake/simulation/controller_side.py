@@ -267,7 +267,8 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), neural.GetInputPort("wrist_wrench"))
         builder.Connect(controller.GetOutputPort("joint_torque_commanded"), neural.GetInputPort("joint_torque_commanded"))
         builder.Connect(neural.GetOutputPort("joint_faults_in_force"), fdi.GetInputPort("actuator_faults"))
-        builder.Connect(fdi.GetOutputPort("sensor_faults"), neural.GetInputPort("sensor_faults"))
+        # this tick's declarations too: the neural FDI holds in the tick a reading it uses is declared faulty
+        builder.Connect(fdi.GetOutputPort("sensor_faults_now"), neural.GetInputPort("sensor_faults"))
     known = None
     if neural is None and scenario.fdi.known_joint_faults:
         known = builder.AddNamedSystem("known_joint_faults", ConstantVectorSource(known_joint_faults(scenario)))
