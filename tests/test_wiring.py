@@ -1,5 +1,6 @@
 """Structural checks of the diagram: names, and what the controller side may read."""
 
+import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
@@ -125,3 +126,20 @@ def test_controller_side_reads_only_the_station_measurements_in_every_variant(va
     else:
         assert outs == [*STATION_OUTPUTS, *TRUTH_PORTS]
         assert "plant_state" in built.loggers
+
+
+@pytest.mark.parametrize("overrides", [["reconfiguration: none"], ["fdi: {detector: none}"]])
+def test_an_unsupervised_hardware_controller_side_wires_the_link_to_the_kinematic_fdi(overrides):
+    """Without a supervisor the kinematic FDI still runs on hardware, and still reads ``link_status`` (its
+    velocity increment test skips held statuses; the port is required there); a tick runs."""
+    from pydrake.systems.analysis import Simulator
+
+    scenario = load_scenario(overrides=[DEFAULT_SCENARIO_YAML, *VARIANTS["hardware"], *overrides])
+    built = build_diagram(scenario)
+    assert not built.diagram.HasSubsystemNamed("supervisor")
+    assert ("station", "link_status", "kinematic_fdi", "link_status") in _connections(built.diagram)
+    fdi = built.diagram.GetSubsystemByName("kinematic_fdi")
+    ctx = built.diagram.CreateDefaultContext()
+    Simulator(built.diagram, ctx).AdvanceTo(0.0)
+    # the FDI's step reads link_status (an unconnected required port would raise here)
+    assert np.isfinite(fdi.GetOutputPort("joint_position_corrected").Eval(fdi.GetMyContextFromRoot(ctx))).all()

@@ -234,7 +234,8 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
     ``cooperative``: the CooperativePlant the controller side's models come from (geometry, start pose,
     joint limits, the nominal arm inertias); None = one built from ``scenario.plant`` (what a station of
     another make, e.g. a real robot behind LCM, needs). The station's ``link_status`` output, when it has
-    one and ``scenario.hardware`` is set, goes to the supervisor (a link fault is a safe stop).
+    one and ``scenario.hardware`` is set, goes to the supervisor (a link fault is a safe stop) and to the
+    kinematic FDI (a held status is not compared with the last one).
     """
     cp = cooperative if cooperative is not None else add_cooperative_plant(DiagramBuilder(), scenario.plant)
     c = scenario.control
@@ -247,6 +248,8 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
     fdi = builder.AddNamedSystem("kinematic_fdi", make_kinematic_fdi(scenario, cp, model))
     builder.Connect(station.GetOutputPort("joint_position_measured"), fdi.GetInputPort("joint_position_measured"))
     builder.Connect(station.GetOutputPort("joint_velocity_estimated"), fdi.GetInputPort("joint_velocity_estimated"))
+    if scenario.hardware:  # a held status is no new reading: the velocity increment test skips it
+        builder.Connect(station.GetOutputPort("link_status"), fdi.GetInputPort("link_status"))
     if c.controller == "hybrid":
         controller = builder.AddNamedSystem("controller", make_hybrid_controller(scenario, cp))
         builder.Connect(trajectory.GetOutputPort("load_desired"), controller.GetInputPort("load_desired"))
@@ -296,8 +299,6 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         builder.Connect(station.GetOutputPort("wrist_wrench_measured"), sup.GetInputPort("wrist_wrench"))
         if scenario.hardware:
             builder.Connect(station.GetOutputPort("link_status"), sup.GetInputPort("link_status"))
-            # a held status is no new reading: the velocity increment test skips it
-            builder.Connect(station.GetOutputPort("link_status"), fdi.GetInputPort("link_status"))
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), station.GetInputPort("joint_brake_commanded"))
         # the kinematic FDI's standstill test: a joint held by its brake must read zero velocity
         builder.Connect(sup.GetOutputPort("joint_brake_commanded"), fdi.GetInputPort("joint_brake_commanded"))
