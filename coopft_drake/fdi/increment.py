@@ -42,6 +42,6 @@ def increment_exceedances(residual, threshold: float, excluded, counts) -> tuple
     A joint within the bound, excluded, or whose residual is not finite restarts its count; a count
     reaching INCREMENT_CONSECUTIVE declares the joint."""
     r = np.asarray(residual, dtype=float)
-    over = ~np.asarray(excluded, dtype=bool) & np.isfinite(r) & (np.abs(np.where(np.isfinite(r), r, 0.0)) > threshold)
+    over = ~np.asarray(excluded, dtype=bool) & (np.abs(r) > threshold)  # (NaN compares False)
     new_counts = np.where(over, np.asarray(counts, dtype=float) + 1.0, 0.0)
     return new_counts, [int(j) for j in np.flatnonzero(new_counts >= INCREMENT_CONSECUTIVE)]

@@ -147,13 +147,14 @@ class KinematicFDI(LeafSystem):
         output.SetFromVector(self._step.Eval(context).theta_dot)
 
     def _out_declared(self, context, output):
-        step = self._step.Eval(context)
+        output.SetFromVector(self._declared_now(context, self._step.Eval(context)))
+
+    def _declared_now(self, context, step: FdiStep) -> np.ndarray:
+        """The declaration record with ``step``'s new declarations at this tick's time."""
         decl = context.get_discrete_state(self._decl).value().copy()
-        t = context.get_time()
-        decl[step.new_jpf] = np.where(np.isfinite(decl[step.new_jpf]), decl[step.new_jpf], t)
-        jvf = self._n + np.asarray(step.new_jvf, dtype=int)
-        decl[jvf] = np.where(np.isfinite(decl[jvf]), decl[jvf], t)
-        output.SetFromVector(decl)
+        decl[step.new_jpf] = context.get_time()
+        decl[self._n + np.asarray(step.new_jvf, dtype=int)] = context.get_time()
+        return decl
 
     def _out_alarm(self, context, output):
         counts = context.get_discrete_state(self._evidence).value()[-2:]
@@ -177,13 +178,8 @@ class KinematicFDI(LeafSystem):
             discrete_state.get_mutable_vector(self._increment).SetFromVector(np.concatenate([reading, counts]))
         recent = context.get_discrete_state(self._recent).value()
         discrete_state.get_mutable_vector(self._recent).SetFromVector(np.concatenate([step.theta, recent[: self._n]]))
-        decl = context.get_discrete_state(self._decl).value().copy()
-        if not step.new_jpf and not step.new_jvf:
-            return
-        t = context.get_time()
-        decl[step.new_jpf] = t
-        decl[self._n + np.asarray(step.new_jvf, dtype=int)] = t
-        discrete_state.get_mutable_vector(self._decl).SetFromVector(decl)
+        if step.new_jpf or step.new_jvf:
+            discrete_state.get_mutable_vector(self._decl).SetFromVector(self._declared_now(context, step))
 
 
 def _empty_step(n: int) -> FdiStep:

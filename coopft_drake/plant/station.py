@@ -103,6 +103,12 @@ def encoder_resolution(counts_per_rev: int) -> float:
     return 2.0 * np.pi / counts_per_rev
 
 
+def velocity_filter_band(sensors) -> float:
+    """[rad] the uncertainty band d of the board's velocity filter for ``sensors`` (a scenario's
+    ``sensors``): half an encoder count plus 3 sigma of the position noise."""
+    return default_band(encoder_resolution(sensors.encoder_counts_per_rev), sensors.position_noise_std)
+
+
 def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, meshcat=None) -> Station:
     """Builds the simulated station diagram (named ``station``) from the scenario.
 
@@ -163,7 +169,7 @@ def make_station(scenario: Scenario, builder: DiagramBuilder | None = None, mesh
 
     velocity = builder.AddNamedSystem(
         "velocity_filter",
-        AdaptiveVelocityFilter(n, period, default_band(res, se.position_noise_std), se.velocity_filter_window),
+        AdaptiveVelocityFilter(n, period, velocity_filter_band(se), se.velocity_filter_window),
     )
     builder.Connect(position_faults.GetOutputPort("reading_out"), velocity.GetInputPort("position_measured"))
     velocity_faults = builder.AddNamedSystem(

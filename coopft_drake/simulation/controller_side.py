@@ -34,9 +34,8 @@ from coopft_drake.fdi.neural import (
 from coopft_drake.kinematics.arm_dynamics import load_space_inertia
 from coopft_drake.kinematics.planar import load_mass_matrix
 from coopft_drake.plant.cooperative import add_cooperative_plant, arm_inertias, load_inertia, start_configuration
-from coopft_drake.plant.station import encoder_resolution
+from coopft_drake.plant.station import encoder_resolution, velocity_filter_band
 from coopft_drake.scenario import Scenario, joint_fault_limit, resolve_fdi
-from coopft_drake.sensors.velocity_filter import default_band
 from coopft_drake.supervisor import Supervisor
 
 
@@ -162,12 +161,6 @@ def sensor_check(scenario: Scenario) -> int:
     return f.sensor_check if f.gamma_v1 is None and f.gamma_v2 is None else 0
 
 
-def encoder_band(scenario: Scenario) -> float:
-    """[rad] the uncertainty band d of the board's velocity filter (the station's, from ``sensors``)."""
-    se = scenario.sensors
-    return default_band(encoder_resolution(se.encoder_counts_per_rev), se.position_noise_std)
-
-
 def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
     """The kinematic FDI with its noise model from :func:`kinematic_noise` (``model``: as there)."""
     sigma_q, sigma_v, _ = kinematic_noise(scenario, model)
@@ -183,7 +176,7 @@ def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
         f.gamma_v2,
         velocity_lag=f.velocity_lag,
         velocity_lag_acceleration=f.velocity_lag_acceleration,
-        increment_threshold=f.velocity_increment * encoder_band(scenario),
+        increment_threshold=f.velocity_increment * velocity_filter_band(scenario.sensors),
     )
     return KinematicFDI(cp.geometry, cfg, scenario.control.period, link_input=scenario.hardware)
 
