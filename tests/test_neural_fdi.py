@@ -214,19 +214,19 @@ def test_the_first_fault_still_needs_d_wins_with_consecutive_after_fault():
 
 
 def test_joint_criterion_judges_the_kind_on_the_last_d_samples():
-    """A zeta buffer longer than d (a detector whose d grows after a fault): the kind comes from the last
+    """A run buffer longer than d (a detector whose d grows after a fault): the kind comes from the last
     d samples only. Over the six samples [moving, moving, at rest x 4] with d = 6, zeta holds in 4 of 6:
     LJF (the whole 8-sample buffer, padded with zeros at the run's start, would say 4 of 8: FSJF)."""
     from coopft_drake.fdi.neural import joint_criterion
 
     faults = np.full(12, np.nan)
-    last, count, zrun, f = -1, 0, np.zeros(8), None
+    last, count, zrun, f = -1, 0, np.zeros((2, 8)), None
     for i, z in enumerate([0, 0, 1, 1, 1, 1]):
         last, count, zrun, f = joint_criterion(4, np.full(6, float(z)), last, count, zrun, faults, 6, 0.05 * i)
-    assert len(zrun) == 8 and f is not None
+    assert zrun.shape == (2, 8) and f is not None
     assert f[6 + 4] == pytest.approx(0.25) and np.isnan(f[4])
     with pytest.raises(ValueError, match="cannot judge d = 9"):
-        joint_criterion(4, np.zeros(6), -1, 0, np.zeros(8), faults, 9, 0.0)
+        joint_criterion(4, np.zeros(6), -1, 0, np.zeros((2, 8)), faults, 9, 0.0)
 
 
 def test_joint_criterion_survives_kind_flicker():
@@ -234,7 +234,7 @@ def test_joint_criterion_survives_kind_flicker():
     from coopft_drake.fdi.neural import fault_criterion, joint_criterion
 
     faults = np.full(12, np.nan)
-    last, count, zrun, declared_at = -1, 0, np.zeros(4), None
+    last, count, zrun, declared_at = -1, 0, np.zeros((2, 4)), None
     c_last, c_count, c_declared = -1, 0, None
     for i, k in enumerate([5, 11, 5, 11, 5, 11]):
         last, count, zrun, f = joint_criterion(k, np.zeros(6), last, count, zrun, faults, 4, 0.05 * i)
@@ -244,7 +244,7 @@ def test_joint_criterion_survives_kind_flicker():
         c_last = k
         c_declared = c_declared or g
     assert declared_at == (5, pytest.approx(0.15)) and c_declared is None  # moving joint: FSJF at the 4th sample
-    last, count, zrun, f = joint_criterion(12, np.zeros(6), 5, 3, np.zeros(4), faults, 4, 1.0)
+    last, count, zrun, f = joint_criterion(12, np.zeros(6), 5, 3, np.zeros((2, 4)), faults, 4, 1.0)
     assert (last, count, f) == (-1, 0, None)  # normal won: the run restarts
 
 
@@ -388,7 +388,7 @@ def test_a_second_fault_needs_max_joint_faults_and_another_arm():
     faults = np.full(12, np.nan)
     faults[0] = 1.0  # FSJF arm 1 joint 1 declared
     for max_faults, k, expect in ((1, 4, False), (2, 4, True), (2, 1, False)):
-        last, count, zrun, declared = -1, 0, np.zeros(4), None
+        last, count, zrun, declared = -1, 0, np.zeros((2, 4)), None
         for i in range(4):
             last, count, zrun, f = joint_criterion(k, np.zeros(6), last, count, zrun, faults, 4, 2.0 + 0.05 * i, max_faults)
             declared = declared if f is None else f
@@ -468,3 +468,38 @@ def test_after_a_fault_only_a_clear_vote_is_declared(margin, declared_at):
     Simulator(fdi, ctx).AdvanceTo(0.41)
     got = fdi.GetOutputPort("joint_faults").Eval(ctx)[4]
     assert np.isnan(got) if declared_at is None else got == pytest.approx(declared_at)
+
+
+def test_the_kind_by_the_angle_readings_when_zeta_lags():
+    """With lock_span the kind comes from the joint's angle readings over the run: a lock whose velocity
+    readings still lag (zeta 0, 0, 1: FSJF by zeta) but whose readings stay within the span is an LJF; a
+    free joint leaving rest (zeta 1, 1, 1: LJF by zeta) whose readings move is an FSJF. Without lock_span
+    zeta decides (the paper-era rule)."""
+    from coopft_drake.fdi.neural import joint_criterion, run_at_rest
+
+    band = 0.35e-3
+    locked = (np.array([0, 0, 1.0]), -0.8976 + np.array([0.0, -0.29e-3, -0.29e-3]))  # set 1 run 56, validation
+    leaving = (np.array([1.0, 1, 1]), 0.5 + np.array([0.0, 0.4e-3, 1.2e-3]))
+    for (zeta, q), lock_kind, zeta_kind in ((locked, "LJF", "FSJF"), (leaving, "FSJF", "LJF")):
+        for span, expect in ((2 * band, lock_kind), (None, zeta_kind)):
+            faults = np.full(12, np.nan)
+            last, count, run, f = -1, 0, np.zeros((2, 4)), None
+            for i in range(3):
+                readings = np.zeros(6)
+                readings[2] = q[i]
+                last, count, run, f = joint_criterion(
+                    2, np.full(6, zeta[i]), last, count, run, faults, 3, 0.05 * i, readings=readings, lock_span=span
+                )
+            assert f is not None
+            assert np.isfinite(f[2 + 6]) == (expect == "LJF"), (zeta, span)
+            assert run_at_rest(run, 3, span) == (expect == "LJF")
+
+
+def test_lock_span_is_checked_and_the_paper_method_turns_it_off():
+    from coopft_drake.scenario import ScenarioError, load_scenario, resolve_fdi
+
+    assert resolve_fdi(load_scenario(None, ["fdi: {method: paper}"]).fdi).lock_span == 0.0
+    assert resolve_fdi(load_scenario(None, []).fdi).lock_span == 2.0
+    for bad in ("-1", ".nan"):
+        with pytest.raises(ScenarioError, match="fdi.lock_span"):
+            load_scenario(None, [f"fdi: {{lock_span: {bad}}}"])

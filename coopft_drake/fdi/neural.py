@@ -19,6 +19,7 @@ from coopft_drake.fdi.neural_decision import (
     faulty_joints_arms,
     in_force,
     joint_criterion,
+    run_at_rest,
 )
 from coopft_drake.fdi.neural_model import (
     MODEL_FORMAT,
@@ -48,6 +49,7 @@ __all__ = [
     "fdi_model_path",
     "joint_criterion",
     "load_model",
+    "run_at_rest",
     "save_model",
 ]
 
@@ -97,6 +99,7 @@ class ActuatorFdiSystem(LeafSystem):
         consecutive_after_fault: int | None = None,
         confident_margin: float | None = None,
         confident_margin_after_fault: float | None = None,
+        lock_span: float | None = None,
     ):
         super().__init__()
         n = int(num_joints)
@@ -109,6 +112,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._d_after = self._d if consecutive_after_fault is None else int(consecutive_after_fault)
         self._margin = None if confident_margin is None else float(confident_margin)
         self._margin_after = None if confident_margin_after_fault is None else float(confident_margin_after_fault)
+        self._lock_span = None if lock_span is None else float(lock_span)
         self._rbfn = RbfnInference(rbfn)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
@@ -121,8 +125,10 @@ class ActuatorFdiSystem(LeafSystem):
         # [ticks the decision is still held, sensor faults declared so far]
         self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
-        # joint criterion: zeta of the run's joint over the last max(d, d after a fault) samples
-        self._zeta_run = self.DeclareDiscreteState(max(self._d, self._d_after))
+        # joint criterion: zeta and the angle reading of the run's joint over the last max(d, d after a
+        # fault) samples (joint_criterion's run, row-major)
+        self._run_size = max(self._d, self._d_after)
+        self._vote_run = self.DeclareDiscreteState(2 * self._run_size)
         self._acc = self.DeclareDiscreteState(n)  # the accumulated residual (accumulate_residual)
         # declaration time per joint (FSJF first, LJF next), NaN while none; ``declared``: known at the start
         initial = np.full(2 * n, np.nan) if declared is None else np.asarray(declared, dtype=float).reshape(2 * n)
@@ -251,9 +257,12 @@ class ActuatorFdiSystem(LeafSystem):
                 d -= 1
         k_class = k
         if self._criterion == "joint":
-            zrun = context.get_discrete_state(self._zeta_run).value()
-            k, count, zrun, declared = joint_criterion(k, zeta, int(last), int(count), zrun, faults, d, t, self._max_faults)
-            state.get_mutable_vector(self._zeta_run).SetFromVector(zrun)
+            run = context.get_discrete_state(self._vote_run).value().reshape(2, self._run_size)
+            readings = self._q.Eval(context)
+            k, count, run, declared = joint_criterion(
+                k, zeta, int(last), int(count), run, faults, d, t, self._max_faults, readings, self._lock_span
+            )
+            state.get_mutable_vector(self._vote_run).SetFromVector(run.reshape(-1))
         else:
             count, declared = fault_criterion(k, int(last), int(count), faults, d, t, self._max_faults)
         state.get_mutable_vector(self._run).SetFromVector([k, count])
@@ -288,22 +297,24 @@ class NeuralFDI(ActuatorFdiSystem):
         - residual
         - fault_alarm
 
-    Every ``period``: the residual of eq 12 compares the current velocities with each arm's MLP
-    prediction from the previous sample's [q_i, q̇_i, h_i] and the torque commanded over the last period
-    (the controller's held output); the RBFN classifies [r, zeta], r accumulated over samples if the
-    model was trained so (:func:`accumulate_residual`); a fault is declared when ``consecutive`` (d = 4)
-    samples in a row agree: on the joint (``criterion="joint"``, :func:`joint_criterion`, the default) or
-    on the class (``criterion="paper"``, :func:`fault_criterion`). With ``confident_margin`` (joint
-    criterion only, before any joint fault is declared) d - 1 samples do when the last vote leads every
-    other class by that much (:func:`~coopft_drake.fdi.neural_decision.confident_vote`); with
-    ``confident_margin_after_fault``, once a joint fault is declared, a declaration also needs its last
-    vote to lead by that much (the run goes on until one does). Inputs are the readings after the
-    kinematic FDI (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the
-    paper's) and one per arm: once an arm has a declared fault, its residuals and zeta are shown to the
-    classifier as normal (zero) so that a later fault of another arm can still be isolated, and each
-    other arm is predicted by the model's MLP for that mode, its residual scaled by the mode's ratio
-    (coopft_drake.fdi.neural_model.ModeMlp; an arm the model has no mode MLP for keeps its fault-free
-    one). ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN while none);
+    Every ``period``: the residual of eq 12 compares the current velocities with each arm's MLP prediction
+    from the previous sample's [q_i, q̇_i, h_i] and the torque commanded over the last period (the
+    controller's held output); the RBFN classifies [r, zeta], r accumulated over samples if the model was
+    trained so (:func:`accumulate_residual`); a fault is declared when ``consecutive`` (d = 4) samples in a
+    row agree: on the joint (``criterion="joint"``, :func:`joint_criterion`, the default) or on the class
+    (``criterion="paper"``, :func:`fault_criterion`). With ``confident_margin`` (joint criterion only,
+    before any joint fault is declared) d - 1 samples do when the last vote leads every other class by that
+    much (:func:`~coopft_drake.fdi.neural_decision.confident_vote`); with ``confident_margin_after_fault``,
+    once a joint fault is declared, a declaration also needs its last vote to lead by that much (the run
+    goes on until one does). The joint criterion's kind is LJF when the joint was at rest over the run: with
+    ``lock_span`` [rad] its angle readings spanned at most that much, else zeta held in most samples
+    (:func:`~coopft_drake.fdi.neural_decision.run_at_rest`). Inputs are the readings after the kinematic FDI
+    (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the paper's) and one
+    per arm: once an arm has a declared fault, its residuals and zeta are shown to the classifier as normal
+    (zero) so that a later fault of another arm can still be isolated, and each other arm is predicted by
+    the model's MLP for that mode, its residual scaled by the mode's ratio
+    (coopft_drake.fdi.neural_model.ModeMlp; an arm the model has no mode MLP for keeps its fault-free one).
+    ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN while none);
     ``residual`` (3m) the last residual (Fig 5).
     """
 
@@ -319,6 +330,7 @@ class NeuralFDI(ActuatorFdiSystem):
         consecutive_after_fault: int | None = None,
         confident_margin: float | None = None,
         confident_margin_after_fault: float | None = None,
+        lock_span: float | None = None,
     ):
         n = 3 * model.num_arms
         super().__init__(
@@ -334,6 +346,7 @@ class NeuralFDI(ActuatorFdiSystem):
             consecutive_after_fault,
             confident_margin,
             confident_margin_after_fault,
+            lock_span,
         )
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._modes = {}  # (FSJF/LJF column of joint_faults, arm) -> (MlpInference, residual scale)

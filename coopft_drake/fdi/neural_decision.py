@@ -26,40 +26,56 @@ def joint_criterion(
     zeta: np.ndarray,
     last: int,
     count: int,
-    zeta_run: np.ndarray,
+    run: np.ndarray,
     faults: np.ndarray,
     d: int,
     t: float,
     max_faults: int = 1,
+    readings: np.ndarray | None = None,
+    lock_span: float | None = None,
 ):
     """The fault criterion by joint (beyond the paper's per-class one, :func:`fault_criterion`).
 
     Joint j is declared faulty when one of its two classes (FSJF j or LJF j) wins ``d`` consecutive
-    samples; its kind is then LJF if zeta_j (|q̇_j| < delta: the joint is at rest) held in most of those
-    samples, else FSJF. The RBFN often alternates between the two kinds of the right joint while it is
-    certain of the joint, which resets the per-class count; a locked joint's encoder stops, a free-swinging
-    one moves with the chain. ``zeta_run`` (d,) holds zeta of the current joint over the current run,
-    newest last; it may be longer than ``d`` (a detector whose d changes within a run), and the kind is
-    judged on its last ``d`` entries. Returns (last joint, count, zeta_run, faults or None); joint -1 =
-    normal won.
+    samples; its kind is LJF if the joint was at rest over them (:func:`run_at_rest`), else FSJF. The
+    RBFN often alternates between the two kinds of the right joint while it is certain of the joint,
+    which resets the per-class count; a locked joint's encoder stops, a free-swinging one moves with the
+    chain. ``run`` (2, size) holds, for the current run's joint over its samples, newest last, zeta (row
+    0) and the angle reading (row 1, from ``readings``; zeros without them); it may be longer than ``d``
+    (a detector whose d changes within a run), and the kind is judged on its last ``d`` columns. Returns
+    (last joint, count, run, faults or None); joint -1 = normal won.
     """
-    n, size = len(faults) // 2, len(zeta_run)
+    n, size = len(faults) // 2, run.shape[1]
     if size < d:
-        raise ValueError(f"a zeta buffer of {size} samples cannot judge d = {d}")
+        raise ValueError(f"a run buffer of {size} samples cannot judge d = {d}")
     if k >= 2 * n:
-        return -1, 0, np.zeros(size), None
+        return -1, 0, np.zeros_like(run), None
     j = k % n
+    sample = [zeta[j], 0.0 if readings is None else readings[j]]
     if j == last:
         count += 1
-        zeta_run = np.append(zeta_run[1:], zeta[j])
+        run = np.column_stack([run[:, 1:], sample])
     else:
-        count, zeta_run = 1, np.append(np.zeros(size - 1), zeta[j])
+        count = 1
+        run = np.column_stack([np.zeros((2, size - 1)), sample])
     full = np.sum(np.isfinite(faults)) >= max_faults
     if count >= d and not full and j not in faulty_joints_arms(faults):
         f = faults.copy()
-        f[j + (n if zeta_run[size - d :].mean() > 0.5 else 0)] = t
-        return j, count, zeta_run, f
-    return j, count, zeta_run, None
+        f[j + (n if run_at_rest(run, d, lock_span) else 0)] = t
+        return j, count, run, f
+    return j, count, run, None
+
+
+def run_at_rest(run: np.ndarray, d: int, lock_span: float | None = None) -> bool:
+    """Whether the joint of a run of votes (``run`` of :func:`joint_criterion`) was at rest over its last
+    ``d`` samples: with ``lock_span`` [rad], its angle readings span at most that much (a locked joint's
+    readings scatter by the encoder's noise and quantization alone, from the first sample after the lock);
+    without, zeta held in most of them. The velocity readings behind zeta lag a joint that has just
+    stopped (the encoder filter's window), so zeta often still reads motion in the samples right after
+    a lock, and a free joint starting from rest reads at rest while its angle already moves."""
+    if lock_span is not None:
+        return bool(np.ptp(run[1, -d:]) <= lock_span)
+    return bool(run[0, -d:].mean() > 0.5)
 
 
 def confident_vote(out: np.ndarray, k: int, n: int) -> float:

@@ -155,6 +155,15 @@ class FdiConfig:
     filter made. 0 for velocity sensors of their own (tachometers), which this bound does not hold for
     (paper: 0)."""
 
+    lock_span: float = 2.0
+    """Beyond the paper, for the joint criterion: 0 (off) or > 0, the kind of a declared joint by its
+    angle readings, in units of the encoder filter's uncertainty band d (``sensors``: half a count plus 3
+    position_noise_std): LJF when its readings over the samples that voted for it span at most lock_span
+    x d, else FSJF. Two readings of one locked angle differ by at most 2 d (each is within d of it), from
+    the first sample after the lock. 0 = LJF when zeta (|q̇| < zeta_threshold, from the velocity
+    readings) held in most of those samples, which the encoder filter's lag misreads right after a lock
+    (paper: 0; the paper's per-class criterion does not use it)."""
+
     gamma_p1: typing.Optional[float] = None
     """The paper's Euclidean JPF detection threshold (eq 6), > 0; null = the method's (default: the
     noise-based test, k_detect; paper: 0.05)."""
@@ -196,6 +205,7 @@ class FdiConfig:
         finite(join(path, "velocity_lag"), self.velocity_lag, nonnegative=True)
         finite(join(path, "velocity_lag_acceleration"), self.velocity_lag_acceleration, nonnegative=True)
         finite(join(path, "velocity_increment"), self.velocity_increment, nonnegative=True)
+        finite(join(path, "lock_span"), self.lock_span, nonnegative=True)
         if 0.0 < self.velocity_increment < 1.0:
             problem = f"{self.velocity_increment} is below 1"
             raise ScenarioError(join(path, "velocity_increment"), problem, "0 (off) or a number >= 1")
@@ -218,6 +228,7 @@ FDI_METHOD_PRESETS = {
         "velocity_lag": 0.0,
         "velocity_lag_acceleration": 0.0,
         "velocity_increment": 0.0,
+        "lock_span": 0.0,
         "confident_margin": None,
         "confident_margin_after_fault": None,
         "consecutive": 4,
