@@ -260,9 +260,14 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
     assert len(jvf_rows) == len(frozen) > 0  # frozen readings only: the other modes' error is their magnitude
     assert all(0.0 <= m < 10.0 for _, _, m in jvf_rows)
     assert [r[1:] for r in FM.fault_motion_by_run(out, "LJF", 1, rank=1, window=3.0)] == rows
-    with pytest.raises(SystemExit) as e:
-        FM.main([str(out), "LJF", "--sets", "one"])
-    assert e.value.code == 2
+    torque = FM.fault_motion(out, "FSJF", 1, rank=0, measure="torque")
+    assert len(torque) == len(first_fsjf) and all(0.0 < m < 50.0 for _, _, m in torque)  # [N m], the law's command
+    with pytest.raises(ValueError, match="for FSJF"):
+        FM.fault_motion(out, "LJF", 1, rank=1, measure="torque")
+    for bad in (["LJF", "--sets", "one"], ["LJF", "--torque"]):
+        with pytest.raises(SystemExit) as e:
+            FM.main([str(out), *bad])
+        assert e.value.code == 2
 
 
 def test_three_faults_in_one_run_are_handled_in_turn():

@@ -5,13 +5,16 @@ peak-to-peak true angle of the faulty joint over [onset, onset + window] is binn
 campaign detected and isolated the fault. A locked joint that the plan would barely have moved changes
 nothing the sensors can see. ``JVF``: the runs whose velocity reading freezes (mode ``frozen``; the
 other modes' error is their magnitude), binned by the largest change of the joint's true velocity from
-its value at the onset over the window: the largest error the frozen reading makes. Protocol
+its value at the onset over the window: the largest error the frozen reading makes. ``--torque``
+(FSJF only): each FSJF binned instead by the largest torque the fault-free law commanded its joint over
+the window, the torque the free joint fails to transmit; a free joint whose command stays below the
+joint's own friction and the actuator's errors behaves as the working one did. Protocol
 ``multi``: the fault of the given rank (``--rank second``) is the one left out; the earlier fault
 stays, with the run's detectors and supervisor (its reconfiguration is part of the motion), and
 detection and isolation are counted per rank (:func:`coopft_drake.evaluation.multi_counting.rank_outcome`).
 Run: ``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR KIND [--sets 1,2,3] [--rank second]
-[--window S] [--list]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF; ``--list``: one line
-per run too).
+[--window S] [--torque] [--list]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF; ``--list``:
+one line per run too).
 """
 
 import argparse
@@ -32,20 +35,33 @@ VELOCITY_BINS = (0.0, 0.01, 0.03, 0.1, 0.3, float("inf"))
 """[rad/s] bin edges of a frozen JVF's largest error (0.01: about the velocity increment test's bound,
 fdi.velocity_increment d / T; 0.03: about k_detect sigma_v of the shipped calibration, the closure
 tests')."""
-UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s"}
+TORQUE_BINS = (0.0, 0.02, 0.05, 0.1, 0.2, 1.0, float("inf"))
+"""[N m] bin edges of an FSJF's largest commanded torque (``--torque``; the realistic profile's static
+friction is 0.0375 N m at the wrists and 0.075 N m at the other joints, each +-30 %)."""
+UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s", "torque": "N m"}
+MEASURES = ("motion", "torque")
 
 
-def fault_motion(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW) -> list:
+def fault_motion(
+    campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW, measure: str = "motion"
+) -> list:
     """[(detected, isolated, motion)] for the runs of set ``set_id`` of a campaign whose fault of rank
-    ``rank`` (0: the first or only one) is of ``kind`` (JVF: mode frozen only; the motion in rad/s)."""
-    return [row[1:] for row in fault_motion_by_run(campaign_dir, kind, set_id, rank, window)]
+    ``rank`` (0: the first or only one) is of ``kind`` (JVF: mode frozen only; the motion in rad/s;
+    ``measure`` "torque", FSJF only: the largest |commanded torque| of the joint in N m)."""
+    return [row[1:] for row in fault_motion_by_run(campaign_dir, kind, set_id, rank, window, measure)]
 
 
-def fault_motion_by_run(campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW) -> list:
+def fault_motion_by_run(
+    campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW, measure: str = "motion"
+) -> list:
     """:func:`fault_motion` with each row's run number first: [(run, detected, isolated, motion)]."""
     from coopft_drake.evaluation.multi_counting import rank_outcome
     from coopft_drake.simulation.run import simulate
 
+    if measure not in MEASURES:
+        raise ValueError(f"measure {measure!r}: expected one of {MEASURES}")
+    if measure == "torque" and kind != "FSJF":
+        raise ValueError(f"measure 'torque' is for FSJF, not {kind}")
     d = Path(campaign_dir)
     p = json.loads((d / "campaign.json").read_text())
     runs = T.campaign_runs_of(p, [set_id])
@@ -71,7 +87,10 @@ def fault_motion_by_run(campaign_dir, kind: str, set_id: int = 1, rank: int = 0,
         log = simulate(dataclasses.replace(scenario, faults=kept), progress=False).log
         t = log["true_time"]
         sel = (t >= onset) & (t <= onset + window)
-        if kind == "JVF":
+        if measure == "torque":
+            tc, tau = log["joint_torque_commanded_time"], log["joint_torque_commanded"][:, idx]
+            rows.append((job.run, *outcome, float(np.max(np.abs(tau[(tc >= onset) & (tc <= onset + window)])))))
+        elif kind == "JVF":
             v = log["v_true"][:, idx]
             rows.append((job.run, *outcome, float(np.max(np.abs(v[sel] - v[np.argmax(t >= onset)])))))
         else:
@@ -91,6 +110,7 @@ def main(argv=None):
     ap.add_argument("--sets", default="1", help="comma-separated set numbers (default 1)")
     ap.add_argument("--rank", choices=("first", "second"), default="first", help="the fault's rank (protocol multi)")
     ap.add_argument("--window", type=float, default=WINDOW, help=f"[s] after the onset (default {WINDOW:g})")
+    ap.add_argument("--torque", action="store_true", help="FSJF: bin by the largest commanded torque instead")
     ap.add_argument("--list", action="store_true", help="also one line per run: set, run, detected, isolated, motion")
     args = ap.parse_args(argv)
     try:
@@ -99,19 +119,24 @@ def main(argv=None):
         ap.error(f"--sets {args.sets!r}: comma-separated set numbers (e.g. 1,2,3)")
     if not args.window > 0.0:
         ap.error(f"--window {args.window}: a positive number of seconds")
+    if args.torque and args.kind != "FSJF":
+        ap.error(f"--torque: for FSJF only, not {args.kind}")
     rank = ("first", "second").index(args.rank)
-    by_run = [(s, *r) for s in sets for r in fault_motion_by_run(args.campaign_dir, args.kind, s, rank, args.window)]
+    measure = "torque" if args.torque else "motion"
+    by_run = [(s, *r) for s in sets for r in fault_motion_by_run(args.campaign_dir, args.kind, s, rank, args.window, measure)]
     rows = np.array([r[2:] for r in by_run], dtype=float).reshape(-1, 3)
     print(f"{args.kind} ({args.rank} fault): {len(rows)} runs of sets {args.sets}")
-    bins, unit = (VELOCITY_BINS if args.kind == "JVF" else BINS), UNITS[args.kind]
+    bins = TORQUE_BINS if args.torque else VELOCITY_BINS if args.kind == "JVF" else BINS
+    unit = UNITS["torque" if args.torque else args.kind]
+    what = "largest commanded torque" if args.torque else "fault-free motion"
     if args.list:
-        for set_id, run, detected, isolated, motion in by_run:
-            print(f"  set {set_id} run {run}: detected {int(detected)}, isolated {int(isolated)}, motion {motion:.4g} {unit}")
+        for set_id, run, det, iso, motion in by_run:
+            print(f"  set {set_id} run {run}: detected {int(det)}, isolated {int(iso)}, {measure} {motion:.4g} {unit}")
     for lo, hi in zip(bins[:-1], bins[1:], strict=True):
         m = (rows[:, 2] >= lo) & (rows[:, 2] < hi)
         if m.any():
             print(
-                f"  fault-free motion over {args.window:g} s after the onset in [{lo:g}, {hi:g}) {unit}: {int(m.sum())} "
+                f"  {what} over {args.window:g} s after the onset in [{lo:g}, {hi:g}) {unit}: {int(m.sum())} "
                 f"runs, detected {rows[m, 0].mean():.2f}, isolated {rows[m, 1].mean():.2f}"
             )
 
