@@ -444,15 +444,15 @@ def test_hedge_votes_must_come_before_a_declaration():
         load_scenario(overrides=["hedge: true", "hedge_votes: 2", "fdi: {consecutive_after_fault: 2}"])
 
 
-def _lost_tracking(status, chain, ticks=60, velocity=None, params=PARAMS):
-    """A reconfigured law for the known faults ``status`` whose replanned path runs 4 cm from where the
-    load is (tracking lost), stepped against ``chain`` from 2.0 s until the supervisor leaves TESTING;
-    (final state, ticks)."""
+def _lost_tracking(status, chain, ticks=60, velocity=None, params=PARAMS, offset=0.04):
+    """A reconfigured law for the known faults ``status`` whose replanned path runs ``offset`` (4 cm:
+    tracking lost) from where the load is, stepped against ``chain`` from 2.0 s until the supervisor leaves
+    TESTING; (final state, ticks)."""
     from coopft_drake.control.trajectory import cubic_plan_from_state
 
     s = L.initial_state(N, [0.03, 0.02, 0.1])
     x = chain_kinematics(Q0, G).load_pose()
-    plan = cubic_plan_from_state(x + [0.04, 0.0, 0.0], np.zeros(3), x + [0.04, 0.0, 0.0], 1.5, 1.9)
+    plan = cubic_plan_from_state(x + [offset, 0.0, 0.0], np.zeros(3), x + [offset, 0.0, 0.0], 1.5, 1.9)
     status = np.asarray(status, dtype=float)
     s = dataclasses.replace(s, phase=Phase.RECONFIGURED, status=status, handled=(status != 0).astype(float), plan=plan)
     none = np.full(2 * N, np.nan)
@@ -537,6 +537,26 @@ def test_the_speed_watchdog_waits_while_every_brake_grips():
         stopped.phase is Phase.STOPPED
         and StopReason(read_transitions(stopped.transitions)[-1].reason) is StopReason.SPEED_LIMIT
     )
+
+
+def test_a_joint_over_its_speed_limit_under_a_reconfigured_law_starts_a_search_from_it():
+    """Tracking still fine, a joint over its velocity limit under a reconfigured law (a second free joint
+    swinging before any declaration): every brake grips and a search starts at the fastest joint
+    (Event.SEARCH, reason SPEED_LIMIT); the free joint it finds is reconfigured for. With nothing to
+    find, or without active isolation, the watchdog's safe stop."""
+    params = dataclasses.replace(PARAMS, velocity_limit=np.full(N, 6.0))
+    fast = np.array([0.0, 0.0, 0.0, 0.0, 7.0, 0.5])
+    known = [JointStatus.PASSIVE, 0, 0, 0, 0, 0]
+    s, _ = _lost_tracking(known, FakeChain(4, JointStatus.PASSIVE), velocity=fast, params=params, offset=0.0)
+    events = _events(s)
+    assert events[0] == (Event.SEARCH, 4, StopReason.SPEED_LIMIT)
+    assert (Event.TEST, 4, TestOutcome.FOUND) in events and s.phase is Phase.RECONFIGURED
+    assert s.status[4] == JointStatus.PASSIVE and np.isfinite(s.found[4])
+    s, _ = _lost_tracking(known, FakeChain(None, None), velocity=fast, params=params, offset=0.0)
+    assert s.phase is Phase.STOPPED and _events(s)[-1][::2] == (Event.STOP, StopReason.SPEED_LIMIT)
+    off = dataclasses.replace(params, active_isolation=False)
+    s, ticks = _lost_tracking(known, FakeChain(4, JointStatus.PASSIVE), velocity=fast, params=off, offset=0.0)
+    assert ticks == 0 and s.phase is Phase.STOPPED and [e[0] for e in _events(s)] == [Event.STOP]
 
 
 @pytest.mark.parametrize(

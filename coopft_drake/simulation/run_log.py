@@ -89,7 +89,7 @@ TRANSITION_COLUMNS = (
         "event",
         "",
         "what happened (passive, locked, brake, release, test, cancelled, stopped; alarm with the hedge;"
-        " search on lost tracking; check, the sensor check)",
+        " search on lost tracking or a joint over its speed limit; check, the sensor check)",
         "string",
     ),
     Column("controller", "", "the law in force afterwards", "string"),

@@ -204,7 +204,7 @@ def test_order(declared: int, status, every_arm: bool = False) -> list:
 
 def _order(test, status) -> list:
     """:func:`test_order` of a running test (every arm for a search)."""
-    return test_order(declared_joint(test), status, every_arm=test_origin(test) is TestOrigin.TRACKING)
+    return test_order(declared_joint(test), status, every_arm=test_origin(test).searching)
 
 
 def tested_joint(test, status) -> int:

@@ -14,10 +14,11 @@ passive joint is in the set, :func:`~coopft_drake.supervisor.checks.reconfigurat
 the reconfigured law exists (n_a >= k = 3, at most one locked joint per arm, Q(q) of eq 21/22
 well-conditioned); under the reconfigured law the measured load must also stay near the replanned path.
 If not, the supervisor brakes every joint for the rest of the run (a safe stop) and records why. One
-exception: with active isolation, lost tracking first starts a search (Event.SEARCH): every brake grips
-and an active test looks among the joints not known faulty for a further fault no detector declared yet
-(a second free-swinging joint lets the load run away within the detector's d samples). A fault it finds
-is the supervisor's own declaration, as the hedge's is; when it finds none, the safe stop follows.
+exception: with active isolation, lost tracking, or a joint over its speed limit, under a reconfigured
+law first starts a search (Event.SEARCH): every brake grips and an active test looks among the joints
+not known faulty for a further fault no detector declared yet (a second free-swinging joint lets the
+load run away within the detector's d samples), from the fastest joint for a speed. A fault it finds is
+the supervisor's own declaration, as the hedge's is; when it finds none, the safe stop follows.
 
 With active isolation every FSJF or LJF declaration first goes through an active test
 (:mod:`coopft_drake.supervisor.active_test`): the brakes stop the chain, then each tested joint is tried
@@ -94,6 +95,7 @@ from coopft_drake.supervisor.triggers import (  # noqa: F401 (re-exported: the s
     HEDGE_COOLDOWN,
     check_wanted,
     fast_joint,
+    fastest_joint,
     hedge_wanted,
     over_speed,
 )
@@ -144,13 +146,29 @@ def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> Sup
     more (link fault, tracking lost, too few actuated joints), the strategy is ``none``, or every brake is
     commanded now or was in the tick before: braking, or the start of an active test, is what a stop
     would command, the test may still find the cause, and the speed read in the tick after covers the
-    interval in which the brakes gripped."""
+    interval in which the brakes gripped. Under a reconfigured law with active isolation the brakes grip
+    for a search instead (:func:`_search`, from the fastest joint), which stops the run when it finds
+    no further fault."""
     new = _decide_law(s, u, p)
     if new.phase == Phase.STOPPED or p.strategy == "none" or not over_speed(u.v, u.q, p):
         return new
     if bool(np.all(brake_command(new) > 0.5)) or bool(np.all(brake_command(s) > 0.5)):
         return new
+    if p.active_isolation and new.phase == Phase.RECONFIGURED:  # a further free joint swinging? look for it
+        start = search_start(new.status, fastest_joint(u.v, p))
+        if start is not None:
+            return _search(new, u.time, start, TestOrigin.SPEED)
     return _stop(new, u.time, new.status, StopReason.SPEED_LIMIT)
+
+
+def _search(s: SupervisorState, time: float, start: int, origin: TestOrigin) -> SupervisorState:
+    """Every brake on and a search (Event.SEARCH) for a further fault nothing declared, from ``start``:
+    on lost tracking (``origin`` TRACKING) or a joint over its speed limit (SPEED) under a reconfigured
+    law."""
+    reason = StopReason.SPEED_LIMIT if origin is TestOrigin.SPEED else StopReason.TRACKING_LOST
+    s = _record(s, time, Event.SEARCH, start, Strategy.BRAKE, reason)
+    s = _record(s, time, Event.BRAKE, start, Strategy.BRAKE)
+    return dataclasses.replace(_mode(s, Phase.TESTING, s.status), test=new_test(start, JointStatus.HEALTHY, time, origin))
 
 
 def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> SupervisorState:
@@ -201,10 +219,7 @@ def _decide_law(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) ->
             if reason is None and _tracking_lost(s, u, p):
                 start = search_start(s.status, u.alarm_joint) if p.active_isolation else None
                 if start is not None:  # a further fault no detector declared yet? brake and look for it
-                    s = _record(s, u.time, Event.SEARCH, start, Strategy.BRAKE, StopReason.TRACKING_LOST)
-                    s = _record(s, u.time, Event.BRAKE, start, Strategy.BRAKE)
-                    test = new_test(start, JointStatus.HEALTHY, u.time, TestOrigin.TRACKING)
-                    return dataclasses.replace(_mode(s, Phase.TESTING, s.status), test=test)
+                    return _search(s, u.time, start, TestOrigin.TRACKING)
                 reason = _lost_tracking_reason(s.status, p)
             if reason is not None:  # Q(q) changes as the chain moves; the tracking shows whether the law fits
                 return _stop(s, u.time, s.status, reason)
@@ -287,7 +302,7 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
     declared = declared_joint(test)
     declared_kind = int(round(float(ActiveTest(np.asarray(test)).kind)))
     origin = test_origin(test)
-    hedged = origin is not TestOrigin.DECLARATION  # started by an alarm or lost tracking: nothing was declared
+    hedged = origin is not TestOrigin.DECLARATION  # started by an alarm or a search: nothing was declared
     if hedged:
         outcome = TestOutcome.NO_FAULT if joint is None else TestOutcome.FOUND
     else:
@@ -295,6 +310,8 @@ def _test_tick(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> 
     s = _record(s, u.time, Event.TEST, declared if joint is None else joint, Strategy.BRAKE, outcome)
     s = dataclasses.replace(s, test=no_active_test(), test_q=np.zeros(len(s.status)))
     status = s.status.copy()
+    if joint is None and origin is TestOrigin.SPEED:  # no further fault found: the chain runs away
+        return _stop(s, u.time, status, StopReason.SPEED_LIMIT)
     if joint is None and origin is TestOrigin.TRACKING:  # no further fault found: the law does not fit
         return _stop(s, u.time, status, _lost_tracking_reason(status, p))
     if joint is None:  # a false alarm: the law in force before (fault-free, or the one of earlier faults), from rest

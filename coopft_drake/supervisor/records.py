@@ -36,11 +36,12 @@ class Event(IntEnum):
     """The hedge (``hedge: true``): the FSJF/LJF detector's first anomalous vote, before any declaration;
     every brake on and an active test that starts at the voted joint (``joint``)."""
     SEARCH = 9
-    """Load tracking lost under a reconfigured law (``reason``: StopReason.TRACKING_LOST), with active
-    isolation on: every brake on and an active test that searches the joints not known faulty for a
-    further fault, starting at ``joint``. A fault it finds is the supervisor's own declaration
-    (TestOutcome.FOUND); when it finds none, the safe stop for the lost tracking follows (reason
-    TRACKING_LOST_UNTESTABLE when some healthy joints could not be tested)."""
+    """Load tracking lost, or a measured joint speed over its limit, under a reconfigured law (``reason``:
+    StopReason.TRACKING_LOST or SPEED_LIMIT), with active isolation on: every brake on and an active test
+    that searches the joints not known faulty for a further fault, starting at ``joint`` (for a speed,
+    the fastest joint). A fault it finds is the supervisor's own declaration (TestOutcome.FOUND); when it
+    finds none, the safe stop for the reason follows (for lost tracking, TRACKING_LOST_UNTESTABLE when
+    some healthy joints could not be tested)."""
     CHECK = 10
     """A sensor check (``sensor_check``): the kinematic FDI's velocity alarm stayed open without isolating
     a joint under the fault-free law; every brake on for ``check_hold`` (the standstill test's ticks, 3 + 2
@@ -116,8 +117,8 @@ class TestOutcome(IntEnum):
     NO_FAULT = 5
     """Every tested joint is healthy: the declaration is a false alarm (an Event.CANCEL follows)."""
     FOUND = 6
-    """A test started by an alarm (Event.ALARM) or by lost tracking (Event.SEARCH), with nothing
-    declared, found the fault: joint and kind are the test's."""
+    """A test started by an alarm (Event.ALARM) or by a search (Event.SEARCH), with nothing declared,
+    found the fault: joint and kind are the test's."""
 
     @property
     def label(self) -> str:
@@ -147,6 +148,14 @@ class TestOrigin(IntEnum):
     TRACKING = 2
     """Lost tracking under a reconfigured law (Event.SEARCH): nothing declared; a fault found is the
     supervisor's own, none found ends in a safe stop."""
+    SPEED = 3
+    """A measured joint speed over its limit under a reconfigured law (Event.SEARCH, ``reason``
+    StopReason.SPEED_LIMIT): as TRACKING, and none found ends in the speed watchdog's safe stop."""
+
+    @property
+    def searching(self) -> bool:
+        """A search for a fault nothing declared, over every arm (TRACKING, SPEED)."""
+        return self in (TestOrigin.TRACKING, TestOrigin.SPEED)
 
 
 class JointVerdict(IntEnum):

@@ -28,6 +28,13 @@ def fast_joint(v, p: SupervisorParams) -> bool:
     return p.velocity_limit is not None and bool(np.any(np.abs(np.asarray(v, dtype=float)) > p.velocity_limit))
 
 
+def fastest_joint(v, p: SupervisorParams) -> int | None:
+    """The joint furthest over its velocity limit, relative to it (None: none is over)."""
+    if not fast_joint(v, p):
+        return None
+    return int(np.argmax(np.abs(np.asarray(v, dtype=float)) / np.asarray(p.velocity_limit, dtype=float)))
+
+
 def over_speed(v, q, p: SupervisorParams) -> bool:
     """A measured joint speed above its velocity limit while the measured chain still closes: the chain
     is running away (e.g. two free joints no detector declared), and nothing but the brakes can help."""
