@@ -554,6 +554,8 @@ def test_a_joint_over_its_speed_limit_under_a_reconfigured_law_starts_a_search_f
     assert s.status[4] == JointStatus.PASSIVE and np.isfinite(s.found[4])
     s, _ = _lost_tracking(known, FakeChain(None, None), velocity=fast, params=params, offset=0.0)
     assert s.phase is Phase.STOPPED and _events(s)[-1][::2] == (Event.STOP, StopReason.SPEED_LIMIT)
+    assert L.fastest_joint(fast, params) == 4 and L.fastest_joint(fast, params, [0, 0, 0, 0, 1, 0]) is None
+    assert L.fastest_joint(0.5 * fast, params) is None
     off = dataclasses.replace(params, active_isolation=False)
     s, ticks = _lost_tracking(known, FakeChain(4, JointStatus.PASSIVE), velocity=fast, params=off, offset=0.0)
     assert ticks == 0 and s.phase is Phase.STOPPED and [e[0] for e in _events(s)] == [Event.STOP]

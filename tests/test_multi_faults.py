@@ -14,6 +14,7 @@ from coopft_drake.evaluation.table1_specs import MULTI_DURATION, MULTI_GAP, PROT
 from coopft_drake.fdi.neural import BRAKE_SETTLE_TICKS, NeuralFDI
 from coopft_drake.scenario import ScenarioError, joint_fault_limit, load_scenario
 from coopft_drake.simulation.run import simulate
+from coopft_drake.supervisor.records import StopReason
 
 
 def test_multi_runs_pair_two_faults_on_distinct_joints_in_random_order():
@@ -329,3 +330,22 @@ def test_a_second_jvf_is_found_by_the_standstill_test_while_the_brakes_hold():
     test = next(r for r in s["reconfigurations"] if r.get("event") == "test")
     assert brake < s["detections"][2]["time"] < test["time"] and test["outcome"] == "no fault found"
     assert s["safe_stop"] is None and s["final_load_error"]["position"] < 5e-3
+
+
+def test_a_second_free_joint_past_its_speed_limit_is_searched_for_and_reconfigured():
+    """Validation multi (seed 7, 10 runs per class) set 1 run 73: FSJF arm 1 joint 2, then FSJF arm 2
+    joint 3, whose wrist swings past its velocity limit 0.14 s after its onset under the passive law,
+    before the detector's d samples. The watchdog's search brakes, starts at that joint and finds it
+    free; the two-free-joint law takes the load to its goal (before: the watchdog's safe stop)."""
+    from coopft_drake.evaluation import table1 as T
+
+    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 73)
+    sc = job.spec.scenario(detector="auto")
+    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("FSJF", 1, 2), ("FSJF", 2, 3)]
+    s = simulate(sc, progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("FSJF", 1, 2), ("FSJF", 2, 3)]
+    rec = [(r.get("event"), r.get("reason")) for r in s["reconfigurations"]]
+    assert ("search", StopReason.SPEED_LIMIT.label) in rec and rec[-1][0] == "passive"
+    search = next(r["time"] for r in s["reconfigurations"] if r.get("event") == "search")
+    assert search < s["detections"][1]["time"] <= search + 0.5  # the search's own finding
+    assert s["safe_stop"] is None and s["final_load_error"]["position"] < 1e-3

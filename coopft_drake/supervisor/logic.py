@@ -17,7 +17,7 @@ If not, the supervisor brakes every joint for the rest of the run (a safe stop) 
 exception: with active isolation, lost tracking, or a joint over its speed limit, under a reconfigured
 law first starts a search (Event.SEARCH): every brake grips and an active test looks among the joints
 not known faulty for a further fault no detector declared yet (a second free-swinging joint lets the
-load run away within the detector's d samples), from the fastest joint for a speed. A fault it finds is
+load run away within the detector's d samples), from the fastest healthy joint for a speed. A fault it finds is
 the supervisor's own declaration, as the hedge's is; when it finds none, the safe stop follows.
 
 With active isolation every FSJF or LJF declaration first goes through an active test
@@ -147,7 +147,7 @@ def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> Sup
     commanded now or was in the tick before: braking, or the start of an active test, is what a stop
     would command, the test may still find the cause, and the speed read in the tick after covers the
     interval in which the brakes gripped. Under a reconfigured law with active isolation the brakes grip
-    for a search instead (:func:`_search`, from the fastest joint), which stops the run when it finds
+    for a search instead (:func:`_search`, from the fastest healthy joint), which stops the run when it finds
     no further fault."""
     new = _decide_law(s, u, p)
     if new.phase == Phase.STOPPED or p.strategy == "none" or not over_speed(u.v, u.q, p):
@@ -155,7 +155,7 @@ def _decide(s: SupervisorState, u: SupervisorInputs, p: SupervisorParams) -> Sup
     if bool(np.all(brake_command(new) > 0.5)) or bool(np.all(brake_command(s) > 0.5)):
         return new
     if p.active_isolation and new.phase == Phase.RECONFIGURED:  # a further free joint swinging? look for it
-        start = search_start(new.status, fastest_joint(u.v, p))
+        start = search_start(new.status, fastest_joint(u.v, p, new.status))
         if start is not None:
             return _search(new, u.time, start, TestOrigin.SPEED)
     return _stop(new, u.time, new.status, StopReason.SPEED_LIMIT)

@@ -39,7 +39,7 @@ class Event(IntEnum):
     """Load tracking lost, or a measured joint speed over its limit, under a reconfigured law (``reason``:
     StopReason.TRACKING_LOST or SPEED_LIMIT), with active isolation on: every brake on and an active test
     that searches the joints not known faulty for a further fault, starting at ``joint`` (for a speed,
-    the fastest joint). A fault it finds is the supervisor's own declaration (TestOutcome.FOUND); when it
+    the fastest healthy joint). A fault it finds is the supervisor's own declaration (TestOutcome.FOUND); when it
     finds none, the safe stop for the reason follows (for lost tracking, TRACKING_LOST_UNTESTABLE when
     some healthy joints could not be tested)."""
     CHECK = 10

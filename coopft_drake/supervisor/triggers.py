@@ -28,11 +28,16 @@ def fast_joint(v, p: SupervisorParams) -> bool:
     return p.velocity_limit is not None and bool(np.any(np.abs(np.asarray(v, dtype=float)) > p.velocity_limit))
 
 
-def fastest_joint(v, p: SupervisorParams) -> int | None:
-    """The joint furthest over its velocity limit, relative to it (None: none is over)."""
+def fastest_joint(v, p: SupervisorParams, status=None) -> int | None:
+    """The joint furthest over its velocity limit, relative to it, among the joints still HEALTHY in
+    ``status`` (None: every joint); None when none of them is over."""
     if not fast_joint(v, p):
         return None
-    return int(np.argmax(np.abs(np.asarray(v, dtype=float)) / np.asarray(p.velocity_limit, dtype=float)))
+    ratio = np.abs(np.asarray(v, dtype=float)) / np.asarray(p.velocity_limit, dtype=float)
+    if status is not None:
+        ratio = np.where(np.asarray(status) == JointStatus.HEALTHY, ratio, -np.inf)
+    k = int(np.argmax(ratio))
+    return k if ratio[k] > 1.0 else None
 
 
 def over_speed(v, q, p: SupervisorParams) -> bool:
