@@ -493,6 +493,8 @@ def test_the_kind_by_the_angle_readings_when_zeta_lags():
             assert f is not None
             assert np.isfinite(f[2 + 6]) == (expect == "LJF"), (zeta, span)
             assert run_at_rest(run, 3, span) == (expect == "LJF")
+    with pytest.raises(ValueError, match="readings"):
+        joint_criterion(2, np.zeros(6), -1, 0, np.zeros((2, 4)), np.full(12, np.nan), 3, 0.0, lock_span=2 * band)
 
 
 def test_lock_span_is_checked_and_the_paper_method_turns_it_off():

@@ -48,6 +48,8 @@ def joint_criterion(
     n, size = len(faults) // 2, run.shape[1]
     if size < d:
         raise ValueError(f"a run buffer of {size} samples cannot judge d = {d}")
+    if lock_span is not None and readings is None:
+        raise ValueError("lock_span judges the angle readings: pass them (readings)")
     if k >= 2 * n:
         return -1, 0, np.zeros_like(run), None
     j = k % n
