@@ -32,27 +32,27 @@ class KinematicFDI(LeafSystem):
         - sensor_faults_now
         - sensor_alarm
 
-    Each tick (``period``) the tests run on the current readings; the corrected outputs already replace
-    the joints declared in that very tick, so the controller reading them in the same tick uses the
-    estimates at once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last
-    n) was declared, NaN while none; ``sensor_faults_now`` is the same with this tick's new declarations in
-    (from the tick's inputs, as the corrected outputs: what the neural FDI reads, so that it holds in the
-    tick a reading it uses is declared faulty, §4's order). The declarations are latched in discrete state, and so are the
+    Each tick (``period``) the tests run on the current readings; the corrected outputs already replace the
+    joints declared in that very tick, so the controller reading them in the same tick uses the estimates at
+    once. ``sensor_faults`` (2n) holds, per joint, the time its JPF (first n) or JVF (last n) was declared,
+    NaN while none; ``sensor_faults_now`` is the same with this tick's new declarations in (from the tick's
+    inputs, as the corrected outputs: what the neural FDI reads, so that it holds in the tick a reading it
+    uses is declared faulty, §4's order). The declarations are latched in discrete state, and so are the
     corrected angles of the last two ticks: once a JPF is declared, the next tick's fit of two or more
     declared joints starts at the last ones (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`), and
     their second difference widens the velocity test while the chain accelerates
     (``KinematicFdiConfig.velocity_lag``).
 
-    ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout):
-    the closure tests declare no JVF on the arm of a declared FSJF (``kinematic_fdi_step``'s
+    ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout): the
+    closure tests declare no JVF on the arm of a declared FSJF (``kinematic_fdi_step``'s
     ``actuator_faulty``). The optional ``joint_brake_commanded`` (the supervisor's own command) gives the
-    held joints of the standstill test (:mod:`~coopft_drake.fdi.standstill`), which tests every held
-    joint, on such an arm too (a braked joint does not swing): per joint, the ticks in a row its brake
-    has been commanded and the test's count are discrete state. With ``cfg.increment_threshold`` > 0 the
-    velocity increment test (:mod:`~coopft_drake.fdi.increment`) compares each velocity reading with its
-    joint's last angle increment: the last tick's readings and the test's counts are discrete state. The
-    ``link_status`` (``link_input=True``: hardware runs, the station's :mod:`~coopft_drake.sensors.link_status`)
-    tells a new status from the last one held: the test then compares new statuses of consecutive ticks only.
+    held joints of the standstill test (:mod:`~coopft_drake.fdi.standstill`), which tests every held joint,
+    on such an arm too (a braked joint does not swing): per joint, the ticks in a row its brake has been
+    commanded and the test's count are discrete state. With ``cfg.increment_threshold`` > 0 the velocity
+    increment test (:mod:`~coopft_drake.fdi.increment`) compares each velocity reading with its joint's last
+    angle increment: the last tick's readings and the test's counts are discrete state. The ``link_status``
+    (``link_input=True``: hardware runs, the station's :mod:`~coopft_drake.sensors.link_status`) tells a new
+    status from the last one held: the test then compares new statuses of consecutive ticks only.
     """
 
     def __init__(self, geometry: CooperativeGeometry, cfg: KinematicFdiConfig, period: float, link_input: bool = False):
