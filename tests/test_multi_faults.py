@@ -349,3 +349,21 @@ def test_a_second_free_joint_past_its_speed_limit_is_searched_for_and_reconfigur
     search = next(r["time"] for r in s["reconfigurations"] if r.get("event") == "search")
     assert search < s["detections"][1]["time"] <= search + 0.5  # the search's own finding
     assert s["safe_stop"] is None and s["final_load_error"]["position"] < 1e-3
+
+
+def test_a_second_lock_the_classifier_names_on_a_neighbour_is_declared_at_the_still_joint():
+    """Validation multi (seed 7, 10 runs per class) set 1 run 166: LJF arm 2 joint 2, then LJF arm 1 joint
+    2. Under the first lock's law the classifier votes LJF of arm 1 joint 1, which still moves; joint 2's
+    readings have stopped. With ``fdi.lock_arm`` (the default) the declaration is the lock of joint 2, the
+    test confirms it and the two-lock law takes the load to its goal; without it the declaration is an FSJF
+    of joint 1 that the test has to correct."""
+    from coopft_drake.evaluation import table1 as T
+
+    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 166)
+    sc = job.spec.scenario(detector="auto")
+    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("LJF", 2, 2), ("LJF", 1, 2)]
+    s = simulate(sc, progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("LJF", 2, 2), ("LJF", 1, 2)]
+    assert s["safe_stop"] is None and s["final_load_error"]["position"] < 1e-3
+    off = simulate(dataclasses.replace(sc, fdi=dataclasses.replace(sc.fdi, lock_arm=False)), progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in off["detections"]][:2] == [("LJF", 2, 2), ("FSJF", 1, 1)]

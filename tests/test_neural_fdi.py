@@ -220,13 +220,13 @@ def test_joint_criterion_judges_the_kind_on_the_last_d_samples():
     from coopft_drake.fdi.neural import joint_criterion
 
     faults = np.full(12, np.nan)
-    last, count, zrun, f = -1, 0, np.zeros((2, 8)), None
+    last, count, zrun, f = -1, 0, np.zeros((8, 8)), None
     for i, z in enumerate([0, 0, 1, 1, 1, 1]):
         last, count, zrun, f = joint_criterion(4, np.full(6, float(z)), last, count, zrun, faults, 6, 0.05 * i)
-    assert zrun.shape == (2, 8) and f is not None
+    assert zrun.shape == (8, 8) and f is not None
     assert f[6 + 4] == pytest.approx(0.25) and np.isnan(f[4])
     with pytest.raises(ValueError, match="cannot judge d = 9"):
-        joint_criterion(4, np.zeros(6), -1, 0, np.zeros((2, 8)), faults, 9, 0.0)
+        joint_criterion(4, np.zeros(6), -1, 0, np.zeros((8, 8)), faults, 9, 0.0)
 
 
 def test_joint_criterion_survives_kind_flicker():
@@ -234,7 +234,7 @@ def test_joint_criterion_survives_kind_flicker():
     from coopft_drake.fdi.neural import fault_criterion, joint_criterion
 
     faults = np.full(12, np.nan)
-    last, count, zrun, declared_at = -1, 0, np.zeros((2, 4)), None
+    last, count, zrun, declared_at = -1, 0, np.zeros((8, 4)), None
     c_last, c_count, c_declared = -1, 0, None
     for i, k in enumerate([5, 11, 5, 11, 5, 11]):
         last, count, zrun, f = joint_criterion(k, np.zeros(6), last, count, zrun, faults, 4, 0.05 * i)
@@ -244,7 +244,7 @@ def test_joint_criterion_survives_kind_flicker():
         c_last = k
         c_declared = c_declared or g
     assert declared_at == (5, pytest.approx(0.15)) and c_declared is None  # moving joint: FSJF at the 4th sample
-    last, count, zrun, f = joint_criterion(12, np.zeros(6), 5, 3, np.zeros((2, 4)), faults, 4, 1.0)
+    last, count, zrun, f = joint_criterion(12, np.zeros(6), 5, 3, np.zeros((8, 4)), faults, 4, 1.0)
     assert (last, count, f) == (-1, 0, None)  # normal won: the run restarts
 
 
@@ -388,7 +388,7 @@ def test_a_second_fault_needs_max_joint_faults_and_another_arm():
     faults = np.full(12, np.nan)
     faults[0] = 1.0  # FSJF arm 1 joint 1 declared
     for max_faults, k, expect in ((1, 4, False), (2, 4, True), (2, 1, False)):
-        last, count, zrun, declared = -1, 0, np.zeros((2, 4)), None
+        last, count, zrun, declared = -1, 0, np.zeros((8, 4)), None
         for i in range(4):
             last, count, zrun, f = joint_criterion(k, np.zeros(6), last, count, zrun, faults, 4, 2.0 + 0.05 * i, max_faults)
             declared = declared if f is None else f
@@ -483,7 +483,7 @@ def test_the_kind_by_the_angle_readings_when_zeta_lags():
     for (zeta, q), lock_kind, zeta_kind in ((locked, "LJF", "FSJF"), (leaving, "FSJF", "LJF")):
         for span, expect in ((2 * band, lock_kind), (None, zeta_kind)):
             faults = np.full(12, np.nan)
-            last, count, run, f = -1, 0, np.zeros((2, 4)), None
+            last, count, run, f = -1, 0, np.zeros((8, 4)), None
             for i in range(3):
                 readings = np.zeros(6)
                 readings[2] = q[i]
@@ -492,9 +492,68 @@ def test_the_kind_by_the_angle_readings_when_zeta_lags():
                 )
             assert f is not None
             assert np.isfinite(f[2 + 6]) == (expect == "LJF"), (zeta, span)
-            assert run_at_rest(run, 3, span) == (expect == "LJF")
+            assert run_at_rest(run, 2, 3, span) == (expect == "LJF")
     with pytest.raises(ValueError, match="readings"):
-        joint_criterion(2, np.zeros(6), -1, 0, np.zeros((2, 4)), np.full(12, np.nan), 3, 0.0, lock_span=2 * band)
+        joint_criterion(2, np.zeros(6), -1, 0, np.zeros((8, 4)), np.full(12, np.nan), 3, 0.0, lock_span=2 * band)
+
+
+def test_a_lock_the_classifier_puts_on_a_moving_neighbour():
+    """With lock_arm, votes for the LJF class of a joint whose readings move while exactly one other joint
+    of its arm is at rest declare that one an LJF. The readings are validation multi set 1 run 166's (arm
+    1 over the three votes after its joint 2 locked at 2.55 s under the law of arm 2's locked joint 2; the
+    classifier voted LJF of joint 1): joint 1 spans 1.05 mrad, joint 2 0.19, joint 3 0.86, against 2 d =
+    0.7. The vote stands (an FSJF of joint 1) without lock_arm, with two other joints at rest, and unless
+    every vote is for the LJF class (a free joint swings while a neighbour can be still: validation set 1
+    run 5's free wrist got FSJF votes, realistic set 1 run 115's LJF, LJF, FSJF); a voted joint at rest is
+    its own lock."""
+    from coopft_drake.fdi.neural import joint_criterion, locked_joint
+
+    band = 0.35e-3
+    readings = 1e-3 * np.array(
+        [[-682.14, 1828.22, -1230.73], [-681.66, 1828.31, -1230.25], [-681.09, 1828.41, -1229.87]]
+    )  # samples x arm 1's joints
+    faults = np.full(12, np.nan)
+    faults[6 + 4] = 1.2  # arm 2 joint 2 locked, declared
+    still_three = readings.copy()
+    still_three[:, 2] = readings[0, 2]  # joint 3 at rest too
+    voted_still = readings[:, [1, 0, 2]]  # the voted joint 1 at rest, joint 2 moving
+    lj, fj = (6, 6, 6), (0, 0, 0)  # the RBFN's classes over the votes: LJF and FSJF of arm 1 joint 1
+    for arm1, votes, lock_arm, expect in (
+        (readings, lj, True, ("LJF", 1)),
+        (readings, lj, False, ("FSJF", 0)),
+        (readings, fj, True, ("FSJF", 0)),
+        (readings, (6, 6, 0), True, ("FSJF", 0)),
+        (still_three, lj, True, ("FSJF", 0)),
+        (voted_still, fj, True, ("LJF", 0)),
+    ):
+        last, count, run, f = -1, 0, np.zeros((8, 4)), None
+        for i in range(3):
+            q = np.zeros(6)
+            q[:3] = arm1[i]
+            last, count, run, f = joint_criterion(
+                votes[i], np.zeros(6), last, count, run, faults, 3, 2.65 + 0.05 * i, 2, q, 2 * band, lock_arm
+            )
+        case = (votes, lock_arm, expect)
+        assert f is not None, case
+        kind, joint = expect
+        column = joint + (6 if kind == "LJF" else 0)
+        assert f[column] == pytest.approx(2.75) and np.sum(np.isfinite(f)) == 2, case
+        assert locked_joint(run, 0, 3, 2 * band, lock_arm) == (joint if kind == "LJF" else None), case
+    with pytest.raises(ValueError, match="lock_arm"):
+        joint_criterion(0, np.zeros(6), -1, 0, np.zeros((8, 4)), faults, 3, 0.0, 2, np.zeros(6), None, True)
+    with pytest.raises(ValueError, match="rows"):
+        joint_criterion(0, np.zeros(6), -1, 0, np.zeros((2, 4)), faults, 3, 0.0)
+
+
+def test_lock_arm_defaults_and_the_paper_method_turns_it_off():
+    from coopft_drake.scenario import ScenarioError, load_scenario, resolve_fdi
+    from coopft_drake.simulation.controller_side import make_neural_fdi
+
+    assert resolve_fdi(load_scenario(None, []).fdi).lock_arm is True
+    assert resolve_fdi(load_scenario(None, ["fdi: {method: paper}"]).fdi).lock_arm is False
+    with pytest.raises(ScenarioError, match="fdi.lock_arm"):
+        load_scenario(None, ["fdi: {lock_arm: sometimes}"])
+    assert make_neural_fdi(load_scenario(None, ["fdi: {lock_span: 0}"]))._lock_arm is False  # no effect without a span
 
 
 def test_lock_span_is_checked_and_the_paper_method_turns_it_off():

@@ -11,6 +11,7 @@ from coopft_drake.fdi.networks import MLP_INPUTS, MlpInference
 from coopft_drake.fdi.neural_decision import (
     CRITERIA,
     FAULT_ALARM_SIZE,
+    RUN_ROWS,
     FaultAlarm,
     RbfnInference,
     accumulate_residual,
@@ -19,6 +20,7 @@ from coopft_drake.fdi.neural_decision import (
     faulty_joints_arms,
     in_force,
     joint_criterion,
+    locked_joint,
     run_at_rest,
 )
 from coopft_drake.fdi.neural_model import (
@@ -49,6 +51,7 @@ __all__ = [
     "fdi_model_path",
     "joint_criterion",
     "load_model",
+    "locked_joint",
     "run_at_rest",
     "save_model",
 ]
@@ -100,6 +103,7 @@ class ActuatorFdiSystem(LeafSystem):
         confident_margin: float | None = None,
         confident_margin_after_fault: float | None = None,
         lock_span: float | None = None,
+        lock_arm: bool = False,
     ):
         super().__init__()
         n = int(num_joints)
@@ -113,6 +117,9 @@ class ActuatorFdiSystem(LeafSystem):
         self._margin = None if confident_margin is None else float(confident_margin)
         self._margin_after = None if confident_margin_after_fault is None else float(confident_margin_after_fault)
         self._lock_span = None if lock_span is None else float(lock_span)
+        if lock_arm and self._lock_span is None:
+            raise ValueError("lock_arm judges the arm's joints by lock_span: give one")
+        self._lock_arm = bool(lock_arm)
         self._rbfn = RbfnInference(rbfn)
         self._q = self.DeclareVectorInputPort("joint_position", n)
         self._v = self.DeclareVectorInputPort("joint_velocity", n)
@@ -125,10 +132,10 @@ class ActuatorFdiSystem(LeafSystem):
         # [ticks the decision is still held, sensor faults declared so far]
         self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
-        # joint criterion: zeta and the angle reading of the run's joint over the last max(d, d after a
-        # fault) samples (joint_criterion's run, row-major)
+        # joint criterion: zeta of the run's joint, the LJF-class vote and every joint's angle reading over
+        # the last max(d, d after a fault) samples (joint_criterion's run, row-major)
         self._run_size = max(self._d, self._d_after)
-        self._vote_run = self.DeclareDiscreteState(2 * self._run_size)
+        self._vote_run = self.DeclareDiscreteState((RUN_ROWS + n) * self._run_size)
         self._acc = self.DeclareDiscreteState(n)  # the accumulated residual (accumulate_residual)
         # declaration time per joint (FSJF first, LJF next), NaN while none; ``declared``: known at the start
         initial = np.full(2 * n, np.nan) if declared is None else np.asarray(declared, dtype=float).reshape(2 * n)
@@ -257,10 +264,21 @@ class ActuatorFdiSystem(LeafSystem):
                 d -= 1
         k_class = k
         if self._criterion == "joint":
-            run = context.get_discrete_state(self._vote_run).value().reshape(2, self._run_size)
+            run = context.get_discrete_state(self._vote_run).value().reshape(RUN_ROWS + self._n, self._run_size)
             readings = self._q.Eval(context)
             k, count, run, declared = joint_criterion(
-                k, zeta, int(last), int(count), run, faults, d, t, self._max_faults, readings, self._lock_span
+                k,
+                zeta,
+                int(last),
+                int(count),
+                run,
+                faults,
+                d,
+                t,
+                self._max_faults,
+                readings,
+                self._lock_span,
+                self._lock_arm and bool(masked),  # under a reconfigured law only
             )
             state.get_mutable_vector(self._vote_run).SetFromVector(run.reshape(-1))
         else:
@@ -306,17 +324,18 @@ class NeuralFDI(ActuatorFdiSystem):
     before any joint fault is declared) d - 1 samples do when the last vote leads every other class by that
     much (:func:`~coopft_drake.fdi.neural_decision.confident_vote`); with ``confident_margin_after_fault``,
     once a joint fault is declared, a declaration also needs its last vote to lead by that much (the run
-    goes on until one does). The joint criterion's kind is LJF when the joint was at rest over the run: with
-    ``lock_span`` [rad] its angle readings spanned at most that much, else zeta held in most samples
-    (:func:`~coopft_drake.fdi.neural_decision.run_at_rest`). Inputs are the readings after the kinematic FDI
-    (§4 order). Faults are declared one at a time, at most ``max_faults`` (default 1, the paper's) and one
-    per arm: once an arm has a declared fault, its residuals and zeta are shown to the classifier as normal
-    (zero) so that a later fault of another arm can still be isolated, and each other arm is predicted by
-    the model's MLP for that mode, its residual scaled by the mode's ratio
-    (coopft_drake.fdi.neural_model.ModeMlp; an arm the model has no mode MLP for keeps its fault-free one).
-    ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN while none);
-    ``residual`` (3m) the last residual (Fig 5).
-    """
+    goes on until one does). The joint criterion's kind is LJF when the joint was at rest over the run:
+    with ``lock_span`` [rad] its angle readings spanned at most that much, else zeta held in most samples
+    (:func:`~coopft_drake.fdi.neural_decision.run_at_rest`); with ``lock_arm`` too, once a joint fault is
+    declared, votes all for the LJF class of a moving joint whose arm has exactly one other joint at rest
+    declare that one an LJF (:func:`~coopft_drake.fdi.neural_decision.locked_joint`). Inputs are the
+    readings after the kinematic FDI (§4 order). Faults are declared one at a time, at most ``max_faults``
+    (default 1, the paper's) and one per arm: once an arm has a declared fault, its residuals and zeta are
+    shown to the classifier as normal (zero) so that a later fault of another arm can still be isolated,
+    and each other arm is predicted by the model's MLP for that mode, its residual scaled by the mode's
+    ratio (coopft_drake.fdi.neural_model.ModeMlp; an arm the model has no mode MLP for keeps its fault-free
+    one). ``joint_faults`` (2n) holds the declaration time per joint, FSJF first, LJF next (NaN while
+    none); ``residual`` (3m) the last residual (Fig 5)."""
 
     def __init__(
         self,
@@ -331,6 +350,7 @@ class NeuralFDI(ActuatorFdiSystem):
         confident_margin: float | None = None,
         confident_margin_after_fault: float | None = None,
         lock_span: float | None = None,
+        lock_arm: bool = False,
     ):
         n = 3 * model.num_arms
         super().__init__(
@@ -347,6 +367,7 @@ class NeuralFDI(ActuatorFdiSystem):
             confident_margin,
             confident_margin_after_fault,
             lock_span,
+            lock_arm,
         )
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._modes = {}  # (FSJF/LJF column of joint_faults, arm) -> (MlpInference, residual scale)

@@ -21,6 +21,10 @@ def accumulate_residual(r: np.ndarray, previous: np.ndarray, leak: float) -> np.
     return r + leak * previous
 
 
+RUN_ROWS = 2
+"""Rows of :func:`joint_criterion`'s run buffer before the angle readings: zeta, the LJF-class vote."""
+
+
 def joint_criterion(
     k: int,
     zeta: np.ndarray,
@@ -33,6 +37,7 @@ def joint_criterion(
     max_faults: int = 1,
     readings: np.ndarray | None = None,
     lock_span: float | None = None,
+    lock_arm: bool = False,
 ):
     """The fault criterion by joint (beyond the paper's per-class one, :func:`fault_criterion`).
 
@@ -40,44 +45,74 @@ def joint_criterion(
     samples; its kind is LJF if the joint was at rest over them (:func:`run_at_rest`), else FSJF. The
     RBFN often alternates between the two kinds of the right joint while it is certain of the joint,
     which resets the per-class count; a locked joint's encoder stops, a free-swinging one moves with the
-    chain. ``run`` (2, size) holds, for the current run's joint over its samples, newest last, zeta (row
-    0) and the angle reading (row 1, from ``readings``; zeros without them); it may be longer than ``d``
-    (a detector whose d changes within a run), and the kind is judged on its last ``d`` columns. Returns
-    (last joint, count, run, faults or None); joint -1 = normal won.
+    chain. With ``lock_arm`` (and ``lock_span``), ``d`` votes all for the LJF class of a joint that moved
+    while exactly one other joint of its arm was at rest declare that other joint an LJF instead
+    (:func:`locked_joint`). ``run`` (RUN_ROWS + n, size) holds, over the current run's samples, newest
+    last, zeta of the run's joint (row 0), 1 where the vote was the LJF class (row 1) and the angle
+    readings of every joint (rows RUN_ROWS.., from ``readings``; zeros without them); it may be longer
+    than ``d`` (a detector whose d changes within a run), and the kind is judged on its last ``d``
+    columns. Returns (last joint, count, run, faults or None); joint -1 = normal won.
     """
     n, size = len(faults) // 2, run.shape[1]
     if size < d:
         raise ValueError(f"a run buffer of {size} samples cannot judge d = {d}")
+    if run.shape[0] != RUN_ROWS + n:
+        raise ValueError(f"a run buffer of {run.shape[0]} rows for {n} joints ({RUN_ROWS} + n: zeta, kind, readings)")
     if lock_span is not None and readings is None:
         raise ValueError("lock_span judges the angle readings: pass them (readings)")
+    if lock_arm and lock_span is None:
+        raise ValueError("lock_arm judges the arm's joints by lock_span: pass it")
     if k >= 2 * n:
         return -1, 0, np.zeros_like(run), None
     j = k % n
-    sample = [zeta[j], 0.0 if readings is None else readings[j]]
+    sample = np.concatenate([[zeta[j], float(k >= n)], np.zeros(n) if readings is None else readings])
     if j == last:
         count += 1
         run = np.column_stack([run[:, 1:], sample])
     else:
         count = 1
-        run = np.column_stack([np.zeros((2, size - 1)), sample])
+        run = np.column_stack([np.zeros((RUN_ROWS + n, size - 1)), sample])
     full = np.sum(np.isfinite(faults)) >= max_faults
     if count >= d and not full and j not in faulty_joints_arms(faults):
         f = faults.copy()
-        f[j + (n if run_at_rest(run, d, lock_span) else 0)] = t
+        locked = locked_joint(run, j, d, lock_span, lock_arm)
+        if locked is None:
+            f[j] = t
+        else:
+            f[n + locked] = t
         return j, count, run, f
     return j, count, run, None
 
 
-def run_at_rest(run: np.ndarray, d: int, lock_span: float | None = None) -> bool:
-    """Whether the joint of a run of votes (``run`` of :func:`joint_criterion`) was at rest over its last
-    ``d`` samples: with ``lock_span`` [rad], its angle readings span at most that much (a locked joint's
-    readings scatter by the encoder's noise and quantization alone, from the first sample after the lock);
-    without, zeta held in most of them. The velocity readings behind zeta lag a joint that has just
-    stopped (the encoder filter's window), so zeta often still reads motion in the samples right after
-    a lock, and a free joint starting from rest reads at rest while its angle already moves."""
+def run_at_rest(run: np.ndarray, joint: int, d: int, lock_span: float | None = None) -> bool:
+    """Whether ``joint`` was at rest over the last ``d`` samples of a run of votes (``run`` of
+    :func:`joint_criterion`): with ``lock_span`` [rad], its angle readings span at most that much (a
+    locked joint's readings scatter by the encoder's noise and quantization alone, from the first sample
+    after the lock); without, zeta of the run's joint held in most of them. The velocity readings behind
+    zeta lag a joint that has just stopped (the encoder filter's window), so zeta often still reads
+    motion in the samples right after a lock, and a free joint starting from rest reads at rest while its
+    angle already moves."""
     if lock_span is not None:
-        return bool(np.ptp(run[1, -d:]) <= lock_span)
+        return bool(np.ptp(run[RUN_ROWS + joint, -d:]) <= lock_span)
     return bool(run[0, -d:].mean() > 0.5)
+
+
+def locked_joint(run: np.ndarray, joint: int, d: int, lock_span: float | None = None, lock_arm: bool = False):
+    """The joint a run of votes for ``joint`` declares locked (stacked index), or None (an FSJF of
+    ``joint``): ``joint`` itself when it was at rest (:func:`run_at_rest`); else, with ``lock_arm`` and every
+    vote for the LJF class, the one other joint of its arm (3 joints per arm) whose angle readings spanned
+    at most ``lock_span`` while ``joint``'s moved. A lock stops its own encoder while the chain's other
+    joints keep moving; the RBFN, which sees the arm's residuals, can name a neighbour of the locked joint
+    while right about the kind (most often under a reconfigured law, whose chain it learned less of). Votes
+    for the FSJF class keep their joint: a free joint swings while a neighbour can be still. Two or more
+    other joints at rest say nothing of which one is locked, and the vote stands."""
+    if run_at_rest(run, joint, d, lock_span):
+        return joint
+    if not lock_arm or not run[1, -d:].all():
+        return None
+    arm = joint // 3
+    still = [i for i in range(3 * arm, 3 * arm + 3) if i != joint and run_at_rest(run, i, d, lock_span)]
+    return still[0] if len(still) == 1 else None
 
 
 def confident_vote(out: np.ndarray, k: int, n: int) -> float:

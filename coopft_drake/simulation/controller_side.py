@@ -132,6 +132,7 @@ def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
         confident_margin=f.confident_margin,
         confident_margin_after_fault=f.confident_margin_after_fault,
         lock_span=f.lock_span * velocity_filter_band(scenario.sensors) if f.lock_span > 0 else None,
+        lock_arm=f.lock_arm and f.lock_span > 0,
     )
 
 
