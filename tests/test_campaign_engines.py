@@ -170,6 +170,17 @@ def test_the_model_file_is_the_campaigns(tmp_path, monkeypatch):
     assert seen[0].spec.scenario(detector="auto").fdi.model == str(path.resolve())
     with pytest.raises(CampaignParamsError, match="neural_fdi_model_sha256"):
         evaluate(tmp_path / "c", **KW)  # the shipped model into a campaign of another model
+    # the runs listed again from campaign.json (fault_motion, re-simulations) use the campaign's model
+    assert p["neural_fdi_model"] == str(path.resolve())
+    again = T.campaign_runs_of(p)
+    assert [j.spec.scenario(detector="auto").fdi.model for j in again[:2]] == [str(path.resolve())] * 2
+    T.check_campaign_model(p, again)
+    model.meta["note"] = "changed since the campaign"
+    save_model(path, model)
+    with pytest.raises(ModelError, match="not the model the campaign was made with"):
+        T.check_campaign_model(p, again)
+    shipped = json.loads((tmp_path / "c" / "campaign.json").read_text()) | {"neural_fdi_model": None}
+    assert T.campaign_runs_of(shipped)[0].spec.scenario(detector="auto").fdi.model is None
     with pytest.raises(ModelError):
         evaluate(tmp_path / "d", **KW, model=tmp_path / "none.npz")
     assert not (tmp_path / "d").exists()

@@ -269,6 +269,11 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
         with pytest.raises(SystemExit) as e:
             FM.main([str(out), *bad])
         assert e.value.code == 2
+    manifest = out / "campaign.json"  # a campaign made with another model than the one its runs would load now
+    manifest.write_text(json.dumps(json.loads(manifest.read_text()) | {"neural_fdi_model_sha256": "0" * 64}))
+    with pytest.raises(SystemExit) as e:
+        FM.main([str(out), "LJF", "--rank", "second"])
+    assert e.value.code == 2
 
 
 def test_three_faults_in_one_run_are_handled_in_turn():

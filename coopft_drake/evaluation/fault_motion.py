@@ -65,6 +65,7 @@ def fault_motion_by_run(
     d = Path(campaign_dir)
     p = json.loads((d / "campaign.json").read_text())
     runs = T.campaign_runs_of(p, [set_id])
+    T.check_campaign_model(p, runs)  # the runs are simulated again: with the campaign's own model
     rows = []
     for job in runs:
         spec = job.spec
@@ -123,7 +124,14 @@ def main(argv=None):
         ap.error(f"--torque: for FSJF only, not {args.kind}")
     rank = ("first", "second").index(args.rank)
     measure = "torque" if args.torque else "motion"
-    by_run = [(s, *r) for s in sets for r in fault_motion_by_run(args.campaign_dir, args.kind, s, rank, args.window, measure)]
+    from coopft_drake.fdi.neural import ModelError
+
+    try:
+        by_run = [
+            (s, *r) for s in sets for r in fault_motion_by_run(args.campaign_dir, args.kind, s, rank, args.window, measure)
+        ]
+    except ModelError as e:
+        ap.exit(2, f"fault_motion: {e}\n")
     rows = np.array([r[2:] for r in by_run], dtype=float).reshape(-1, 3)
     print(f"{args.kind} ({args.rank} fault): {len(rows)} runs of sets {args.sets}")
     bins = TORQUE_BINS if args.torque else VELOCITY_BINS if args.kind == "JVF" else BINS

@@ -75,6 +75,7 @@ __all__ = [
     "campaign_params",
     "campaign_runs",
     "campaign_runs_of",
+    "check_campaign_model",
     "check_runs",
     "evaluate",
     "first_run_seed",
@@ -138,6 +139,22 @@ def model_fingerprint(path=None) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "none"
 
 
+def check_campaign_model(params: dict, runs: list) -> None:
+    """Raises ModelError unless ``runs`` (:func:`campaign_runs_of` of the campaign ``params``) would load
+    the model file the campaign was made with (its SHA-256 in campaign.json): a shipped model retrained
+    since, or a ``--model`` file changed or gone, would simulate other runs than the records hold."""
+    from coopft_drake.fdi.neural import ModelError
+
+    recorded = params.get("neural_fdi_model_sha256")
+    now = check_runs(runs)
+    if recorded is not None and now != recorded:
+        named = params.get("neural_fdi_model") or "the shipped model"
+        raise ModelError(
+            f"{named} is not the model the campaign was made with (SHA-256 {now[:12]} now, {str(recorded)[:12]} "
+            "in campaign.json): its runs cannot be simulated again as they ran"
+        )
+
+
 def check_runs(runs: list) -> str:
     """Loads the first run's scenario (bad overrides raise ScenarioError naming the field) and the model
     file its FSJF/LJF detector would load, with the checks the diagram makes (ModelError); returns that
@@ -187,8 +204,11 @@ def campaign_params(
     split="test",
     overrides=(),
     model_sha256=None,
+    model=None,
 ) -> dict:
-    """What a campaign directory is made with (campaign.json); ``model_sha256`` None = the shipped model's."""
+    """What a campaign directory is made with (campaign.json); ``model_sha256`` None = the shipped model's;
+    ``model``: the model file the campaign named (``--model``, stored as an absolute path; None: the
+    shipped one), so that its runs can be simulated again (:func:`campaign_runs_of`)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -207,6 +227,7 @@ def campaign_params(
         "split": split,
         "overrides": [str(t) for t in overrides],
         "neural_fdi_model_sha256": model_sha256 if model_sha256 is not None else model_fingerprint(),
+        "neural_fdi_model": None if model is None else str(Path(model).resolve()),
         "coopft_drake_version": pkg,
         "coopft_drake_sources_sha256": sources_fingerprint(),
     }
@@ -262,6 +283,7 @@ def evaluate(
         split=split,
         overrides=overrides,
         model_sha256=model_sha,
+        model=model,
     )
     store = CampaignStore(out_dir, params)
     store.open()

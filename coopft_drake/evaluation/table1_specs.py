@@ -249,8 +249,10 @@ def campaign_runs(sets, protocol, runs_per_class, fault_free, seed, duration, *,
 
 def campaign_runs_of(params: dict, sets=None) -> list:
     """:func:`campaign_runs` of a finished campaign from its parameters (``campaign.json``), for ``sets``
-    (None: the campaign's own). The model file is not needed: it changes no run's identity
-    (:func:`spec_fields`)."""
+    (None: the campaign's own). The model file the campaign named (``neural_fdi_model``, absent or None:
+    the shipped one) is in the runs' overrides, so that a run simulated again uses it; it changes no run's
+    identity (:func:`spec_fields`), and listing the runs does not read it
+    (:func:`coopft_drake.evaluation.table1.check_campaign_model` checks it before a re-simulation)."""
     return campaign_runs(
         params["sets"] if sets is None else sets,
         params["protocol"],
@@ -259,5 +261,7 @@ def campaign_runs_of(params: dict, sets=None) -> list:
         params["seed"],
         params["duration"],
         split=params["split"],
-        overrides=run_overrides(params["profile"], params["method"], None, tuple(params.get("overrides") or ())),
+        overrides=run_overrides(
+            params["profile"], params["method"], params.get("neural_fdi_model"), tuple(params.get("overrides") or ())
+        ),
     )
