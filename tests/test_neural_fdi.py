@@ -158,6 +158,38 @@ def test_a_later_fault_needs_consecutive_after_fault_wins(criterion, speed, decl
     assert np.isfinite(faults).sum() == 2
 
 
+def test_a_held_reading_holds_the_decision_for_its_tick_and_the_next():
+    """On hardware (``link_status``), a tick whose readings are the last status held (a missed tick) and
+    the tick after, whose residual starts from it, add no vote: the RBFN voting class 4 every sample
+    declares it at 0.2 s (the fourth residual) with fresh readings, at 0.4 s after a held status at 0.15 s
+    (votes at 0.05 and 0.1, held 0.15 and 0.2, then four from 0.25). A link fault holds it throughout."""
+    from coopft_drake.sensors.link_status import LINK_STATUS_SIZE, LinkStatus
+
+    def status(code=0.0, missed=0.0):
+        s = LinkStatus(np.zeros(LINK_STATUS_SIZE))
+        s.code, s.missed = code, missed
+        return np.asarray(s)
+
+    for held_at, declared in ((None, 0.2), (0.15, 0.4)):
+        _, fdi, ctx = _class_4_detector(0.1, consecutive=4, link_input=True)
+        link = fdi.GetInputPort("link_status")
+        link.FixValue(ctx, status())
+        sim = Simulator(fdi, ctx)
+        if held_at is not None:
+            sim.AdvanceTo(held_at - 0.01)
+            link.FixValue(ctx, status(missed=1.0))
+            sim.AdvanceTo(held_at + 0.01)
+            link.FixValue(ctx, status())
+        sim.AdvanceTo(declared - 0.01)
+        assert np.isfinite(fdi.GetOutputPort("joint_faults").Eval(ctx)).sum() == 0, held_at
+        sim.AdvanceTo(declared + 0.01)
+        assert fdi.GetOutputPort("joint_faults").Eval(ctx)[4] == pytest.approx(declared), held_at
+    _, fdi, ctx = _class_4_detector(0.1, consecutive=4, link_input=True)
+    fdi.GetInputPort("link_status").FixValue(ctx, status(code=1.0))
+    Simulator(fdi, ctx).AdvanceTo(1.0)
+    assert np.isfinite(fdi.GetOutputPort("joint_faults").Eval(ctx)).sum() == 0
+
+
 def test_a_declaration_the_supervisor_cancelled_is_withdrawn_but_kept_on_record():
     """joint_faults_cancelled: the FSJF of arm 2 joint 2 declared at 0.2 s and cancelled at 0.3 s stays in
     joint_faults (the record), but no longer fills the detector (its alarm is live again); the same

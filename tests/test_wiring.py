@@ -109,7 +109,7 @@ def test_controller_side_reads_only_the_station_measurements_in_every_variant(va
     assert inputs[("controller", "joint_position")] == ("kinematic_fdi", "joint_position_corrected")
     assert inputs[("controller", "joint_velocity")] == ("kinematic_fdi", "joint_velocity_corrected")
     link_readers = {dst for (dst, _), (src, port) in inputs.items() if src == "station" and port == "link_status"}
-    assert link_readers == ({"supervisor", "kinematic_fdi"} if hardware else set())
+    assert link_readers == ({"supervisor", "kinematic_fdi", "neural_fdi"} if hardware else set())
     conns = _connections(built.diagram)
     for src, src_port, dst, _ in conns:
         if src == "station":

@@ -75,6 +75,7 @@ class MomentumFDI(ActuatorFdiSystem):
         - joint_velocity
         - wrist_wrench
         - joint_torque_commanded
+        - link_status (only with ``link_input=True``)
         output_ports:
         - joint_faults
         - residual
@@ -98,6 +99,7 @@ class MomentumFDI(ActuatorFdiSystem):
         residual_leak: float = 0.0,
         declared=None,
         consecutive_after_fault: int | None = None,
+        link_input: bool = False,
     ):
         n = 3 * geometry.num_arms
         super().__init__(
@@ -111,6 +113,7 @@ class MomentumFDI(ActuatorFdiSystem):
             residual_leak,
             declared,
             consecutive_after_fault,
+            link_input=link_input,
         )
         self._g, self._arms, self._K = geometry, arms, float(gain)
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]

@@ -33,6 +33,7 @@ from coopft_drake.fdi.neural_model import (
     load_model,
     save_model,
 )
+from coopft_drake.sensors.link_status import LINK_STATUS_SIZE, readings_fresh
 
 __all__ = [
     "CRITERIA",
@@ -71,7 +72,11 @@ class ActuatorFdiSystem(LeafSystem):
     BRAKE_SETTLE_TICKS after, the residual is still computed and output, but no evidence accumulates and
     nothing is declared (the run counters restart). The same hold follows a newly declared sensor fault
     (the optional ``sensor_faults`` input, the kinematic FDI's declarations: the joint's readings switch to
-    estimates) and each of this detector's own declarations.
+    estimates) and each of this detector's own declarations. On hardware, the ``link_status`` input
+    (``link_input=True``: the LCM station's, :mod:`~coopft_drake.sensors.link_status`) holds the decision
+    in a tick whose readings are the last status held (a missed tick or a link fault) and in the tick
+    after, whose residual starts from them: a held reading of a moving joint would read as a joint at
+    rest.
 
     The optional ``joint_faults_cancelled`` input (the supervisor's: per column, when its active test
     found every joint healthy after this detector's declaration there, or another fault than the
@@ -104,6 +109,7 @@ class ActuatorFdiSystem(LeafSystem):
         confident_margin_after_fault: float | None = None,
         lock_span: float | None = None,
         lock_arm: bool = False,
+        link_input: bool = False,
     ):
         super().__init__()
         n = int(num_joints)
@@ -129,6 +135,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._sensor = self.DeclareVectorInputPort("sensor_faults", 2 * n)
         self._found = self.DeclareVectorInputPort("joint_faults_found", 2 * n)
         self._cancelled = self.DeclareVectorInputPort("joint_faults_cancelled", 2 * n)
+        self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
         # [ticks the decision is still held, sensor faults declared so far]
         self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
@@ -216,12 +223,15 @@ class ActuatorFdiSystem(LeafSystem):
 
     def _braked(self, context, state) -> bool:
         """True while a brake is commanded, at a newly declared sensor fault, or within BRAKE_SETTLE_TICKS
-        of either (updates the hold counter)."""
+        of either; in a tick of held readings and the one after (updates the hold counter)."""
         held, sensors = context.get_discrete_state(self._held).value()
         now = float(np.isfinite(self._sensor.Eval(context)).sum()) if self._sensor.HasValue(context) else sensors
         braked = self._brake.HasValue(context) and np.any(self._brake.Eval(context) > 0.5)
         if braked or now != sensors:
             state.get_mutable_vector(self._held).SetFromVector([BRAKE_SETTLE_TICKS, now])
+            return True
+        if self._link is not None and not readings_fresh(self._link.Eval(context)):
+            state.get_mutable_vector(self._held).SetFromVector([max(held, 1.0), now])
             return True
         if held > 0:
             state.get_mutable_vector(self._held).SetFromVector([held - 1, now])
@@ -309,6 +319,7 @@ class NeuralFDI(ActuatorFdiSystem):
         - sensor_faults (optional)
         - joint_faults_found (optional)
         - joint_faults_cancelled (optional)
+        - link_status (only with ``link_input=True``)
         output_ports:
         - joint_faults
         - joint_faults_in_force
@@ -351,6 +362,7 @@ class NeuralFDI(ActuatorFdiSystem):
         confident_margin_after_fault: float | None = None,
         lock_span: float | None = None,
         lock_arm: bool = False,
+        link_input: bool = False,
     ):
         n = 3 * model.num_arms
         super().__init__(
@@ -368,6 +380,7 @@ class NeuralFDI(ActuatorFdiSystem):
             confident_margin_after_fault,
             lock_span,
             lock_arm,
+            link_input,
         )
         self._mlps = [MlpInference(w) for w in model.mlps]
         self._modes = {}  # (FSJF/LJF column of joint_faults, arm) -> (MlpInference, residual scale)

@@ -87,6 +87,7 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
         residual_leak=model.residual_leak,
         declared=known_joint_faults(scenario),
         consecutive_after_fault=f.consecutive_after_fault,
+        link_input=scenario.hardware,
     )
 
 
@@ -133,6 +134,7 @@ def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
         confident_margin_after_fault=f.confident_margin_after_fault,
         lock_span=f.lock_span * velocity_filter_band(scenario.sensors) if f.lock_span > 0 else None,
         lock_arm=f.lock_arm and f.lock_span > 0,
+        link_input=scenario.hardware,
     )
 
 
@@ -229,8 +231,9 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
     ``cooperative``: the CooperativePlant the controller side's models come from (geometry, start pose,
     joint limits, the nominal arm inertias); None = one built from ``scenario.plant`` (what a station of
     another make, e.g. a real robot behind LCM, needs). The station's ``link_status`` output, when it has
-    one and ``scenario.hardware`` is set, goes to the supervisor (a link fault is a safe stop) and to the
-    kinematic FDI (a held status is not compared with the last one).
+    one and ``scenario.hardware`` is set, goes to the supervisor (a link fault is a safe stop), to the
+    kinematic FDI (a held status is not compared with the last one) and to the FSJF/LJF detector (which
+    holds its decision over a held status).
     """
     cp = cooperative if cooperative is not None else add_cooperative_plant(DiagramBuilder(), scenario.plant)
     c = scenario.control
@@ -267,6 +270,8 @@ def add_controller_side(builder: DiagramBuilder, station, scenario: Scenario, co
         builder.Connect(neural.GetOutputPort("joint_faults_in_force"), fdi.GetInputPort("actuator_faults"))
         # this tick's declarations too: the neural FDI holds in the tick a reading it uses is declared faulty
         builder.Connect(fdi.GetOutputPort("sensor_faults_now"), neural.GetInputPort("sensor_faults"))
+        if scenario.hardware:  # a held status is no new reading: the neural FDI holds its decision over it
+            builder.Connect(station.GetOutputPort("link_status"), neural.GetInputPort("link_status"))
     known = None
     if neural is None and scenario.fdi.known_joint_faults:
         known = builder.AddNamedSystem("known_joint_faults", ConstantVectorSource(known_joint_faults(scenario)))
