@@ -586,6 +586,19 @@ def test_lock_arm_defaults_and_the_paper_method_turns_it_off():
     with pytest.raises(ScenarioError, match="fdi.lock_arm"):
         load_scenario(None, ["fdi: {lock_arm: sometimes}"])
     assert make_neural_fdi(load_scenario(None, ["fdi: {lock_span: 0}"]))._lock_arm is False  # no effect without a span
+    # the momentum baseline's joint criterion names the kind the same way
+    from pydrake.systems.framework import DiagramBuilder
+
+    from coopft_drake.plant.cooperative import add_cooperative_plant
+    from coopft_drake.plant.station import velocity_filter_band
+    from coopft_drake.simulation.controller_side import make_momentum_fdi
+
+    scenario = load_scenario(None, ["fdi: {detector: momentum}"])
+    cp = add_cooperative_plant(DiagramBuilder(), scenario.plant)
+    momentum = make_momentum_fdi(scenario, cp)
+    assert momentum._lock_span == pytest.approx(2.0 * velocity_filter_band(scenario.sensors)) and momentum._lock_arm
+    off = make_momentum_fdi(load_scenario(None, ["fdi: {detector: momentum, lock_span: 0}"]), cp)
+    assert off._lock_span is None and off._lock_arm is False
 
 
 def test_lock_span_is_checked_and_the_paper_method_turns_it_off():

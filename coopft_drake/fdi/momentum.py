@@ -82,7 +82,9 @@ class MomentumFDI(ActuatorFdiSystem):
 
     Same ports and outputs as NeuralFDI. Each tick: the observer integrates the previous sample's
     momentum rate (with the torque commanded over the last period) and updates the residual; the RBFN
-    (trained on momentum residuals) classifies [r, zeta].
+    (trained on momentum residuals) classifies [r, zeta]. The joint criterion names the kind as the neural
+    FDI's does (``lock_span``, ``lock_arm``); the confident margins, thresholds on the neural model's RBFN
+    outputs, are not used.
     """
 
     def __init__(
@@ -99,6 +101,8 @@ class MomentumFDI(ActuatorFdiSystem):
         residual_leak: float = 0.0,
         declared=None,
         consecutive_after_fault: int | None = None,
+        lock_span: float | None = None,
+        lock_arm: bool = False,
         link_input: bool = False,
     ):
         n = 3 * geometry.num_arms
@@ -113,6 +117,8 @@ class MomentumFDI(ActuatorFdiSystem):
             residual_leak,
             declared,
             consecutive_after_fault,
+            lock_span=lock_span,
+            lock_arm=lock_arm,
             link_input=link_input,
         )
         self._g, self._arms, self._K = geometry, arms, float(gain)

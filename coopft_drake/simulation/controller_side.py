@@ -87,8 +87,17 @@ def make_momentum_fdi(scenario: Scenario, cp) -> MomentumFDI:
         residual_leak=model.residual_leak,
         declared=known_joint_faults(scenario),
         consecutive_after_fault=f.consecutive_after_fault,
+        **lock_options(scenario),
         link_input=scenario.hardware,
     )
+
+
+def lock_options(scenario: Scenario) -> dict:
+    """The joint criterion's kind options for the FSJF/LJF detectors (ActuatorFdiSystem): ``lock_span``
+    [rad] (fdi.lock_span in units of the encoder filter's band; None: off) and ``lock_arm``."""
+    f = resolve_fdi(scenario.fdi)
+    on = f.lock_span > 0
+    return {"lock_span": f.lock_span * velocity_filter_band(scenario.sensors) if on else None, "lock_arm": f.lock_arm and on}
 
 
 def known_joint_faults(scenario: Scenario) -> np.ndarray:
@@ -132,8 +141,7 @@ def make_neural_fdi(scenario: Scenario, cp=None, model=None) -> NeuralFDI:
         consecutive_after_fault=f.consecutive_after_fault,
         confident_margin=f.confident_margin,
         confident_margin_after_fault=f.confident_margin_after_fault,
-        lock_span=f.lock_span * velocity_filter_band(scenario.sensors) if f.lock_span > 0 else None,
-        lock_arm=f.lock_arm and f.lock_span > 0,
+        **lock_options(scenario),
         link_input=scenario.hardware,
     )
 
