@@ -236,7 +236,7 @@ def test_a_fault_set_no_law_fits_ends_in_a_logged_safe_stop_with_every_output(tm
         assert (tmp_path / name).is_file(), name
 
 
-def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stopped(tmp_path):
+def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stopped(tmp_path, capsys):
     """evaluation.fault_motion on a small multi campaign: one row per run whose fault of the rank is of the
     kind, with the campaign's own per-rank outcome and the motion of the run without that fault (the
     earlier fault kept); a bad option exits 2."""
@@ -271,9 +271,11 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
         assert e.value.code == 2
     manifest = out / "campaign.json"  # a campaign made with another model than the one its runs would load now
     manifest.write_text(json.dumps(json.loads(manifest.read_text()) | {"neural_fdi_model_sha256": "0" * 64}))
+    capsys.readouterr()
     with pytest.raises(SystemExit) as e:
         FM.main([str(out), "LJF", "--rank", "second"])
-    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1 and "not the model the campaign was made with" in err[0]
 
 
 def test_three_faults_in_one_run_are_handled_in_turn():

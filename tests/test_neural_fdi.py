@@ -577,6 +577,44 @@ def test_a_lock_the_classifier_puts_on_a_moving_neighbour():
         joint_criterion(0, np.zeros(6), -1, 0, np.zeros((2, 4)), faults, 3, 0.0)
 
 
+def test_lock_arm_waits_for_a_first_fault_and_skips_a_cancelled_lock():
+    """The NeuralFDI applies lock_arm only once a joint fault is in force: LJF votes for arm 2 joint 2,
+    whose readings move with joint 1's while joint 3's stay still, declare an FSJF of joint 2 with nothing
+    declared, the lock of joint 3 after a known fault of arm 1, and an FSJF of joint 2 again when a test
+    has cancelled joint 3's lock (the declaration record keeps it: the vote stands instead of waiting)."""
+    from pydrake.systems.analysis import Simulator
+
+    def declared_column(known, cancelled=None):
+        model = _tiny_model()
+        model.rbfn.W[:] = 0.0
+        model.rbfn.W[-1, 6 + 4] = 1.0  # every sample votes LJF of arm 2 joint 2
+        fdi = NeuralFDI(model, 0.05, 4, max_faults=2, declared=known, lock_span=0.7e-3, lock_arm=True)
+        ctx = fdi.CreateDefaultContext()
+        for name in ("wrist_wrench", "joint_torque_commanded", "joint_velocity"):
+            fdi.GetInputPort(name).FixValue(ctx, np.zeros(6))
+        if cancelled is not None:
+            fdi.GetInputPort("joint_faults_cancelled").FixValue(ctx, cancelled)
+        sim = Simulator(fdi, ctx)
+        for i in range(7):
+            q = np.zeros(6)
+            q[[3, 4]] = 2e-3 * i  # arm 2 joints 1 and 2 move, joint 3 stays
+            fdi.GetInputPort("joint_position").FixValue(ctx, q)
+            sim.AdvanceTo(0.05 * i + 0.001)
+        new = np.isfinite(fdi.GetOutputPort("joint_faults").Eval(ctx)) & ~np.isfinite(known)
+        return [int(c) for c in np.flatnonzero(new)]
+
+    none = np.full(12, np.nan)
+    arm1 = none.copy()
+    arm1[0] = 0.0  # FSJF arm 1 joint 1, known
+    assert declared_column(none) == [4]  # the vote's own joint, an FSJF (it moves)
+    assert declared_column(arm1) == [6 + 5]  # the still joint's lock
+    gone = arm1.copy()
+    gone[6 + 5] = 0.0  # arm 2 joint 3's lock declared at the start ...
+    cancelled = np.full(12, np.nan)
+    cancelled[6 + 5] = 0.0  # ... and cancelled by a test
+    assert declared_column(gone, cancelled) == [4]
+
+
 def test_lock_arm_defaults_and_the_paper_method_turns_it_off():
     from coopft_drake.scenario import ScenarioError, load_scenario, resolve_fdi
     from coopft_drake.simulation.controller_side import make_neural_fdi

@@ -84,7 +84,8 @@ class MomentumFDI(ActuatorFdiSystem):
     momentum rate (with the torque commanded over the last period) and updates the residual; the RBFN
     (trained on momentum residuals) classifies [r, zeta]. The joint criterion names the kind as the neural
     FDI's does (``lock_span``, ``lock_arm``); the confident margins, thresholds on the neural model's RBFN
-    outputs, are not used.
+    outputs, are not used. On hardware a held status holds the decision until the error it put in the
+    observer's integral has faded to a tenth (5 ticks at K = 8 /s, T = 0.05 s).
     """
 
     def __init__(
@@ -122,6 +123,9 @@ class MomentumFDI(ActuatorFdiSystem):
             link_input=link_input,
         )
         self._g, self._arms, self._K = geometry, arms, float(gain)
+        # a held sample enters the observer's integral: its error fades by (1 - K T) per tick, held until a tenth
+        decay = 1.0 - self._K * float(period)
+        self._stale_after = int(np.ceil(np.log(0.1) / np.log(decay))) if 0.0 < decay < 1.0 else 1
         self._obs = self.DeclareDiscreteState(n + 1)  # [observer integral, valid]
         self._prev_qd_state = self.DeclareDiscreteState(3 * n)  # previous q, q̇, h (their rate needs tau read now)
 

@@ -74,9 +74,9 @@ class ActuatorFdiSystem(LeafSystem):
     (the optional ``sensor_faults`` input, the kinematic FDI's declarations: the joint's readings switch to
     estimates) and each of this detector's own declarations. On hardware, the ``link_status`` input
     (``link_input=True``: the LCM station's, :mod:`~coopft_drake.sensors.link_status`) holds the decision
-    in a tick whose readings are the last status held (a missed tick or a link fault) and in the tick
-    after, whose residual starts from them: a held reading of a moving joint would read as a joint at
-    rest.
+    in a tick whose readings are the last status held (a missed tick or a link fault) and in the ticks
+    after whose residual still starts from them (one for the MLP's one-step residual): a held reading of
+    a moving joint would read as a joint at rest.
 
     The optional ``joint_faults_cancelled`` input (the supervisor's: per column, when its active test
     found every joint healthy after this detector's declaration there, or another fault than the
@@ -136,6 +136,7 @@ class ActuatorFdiSystem(LeafSystem):
         self._found = self.DeclareVectorInputPort("joint_faults_found", 2 * n)
         self._cancelled = self.DeclareVectorInputPort("joint_faults_cancelled", 2 * n)
         self._link = self.DeclareVectorInputPort("link_status", LINK_STATUS_SIZE) if link_input else None
+        self._stale_after = 1  # ticks after a held status whose residual still starts from it (subclasses: more)
         # [ticks the decision is still held, sensor faults declared so far]
         self._held = self.DeclareDiscreteState(2)
         self._run = self.DeclareDiscreteState(2)  # [winning class (paper) or joint (joint criterion), consecutive wins]
@@ -231,7 +232,7 @@ class ActuatorFdiSystem(LeafSystem):
             state.get_mutable_vector(self._held).SetFromVector([BRAKE_SETTLE_TICKS, now])
             return True
         if self._link is not None and not readings_fresh(self._link.Eval(context)):
-            state.get_mutable_vector(self._held).SetFromVector([max(held, 1.0), now])
+            state.get_mutable_vector(self._held).SetFromVector([max(held, float(self._stale_after)), now])
             return True
         if held > 0:
             state.get_mutable_vector(self._held).SetFromVector([held - 1, now])
@@ -276,20 +277,12 @@ class ActuatorFdiSystem(LeafSystem):
         if self._criterion == "joint":
             run = context.get_discrete_state(self._vote_run).value().reshape(RUN_ROWS + self._n, self._run_size)
             readings = self._q.Eval(context)
-            k, count, run, declared = joint_criterion(
-                k,
-                zeta,
-                int(last),
-                int(count),
-                run,
-                faults,
-                d,
-                t,
-                self._max_faults,
-                readings,
-                self._lock_span,
-                self._lock_arm and bool(masked),  # under a reconfigured law only
-            )
+            vote = (k, zeta, int(last), int(count), run, faults, d, t, self._max_faults, readings, self._lock_span)
+            lock_arm = self._lock_arm and bool(masked)  # once a joint fault is in force
+            k, count, run, declared = joint_criterion(*vote, lock_arm)
+            refused = declared is not None and np.isfinite(record[np.isfinite(declared) & ~np.isfinite(faults)]).any()
+            if lock_arm and refused:  # a test cancelled the still joint's lock: the vote stands
+                k, count, run, declared = joint_criterion(*vote, False)
             state.get_mutable_vector(self._vote_run).SetFromVector(run.reshape(-1))
         else:
             count, declared = fault_criterion(k, int(last), int(count), faults, d, t, self._max_faults)

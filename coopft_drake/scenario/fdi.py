@@ -165,15 +165,17 @@ class FdiConfig:
     (paper: 0; the paper's per-class criterion does not use it)."""
 
     lock_arm: bool = True
-    """Beyond the paper, with lock_span > 0, once a joint fault is declared (under a reconfigured law):
-    when every vote was for the LJF class of a joint that moved over them (an FSJF by lock_span) while
-    exactly one other joint of its arm was at rest by the same rule, that joint is declared an LJF instead.
-    A lock stops its own encoder while the chain's other joints keep moving; under a reconfigured law the
-    classifier, which sees the arm's residuals, can name a neighbour of the locked joint while right about
-    the kind. Votes for the FSJF class keep their joint (a free joint swings while a neighbour can be
-    still), and so do first faults: under the fault-free law the classifier names the locked joint, and
-    a still neighbour of a free joint it calls locked is a coincidence. No effect with lock_span 0 (paper:
-    false)."""
+    """Beyond the paper, with lock_span > 0, once a joint fault is in force (declared, found by a test or
+    known; the detector then masks its arm and looks for a later fault on another): when every vote was for
+    the LJF class of a joint that moved over them (an FSJF by lock_span) while exactly one other joint of
+    its arm was at rest by the same rule, that joint is declared an LJF instead. A lock stops its own
+    encoder while the chain's other joints keep moving; under a reconfigured law the classifier, which sees
+    the arm's residuals, can name a neighbour of the locked joint while right about the kind. Votes for the
+    FSJF class keep their joint (a free joint swings while a neighbour can be still), and so do first
+    faults: under the fault-free law the classifier names the locked joint, and a still neighbour of a free
+    joint it calls locked is a coincidence. A lock a test has cancelled is not declared this way again, and
+    the clear vote a declaration needs after a fault (confident_margin_after_fault) is the vote's own. No
+    effect with lock_span 0 (paper: false)."""
 
     gamma_p1: typing.Optional[float] = None
     """The paper's Euclidean JPF detection threshold (eq 6), > 0; null = the method's (default: the
