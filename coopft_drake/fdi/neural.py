@@ -224,7 +224,8 @@ class ActuatorFdiSystem(LeafSystem):
 
     def _braked(self, context, state) -> bool:
         """True while a brake is commanded, at a newly declared sensor fault, or within BRAKE_SETTLE_TICKS
-        of either; in a tick of held readings and the one after (updates the hold counter)."""
+        of either; in a tick of held readings and the ``_stale_after`` ticks after it (updates the hold
+        counter)."""
         held, sensors = context.get_discrete_state(self._held).value()
         now = float(np.isfinite(self._sensor.Eval(context)).sum()) if self._sensor.HasValue(context) else sensors
         braked = self._brake.HasValue(context) and np.any(self._brake.Eval(context) > 0.5)
@@ -280,8 +281,8 @@ class ActuatorFdiSystem(LeafSystem):
             vote = (k, zeta, int(last), int(count), run, faults, d, t, self._max_faults, readings, self._lock_span)
             lock_arm = self._lock_arm and bool(masked)  # once a joint fault is in force
             k, count, run, declared = joint_criterion(*vote, lock_arm)
-            refused = declared is not None and np.isfinite(record[np.isfinite(declared) & ~np.isfinite(faults)]).any()
-            if lock_arm and refused:  # a test cancelled the still joint's lock: the vote stands
+            if lock_arm and declared is not None and np.isfinite(record[np.isfinite(declared) & ~np.isfinite(faults)]).any():
+                # a test cancelled the still joint's lock: the vote stands
                 k, count, run, declared = joint_criterion(*vote, False)
             state.get_mutable_vector(self._vote_run).SetFromVector(run.reshape(-1))
         else:
