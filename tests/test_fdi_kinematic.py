@@ -500,3 +500,112 @@ def test_the_neural_fdi_declares_nothing_in_the_tick_a_reading_it_uses_is_declar
     s = load_scenario(overrides=[json.dumps(run_spec(50, True, 1000))])
     detections = simulate(s, progress=False).summary["detections"]
     assert [(d["kind"], d["arm"], d["joint"]) for d in detections] == [("JPF", 1, 2)]
+
+
+# Validation multi (seed 7, 10 runs per class) set 3 run 136 at 1.30 s, the first tick of a JPF (noise of
+# 0.42 rad) at arm 2 joint 2: the closure disagrees (eq 6) but the re-estimated joint's residual is just
+# above the isolation bound, so the alarm stays open one more tick; the velocity reading of that joint,
+# derived from its encoder, is wrong too.
+_ALARM_Q = np.array(
+    [-0.9046651696555569, 1.7804723257390151, -0.8786833700607438, -0.920867841727599, 2.03115554640772, -0.9670790129626539]
+)
+_ALARM_QD = np.array(
+    [0.02492718780314207, -0.08341020534128218, 0.05560680356085479]
+    + [-0.008820389530342254, 3.0003146292741922, -0.07909588437535309]
+)
+
+
+def test_carried_readings_advance_the_angles_at_their_velocities():
+    from coopft_drake.fdi.substitution import carried_readings
+
+    q, qd = np.array([0.1, -0.2, 0.3]), np.array([1.0, 0.0, -2.0])
+    q_next, qd_next = carried_readings(q, qd, 0.05)
+    np.testing.assert_allclose(q_next, [0.15, -0.2, 0.2])
+    np.testing.assert_allclose(qd_next, qd)
+    qd_next[0] = 9.0  # (a copy: the caller's last readings stay as they were)
+    assert qd[0] == 1.0
+
+
+def test_a_position_alarm_that_opens_with_a_jump_carries_the_last_corrected_readings():
+    """In the first two samples of a position alarm that isolates no joint and disagrees by at least
+    ``alarm_jump`` thresholds, the corrected outputs are the last tick's carried on, every joint's (which
+    reading is wrong is not known); the tests still judge this tick's readings. From the third sample on
+    (a single passing joint is declared then), below the jump, or with ``alarm_jump`` 0, the readings pass
+    as before."""
+    from coopft_drake.fdi.kinematic_fit import ISOLATION_SETTLED
+    from coopft_drake.fdi.substitution import carried_readings
+
+    g = default_geometry(PlantConfig())
+    cfg = KF.KinematicFdiConfig(sigma_q=1.04e-4, sigma_v=5.2e-3, period=0.05, alarm_jump=20.0)
+    none = np.zeros(6, bool)
+    last = (_ALARM_Q - np.array([0.0, 0.0, 0.0, 0.0, 0.15, 0.0]), np.array([0.02, -0.08, 0.05, -0.01, 0.08, -0.08]))
+    first = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg, previous_corrected=last)
+    assert first.new_jpf == [] and first.counts[0] == 1 and first.jpf_statistic > 1.0
+    carried = carried_readings(*last, cfg.period)
+    np.testing.assert_allclose(first.theta, carried[0])
+    np.testing.assert_allclose(first.theta_dot, carried[1])
+    off = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, replace_cfg(cfg, alarm_jump=0.0), previous_corrected=last)
+    np.testing.assert_allclose(off.theta, _ALARM_Q)
+    np.testing.assert_allclose(off.theta_dot, _ALARM_QD)
+    assert off.counts[0] == 1 and np.allclose(off.evidence, first.evidence)  # the same tests either way
+    unknown = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg)  # no last tick: this tick's
+    np.testing.assert_allclose(unknown.theta, _ALARM_Q)
+    second = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg, first.evidence, (1, 0), previous_corrected=last)
+    assert second.new_jpf == [] and second.counts[0] == 2
+    np.testing.assert_allclose(second.theta, carried[0])
+    settled = ISOLATION_SETTLED - 1
+    ev = settled * first.evidence
+    late = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg, ev, (settled, 0), previous_corrected=last)
+    assert late.new_jpf == [] and late.counts[0] == ISOLATION_SETTLED  # still open at the third sample
+    np.testing.assert_allclose(late.theta, _ALARM_Q)
+    assert first.jpf_statistic < 200.0
+    high = replace_cfg(cfg, alarm_jump=200.0)  # the same alarm below the jump: a chain stretched by its forces
+    below = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, high, previous_corrected=last)
+    np.testing.assert_allclose(below.theta, _ALARM_Q)
+    consistent = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    quiet = KF.kinematic_fdi_step(consistent, np.zeros(6), none, none, g, cfg, previous_corrected=last)
+    assert quiet.counts[0] == 0 and quiet.new_jpf == []  # no position alarm: the readings pass
+    np.testing.assert_allclose(quiet.theta, consistent)
+
+
+def replace_cfg(cfg, **changes):
+    return dataclasses.replace(cfg, **changes)
+
+
+def test_a_jpf_the_closure_isolates_a_tick_late_no_longer_jolts_the_chain():
+    """Validation multi set 3 run 136: a JPF (noise of 0.42 rad) at arm 2 joint 2 from 1.29 s, isolated
+    at its second sample. Acting on the first sample's readings, the controller commanded up to 15 N m at
+    every joint; the chain shook for 0.6 s, the load strayed 12 mm, and the neural FDI then declared an
+    FSJF of arm 1 joint 2. With ``fdi.alarm_jump`` (the default) that tick's controller gets the carried
+    readings: only the JPF is declared before the second fault's onset, and the load stays within 1 mm
+    (``fdi.alarm_jump`` 0: as before)."""
+    from coopft_drake.evaluation import table1 as T
+
+    job = next(j for j in T.campaign_runs([3], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 136)
+    sc = job.spec.scenario(detector="auto")
+    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("JPF", 2, 2), ("LJF", 2, 1)]
+    second = sc.faults[1].onset
+    s = simulate(sc, progress=False).summary
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"] if d["time"] < second] == [("JPF", 2, 2)]
+    assert s["max_stray"]["position"] < 1e-3
+    off = simulate(dataclasses.replace(sc, fdi=dataclasses.replace(sc.fdi, alarm_jump=0.0)), progress=False).summary
+    early = [(d["kind"], d["arm"], d["joint"]) for d in off["detections"] if d["time"] < second]
+    assert early == [("JPF", 2, 2), ("FSJF", 1, 2)] and off["max_stray"]["position"] > 1e-2
+
+
+def test_a_chain_stretched_by_a_free_joint_keeps_its_readings():
+    """Validation multi set 1 run 4: FSJF arm 2 joint 2, then FSJF arm 1 joint 3 at 1.92 s. The second
+    free joint's swing stretches the closed chain, and the position test opens an alarm near its threshold
+    (1.2, then about 10 thresholds) that isolates no joint. The readings are right, and the controller
+    needs them: carried on through such an alarm (``fdi.alarm_jump: 1``) the chain diverges. From the
+    default jump on they pass, and both faults are declared."""
+    from coopft_drake.evaluation import table1 as T
+
+    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 4)
+    sc = job.spec.scenario(detector="auto")
+    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("FSJF", 2, 2), ("FSJF", 1, 3)]
+    s = simulate(sc, progress=False).summary
+    assert not s["diverged"]
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("FSJF", 2, 2), ("FSJF", 1, 3)]
+    every = simulate(dataclasses.replace(sc, fdi=dataclasses.replace(sc.fdi, alarm_jump=1.0)), progress=False).summary
+    assert every["diverged"]

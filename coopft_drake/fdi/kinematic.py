@@ -66,7 +66,13 @@ from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise
     reading_noise,
 )
 from coopft_drake.fdi.standstill import standstill_exceedances
-from coopft_drake.fdi.substitution import mean_pose, substitute_positions, substitute_velocities, substitutions
+from coopft_drake.fdi.substitution import (
+    carried_readings,
+    mean_pose,
+    substitute_positions,
+    substitute_velocities,
+    substitutions,
+)
 from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_load_twist,
@@ -90,6 +96,9 @@ class KinematicFdiConfig:
             noise-based velocity test, T [s] (KinematicFDI sets it; 0: off) and the acceleration [rad/s^2]
             below which nothing widens (:func:`.kinematic_statistics.lagged_velocity_sigma`).
         increment_threshold: [rad] the bound of the velocity increment test (:mod:`.increment`; 0: off).
+        alarm_jump: 0 (off) or the factor over the detection threshold from which an open position alarm
+            (eq 6 fired, no joint isolated) in its first ISOLATION_SETTLED - 1 samples is a wrong reading's
+            jump: the outputs are then :func:`.substitution.carried_readings` of the last tick's.
     """
 
     sigma_q: float
@@ -104,6 +113,7 @@ class KinematicFdiConfig:
     period: float = 0.0
     velocity_lag_acceleration: float = 0.0
     increment_threshold: float = 0.0
+    alarm_jump: float = 0.0
 
 
 def _arm_pose(theta_f, geometry, f):
@@ -235,6 +245,7 @@ def kinematic_fdi_step(
     recent_theta=None,
     previous_reading=None,
     increment_counts=None,
+    previous_corrected=None,
 ) -> FdiStep:
     """One tick of the kinematic FDI (eq 6–9) and of the §5.1 reading substitution.
 
@@ -264,6 +275,12 @@ def kinematic_fdi_step(
             :func:`~coopft_drake.fdi.increment.increment_exceedances` is declared a JVF (on any arm, at
             any acceleration, whatever position alarm is open: a JPF corrupts both sides of its bound);
             None = no increment test.
+        previous_corrected: ((3m,), (3m,)) the last tick's corrected angles and velocities (``FdiStep.theta``,
+            ``FdiStep.theta_dot``). With ``cfg.alarm_jump`` > 0, in a tick of an open position alarm (eq 6
+            fired, no joint isolated) in its first ISOLATION_SETTLED - 1 samples whose statistic is at least
+            ``alarm_jump`` (the threshold's units), the outputs are their
+            :func:`~coopft_drake.fdi.substitution.carried_readings` instead of this tick's (the tests still
+            judge this tick's readings); None or not finite = this tick's.
     """
     g = geometry
     m = g.num_arms
@@ -394,6 +411,11 @@ def kinematic_fdi_step(
     if found is not None:
         new_jvf.append(found[0])
         thd = _replace(thd, found)
+    jump = cfg.alarm_jump > 0.0 and stat_p >= cfg.alarm_jump and count_p < ISOLATION_SETTLED
+    if position_alarm_open and jump and previous_corrected is not None:
+        carried = carried_readings(*previous_corrected, cfg.period)
+        if np.isfinite(carried[0]).all() and np.isfinite(carried[1]).all():
+            th, thd = carried
     return FdiStep(
         theta=th,
         theta_dot=thd,

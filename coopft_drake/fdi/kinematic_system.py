@@ -41,7 +41,10 @@ class KinematicFDI(LeafSystem):
     corrected angles of the last two ticks: once a JPF is declared, the next tick's fit of two or more
     declared joints starts at the last ones (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`), and
     their second difference widens the velocity test while the chain accelerates
-    (``KinematicFdiConfig.velocity_lag``).
+    (``KinematicFdiConfig.velocity_lag``). With ``cfg.alarm_jump`` > 0 the last tick's corrected velocities
+    are state too: in the first ticks of a position alarm that opens far beyond its threshold (a reading
+    jumped, which one is not known yet) the corrected outputs carry the last tick's on
+    (:func:`~coopft_drake.fdi.substitution.carried_readings`).
 
     ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout): the
     closure tests declare no JVF on the arm of a declared FSJF (``kinematic_fdi_step``'s
@@ -71,6 +74,9 @@ class KinematicFDI(LeafSystem):
         # corrected angles one and two ticks before: where a fit of declared JPFs starts, and the
         # acceleration that widens the velocity test
         self._recent = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
+        # the corrected velocities one tick before: what an open position alarm's first ticks carry on
+        # (cfg.alarm_jump > 0)
+        self._recent_v = self.DeclareDiscreteState(BasicVector(np.full(n, np.nan)))
         # the velocity increment test (cfg.increment_threshold > 0): the last tick's angle readings and the
         # test's counts
         self._increment = self.DeclareDiscreteState(BasicVector(np.concatenate([np.full(n, np.nan), np.zeros(n)])))
@@ -114,8 +120,15 @@ class KinematicFDI(LeafSystem):
                 *self._standstill(context),
                 recent,
                 *self._increment_inputs(context),
+                self._previous_corrected(context, recent[0]),
             )
         )
+
+    def _previous_corrected(self, context, theta: np.ndarray):
+        """(angles, velocities) corrected one tick before for kinematic_fdi_step; None with cfg.alarm_jump 0."""
+        if self._cfg.alarm_jump <= 0.0:
+            return None
+        return theta, context.get_discrete_state(self._recent_v).value()
 
     def _increment_inputs(self, context) -> tuple:
         """(previous readings, increment test counts) for kinematic_fdi_step; (None, None) with the test off."""
@@ -178,6 +191,8 @@ class KinematicFDI(LeafSystem):
             discrete_state.get_mutable_vector(self._increment).SetFromVector(np.concatenate([reading, counts]))
         recent = context.get_discrete_state(self._recent).value()
         discrete_state.get_mutable_vector(self._recent).SetFromVector(np.concatenate([step.theta, recent[: self._n]]))
+        if self._cfg.alarm_jump > 0.0:
+            discrete_state.get_mutable_vector(self._recent_v).SetFromVector(step.theta_dot)
         if step.new_jpf or step.new_jvf:
             discrete_state.get_mutable_vector(self._decl).SetFromVector(self._declared_now(context, step))
 

@@ -1,7 +1,10 @@
 """§5.1 reading substitution: a declared reading is replaced by its estimate from the healthy arms (eq 7
 for an angle; the velocity analogue of eq 9 for a velocity), for the controller and for the tests that
 follow. One declared reading per arm is substituted this way; an arm with two or more is unusable as a
-reference (the closure fit of :mod:`~coopft_drake.fdi.kinematic_fit` replaces them)."""
+reference (the closure fit of :mod:`~coopft_drake.fdi.kinematic_fit` replaces them).
+
+Beyond the paper: while the closure says a reading is wrong but not yet which one (an open position alarm,
+eq 6, before eq 8 isolates a joint), :func:`carried_readings` stands in for every reading."""
 
 import numpy as np
 
@@ -56,3 +59,16 @@ def substitute_velocities(thd: np.ndarray, declared: np.ndarray, ck, g: Cooperat
     for f, j in subs.items():
         out[3 * f + j] = joint_velocity_estimate(out[3 * f : 3 * f + 3], j, v_hat)
     return out
+
+
+def carried_readings(theta: np.ndarray, theta_dot: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """Beyond the paper: the readings of a tick in which the angle readings disagree (eq 6) and no joint is
+    isolated yet, from the last tick's corrected ones (``theta``, ``theta_dot``): the angles carried one
+    ``period`` on at their velocities, the velocities held.
+
+    Which reading is wrong is not known yet, and an angle reading's error moves both arms' estimate of the
+    load (eq 4), so the controller would answer it with every joint; a velocity reading the encoder filter
+    derives from the wrong angle is wrong too. Over one tick the carried readings are off by the chain's
+    acceleration times period^2 / 2."""
+    theta, theta_dot = np.asarray(theta, dtype=float), np.asarray(theta_dot, dtype=float)
+    return theta + period * theta_dot, theta_dot.copy()

@@ -155,6 +155,18 @@ class FdiConfig:
     filter made. 0 for velocity sensors of their own (tachometers), which this bound does not hold for
     (paper: 0)."""
 
+    alarm_jump: float = 20.0
+    """Beyond the paper: 0 (off) or >= 1, in units of the position test's detection threshold (eq 6). When
+    the arms' pose estimates disagree by at least this much and no joint is isolated yet (eq 8), in the
+    alarm's first two samples (from the third a single joint that passes is declared), the kinematic FDI's
+    corrected readings are the last tick's carried on (angles advanced at their velocities, velocities
+    held: coopft_drake.fdi.substitution.carried_readings) instead of this tick's. A wrong angle reading
+    moves both arms' estimate of the load pose, and a controller acting on it for one tick commands large
+    torques at every joint, whose jolt then reads as a joint fault. A chain stretched by its own forces
+    (the closure's compliance under a free joint's swing) opens an alarm near the threshold that grows
+    over ticks (1-6 at its first sample, up to 10 measured); a wrong reading opens it at once (a 0.05 rad
+    error: 40-60; paper: 0)."""
+
     lock_span: float = 2.0
     """Beyond the paper, for the joint criterion: 0 (off) or > 0, the kind of a declared joint by its
     angle readings, in units of the encoder filter's uncertainty band d (``sensors``: half a count plus 3
@@ -219,6 +231,9 @@ class FdiConfig:
         finite(join(path, "velocity_lag_acceleration"), self.velocity_lag_acceleration, nonnegative=True)
         finite(join(path, "velocity_increment"), self.velocity_increment, nonnegative=True)
         finite(join(path, "lock_span"), self.lock_span, nonnegative=True)
+        finite(join(path, "alarm_jump"), self.alarm_jump, nonnegative=True)
+        if 0.0 < self.alarm_jump < 1.0:
+            raise ScenarioError(join(path, "alarm_jump"), f"{self.alarm_jump} is below 1", "0 (off) or a number >= 1")
         if 0.0 < self.velocity_increment < 1.0:
             problem = f"{self.velocity_increment} is below 1"
             raise ScenarioError(join(path, "velocity_increment"), problem, "0 (off) or a number >= 1")
@@ -241,6 +256,7 @@ FDI_METHOD_PRESETS = {
         "velocity_lag": 0.0,
         "velocity_lag_acceleration": 0.0,
         "velocity_increment": 0.0,
+        "alarm_jump": 0.0,
         "lock_span": 0.0,
         "lock_arm": False,
         "confident_margin": None,

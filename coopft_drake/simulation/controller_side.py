@@ -189,6 +189,7 @@ def make_kinematic_fdi(scenario: Scenario, cp, model=None) -> KinematicFDI:
         velocity_lag=f.velocity_lag,
         velocity_lag_acceleration=f.velocity_lag_acceleration,
         increment_threshold=f.velocity_increment * velocity_filter_band(scenario.sensors),
+        alarm_jump=f.alarm_jump,
     )
     return KinematicFDI(cp.geometry, cfg, scenario.control.period, link_input=scenario.hardware)
 
