@@ -502,19 +502,6 @@ def test_the_neural_fdi_declares_nothing_in_the_tick_a_reading_it_uses_is_declar
     assert [(d["kind"], d["arm"], d["joint"]) for d in detections] == [("JPF", 1, 2)]
 
 
-# Validation multi (seed 7, 10 runs per class) set 3 run 136 at 1.30 s, the first tick of a JPF (noise of
-# 0.42 rad) at arm 2 joint 2: the closure disagrees (eq 6) but the re-estimated joint's residual is just
-# above the isolation bound, so the alarm stays open one more tick; the velocity reading of that joint,
-# derived from its encoder, is wrong too.
-_ALARM_Q = np.array(
-    [-0.9046651696555569, 1.7804723257390151, -0.8786833700607438, -0.920867841727599, 2.03115554640772, -0.9670790129626539]
-)
-_ALARM_QD = np.array(
-    [0.02492718780314207, -0.08341020534128218, 0.05560680356085479]
-    + [-0.008820389530342254, 3.0003146292741922, -0.07909588437535309]
-)
-
-
 def test_carried_readings_advance_the_angles_at_their_velocities():
     from coopft_drake.fdi.substitution import carried_readings
 
@@ -527,42 +514,47 @@ def test_carried_readings_advance_the_angles_at_their_velocities():
 
 
 def test_a_position_alarm_that_opens_with_a_jump_carries_the_last_corrected_readings():
-    """In the first two samples of a position alarm that isolates no joint and disagrees by at least
-    ``alarm_jump`` thresholds, the corrected outputs are the last tick's carried on, every joint's (which
+    """Two angle readings wrong in one tick (arm 1 joint 2 and arm 2 joint 2, 0.1 rad each): the arms'
+    pose estimates disagree by about 190 detection thresholds and no single joint explains it. In the
+    alarm's first two samples the corrected outputs are the last tick's carried on, every joint's (which
     reading is wrong is not known); the tests still judge this tick's readings. From the third sample on
-    (a single passing joint is declared then), below the jump, or with ``alarm_jump`` 0, the readings pass
-    as before."""
+    (a single passing joint is declared then), below the jump, with ``alarm_jump`` 0, or with no last tick,
+    the readings pass as before."""
     from coopft_drake.fdi.kinematic_fit import ISOLATION_SETTLED
     from coopft_drake.fdi.substitution import carried_readings
 
     g = default_geometry(PlantConfig())
     cfg = KF.KinematicFdiConfig(sigma_q=1.04e-4, sigma_v=5.2e-3, period=0.05, alarm_jump=20.0)
     none = np.zeros(6, bool)
-    last = (_ALARM_Q - np.array([0.0, 0.0, 0.0, 0.0, 0.15, 0.0]), np.array([0.02, -0.08, 0.05, -0.01, 0.08, -0.08]))
-    first = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg, previous_corrected=last)
-    assert first.new_jpf == [] and first.counts[0] == 1 and first.jpf_statistic > 1.0
+    consistent = K.cooperative_inverse_kinematics(np.array([0.01, -0.02, 0.1]), g)
+    q, qd = consistent.copy(), np.array([0.3, -0.5, 0.2, -0.3, 0.6, -0.4])  # (the velocities a wrong angle gives)
+    q[[1, 4]] += 0.1
+    v_last = np.array([0.02, -0.08, 0.05, -0.01, 0.08, -0.08])
+    last = (consistent - 0.05 * v_last, v_last)
+    first = KF.kinematic_fdi_step(q, qd, none, none, g, cfg, previous_corrected=last)
+    assert first.new_jpf == [] and first.counts[0] == 1 and first.jpf_statistic > cfg.alarm_jump
     carried = carried_readings(*last, cfg.period)
     np.testing.assert_allclose(first.theta, carried[0])
-    np.testing.assert_allclose(first.theta_dot, carried[1])
-    off = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, replace_cfg(cfg, alarm_jump=0.0), previous_corrected=last)
-    np.testing.assert_allclose(off.theta, _ALARM_Q)
-    np.testing.assert_allclose(off.theta_dot, _ALARM_QD)
+    np.testing.assert_allclose(first.theta, consistent)
+    np.testing.assert_allclose(first.theta_dot, v_last)  # the velocities held, not this tick's
+    np.testing.assert_allclose(first.tested_theta, q)  # (what the next ticks' fit and widening start from)
+    off = KF.kinematic_fdi_step(q, qd, none, none, g, replace_cfg(cfg, alarm_jump=0.0), previous_corrected=last)
+    np.testing.assert_allclose(off.theta, q)
+    np.testing.assert_allclose(off.theta_dot, qd)
+    assert off.tested_theta is None
     assert off.counts[0] == 1 and np.allclose(off.evidence, first.evidence)  # the same tests either way
-    unknown = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg)  # no last tick: this tick's
-    np.testing.assert_allclose(unknown.theta, _ALARM_Q)
-    second = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg, first.evidence, (1, 0), previous_corrected=last)
+    unknown = KF.kinematic_fdi_step(q, qd, none, none, g, cfg)  # no last tick: this tick's
+    np.testing.assert_allclose(unknown.theta, q)
+    second = KF.kinematic_fdi_step(q, qd, none, none, g, cfg, first.evidence, (1, 0), previous_corrected=last)
     assert second.new_jpf == [] and second.counts[0] == 2
     np.testing.assert_allclose(second.theta, carried[0])
     settled = ISOLATION_SETTLED - 1
-    ev = settled * first.evidence
-    late = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, cfg, ev, (settled, 0), previous_corrected=last)
+    late = KF.kinematic_fdi_step(q, qd, none, none, g, cfg, settled * first.evidence, (settled, 0), previous_corrected=last)
     assert late.new_jpf == [] and late.counts[0] == ISOLATION_SETTLED  # still open at the third sample
-    np.testing.assert_allclose(late.theta, _ALARM_Q)
-    assert first.jpf_statistic < 200.0
-    high = replace_cfg(cfg, alarm_jump=200.0)  # the same alarm below the jump: a chain stretched by its forces
-    below = KF.kinematic_fdi_step(_ALARM_Q, _ALARM_QD, none, none, g, high, previous_corrected=last)
-    np.testing.assert_allclose(below.theta, _ALARM_Q)
-    consistent = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    np.testing.assert_allclose(late.theta, q)
+    high = replace_cfg(cfg, alarm_jump=2.0 * first.jpf_statistic)  # the same alarm below the jump
+    below = KF.kinematic_fdi_step(q, qd, none, none, g, high, previous_corrected=last)
+    np.testing.assert_allclose(below.theta, q)
     quiet = KF.kinematic_fdi_step(consistent, np.zeros(6), none, none, g, cfg, previous_corrected=last)
     assert quiet.counts[0] == 0 and quiet.new_jpf == []  # no position alarm: the readings pass
     np.testing.assert_allclose(quiet.theta, consistent)
@@ -572,25 +564,68 @@ def replace_cfg(cfg, **changes):
     return dataclasses.replace(cfg, **changes)
 
 
-def test_a_jpf_the_closure_isolates_a_tick_late_no_longer_jolts_the_chain():
-    """Validation multi set 3 run 136: a JPF (noise of 0.42 rad) at arm 2 joint 2 from 1.29 s, isolated
-    at its second sample. Acting on the first sample's readings, the controller commanded up to 15 N m at
-    every joint; the chain shook for 0.6 s, the load strayed 12 mm, and the neural FDI then declared an
-    FSJF of arm 1 joint 2. With ``fdi.alarm_jump`` (the default) that tick's controller gets the carried
-    readings: only the JPF is declared before the second fault's onset, and the load stays within 1 mm
-    (``fdi.alarm_jump`` 0: as before)."""
+def test_three_arms_that_all_disagree_keep_their_readings():
+    """m = 3, wrong readings on arms 1 and 2 in one tick: every pair of arms disagrees, no arm is the
+    suspect and the alarm counts no sample; nothing says the readings will be isolated soon, so they
+    pass (carrying them on would go on for as long as the alarm stays open)."""
+    g = default_geometry(PlantConfig(arms=3))
+    cfg = KF.KinematicFdiConfig(sigma_q=1.04e-4, sigma_v=5.2e-3, period=0.05, alarm_jump=20.0)
+    none = np.zeros(9, bool)
+    q = K.cooperative_inverse_kinematics(np.zeros(3), g)
+    q[[1, 4]] += 0.1
+    last = (K.cooperative_inverse_kinematics(np.zeros(3), g), np.zeros(9))
+    st = KF.kinematic_fdi_step(q, np.zeros(9), none, none, g, cfg, previous_corrected=last)
+    assert st.jpf_statistic > cfg.alarm_jump and st.new_jpf == [] and st.counts[0] == 0
+    np.testing.assert_allclose(st.theta, q)
+
+
+def test_fdi_system_carries_its_own_last_outputs_over_a_wrong_readings_first_ticks():
+    """The KinematicFDI system: its last tick's corrected outputs are state, so two carried ticks in a
+    row advance the same angles twice at the same velocities; the third sample of the alarm passes this
+    tick's readings."""
+    from coopft_drake.simulation.diagram import build_diagram, make_kinematic_fdi
+
+    s = _without_increment_test()
+    cp = build_diagram(s).cooperative
+    fdi = make_kinematic_fdi(s, cp)
+    period = s.control.period
+    rng = np.random.default_rng(3)
+    q0, qd0 = _readings(cp.geometry, rng, np.array([0.01, -0.02, 0.1]), np.array([0.01, 0.02, -0.05]))
+    ctx = fdi.CreateDefaultContext()
+    fdi.GetInputPort("joint_position_measured").FixValue(ctx, q0)
+    fdi.GetInputPort("joint_velocity_estimated").FixValue(ctx, qd0)
+    sim = Simulator(fdi, ctx)
+    sim.AdvanceTo(0.5 * period)  # the tick at 0 latches consistent outputs
+    np.testing.assert_allclose(fdi.GetOutputPort("joint_position_corrected").Eval(ctx), q0)
+    wrong = q0 + period * qd0
+    wrong[[1, 4]] += 0.1
+    fdi.GetInputPort("joint_position_measured").FixValue(ctx, wrong)
+    outputs = []
+    for k in range(3):
+        outputs.append(fdi.GetOutputPort("joint_position_corrected").Eval(ctx).copy())
+        np.testing.assert_allclose(fdi.GetOutputPort("joint_velocity_corrected").Eval(ctx), qd0)
+        sim.AdvanceTo((k + 1.5) * period)
+    np.testing.assert_allclose(outputs[0], q0 + period * qd0)
+    np.testing.assert_allclose(outputs[1], q0 + 2 * period * qd0)
+    np.testing.assert_allclose(outputs[2], wrong)
+
+
+def test_a_wrong_reading_the_closure_isolates_a_tick_late_does_not_reach_the_controller():
+    """Validation multi (seed 7, 10 runs per class) set 1 run 9: LJF arm 2 joint 1 (the locked law from
+    1.15 s), then a JPF (bias of -0.20 rad) at arm 2 joint 2 from 2.132 s, which the closure isolates at
+    its second sample (2.2 s). With ``fdi.alarm_jump`` (the default) the controller gets the carried
+    readings at 2.15 s and the load reaches its goal; given the wrong reading (``alarm_jump: 0``), the
+    locked law loses the load's tracking and the run ends in a safe stop."""
     from coopft_drake.evaluation import table1 as T
 
-    job = next(j for j in T.campaign_runs([3], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 136)
+    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 9)
     sc = job.spec.scenario(detector="auto")
-    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("JPF", 2, 2), ("LJF", 2, 1)]
-    second = sc.faults[1].onset
+    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("LJF", 2, 1), ("JPF", 2, 2)]
     s = simulate(sc, progress=False).summary
-    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"] if d["time"] < second] == [("JPF", 2, 2)]
-    assert s["max_stray"]["position"] < 1e-3
+    assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("LJF", 2, 1), ("JPF", 2, 2)]
+    assert s["safe_stop"] is None and s["final_load_error"]["position"] < 1e-3
     off = simulate(dataclasses.replace(sc, fdi=dataclasses.replace(sc.fdi, alarm_jump=0.0)), progress=False).summary
-    early = [(d["kind"], d["arm"], d["joint"]) for d in off["detections"] if d["time"] < second]
-    assert early == [("JPF", 2, 2), ("FSJF", 1, 2)] and off["max_stray"]["position"] > 1e-2
+    assert off["safe_stop"] is not None and "tracking" in off["safe_stop"]["reason"]
 
 
 def test_a_chain_stretched_by_a_free_joint_keeps_its_readings():
@@ -609,3 +644,22 @@ def test_a_chain_stretched_by_a_free_joint_keeps_its_readings():
     assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("FSJF", 2, 2), ("FSJF", 1, 3)]
     every = simulate(dataclasses.replace(sc, fdi=dataclasses.replace(sc.fdi, alarm_jump=1.0)), progress=False).summary
     assert every["diverged"]
+
+
+@pytest.mark.parametrize("seed", [22, 37])
+def test_a_large_wrong_base_angle_is_isolated_at_its_first_sample(seed):
+    """A JPF of -0.47 rad at arm 1 joint 1 (the protocols draw up to 0.5 rad): isolation judges each
+    candidate's residual under its covariance, which depends on the arm's D (eq 5). Taken at the wrong
+    reading, D is turned by 0.47 rad, and in these two load poses (of 40 drawn) the right joint's residual
+    was judged too large on 6 samples in a row. At the candidate's corrected angle it passes on the first."""
+    g = default_geometry(PlantConfig())
+    cfg = KF.KinematicFdiConfig(sigma_q=1.04e-4, sigma_v=5.2e-3, period=0.05)
+    none = np.zeros(6, bool)
+    rng = np.random.default_rng(seed)
+    x = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(-0.3, 0.3)])
+    q = K.cooperative_inverse_kinematics(x, g) + rng.normal(scale=1.04e-4, size=6)
+    q[0] -= 0.47
+    st = KF.kinematic_fdi_step(q, np.zeros(6), none, none, g, cfg)
+    assert st.new_jpf == [0]
+    consistent = K.cooperative_inverse_kinematics(x, g)
+    np.testing.assert_allclose(st.theta[0], consistent[0], atol=2e-3)

@@ -77,6 +77,7 @@ from coopft_drake.kinematics.planar import (
     CooperativeGeometry,
     arm_load_twist,
     chain_kinematics,
+    load_jacobian,
     load_pose_from_arm,
     pose_difference,
 )
@@ -96,9 +97,10 @@ class KinematicFdiConfig:
             noise-based velocity test, T [s] (KinematicFDI sets it; 0: off) and the acceleration [rad/s^2]
             below which nothing widens (:func:`.kinematic_statistics.lagged_velocity_sigma`).
         increment_threshold: [rad] the bound of the velocity increment test (:mod:`.increment`; 0: off).
-        alarm_jump: 0 (off) or the factor over the detection threshold from which an open position alarm
-            (eq 6 fired, no joint isolated) in its first ISOLATION_SETTLED - 1 samples is a wrong reading's
-            jump: the outputs are then :func:`.substitution.carried_readings` of the last tick's.
+        alarm_jump: 0 (off) or the factor over the detection threshold from which a tick of an open
+            position alarm (eq 6 fired, no joint isolated), among the alarm's first ISOLATION_SETTLED - 1
+            counted samples, is a wrong reading's jump: the outputs are then
+            :func:`.substitution.carried_readings` of the last tick's.
     """
 
     sigma_q: float
@@ -142,9 +144,15 @@ class FdiStep:
     """Per joint, held ticks in a row its velocity reading failed the standstill test (None: not run)."""
     increment_counts: np.ndarray | None = None
     """Per joint, ticks in a row its velocity reading failed the increment test (None: not run)."""
+    tested_theta: np.ndarray | None = None
+    """The corrected angles of the tick's own readings where ``theta`` is carried over (``alarm_jump``;
+    None: ``theta`` is): where the next ticks' fit starts and whose second difference widens their
+    velocity test, as without the carry."""
 
 
-def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estimate_joint, arm_estimate, fit, evidence, count):
+def _test_and_isolate(
+    est, D, declared, sigma, gamma1, gamma2, cfg, diff, estimate_joint, arm_estimate, fit, evidence, count, arm_jacobian=None
+):
     """Detection (eq 6 / 9) then isolation (eq 8 / 9) on one kind of reading, at most one reading of which
     is declared (two or more: :func:`~coopft_drake.fdi.kinematic_fit.fit_test_and_isolate`).
 
@@ -160,7 +168,11 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
     scalar (eq 7) or the fitted reading vector (fit).
     ``estimate_joint(f, j, reference)`` gives eq 7's replacement for joint j of arm f;
     ``arm_estimate(f, j, value)`` arm f's load estimate with joint j replaced by value;
-    ``fit(mask)`` the closure fit with the readings of ``mask`` estimated.
+    ``fit(mask)`` the closure fit with the readings of ``mask`` estimated;
+    ``arm_jacobian(f, j, value)`` (optional) arm f's D (eq 5) with joint j replaced by value, where the
+    candidate's residual covariance is evaluated (None: D at the readings, as for velocities, whose
+    angles are already corrected). A wrong angle reading of 0.47 rad turns its arm's D by as much, and
+    the covariance taken there misjudged the right candidate's residual.
     """
     m = est.shape[0]
     subs, unusable, healthy = substitutions(declared, m)
@@ -208,7 +220,11 @@ def _test_and_isolate(est, D, declared, sigma, gamma1, gamma2, cfg, diff, estima
             value = estimate_joint(f, jj, reference)
             r = diff(reference, arm_estimate(f, jj, value))
             if gamma2 is None:
-                E_ref = estimate_jacobians(D, {f: jj}, refs)
+                D_c = D
+                if arm_jacobian is not None:
+                    D_c = D.copy()
+                    D_c[f] = arm_jacobian(f, jj, value)
+                E_ref = estimate_jacobians(D_c, {f: jj}, refs)
                 J_r = np.mean([E_ref[i] for i in refs], axis=0) - E_ref[f]
                 Cp = sigma**2 * (J_r @ J_r.T)[:2, :2]
                 score2 = float(max(r[:2] @ np.linalg.pinv(Cp, rcond=1e-9, hermitian=True) @ r[:2], 0.0)) / cfg.k_isolate**2
@@ -277,10 +293,12 @@ def kinematic_fdi_step(
             None = no increment test.
         previous_corrected: ((3m,), (3m,)) the last tick's corrected angles and velocities (``FdiStep.theta``,
             ``FdiStep.theta_dot``). With ``cfg.alarm_jump`` > 0, in a tick of an open position alarm (eq 6
-            fired, no joint isolated) in its first ISOLATION_SETTLED - 1 samples whose statistic is at least
-            ``alarm_jump`` (the threshold's units), the outputs are their
-            :func:`~coopft_drake.fdi.substitution.carried_readings` instead of this tick's (the tests still
-            judge this tick's readings); None or not finite = this tick's.
+            fired, no joint isolated) among its first ISOLATION_SETTLED - 1 counted samples (a suspect arm
+            and the sequential decision: not with m > 2 arms that all disagree, nor the paper's one-sample
+            isolation) whose statistic is at least ``alarm_jump`` (the threshold's units), the outputs are
+            their :func:`~coopft_drake.fdi.substitution.carried_readings` instead of this tick's, every
+            joint's, readings declared in this tick too (``FdiStep.tested_theta`` keeps this tick's); the
+            tests still judge this tick's readings. None or not finite = this tick's.
     """
     g = geometry
     m = g.num_arms
@@ -347,12 +365,17 @@ def kinematic_fdi_step(
     def pos_fit(mask):
         return fit_positions(th, mask, g, cfg.sigma_q)
 
+    def pos_jacobian(f, j, value):
+        t = th[3 * f : 3 * f + 3].copy()
+        t[j] = value
+        return load_jacobian(t, g.bases[f], g.grasps[f], g.link_lengths)
+
     p_args = (jpf, cfg.sigma_q, cfg.gamma_p1, cfg.gamma_p2, cfg)
     if several:
         stat_p, found, ev_p, count_p = fit_test_and_isolate(base, pos_fit, *p_args, evidence[:n], counts[0])
     else:
         tests = (pose_difference, pos_estimate, pos_arm, pos_fit)
-        stat_p, found, ev_p, count_p = _test_and_isolate(ck.phi, ck.D, *p_args, *tests, evidence[:n], counts[0])
+        stat_p, found, ev_p, count_p = _test_and_isolate(ck.phi, ck.D, *p_args, *tests, evidence[:n], counts[0], pos_jacobian)
     if found is not None:
         new_jpf.append(found[0])
         jpf[found[0]] = True
@@ -411,11 +434,13 @@ def kinematic_fdi_step(
     if found is not None:
         new_jvf.append(found[0])
         thd = _replace(thd, found)
-    jump = cfg.alarm_jump > 0.0 and stat_p >= cfg.alarm_jump and count_p < ISOLATION_SETTLED
+    # (count_p 0 with an alarm open: no suspect arm (m > 2) or the paper's one-sample isolation; not carried)
+    jump = cfg.alarm_jump > 0.0 and stat_p >= cfg.alarm_jump and 0 < count_p < ISOLATION_SETTLED
+    tested = None
     if position_alarm_open and jump and previous_corrected is not None:
         carried = carried_readings(*previous_corrected, cfg.period)
         if np.isfinite(carried[0]).all() and np.isfinite(carried[1]).all():
-            th, thd = carried
+            tested, (th, thd) = th, carried
     return FdiStep(
         theta=th,
         theta_dot=thd,
@@ -427,4 +452,5 @@ def kinematic_fdi_step(
         counts=np.array([count_p, count_v], dtype=float),
         still_counts=new_still,
         increment_counts=new_increment,
+        tested_theta=tested,
     )

@@ -41,9 +41,10 @@ class KinematicFDI(LeafSystem):
     corrected angles of the last two ticks: once a JPF is declared, the next tick's fit of two or more
     declared joints starts at the last ones (beyond the paper, :mod:`~coopft_drake.fdi.kinematic_fit`), and
     their second difference widens the velocity test while the chain accelerates
-    (``KinematicFdiConfig.velocity_lag``). With ``cfg.alarm_jump`` > 0 the last tick's corrected velocities
-    are state too: in the first ticks of a position alarm that opens far beyond its threshold (a reading
-    jumped, which one is not known yet) the corrected outputs carry the last tick's on
+    (``KinematicFdiConfig.velocity_lag``); a carried tick stores its own readings' corrected angles there
+    (``FdiStep.tested_theta``). With ``cfg.alarm_jump`` > 0 the last tick's corrected outputs are state
+    too: in the first ticks of a position alarm whose disagreement is at least ``alarm_jump`` thresholds
+    (a reading jumped, which one is not known yet) the corrected outputs carry them on
     (:func:`~coopft_drake.fdi.substitution.carried_readings`).
 
     ``actuator_faults`` (the neural FDI's FSJF/LJF declarations in force, its ``joint_faults`` layout): the
@@ -74,9 +75,9 @@ class KinematicFDI(LeafSystem):
         # corrected angles one and two ticks before: where a fit of declared JPFs starts, and the
         # acceleration that widens the velocity test
         self._recent = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
-        # the corrected velocities one tick before: what an open position alarm's first ticks carry on
-        # (cfg.alarm_jump > 0)
-        self._recent_v = self.DeclareDiscreteState(BasicVector(np.full(n, np.nan)))
+        # the corrected outputs (angles, velocities) one tick before: what a wrong reading's first ticks
+        # carry on (cfg.alarm_jump > 0)
+        self._last_out = self.DeclareDiscreteState(BasicVector(np.full(2 * n, np.nan)))
         # the velocity increment test (cfg.increment_threshold > 0): the last tick's angle readings and the
         # test's counts
         self._increment = self.DeclareDiscreteState(BasicVector(np.concatenate([np.full(n, np.nan), np.zeros(n)])))
@@ -120,15 +121,17 @@ class KinematicFDI(LeafSystem):
                 *self._standstill(context),
                 recent,
                 *self._increment_inputs(context),
-                self._previous_corrected(context, recent[0]),
+                self._previous_corrected(context),
             )
         )
 
-    def _previous_corrected(self, context, theta: np.ndarray):
-        """(angles, velocities) corrected one tick before for kinematic_fdi_step; None with cfg.alarm_jump 0."""
+    def _previous_corrected(self, context):
+        """The corrected outputs (angles, velocities) of the last tick for kinematic_fdi_step; None with
+        cfg.alarm_jump 0."""
         if self._cfg.alarm_jump <= 0.0:
             return None
-        return theta, context.get_discrete_state(self._recent_v).value()
+        last = context.get_discrete_state(self._last_out).value()
+        return last[: self._n], last[self._n :]
 
     def _increment_inputs(self, context) -> tuple:
         """(previous readings, increment test counts) for kinematic_fdi_step; (None, None) with the test off."""
@@ -190,9 +193,10 @@ class KinematicFDI(LeafSystem):
             reading = self._q.Eval(context) if self._fresh(context) else np.full(self._n, np.nan)  # (a held one: none)
             discrete_state.get_mutable_vector(self._increment).SetFromVector(np.concatenate([reading, counts]))
         recent = context.get_discrete_state(self._recent).value()
-        discrete_state.get_mutable_vector(self._recent).SetFromVector(np.concatenate([step.theta, recent[: self._n]]))
+        tested = step.theta if step.tested_theta is None else step.tested_theta
+        discrete_state.get_mutable_vector(self._recent).SetFromVector(np.concatenate([tested, recent[: self._n]]))
         if self._cfg.alarm_jump > 0.0:
-            discrete_state.get_mutable_vector(self._recent_v).SetFromVector(step.theta_dot)
+            discrete_state.get_mutable_vector(self._last_out).SetFromVector(np.concatenate([step.theta, step.theta_dot]))
         if step.new_jpf or step.new_jvf:
             discrete_state.get_mutable_vector(self._decl).SetFromVector(self._declared_now(context, step))
 

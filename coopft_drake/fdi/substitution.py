@@ -68,7 +68,7 @@ def carried_readings(theta: np.ndarray, theta_dot: np.ndarray, period: float) ->
 
     Which reading is wrong is not known yet, and an angle reading's error moves both arms' estimate of the
     load (eq 4), so the controller would answer it with every joint; a velocity reading the encoder filter
-    derives from the wrong angle is wrong too. Over one tick the carried readings are off by the chain's
-    acceleration times period^2 / 2."""
+    derives from the wrong angle is wrong too. Over one tick the carried angles are off by the chain's
+    acceleration times period^2 / 2 and the velocities by the acceleration times period."""
     theta, theta_dot = np.asarray(theta, dtype=float), np.asarray(theta_dot, dtype=float)
     return theta + period * theta_dot, theta_dot.copy()

@@ -156,10 +156,11 @@ class FdiConfig:
     (paper: 0)."""
 
     alarm_jump: float = 20.0
-    """Beyond the paper: 0 (off) or >= 1, in units of the position test's detection threshold (eq 6). When
-    the arms' pose estimates disagree by at least this much and no joint is isolated yet (eq 8), in the
-    alarm's first two samples (from the third a single joint that passes is declared), the kinematic FDI's
-    corrected readings are the last tick's carried on (angles advanced at their velocities, velocities
+    """Beyond the paper: 0 (off) or >= 1, in units of the position test's detection threshold (eq 6). In a
+    tick where the arms' pose estimates disagree by at least this much and no joint is isolated yet (eq 8),
+    among the alarm's first ISOLATION_SETTLED - 1 = 2 samples (from the third a single joint that passes
+    is declared; coopft_drake.fdi.kinematic_fit), the kinematic FDI's corrected readings are the last
+    tick's carried on (angles advanced at their velocities, velocities
     held: coopft_drake.fdi.substitution.carried_readings) instead of this tick's. A wrong angle reading
     moves both arms' estimate of the load pose, and a controller acting on it for one tick commands large
     torques at every joint, whose jolt then reads as a joint fault. A chain stretched by its own forces
