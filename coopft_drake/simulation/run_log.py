@@ -51,8 +51,10 @@ def log_columns(num_arms: int) -> list:
     cols = [Column("time", "s", "control tick time")]
     cols += _joint_columns(num_arms, "position_measured", "rad", "encoder reading (after sensor faults)")
     cols += _joint_columns(num_arms, "velocity_estimated", "rad/s", "adaptive-window velocity estimate")
-    cols += _joint_columns(num_arms, "position_corrected", "rad", "reading after the kinematic FDI's substitution (§5.1)")
-    cols += _joint_columns(num_arms, "velocity_corrected", "rad/s", "velocity after the kinematic FDI's substitution (§5.1)")
+    carried = "; in a wrong angle reading's first ticks, the last one carried on (fdi.alarm_jump)"
+    substituted = "after the kinematic FDI's substitution (§5.1)" + carried
+    cols += _joint_columns(num_arms, "position_corrected", "rad", "reading " + substituted)
+    cols += _joint_columns(num_arms, "velocity_corrected", "rad/s", "velocity " + substituted)
     cols += _joint_columns(num_arms, "torque_commanded", "N m", "controller torque command")
     cols += _joint_columns(num_arms, "residual", "N m", "neural FDI residual: measured minus predicted torque (§4.2)")
     cols += _joint_columns(num_arms, "position_true", "rad", "true joint angle (simulation; NaN on hardware)")
