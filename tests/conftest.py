@@ -22,6 +22,18 @@ def run_scenario(scenario: Scenario):
     return built, collect_log(built, sim.get_context())
 
 
+def validation_multi_scenario(set_id: int, run: int, faults: list) -> Scenario:
+    """The scenario of run ``run`` of set ``set_id`` in the validation multi campaign that docs/results.md
+    analyses (seed 7, 10 runs per class, 5 fault-free runs, 5 s), checked to hold ``faults`` ((kind,
+    arm, joint) in onset order)."""
+    from coopft_drake.evaluation import table1 as T
+
+    job = next(j for j in T.campaign_runs([set_id], "multi", 10, 5, 7, 5.0, split="validation") if j.run == run)
+    scenario = job.spec.scenario(detector="auto")
+    assert [(f.kind, f.arm, f.joint) for f in scenario.faults] == list(faults)
+    return scenario
+
+
 def run_hold(scenario: Scenario, q_ref=None, duration=None):
     """Runs ``scenario`` under the joint-space hold (optionally to another closed-chain reference)."""
     scenario.control.controller = "joint_hold"

@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import validation_multi_scenario
 from pydrake.systems.analysis import Simulator
 
 from coopft_drake.fdi import kinematic as KF
@@ -616,11 +617,7 @@ def test_a_wrong_reading_the_closure_isolates_a_tick_late_does_not_reach_the_con
     its second sample (2.2 s). With ``fdi.alarm_jump`` (the default) the controller gets the carried
     readings at 2.15 s and the load reaches its goal; given the wrong reading (``alarm_jump: 0``), the
     locked law loses the load's tracking and the run ends in a safe stop."""
-    from coopft_drake.evaluation import table1 as T
-
-    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 9)
-    sc = job.spec.scenario(detector="auto")
-    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("LJF", 2, 1), ("JPF", 2, 2)]
+    sc = validation_multi_scenario(1, 9, [("LJF", 2, 1), ("JPF", 2, 2)])
     s = simulate(sc, progress=False).summary
     assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("LJF", 2, 1), ("JPF", 2, 2)]
     assert s["safe_stop"] is None and s["final_load_error"]["position"] < 1e-3
@@ -634,11 +631,7 @@ def test_a_chain_stretched_by_a_free_joint_keeps_its_readings():
     (1.2, then about 10 thresholds) that isolates no joint. The readings are right, and the controller
     needs them: carried on through such an alarm (``fdi.alarm_jump: 1``) the chain diverges. From the
     default jump on they pass, and both faults are declared."""
-    from coopft_drake.evaluation import table1 as T
-
-    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 4)
-    sc = job.spec.scenario(detector="auto")
-    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("FSJF", 2, 2), ("FSJF", 1, 3)]
+    sc = validation_multi_scenario(1, 4, [("FSJF", 2, 2), ("FSJF", 1, 3)])
     s = simulate(sc, progress=False).summary
     assert not s["diverged"]
     assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("FSJF", 2, 2), ("FSJF", 1, 3)]

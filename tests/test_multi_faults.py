@@ -5,6 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import validation_multi_scenario
 from pydrake.systems.analysis import Simulator
 from test_neural_fdi import _tiny_model
 
@@ -344,11 +345,7 @@ def test_a_second_free_joint_past_its_speed_limit_is_searched_for_and_reconfigur
     joint 3, whose wrist swings past its velocity limit 0.14 s after its onset under the passive law,
     before the detector's d samples. The watchdog's search brakes, starts at that joint and finds it
     free; the two-free-joint law takes the load to its goal (before: the watchdog's safe stop)."""
-    from coopft_drake.evaluation import table1 as T
-
-    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 73)
-    sc = job.spec.scenario(detector="auto")
-    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("FSJF", 1, 2), ("FSJF", 2, 3)]
+    sc = validation_multi_scenario(1, 73, [("FSJF", 1, 2), ("FSJF", 2, 3)])
     s = simulate(sc, progress=False).summary
     assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("FSJF", 1, 2), ("FSJF", 2, 3)]
     rec = [(r.get("event"), r.get("reason")) for r in s["reconfigurations"]]
@@ -364,11 +361,7 @@ def test_a_second_lock_the_classifier_names_on_a_neighbour_is_declared_at_the_st
     readings have stopped. With ``fdi.lock_arm`` (the default) the declaration is the lock of joint 2, the
     test confirms it and the two-lock law takes the load to its goal; without it the declaration is an FSJF
     of joint 1 that the test has to correct."""
-    from coopft_drake.evaluation import table1 as T
-
-    job = next(j for j in T.campaign_runs([1], "multi", 10, 5, 7, 5.0, split="validation") if j.run == 166)
-    sc = job.spec.scenario(detector="auto")
-    assert [(f.kind, f.arm, f.joint) for f in sc.faults] == [("LJF", 2, 2), ("LJF", 1, 2)]
+    sc = validation_multi_scenario(1, 166, [("LJF", 2, 2), ("LJF", 1, 2)])
     s = simulate(sc, progress=False).summary
     assert [(d["kind"], d["arm"], d["joint"]) for d in s["detections"]] == [("LJF", 2, 2), ("LJF", 1, 2)]
     assert s["safe_stop"] is None and s["final_load_error"]["position"] < 1e-3

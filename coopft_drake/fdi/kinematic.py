@@ -68,6 +68,7 @@ from coopft_drake.fdi.kinematic_statistics import (  # noqa: F401 (reading_noise
 from coopft_drake.fdi.standstill import standstill_exceedances
 from coopft_drake.fdi.substitution import (
     carried_readings,
+    declared_replaced,
     mean_pose,
     substitute_positions,
     substitute_velocities,
@@ -98,9 +99,10 @@ class KinematicFdiConfig:
             below which nothing widens (:func:`.kinematic_statistics.lagged_velocity_sigma`).
         increment_threshold: [rad] the bound of the velocity increment test (:mod:`.increment`; 0: off).
         alarm_jump: 0 (off) or the factor over the detection threshold from which a tick of an open
-            position alarm (eq 6 fired, no joint isolated), among the alarm's first ISOLATION_SETTLED - 1
-            counted samples, is a wrong reading's jump: the outputs are then
-            :func:`.substitution.carried_readings` of the last tick's.
+            position alarm (eq 6 fired, no joint isolated) among its first ISOLATION_SETTLED - 1 counted
+            samples (none with m > 2 arms that all disagree, nor with the paper's one-sample isolation) is
+            a wrong reading's jump: the outputs are then :func:`.substitution.carried_readings` of the
+            last tick's.
     """
 
     sigma_q: float
@@ -235,16 +237,6 @@ def _test_and_isolate(
     return stat, found, ev, cnt
 
 
-def _replace(values: np.ndarray, found) -> np.ndarray:
-    """The readings after a declaration: eq 7's one value, or the fit's whole vector."""
-    idx, replacement = found
-    if np.ndim(replacement) == 0:
-        out = values.copy()
-        out[idx] = replacement
-        return out
-    return np.array(replacement, dtype=float)
-
-
 def kinematic_fdi_step(
     theta,
     theta_dot,
@@ -292,13 +284,9 @@ def kinematic_fdi_step(
             any acceleration, whatever position alarm is open: a JPF corrupts both sides of its bound);
             None = no increment test.
         previous_corrected: ((3m,), (3m,)) the last tick's corrected angles and velocities (``FdiStep.theta``,
-            ``FdiStep.theta_dot``). With ``cfg.alarm_jump`` > 0, in a tick of an open position alarm (eq 6
-            fired, no joint isolated) among its first ISOLATION_SETTLED - 1 counted samples (a suspect arm
-            and the sequential decision: not with m > 2 arms that all disagree, nor the paper's one-sample
-            isolation) whose statistic is at least ``alarm_jump`` (the threshold's units), the outputs are
-            their :func:`~coopft_drake.fdi.substitution.carried_readings` instead of this tick's, every
-            joint's, readings declared in this tick too (``FdiStep.tested_theta`` keeps this tick's); the
-            tests still judge this tick's readings. None or not finite = this tick's.
+            ``FdiStep.theta_dot``), carried on in the ticks of ``cfg.alarm_jump`` instead of this tick's,
+            every joint's, readings declared in this tick too (``FdiStep.tested_theta`` keeps this tick's,
+            which the tests still judge); None or not finite = this tick's.
     """
     g = geometry
     m = g.num_arms
@@ -379,7 +367,7 @@ def kinematic_fdi_step(
     if found is not None:
         new_jpf.append(found[0])
         jpf[found[0]] = True
-        th = _replace(th, found)
+        th = declared_replaced(th, found)
         ck = chain_kinematics(th, g)
 
     # --- velocities: the increment test, the standstill test of held joints, then substitute JPF- and
@@ -433,7 +421,7 @@ def kinematic_fdi_step(
         found, ev_v, count_v = None, np.zeros(n), 0
     if found is not None:
         new_jvf.append(found[0])
-        thd = _replace(thd, found)
+        thd = declared_replaced(thd, found)
     # (count_p 0 with an alarm open: no suspect arm (m > 2) or the paper's one-sample isolation; not carried)
     jump = cfg.alarm_jump > 0.0 and stat_p >= cfg.alarm_jump and 0 < count_p < ISOLATION_SETTLED
     tested = None

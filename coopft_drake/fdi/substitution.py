@@ -32,6 +32,17 @@ def substitutions(declared: np.ndarray, m: int):
     return subs, unusable, healthy
 
 
+def declared_replaced(values: np.ndarray, found) -> np.ndarray:
+    """The readings after a declaration (``found``: the index and eq 7's one value, or the closure fit's
+    whole vector)."""
+    idx, replacement = found
+    if np.ndim(replacement) == 0:
+        out = np.array(values, dtype=float)
+        out[idx] = replacement
+        return out
+    return np.array(replacement, dtype=float)
+
+
 def substitute_positions(th: np.ndarray, declared: np.ndarray, g: CooperativeGeometry) -> np.ndarray:
     """§5.1: replace the declared joints' angles by their eq 7 estimates from the healthy arms."""
     if not declared.any():
