@@ -173,8 +173,7 @@ def _test_and_isolate(
     ``fit(mask)`` the closure fit with the readings of ``mask`` estimated;
     ``arm_jacobian(f, j, value)`` (optional) arm f's D (eq 5) with joint j replaced by value, where the
     candidate's residual covariance is evaluated (None: D at the readings, as for velocities, whose
-    angles are already corrected). A wrong angle reading of 0.47 rad turns its arm's D by as much, and
-    the covariance taken there misjudged the right candidate's residual.
+    angles are already corrected): a wrong angle turns its arm's D by as much as its error.
     """
     m = est.shape[0]
     subs, unusable, healthy = substitutions(declared, m)
@@ -345,18 +344,19 @@ def kinematic_fdi_step(
     def pos_estimate(f, j, reference):
         return joint_position_estimate(th[3 * f : 3 * f + 3], j, reference, g.bases[f], g.grasps[f])
 
-    def pos_arm(f, j, value):
+    def arm_with(f, j, value):  # arm f's angles with joint j replaced by value
         t = th[3 * f : 3 * f + 3].copy()
         t[j] = value
-        return _arm_pose(t, g, f)
+        return t
+
+    def pos_arm(f, j, value):
+        return _arm_pose(arm_with(f, j, value), g, f)
 
     def pos_fit(mask):
         return fit_positions(th, mask, g, cfg.sigma_q)
 
     def pos_jacobian(f, j, value):
-        t = th[3 * f : 3 * f + 3].copy()
-        t[j] = value
-        return load_jacobian(t, g.bases[f], g.grasps[f], g.link_lengths)
+        return load_jacobian(arm_with(f, j, value), g.bases[f], g.grasps[f], g.link_lengths)
 
     p_args = (jpf, cfg.sigma_q, cfg.gamma_p1, cfg.gamma_p2, cfg)
     if several:
