@@ -17,7 +17,7 @@ def geometry(request):
     return default_geometry(PlantConfig(arms=request.param))
 
 
-def hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze):
+def hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze, w=None):
     """The fault-free law written with the paper's matrices (stacked D, M_o, b_o, the full P_s(x_o), R per
     arm): the reference H.hybrid_control is checked against."""
     g = geometry
@@ -34,6 +34,7 @@ def hybrid_control_reference(theta, theta_dot, h_sensor, desired, z, gains, load
         + K.load_bias(x_o, v_o, load.mass)
         + gains.kp * dx
         + gains.kv * (v_d - v_o)
+        + (np.zeros(3) if w is None else w)
     )
     tau_m = D.T @ F / m
     R = np.zeros((3 * m, 3 * m))
@@ -140,6 +141,74 @@ def test_per_tick_law_equals_the_matrix_form_of_the_law(arms):
         fast, ref = H.hybrid_control(*inputs, *args), hybrid_control_reference(*inputs, *args)
         for a, b in zip(fast, ref, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-12)
+        w = rng.normal(0, 0.5, 3)  # the load-pose error integral adds to F
+        fast, ref = H.hybrid_control(*inputs, *args, motion_integral=w.tolist()), hybrid_control_reference(*inputs, *args, w)
+        for a, b in zip(fast, ref, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-12)
+
+
+def test_motion_integral_accumulates_the_pose_error_within_its_limit():
+    m_eff = np.diag([2.0, 2.0, 0.02])
+    gains = H.design_gains(m_eff, 10.0, 0.7, 10.0, 5.0, motion_ki=2.0, motion_integral_limit=(1.0, 1.0, 0.1))
+    kp = np.asarray(gains.kp)  # 200, 200, 2
+    w = H.motion_integral([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1e-3, -2e-3, 0.01], gains, 0.05)
+    np.testing.assert_allclose(w, 0.05 * 2.0 * kp * [1e-3, -2e-3, 0.01])
+    w = H.motion_integral([0.99, -0.99, 0.099], [0.0, 0.0, 0.0], [1e-3, -2e-3, 0.01], gains, 0.05)
+    assert w == [1.0, -1.0, 0.1]  # clamped
+    # the orientation error wrapped: a goal at pi - 0.01 seen from -pi + 0.01 is 0.02 rad behind
+    w = H.motion_integral([0.0, 0.0, 0.0], [0.0, 0.0, -np.pi + 0.01], [0.0, 0.0, np.pi - 0.01], gains, 0.05)
+    assert w[2] == pytest.approx(0.05 * 2.0 * kp[2] * -0.02)
+    off = H.design_gains(m_eff, 10.0, 0.7, 10.0, 5.0)  # motion_ki 0: the paper's PD law
+    assert H.motion_integral([0.3, 0.3, 0.03], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0], off, 0.05) == [0.0, 0.0, 0.0]
+
+
+def test_controller_integrates_the_pose_error_and_freezes_it_while_the_brakes_hold():
+    from pydrake.systems.analysis import Simulator
+
+    from coopft_drake.control.modes import JointStatus, Phase, mode_size
+
+    s = Scenario()
+    s.control.motion_integral = 2.0
+    cp = add_cooperative_plant(DiagramBuilder(), s.plant)
+    ctrl = make_hybrid_controller(s, cp)
+    ctx = ctrl.CreateDefaultContext()
+    x0 = K.load_poses_from_arms(cp.q0, cp.geometry).mean(axis=0)
+    for name, value in (("joint_position", cp.q0), ("joint_velocity", np.zeros(6)), ("wrist_wrench", np.zeros(6))):
+        ctrl.GetInputPort(name).FixValue(ctx, value)
+    ctrl.GetInputPort("load_desired").FixValue(ctx, np.r_[x0 + [2e-3, 0.0, 0.0], np.zeros(6)])
+    mode = np.zeros(mode_size(6))
+    mode[0], mode[1:7] = float(Phase.NORMAL), float(JointStatus.HEALTHY)
+    ctrl.GetInputPort("controller_mode").FixValue(ctx, mode)
+    sim = Simulator(ctrl, ctx)
+    integral = lambda: ctx.get_discrete_state(3).value().copy()  # noqa: E731  (tau, z, e, then the integral)
+    sim.AdvanceTo(0.01)
+    gains = ctrl.design(ctx)[0]
+    step = 0.05 * 2.0 * gains.kp[0] * 2e-3
+    np.testing.assert_allclose(integral(), [step, 0.0, 0.0], atol=1e-9 * step)
+    tau1 = ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx).copy()
+    sim.AdvanceTo(0.06)
+    np.testing.assert_allclose(integral(), [2 * step, 0.0, 0.0], atol=1e-9 * step)
+    assert not np.allclose(ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx), tau1)  # the integral pushes
+    mode[0] = float(Phase.BRAKING)
+    ctrl.GetInputPort("controller_mode").FixValue(ctx, mode)
+    held = integral()
+    sim.AdvanceTo(0.16)
+    np.testing.assert_array_equal(integral(), held)
+    np.testing.assert_array_equal(ctrl.GetOutputPort("joint_torque_commanded").Eval(ctx), 0.0)  # no law torque
+
+
+def test_the_motion_integral_brings_a_realistic_load_to_its_goal_against_stiction():
+    """The realistic plant's static friction holds a PD-controlled load short of its goal (2.2 mm, 6.8
+    mrad); the integral (control.motion_integral: 2) removes most of it (0.5 mm, 2.5 mrad). Both sides
+    in one test, fault-free, 3 s."""
+
+    def final(rate):
+        s = Scenario()
+        s.faults, s.duration, s.plant.profile, s.control.motion_integral = [], 3.0, "realistic", rate
+        return simulate(s, progress=False).summary["final_load_error"]
+
+    pd, pi = final(0.0), final(2.0)
+    assert pi["position"] < 0.5 * pd["position"] and pi["orientation"] < 0.5 * pd["orientation"]
 
 
 def test_controller_system_ticks_and_holds_its_torque():

@@ -144,13 +144,14 @@ def test_fdi_system_declares_a_velocity_reading_that_disagrees_with_still_encode
 
 
 def test_a_whole_run_declares_a_frozen_base_reading_the_closure_tests_miss():
-    """A frozen velocity reading of arm 1 joint 1 at 0.8 s: declared 2 ticks later, the load at its goal;
+    """A frozen velocity reading of arm 1 joint 1 at 0.8 s, where the joint's speed turns: declared within
+    0.2 s (2 ticks after the true speed leaves the frozen reading by the bound), the load at its goal;
     without the increment test it is never declared."""
     s = Scenario(duration=3.0)
     s.faults = [FaultConfig(kind="JVF", arm=1, joint=1, onset=0.8, mode="frozen")]
     r = simulate(s, progress=False).summary
     assert [(d["kind"], d["arm"], d["joint"]) for d in r["detections"]] == [("JVF", 1, 1)]
-    assert r["detections"][0]["time"] <= 0.8 + INCREMENT_CONSECUTIVE * s.control.period + 1e-9
+    assert r["detections"][0]["time"] <= 0.8 + 2 * INCREMENT_CONSECUTIVE * s.control.period + 1e-9
     assert r["final_load_error"]["position"] < 1e-3
     s.fdi.velocity_increment = 0.0
     assert simulate(s, progress=False).summary["detections"] == []

@@ -43,6 +43,9 @@ class HybridController(LeafSystem):
     joints only the §5.3 law (:func:`~coopft_drake.control.reconfigured.locked_joint_control`), else
     :func:`~coopft_drake.control.hybrid.hybrid_control`; while the brakes hold (braking or safe stop)
     zero torque, during an active isolation test the test torques, the squeeze integral frozen in both.
+    The load-pose error integral (beyond the paper: gains.motion_ki, :func:`~coopft_drake.control.hybrid.motion_integral`;
+    discrete state, zero at the start) is added to every law's desired load wrench, a load-space wrench
+    that carries over a reconfiguration, and is frozen while the brakes hold, as the squeeze integral is.
     A torque that is not finite (Q undefined) is replaced by zero.
 
     The gains and the load model the laws are designed on are the abstract parameter ``design``
@@ -64,6 +67,7 @@ class HybridController(LeafSystem):
         self._tau = self.DeclareDiscreteState(n)
         self._z = self.DeclareDiscreteState(n)
         self._e = self.DeclareDiscreteState(n)
+        self._w = self.DeclareDiscreteState(3)
         self.DeclareStateOutputPort("joint_torque_commanded", self._tau)
         self.DeclareStateOutputPort("squeeze_error", self._e)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
@@ -92,6 +96,7 @@ class HybridController(LeafSystem):
             discrete_state.get_mutable_vector(self._e).SetFromVector(np.zeros(n))
             return
         z = context.get_discrete_state(self._z).value()
+        w = context.get_discrete_state(self._w).value().tolist()
         gains, load, squeeze = context.get_abstract_parameter(int(self._design)).get_value()
         args = (
             self._q.Eval(context),
@@ -109,15 +114,18 @@ class HybridController(LeafSystem):
         locked = [i for i, st in enumerate(status) if st == JointStatus.LOCKED]
         try:
             if passive:
-                tau, e, _, z_next = reconfigured.passive_joint_control(*args, passive, locked)
+                tau, e, x_o, z_next = reconfigured.passive_joint_control(*args, passive, locked, motion_integral=w)
             elif locked:
-                tau, e, _, z_next = reconfigured.locked_joint_control(*args, locked)
+                tau, e, x_o, z_next = reconfigured.locked_joint_control(*args, locked, motion_integral=w)
             else:
-                tau, e, _, z_next = hybrid.hybrid_control(*args)
+                tau, e, x_o, z_next = hybrid.hybrid_control(*args, motion_integral=w)
         except np.linalg.LinAlgError:  # Q(q) undefined (the supervisor stops the run there)
-            tau, e, z_next = np.zeros(n), np.zeros(n), z
-        if not all(math.isfinite(v) for v in tau.tolist() + e.tolist()):
-            tau, e, z_next = np.zeros(n), np.zeros(n), z
+            tau, e, x_o, z_next = np.zeros(n), np.zeros(n), None, z
+        if x_o is None or not all(math.isfinite(v) for v in tau.tolist() + e.tolist()):
+            tau, e, z_next, w_next = np.zeros(n), np.zeros(n), z, w
+        else:
+            w_next = hybrid.motion_integral(w, x_o.tolist(), args[3][:3].tolist(), gains, self._T)
         discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._z).SetFromVector(z_next)
         discrete_state.get_mutable_vector(self._e).SetFromVector(e)
+        discrete_state.get_mutable_vector(self._w).SetFromVector(np.asarray(w_next, dtype=float))

@@ -57,6 +57,9 @@ class HybridGains:
         kf: squeeze integral gain [1/s]; the loop is a one-tick delay, stable for kf T < 2.
         squeeze_force: desired compression at each grasp [N].
         integral_limit: anti-windup bound on each component of the squeeze integral [N or N m].
+        motion_ki: rate [1/s] of the load-pose error integral (beyond the paper; 0 = the paper's PD law):
+            each tick adds T motion_ki K_p (x_d - x_o) to the integral wrench (:func:`motion_integral`).
+        motion_integral_limit: (3,) bound on each component of that wrench [N, N, N m].
     """
 
     kp: np.ndarray
@@ -64,6 +67,8 @@ class HybridGains:
     kf: float
     squeeze_force: float
     integral_limit: float
+    motion_ki: float = 0.0
+    motion_integral_limit: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):  # the gains as Python floats, for the per-tick law
         object.__setattr__(self, "kp_list", np.asarray(self.kp, dtype=float).tolist())
@@ -71,10 +76,18 @@ class HybridGains:
 
 
 def design_gains(
-    m_eff: np.ndarray, omega: float, zeta: float, kf: float, squeeze_force: float, anti_windup: bool = True
+    m_eff: np.ndarray,
+    omega: float,
+    zeta: float,
+    kf: float,
+    squeeze_force: float,
+    anti_windup: bool = True,
+    motion_ki: float = 0.0,
+    motion_integral_limit=(0.0, 0.0, 0.0),
 ) -> HybridGains:
     """Load-space PD gains that place the (model) closed loop at natural frequency omega, damping zeta;
-    the squeeze integral clamped to 2 squeeze_force + 5 (infinite without ``anti_windup``)."""
+    the squeeze integral clamped to 2 squeeze_force + 5 (infinite without ``anti_windup``); the
+    load-pose error integral at rate ``motion_ki`` within ``motion_integral_limit`` (:func:`motion_integral`)."""
     d = np.diag(np.asarray(m_eff, dtype=float))
     return HybridGains(
         kp=omega**2 * d,
@@ -82,18 +95,35 @@ def design_gains(
         kf=float(kf),
         squeeze_force=float(squeeze_force),
         integral_limit=2.0 * float(squeeze_force) + 5.0 if anti_windup else np.inf,
+        motion_ki=float(motion_ki),
+        motion_integral_limit=tuple(float(v) for v in motion_integral_limit),
     )
 
 
-def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel) -> list:
+def motion_integral(w, x_o, x_d, gains: HybridGains, period: float) -> list:
+    """The next load-pose error integral (beyond the paper, whose §2 law is PD): the wrench ``w`` (3,)
+    plus T motion_ki K_p (x_d - x_o), each component clamped to motion_integral_limit; the orientation
+    error wrapped to (-pi, pi]. Added to the desired load wrench (:func:`motion_wrench`), it removes the
+    steady load error a PD law leaves against static friction (the realistic plant's stiction holds the
+    load a few mm and about 0.02 rad short of a goal at rest). Zero with motion_ki 0."""
+    ki, kp, lim = gains.motion_ki, gains.kp_list, gains.motion_integral_limit
+    if ki <= 0.0:
+        return [0.0, 0.0, 0.0]
+    dx = (x_d[0] - x_o[0], x_d[1] - x_o[1], wrap_float(x_d[2] - x_o[2]))
+    return [min(max(w[i] + period * ki * kp[i] * dx[i], -lim[i]), lim[i]) for i in range(3)]
+
+
+def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel, integral=None) -> list:
     """Desired load wrench F = M_o a_d + b_o + K_p (x_d - x_o) + K_v (v_d - v_o) (§2, eq 3; T = I in the
     plane), the orientation error wrapped to (-pi, pi]. The load frame sits at the load's centre of mass
     (:class:`LoadModel`), so M_o = diag(m, m, I_zz) and b_o = 0 (:func:`load_mass_matrix`,
-    :func:`load_bias` with com = 0). Sequences of three floats in, a list out."""
+    :func:`load_bias` with com = 0). ``integral`` (beyond the paper): the load-pose error integral
+    (:func:`motion_integral`) added to F; None = none. Sequences of three floats in, a list out."""
     kp, kv = gains.kp_list, gains.kv_list
     Ma = (load.mass * a_d[0], load.mass * a_d[1], load.inertia_zz * a_d[2])
     dx = (x_d[0] - x_o[0], x_d[1] - x_o[1], wrap_float(x_d[2] - x_o[2]))
-    return [Ma[i] + kp[i] * dx[i] + kv[i] * (v_d[i] - v_o[i]) for i in range(3)]
+    w = (0.0, 0.0, 0.0) if integral is None else integral
+    return [Ma[i] + kp[i] * dx[i] + kv[i] * (v_d[i] - v_o[i]) + w[i] for i in range(3)]
 
 
 def motion_torques(D, F) -> list:
@@ -166,6 +196,7 @@ def hybrid_control(
     geometry: CooperativeGeometry,
     period: float,
     squeeze: SqueezeReference,
+    motion_integral=None,
 ):
     """One tick of the fault-free hybrid law (§2; eq 23-24 and eq 28 with Q = D/m).
 
@@ -178,6 +209,7 @@ def hybrid_control(
         desired: [x_d, v_d, a_d] (9,).
         z: (3m,) squeeze integral up to the previous sample.
         squeeze: SqueezeReference.make(geometry, gains.squeeze_force).
+        motion_integral: the load-pose error integral added to F (:func:`motion_integral`); None = none.
 
     Returns:
         (tau (3m,), squeeze error e (3m,), load pose estimate (3,), next squeeze integral (3m,)). The
@@ -196,7 +228,7 @@ def hybrid_control(
     D = [(*load_jacobian_rows(t), one) for t in terms]
     x_o = mean_load_pose([t[1] for t in terms])  # eq 4, mean over arms
     v_o = mean_load_twist(D, thd)  # eq 5, mean over arms
-    F = motion_wrench(x_o, v_o, xd[0:3], xd[3:6], xd[6:9], gains, load)
+    F = motion_wrench(x_o, v_o, xd[0:3], xd[3:6], xd[6:9], gains, load, motion_integral)
     tau_m = motion_torques(D, F)
     h_load = rotate_wrench_list(hs, [t[0][2] - x_o[2] for t in terms])  # sensor -> load axes
     hd = squeeze.desired_load_list

@@ -122,6 +122,7 @@ def passive_joint_control(
     squeeze: SqueezeReference,
     passive: list,
     locked=(),
+    motion_integral=None,
 ):
     """One tick of the §5.2 law for free-swinging joints ``passive`` (eq 13), with joints ``locked`` (LJF or
     a later fault) held still: their columns drop out of Q (eq 30) and their motor torque is zero.
@@ -129,9 +130,11 @@ def passive_joint_control(
     Motion (eq 23-24): tau_am = Q^T F, Q(q) by eq 21 (m even) / eq 22 (m odd) (:func:`reconfigured_jacobian`)
     and F the fault-free law's desired load wrench (PD on the load error plus the M_o a_d + b_o
     compensation; with g = 0 on the table the compensation of eq 25/26 reduces to the Q^T b_o inside
-    Q^T F). Squeeze (eq 28): the desired squeeze, the measured squeeze error and its integral projected on
-    the reachable squeeze subspace (:func:`reachable_squeeze_projector`), applied through J^T at
-    q + q̇ T/2; the passive joints get zero torque.
+    Q^T F; with ``motion_integral``, beyond the paper, F includes that load-pose error integral,
+    :func:`~coopft_drake.control.hybrid.motion_integral`). Squeeze (eq 28): the desired squeeze, the
+    measured squeeze error and its integral projected on the reachable squeeze subspace
+    (:func:`reachable_squeeze_projector`), applied through J^T at q + q̇ T/2; the passive joints get zero
+    torque.
 
     Returns:
         (tau (3m,), squeeze error e (3m,), load pose estimate (3,), next squeeze integral (3m,)) like
@@ -148,7 +151,7 @@ def passive_joint_control(
     x_o, v_o = ck.load_pose(), ck.load_twist(theta_dot)
     Q = reconfigured_jacobian(ck.D, passive, locked)
     tau = np.zeros(n)
-    tau[actuated_indices(n, passive)] = Q.T @ motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load)  # eq 23-24
+    tau[actuated_indices(n, passive)] = Q.T @ motion_wrench(x_o, v_o, x_d, v_d, a_d, gains, load, motion_integral)  # eq 23-24
     P_r = reachable_squeeze_projector(x_o, ck.J, g, passive)
     h_sd = P_r @ rotate_wrenches(squeeze.desired_load_frame, x_o[2])
     e = h_sd - P_r @ rotate_wrenches(h_sensor, ck.ee[:, 2])
@@ -174,6 +177,7 @@ def locked_joint_control(
     period: float,
     squeeze: SqueezeReference,
     locked: list,
+    motion_integral=None,
 ):
     """One tick of the §5.3 law for locked joints ``locked`` (no passive joint).
 
@@ -182,6 +186,8 @@ def locked_joint_control(
     :func:`~coopft_drake.control.hybrid.hybrid_control` with the locked joints' motor torque dropped (the
     lock holds them). Returns what hybrid_control returns.
     """
-    tau, e, x_o, z_next = hybrid_control(theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze)
+    tau, e, x_o, z_next = hybrid_control(
+        theta, theta_dot, h_sensor, desired, z, gains, load, geometry, period, squeeze, motion_integral
+    )
     tau[list(locked)] = 0.0
     return tau, e, x_o, z_next

@@ -85,6 +85,18 @@ class ControlConfig:
     lost torque is mostly squeeze torque: without the clamp the integral winds up until the fault is
     reconfigured (docs/results.md measures the stray with and without it)."""
 
+    motion_integral: float = 2.0
+    """Beyond the paper (its §2 law is PD): rate [1/s] >= 0 of the load-pose error integral added to the
+    desired load wrench, in units of the motion stiffness (each tick adds period x motion_integral x K_p
+    times the error; coopft_drake.control.hybrid.motion_integral). Static friction holds a PD-controlled
+    load short of its goal (a few mm and up to 0.02 rad on the realistic plant); the integral pushes
+    through it, and against a locked joint the FDI did not declare yet. Frozen while the brakes hold.
+    0 = the paper's PD law. Chosen on the validation split (docs/results.md, the motion integral)."""
+
+    motion_integral_limit: list[float] = field(default_factory=lambda: [1.0, 1.0, 0.1])
+    """Bound on each component of that integral wrench [N, N, N m], each >= 0 (anti-windup: a few
+    times the load-space force the joints' static friction takes)."""
+
     model_error: float = 0.0
     """Relative error of every inertia the controller assumes (links and load), -0.9 < e < 10:
     model = true * (1 + e)."""
@@ -115,6 +127,8 @@ class ControlConfig:
                 f"kf * period = {self.squeeze_kf * self.period:.3g} is unstable",
                 f"< {2.0 / self.period:.4g}",
             )
+        finite(join(path, "motion_integral"), self.motion_integral, nonnegative=True)
+        nonnegative_vector(join(path, "motion_integral_limit"), self.motion_integral_limit, 3)
         finite(join(path, "model_error"), self.model_error)
         if not -0.9 < self.model_error < 10.0:
             raise ScenarioError(join(path, "model_error"), f"got {self.model_error}", "-0.9 < model_error < 10")

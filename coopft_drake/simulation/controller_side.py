@@ -210,7 +210,16 @@ def hybrid_design(scenario: Scenario, cp, q0=None) -> tuple:
     arms = [a.scaled(scale) for a in arm_inertias(cp)]
     q0 = cp.q0 if q0 is None else q0
     m_eff = load_space_inertia(q0, cp.geometry, arms, load_mass_matrix(np.zeros(3), load.mass, load.inertia_zz))
-    gains = design_gains(m_eff, c.motion_omega, c.motion_zeta, c.squeeze_kf, c.squeeze_force, c.squeeze_anti_windup)
+    gains = design_gains(
+        m_eff,
+        c.motion_omega,
+        c.motion_zeta,
+        c.squeeze_kf,
+        c.squeeze_force,
+        c.squeeze_anti_windup,
+        c.motion_integral,
+        c.motion_integral_limit,
+    )
     return gains, load
 
 
