@@ -98,11 +98,12 @@ class HybridController(LeafSystem):
         z = context.get_discrete_state(self._z).value()
         w = context.get_discrete_state(self._w).value().tolist()
         gains, load, squeeze = context.get_abstract_parameter(int(self._design)).get_value()
+        desired = self._d.Eval(context)
         args = (
             self._q.Eval(context),
             self._v.Eval(context),
             self._h.Eval(context),
-            self._d.Eval(context),
+            desired,
             z,
             gains,
             load,
@@ -124,7 +125,7 @@ class HybridController(LeafSystem):
         if x_o is None or not all(math.isfinite(v) for v in tau.tolist() + e.tolist()):
             tau, e, z_next, w_next = np.zeros(n), np.zeros(n), z, w
         else:
-            w_next = hybrid.motion_integral(w, x_o.tolist(), args[3][:3].tolist(), gains, self._T)
+            w_next = hybrid.motion_integral(w, x_o.tolist(), desired[:3].tolist(), gains, self._T)
         discrete_state.get_mutable_vector(self._tau).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._z).SetFromVector(z_next)
         discrete_state.get_mutable_vector(self._e).SetFromVector(e)

@@ -104,13 +104,17 @@ def motion_integral(w, x_o, x_d, gains: HybridGains, period: float) -> list:
     """The next load-pose error integral (beyond the paper, whose §2 law is PD): the wrench ``w`` (3,)
     plus T motion_ki K_p (x_d - x_o), each component clamped to motion_integral_limit; the orientation
     error wrapped to (-pi, pi]. Added to the desired load wrench (:func:`motion_wrench`), it removes the
-    steady load error a PD law leaves against static friction (the realistic plant's stiction holds the
-    load a few mm and about 0.02 rad short of a goal at rest). Zero with motion_ki 0."""
+    steady load error a PD law leaves against static friction. Zero with motion_ki 0."""
     ki, kp, lim = gains.motion_ki, gains.kp_list, gains.motion_integral_limit
     if ki <= 0.0:
         return [0.0, 0.0, 0.0]
-    dx = (x_d[0] - x_o[0], x_d[1] - x_o[1], wrap_float(x_d[2] - x_o[2]))
+    dx = _pose_error(x_d, x_o)
     return [min(max(w[i] + period * ki * kp[i] * dx[i], -lim[i]), lim[i]) for i in range(3)]
+
+
+def _pose_error(x_d, x_o) -> tuple:
+    """x_d - x_o for planar poses (three floats each), the orientation error wrapped to (-pi, pi]."""
+    return (x_d[0] - x_o[0], x_d[1] - x_o[1], wrap_float(x_d[2] - x_o[2]))
 
 
 def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel, integral=None) -> list:
@@ -121,7 +125,7 @@ def motion_wrench(x_o, v_o, x_d, v_d, a_d, gains: HybridGains, load: LoadModel, 
     (:func:`motion_integral`) added to F; None = none. Sequences of three floats in, a list out."""
     kp, kv = gains.kp_list, gains.kv_list
     Ma = (load.mass * a_d[0], load.mass * a_d[1], load.inertia_zz * a_d[2])
-    dx = (x_d[0] - x_o[0], x_d[1] - x_o[1], wrap_float(x_d[2] - x_o[2]))
+    dx = _pose_error(x_d, x_o)
     w = (0.0, 0.0, 0.0) if integral is None else integral
     return [Ma[i] + kp[i] * dx[i] + kv[i] * (v_d[i] - v_o[i]) + w[i] for i in range(3)]
 

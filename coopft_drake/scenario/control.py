@@ -91,7 +91,8 @@ class ControlConfig:
     times the error; coopft_drake.control.hybrid.motion_integral). Static friction holds a PD-controlled
     load short of its goal (a few mm and up to 0.02 rad on the realistic plant); the integral pushes
     through it, and against a locked joint the FDI did not declare yet. Frozen while the brakes hold.
-    0 = the paper's PD law. Chosen on the validation split (docs/results.md, the motion integral)."""
+    0 = the paper's PD law. 2 against 0 measured on the validation split (docs/results.md, the load's
+    pose error integrated)."""
 
     motion_integral_limit: list[float] = field(default_factory=lambda: [1.0, 1.0, 0.1])
     """Bound on each component of that integral wrench [N, N, N m], each >= 0 (anti-windup: a few
