@@ -237,6 +237,26 @@ def test_a_fault_set_no_law_fits_ends_in_a_logged_safe_stop_with_every_output(tm
         assert (tmp_path / name).is_file(), name
 
 
+def test_a_lock_the_law_pushes_against_holds_torque_and_a_working_joint_does_not():
+    """fault_motion.lock_reaction: the shift of a joint's static balance tau - J^T h across an onset.
+    The fault-free law moving the load through an LJF at arm 1 joint 2 (no detector, so nothing reacts)
+    loads the lock; the other joints, and the same joint in the same run without the fault, stay near the
+    wrist sensor's noise."""
+    from coopft_drake.evaluation.fault_motion import lock_reaction
+    from coopft_drake.plant.cooperative import default_geometry
+
+    def reactions(faults):
+        s = load_scenario(overrides=["duration: 1.5", f"faults: {faults}", "fdi: {detector: none}"])
+        log = simulate(s, progress=False).log
+        return np.array([lock_reaction(log, default_geometry(s.plant), i, 0.5, 0.5) for i in range(6)])
+
+    locked = reactions("[{kind: LJF, arm: 1, joint: 2, onset: 0.5}]")
+    free = reactions("[]")
+    assert locked[1] > 0.2  # [N m]
+    assert locked[1] > 4.0 * max(np.delete(locked, 1).max(), free[1])
+    assert free.max() < 0.1
+
+
 def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stopped(tmp_path, capsys):
     """evaluation.fault_motion on a small multi campaign: one row per run whose fault of the rank is of the
     kind, with the campaign's own per-rank outcome and the motion of the run without that fault (the
@@ -266,7 +286,11 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
     assert len(torque) == len(first_fsjf) and all(0.0 < m < 50.0 for _, _, m in torque)  # [N m], the law's command
     with pytest.raises(ValueError, match="for FSJF"):
         FM.fault_motion(out, "LJF", 1, rank=1, measure="torque")
-    for bad in (["LJF", "--sets", "one"], ["LJF", "--torque"]):
+    reaction = FM.fault_motion(out, "LJF", 1, rank=1, window=0.5, measure="reaction")
+    assert [r[:2] for r in reaction] == [r[:2] for r in rows] and all(0.0 <= m < 50.0 for _, _, m in reaction)
+    with pytest.raises(ValueError, match="for LJF"):
+        FM.fault_motion(out, "FSJF", 1, rank=0, measure="reaction")
+    for bad in (["LJF", "--sets", "one"], ["LJF", "--torque"], ["FSJF", "--reaction"], ["LJF", "--torque", "--reaction"]):
         with pytest.raises(SystemExit) as e:
             FM.main([str(out), *bad])
         assert e.value.code == 2

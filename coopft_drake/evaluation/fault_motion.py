@@ -8,12 +8,17 @@ other modes' error is their magnitude), binned by the largest change of the join
 its value at the onset over the window: the largest error the frozen reading makes. ``--torque``
 (FSJF only): each FSJF binned instead by the largest torque the fault-free law commanded its joint over
 the window, the torque the free joint fails to transmit; a free joint whose command stays below the
-joint's own friction and the actuator's errors behaves as the working one did. Protocol
+joint's own friction and the actuator's errors behaves as the working one did. ``--reaction`` (LJF
+only): the run simulated again as it was, faults and all, and each LJF binned by the torque its lock
+holds, the shift of the joint's static balance tau_j - (J_i^T h_i)_j (commanded torque against the
+wrist wrench's share, world axes) from its mean over the window before the onset to its mean over the
+window after: a lock whose joint neither moves nor holds torque (the law's torques already balance the
+wrench there) changes no reading. Protocol
 ``multi``: the fault of the given rank (``--rank second``) is the one left out; the earlier fault
 stays, with the run's detectors and supervisor (its reconfiguration is part of the motion), and
 detection and isolation are counted per rank (:func:`coopft_drake.evaluation.multi_counting.rank_outcome`).
 Run: ``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR KIND [--sets 1,2,3] [--rank second]
-[--window S] [--torque] [--list]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF; ``--list``:
+[--window S] [--torque | --reaction] [--list]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF; ``--list``:
 one line per run too).
 """
 
@@ -26,6 +31,7 @@ import numpy as np
 
 from coopft_drake.evaluation import table1 as T
 from coopft_drake.evaluation.counting import first_after_onset, is_isolated
+from coopft_drake.plant.cooperative import default_geometry
 
 WINDOW = 1.0
 """[s] after the onset over which the joint's fault-free motion is measured."""
@@ -38,8 +44,10 @@ tests')."""
 TORQUE_BINS = (0.0, 0.02, 0.05, 0.1, 0.2, 1.0, float("inf"))
 """[N m] bin edges of an FSJF's largest commanded torque (``--torque``; the realistic profile's static
 friction is 0.0375 N m at the wrists and 0.075 N m at the other joints, each +-30 %)."""
-UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s", "torque": "N m"}
-MEASURES = ("motion", "torque")
+REACTION_BINS = (0.0, 0.02, 0.05, 0.1, 0.2, float("inf"))
+"""[N m] bin edges of a lock's reaction (``--reaction``)."""
+UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s", "torque": "N m", "reaction": "N m"}
+MEASURES = ("motion", "torque", "reaction")
 
 
 def fault_motion(
@@ -47,7 +55,8 @@ def fault_motion(
 ) -> list:
     """[(detected, isolated, motion)] for the runs of set ``set_id`` of a campaign whose fault of rank
     ``rank`` (0: the first or only one) is of ``kind`` (JVF: mode frozen only; the motion in rad/s;
-    ``measure`` "torque", FSJF only: the largest |commanded torque| of the joint in N m)."""
+    ``measure`` "torque", FSJF only: the largest |commanded torque| of the joint in N m; "reaction", LJF
+    only: the torque its lock holds in N m, :func:`lock_reaction`)."""
     return [row[1:] for row in fault_motion_by_run(campaign_dir, kind, set_id, rank, window, measure)]
 
 
@@ -62,6 +71,8 @@ def fault_motion_by_run(
         raise ValueError(f"measure {measure!r}: expected one of {MEASURES}")
     if measure == "torque" and kind != "FSJF":
         raise ValueError(f"measure 'torque' is for FSJF, not {kind}")
+    if measure == "reaction" and kind != "LJF":
+        raise ValueError(f"measure 'reaction' is for LJF, not {kind}")
     d = Path(campaign_dir)
     p = json.loads((d / "campaign.json").read_text())
     runs = T.campaign_runs_of(p, [set_id])
@@ -85,6 +96,11 @@ def fault_motion_by_run(
             o = rank_outcome(record, rank)
             outcome = (o["detected"], o["isolated"])
         onset, idx = faults[rank][2], faults[rank][1]
+        if measure == "reaction":  # the run as it was: the lock in place
+            scenario = spec.scenario(detector="auto")
+            log = simulate(scenario, progress=False).log
+            rows.append((job.run, *outcome, lock_reaction(log, default_geometry(scenario.plant), idx, onset, window)))
+            continue
         log = simulate(dataclasses.replace(scenario, faults=kept), progress=False).log
         t = log["true_time"]
         sel = (t >= onset) & (t <= onset + window)
@@ -99,6 +115,33 @@ def fault_motion_by_run(
     return rows
 
 
+def static_balance(q: np.ndarray, tau: np.ndarray, h_world: np.ndarray, geometry) -> np.ndarray:
+    """(N, 3m) tau - J_i(q_i)^T h_i per arm and sample: the torque each joint holds beyond what the wrist
+    wrench takes (the arm's statics at rest, the J^T h term of the §2 law; zero at a working joint at
+    rest on the ideal plant, the lock's reaction at a locked one)."""
+    from coopft_drake.kinematics.planar import arm_jacobian
+
+    out = np.array(tau, dtype=float)
+    for i in range(geometry.num_arms):
+        s = slice(3 * i, 3 * i + 3)
+        for k in range(len(q)):
+            out[k, s] -= arm_jacobian(q[k, s], geometry.bases[i], geometry.link_lengths).T @ h_world[k, s]
+    return out
+
+
+def lock_reaction(log: dict, geometry, idx: int, onset: float, window: float) -> float:
+    """|mean over (onset, onset + window] - mean over (onset - window, onset]| of joint ``idx``'s
+    :func:`static_balance` in a run's log [N m] (the readings and the commanded torque of each tick)."""
+    t = log["time"]
+    tc = log["joint_torque_commanded_time"]
+    tau = log["joint_torque_commanded"][np.clip(np.searchsorted(tc, t), 0, len(tc) - 1)]
+    b = static_balance(log["joint_position_measured"], tau, log["wrist_wrench_world"], geometry)[:, idx]
+    before, after = (t > onset - window) & (t <= onset), (t > onset) & (t <= onset + window)
+    if not before.any() or not after.any():
+        return float("nan")
+    return float(abs(b[after].mean() - b[before].mean()))
+
+
 def _mode(spec, rank: int) -> str:
     """The sensor fault mode of the spec's fault of ``rank``."""
     return spec.fault_mode if rank == 0 else spec.more_faults[rank - 1][3]
@@ -111,7 +154,9 @@ def main(argv=None):
     ap.add_argument("--sets", default="1", help="comma-separated set numbers (default 1)")
     ap.add_argument("--rank", choices=("first", "second"), default="first", help="the fault's rank (protocol multi)")
     ap.add_argument("--window", type=float, default=WINDOW, help=f"[s] after the onset (default {WINDOW:g})")
-    ap.add_argument("--torque", action="store_true", help="FSJF: bin by the largest commanded torque instead")
+    how = ap.add_mutually_exclusive_group()
+    how.add_argument("--torque", action="store_true", help="FSJF: bin by the largest commanded torque instead")
+    how.add_argument("--reaction", action="store_true", help="LJF: bin by the torque the lock holds instead")
     ap.add_argument("--list", action="store_true", help="also one line per run: set, run, detected, isolated, motion")
     args = ap.parse_args(argv)
     try:
@@ -122,8 +167,10 @@ def main(argv=None):
         ap.error(f"--window {args.window}: a positive number of seconds")
     if args.torque and args.kind != "FSJF":
         ap.error(f"--torque: for FSJF only, not {args.kind}")
+    if args.reaction and args.kind != "LJF":
+        ap.error(f"--reaction: for LJF only, not {args.kind}")
     rank = ("first", "second").index(args.rank)
-    measure = "torque" if args.torque else "motion"
+    measure = "torque" if args.torque else "reaction" if args.reaction else "motion"
     from coopft_drake.fdi.neural import ModelError
 
     try:
@@ -134,9 +181,9 @@ def main(argv=None):
         ap.exit(2, f"fault_motion: {e}\n")
     rows = np.array([r[2:] for r in by_run], dtype=float).reshape(-1, 3)
     print(f"{args.kind} ({args.rank} fault): {len(rows)} runs of sets {args.sets}")
-    bins = TORQUE_BINS if args.torque else VELOCITY_BINS if args.kind == "JVF" else BINS
-    unit = UNITS["torque" if args.torque else args.kind]
-    what = "largest commanded torque" if args.torque else "fault-free motion"
+    bins = {"torque": TORQUE_BINS, "reaction": REACTION_BINS}.get(measure, VELOCITY_BINS if args.kind == "JVF" else BINS)
+    unit = UNITS[args.kind if measure == "motion" else measure]
+    what = {"torque": "largest commanded torque", "reaction": "lock's reaction"}.get(measure, "fault-free motion")
     if args.list:
         for set_id, run, det, iso, motion in by_run:
             print(f"  set {set_id} run {run}: detected {int(det)}, isolated {int(iso)}, {measure} {motion:.4g} {unit}")
