@@ -1,7 +1,9 @@
 """Issue 3 benchmarks: the full fault-free diagram vs the bare plant, and the controller's cost per tick.
 
-Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_control.py [--repeats 5]``. Every number of
-one comparison comes from the same process, interleaved (bare, full, bare, full, ...), 10 s simulated.
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_control.py [--repeats 5] [--law-against YAML]``.
+Every number of one comparison comes from the same process, interleaved (bare, full, bare, full, ...), 10 s
+simulated. ``--law-against YAML`` also times the law with that scenario override (e.g. ``"control:
+{motion_integral: 0}"``), alternating with the default, and prints the ratio of the medians.
 """
 
 import argparse
@@ -19,12 +21,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_plant import bare_plant_rate  # noqa: E402
 
 from coopft_drake.control import hybrid  # noqa: E402
-from coopft_drake.scenario import Scenario  # noqa: E402
+from coopft_drake.scenario import Scenario, load_scenario  # noqa: E402
 from coopft_drake.simulation.diagram import build_diagram  # noqa: E402
 
 
-def full_diagram_rate(time_step: float, seconds: float) -> float:
-    s = Scenario(duration=seconds)
+def full_diagram_rate(time_step: float, seconds: float, overrides=()) -> float:
+    s = load_scenario(overrides=[f"duration: {seconds}", *overrides]) if overrides else Scenario(duration=seconds)
     s.plant.time_step = time_step
     built = build_diagram(s)
     sim = Simulator(built.diagram)
@@ -34,8 +36,9 @@ def full_diagram_rate(time_step: float, seconds: float) -> float:
     return seconds / (time.perf_counter() - t0)
 
 
-def law_cost(n: int = 2000) -> list:
-    """Seconds per call of hybrid_control, inside a real run (inputs as the controller sees them)."""
+def law_cost(n: int = 2000, overrides=()) -> list:
+    """Seconds per call of hybrid_control, inside a real run (inputs as the controller sees them), of the
+    default scenario with ``overrides`` (YAML texts)."""
     costs = []
     orig = hybrid.hybrid_control
 
@@ -47,7 +50,7 @@ def law_cost(n: int = 2000) -> list:
 
     hybrid.hybrid_control = timed
     try:
-        full_diagram_rate(0.005, n * 0.05)
+        full_diagram_rate(0.005, n * 0.05, overrides)
     finally:
         hybrid.hybrid_control = orig
     return costs
@@ -57,6 +60,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--law-against", metavar="YAML", help="also time the law with this scenario override, alternating")
     args = ap.parse_args()
     print(f"machine: {platform.node()} {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}")
     for dt in (0.005, 0.001):
@@ -74,6 +78,17 @@ def main():
         f"controller law (hybrid_control) per tick over {len(costs)} ticks of a real run: median {np.median(costs):.0f} us, "
         f"p99 {np.percentile(costs, 99):.0f} us"
     )
+    if args.law_against:
+        base, other = [], []
+        for _ in range(args.repeats):
+            base.append(np.median(law_cost()) * 1e6)
+            other.append(np.median(law_cost(overrides=[args.law_against])) * 1e6)
+        b, o = statistics.median(base), statistics.median(other)
+        print(
+            f"the law per tick, median of {args.repeats} runs' medians: default {b:.0f} us, with {args.law_against!r} "
+            f"{o:.0f} us (runs: {', '.join(f'{x:.0f}' for x in base)} / {', '.join(f'{x:.0f}' for x in other)}); "
+            f"default / override {b / o:.2f}"
+        )
 
 
 if __name__ == "__main__":
