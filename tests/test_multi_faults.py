@@ -267,7 +267,10 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
     from coopft_drake.evaluation.table1 import evaluate
 
     out = tmp_path / "multi"
-    evaluate(out, sets=(1,), protocol="multi", runs_per_class=1, fault_free=0, duration=3.0, split="validation", workers=1)
+    # seed 1: its 18 runs hold second LJFs and frozen JPF and JVF readings
+    evaluate(
+        out, sets=(1,), protocol="multi", runs_per_class=1, fault_free=0, duration=3.0, split="validation", seed=1, workers=1
+    )
     records = [json.loads(p.read_text())["record"] for p in sorted((out / "runs" / "set1").glob("run*.json"))]
     second_ljf = [r for r in records if r["faults"][1]["kind"] == "LJF"]
     rows = FM.fault_motion(out, "LJF", 1, rank=1, window=3.0)
@@ -281,6 +284,9 @@ def test_fault_motion_measures_the_joint_motion_a_left_out_fault_would_have_stop
     jvf_rows = FM.fault_motion(out, "JVF", 1, rank=0, window=3.0) + FM.fault_motion(out, "JVF", 1, rank=1, window=3.0)
     assert len(jvf_rows) == len(frozen) > 0  # frozen readings only: the other modes' error is their magnitude
     assert all(0.0 <= m < 10.0 for _, _, m in jvf_rows)
+    frozen_jpf = [r for k in (0, 1) for r in records if r["faults"][k]["kind"] == "JPF" and r["faults"][k]["mode"] == "frozen"]
+    jpf_rows = FM.fault_motion(out, "JPF", 1, rank=0, window=3.0) + FM.fault_motion(out, "JPF", 1, rank=1, window=3.0)
+    assert len(jpf_rows) == len(frozen_jpf) > 0 and all(0.0 <= m < 3.0 for _, _, m in jpf_rows)  # [rad]
     assert [r[1:] for r in FM.fault_motion_by_run(out, "LJF", 1, rank=1, window=3.0)] == rows
     torque = FM.fault_motion(out, "FSJF", 1, rank=0, measure="torque")
     assert len(torque) == len(first_fsjf) and all(0.0 < m < 50.0 for _, _, m in torque)  # [N m], the law's command

@@ -5,7 +5,8 @@ peak-to-peak true angle of the faulty joint over [onset, onset + window] is binn
 campaign detected and isolated the fault. A locked joint that the plan would barely have moved changes
 nothing the sensors can see. ``JVF``: the runs whose velocity reading freezes (mode ``frozen``; the
 other modes' error is their magnitude), binned by the largest change of the joint's true velocity from
-its value at the onset over the window: the largest error the frozen reading makes. ``--torque``
+its value at the onset over the window: the largest error the frozen reading makes; ``JPF`` the same
+for a frozen angle reading, by the largest change of the joint's true angle. ``--torque``
 (FSJF only): each FSJF binned instead by the largest torque the fault-free law commanded its joint over
 the window, the torque the free joint fails to transmit; a free joint whose command stays below the
 joint's own friction and the actuator's errors behaves as the working one did. ``--reaction`` (LJF
@@ -18,7 +19,7 @@ wrench there) changes no reading. Protocol
 stays, with the run's detectors and supervisor (its reconfiguration is part of the motion), and
 detection and isolation are counted per rank (:func:`coopft_drake.evaluation.multi_counting.rank_outcome`).
 Run: ``.venv/bin/python -m coopft_drake.evaluation.fault_motion DIR KIND [--sets 1,2,3] [--rank second]
-[--window S] [--torque | --reaction] [--list]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF or JVF; ``--list``:
+[--window S] [--torque | --reaction] [--list]`` (DIR: a `coopft evaluate` output; KIND: FSJF, LJF, JPF or JVF; ``--list``:
 one line per run too).
 """
 
@@ -41,12 +42,15 @@ VELOCITY_BINS = (0.0, 0.01, 0.03, 0.1, 0.3, float("inf"))
 """[rad/s] bin edges of a frozen JVF's largest error (0.01: about the velocity increment test's bound,
 fdi.velocity_increment d / T; 0.03: about k_detect sigma_v of the shipped calibration, the closure
 tests')."""
+POSITION_BINS = (0.0, 0.001, 0.005, 0.02, float("inf"))
+"""[rad] bin edges of a frozen JPF's largest error (0.001: about k_detect sigma_q of the shipped
+calibration, the eq 6 closure test's)."""
 TORQUE_BINS = (0.0, 0.02, 0.05, 0.1, 0.2, 1.0, float("inf"))
 """[N m] bin edges of an FSJF's largest commanded torque (``--torque``; the realistic profile's static
 friction is 0.0375 N m at the wrists and 0.075 N m at the other joints, each +-30 %)."""
 REACTION_BINS = (0.0, 0.02, 0.05, 0.1, 0.2, float("inf"))
 """[N m] bin edges of a lock's reaction (``--reaction``)."""
-UNITS = {"FSJF": "rad", "LJF": "rad", "JVF": "rad/s", "torque": "N m", "reaction": "N m"}
+UNITS = {"FSJF": "rad", "LJF": "rad", "JPF": "rad", "JVF": "rad/s", "torque": "N m", "reaction": "N m"}
 MEASURES = ("motion", "torque", "reaction")
 
 
@@ -54,7 +58,7 @@ def fault_motion(
     campaign_dir, kind: str, set_id: int = 1, rank: int = 0, window: float = WINDOW, measure: str = "motion"
 ) -> list:
     """[(detected, isolated, motion)] for the runs of set ``set_id`` of a campaign whose fault of rank
-    ``rank`` (0: the first or only one) is of ``kind`` (JVF: mode frozen only; the motion in rad/s;
+    ``rank`` (0: the first or only one) is of ``kind`` (JPF, JVF: mode frozen only, the motion in rad or rad/s;
     ``measure`` "torque", FSJF only: the largest |commanded torque| of the joint in N m; "reaction", LJF
     only: the torque its lock holds in N m, :func:`lock_reaction`)."""
     return [row[1:] for row in fault_motion_by_run(campaign_dir, kind, set_id, rank, window, measure)]
@@ -83,7 +87,7 @@ def fault_motion_by_run(
         faults = [] if spec.fault is None else [spec.fault, *spec.more_faults]
         if len(faults) <= rank or faults[rank][0] != kind:
             continue
-        if kind == "JVF" and _mode(spec, rank) != "frozen":
+        if kind in ("JPF", "JVF") and _mode(spec, rank) != "frozen":
             continue
         record = json.loads((d / "runs" / f"set{job.set_id}" / f"run{job.run:04d}.json").read_text())["record"]
         if rank == 0:
@@ -107,9 +111,9 @@ def fault_motion_by_run(
         if measure == "torque":
             tc, tau = log["joint_torque_commanded_time"], log["joint_torque_commanded"][:, idx]
             rows.append((job.run, *outcome, float(np.max(np.abs(tau[(tc >= onset) & (tc <= onset + window)])))))
-        elif kind == "JVF":
-            v = log["v_true"][:, idx]
-            rows.append((job.run, *outcome, float(np.max(np.abs(v[sel] - v[np.argmax(t >= onset)])))))
+        elif kind in ("JPF", "JVF"):
+            x = log["v_true" if kind == "JVF" else "q_true"][:, idx]
+            rows.append((job.run, *outcome, float(np.max(np.abs(x[sel] - x[np.argmax(t >= onset)])))))
         else:
             rows.append((job.run, *outcome, float(np.ptp(log["q_true"][sel, idx]))))
     return rows
@@ -150,7 +154,7 @@ def _mode(spec, rank: int) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("campaign_dir")
-    ap.add_argument("kind", choices=("FSJF", "LJF", "JVF"), help="JVF: the frozen ones")
+    ap.add_argument("kind", choices=("FSJF", "LJF", "JPF", "JVF"), help="JPF, JVF: the frozen ones")
     ap.add_argument("--sets", default="1", help="comma-separated set numbers (default 1)")
     ap.add_argument("--rank", choices=("first", "second"), default="first", help="the fault's rank (protocol multi)")
     ap.add_argument("--window", type=float, default=WINDOW, help=f"[s] after the onset (default {WINDOW:g})")
@@ -181,7 +185,8 @@ def main(argv=None):
         ap.exit(2, f"fault_motion: {e}\n")
     rows = np.array([r[2:] for r in by_run], dtype=float).reshape(-1, 3)
     print(f"{args.kind} ({args.rank} fault): {len(rows)} runs of sets {args.sets}")
-    bins = {"torque": TORQUE_BINS, "reaction": REACTION_BINS}.get(measure, VELOCITY_BINS if args.kind == "JVF" else BINS)
+    kind_bins = {"JVF": VELOCITY_BINS, "JPF": POSITION_BINS}.get(args.kind, BINS)
+    bins = {"torque": TORQUE_BINS, "reaction": REACTION_BINS}.get(measure, kind_bins)
     unit = UNITS[args.kind if measure == "motion" else measure]
     what = {"torque": "largest commanded torque", "reaction": "lock's reaction"}.get(measure, "fault-free motion")
     if args.list:
