@@ -21,12 +21,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_plant import bare_plant_rate  # noqa: E402
 
 from coopft_drake.control import hybrid  # noqa: E402
-from coopft_drake.scenario import Scenario, load_scenario  # noqa: E402
+from coopft_drake.scenario import load_scenario  # noqa: E402
 from coopft_drake.simulation.diagram import build_diagram  # noqa: E402
 
 
 def full_diagram_rate(time_step: float, seconds: float, overrides=()) -> float:
-    s = load_scenario(overrides=[f"duration: {seconds}", *overrides]) if overrides else Scenario(duration=seconds)
+    s = load_scenario(overrides=[f"duration: {seconds}", *overrides])
     s.plant.time_step = time_step
     built = build_diagram(s)
     sim = Simulator(built.diagram)

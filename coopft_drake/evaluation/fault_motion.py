@@ -121,8 +121,9 @@ def fault_motion_by_run(
 
 def static_balance(q: np.ndarray, tau: np.ndarray, h_world: np.ndarray, geometry) -> np.ndarray:
     """(N, 3m) tau - J_i(q_i)^T h_i per arm and sample: the torque each joint holds beyond what the wrist
-    wrench takes (the arm's statics at rest, the J^T h term of the §2 law; zero at a working joint at
-    rest on the ideal plant, the lock's reaction at a locked one)."""
+    wrench takes (a static arm's tau_i = J_i^T h_i, kinematics/planar.py; the tau + tau_ext of the
+    momentum residual without its C^T q̇ term, fdi/momentum.py). Zero at a working joint at rest on the
+    ideal plant, the lock's reaction at a locked one."""
     from coopft_drake.kinematics.planar import arm_jacobian
 
     out = np.array(tau, dtype=float)
